@@ -1,0 +1,426 @@
+"""The task configuration of every environment: frozen dataclasses with the paper's defaults.
+
+One :class:`TaskConfig` describes a formation task completely (shape, swarm, dynamics,
+timing, sensing, limits, spawn region, reward weights). The PettingZoo env, the Gymnasium
+env, the native vector env and the analytic reference policy all read the same object
+(``env.config``), so a policy never needs hidden simulator state to know the task.
+
+The defaults reproduce the paper's settings where the paper gives them (d_des = 0.1,
+section 5; the 7-harmonic star with six robots, section 5.1) and document our choice where
+it leaves them open (control period, actuator limits, sensing radius, arena).
+
+:meth:`TaskConfig.from_kwargs` turns the flat keyword arguments of the environments into a
+validated config and rejects unknown keys with the list of valid ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from formation_env.dynamics import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
+
+if TYPE_CHECKING:  # pragma: no cover
+    from formation_env.shapes import Shape
+
+__all__ = [
+    "DYNAMICS",
+    "RobotLimits",
+    "SpawnRegion",
+    "RewardWeights",
+    "TaskConfig",
+    "ENV_KWARGS",
+]
+
+#: the two robot models of the paper: eq. (6) unicycle and eq. (16) point particle
+DYNAMICS: tuple[str, ...] = ("unicycle", "point")
+
+
+def _finite(name: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
+    """Return ``value`` as a float or raise a ValueError naming the parameter."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if positive and v <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    if nonneg and v < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return v
+
+
+def _pair(name: str, value: Any) -> tuple[float, float]:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a pair of numbers, got {value!r}") from exc
+    if arr.shape != (2,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be a finite pair (x, y), got {value!r}")
+    return float(arr[0]), float(arr[1])
+
+
+@dataclass(frozen=True)
+class RobotLimits:
+    """Physical limits of one robot.
+
+    Attributes:
+        v_max: linear speed limit (units/s). Unicycles: ``|u1| ≤ v_max``; points:
+            ``‖v‖ ≤ v_max``. Default :data:`formation_env.dynamics.DEFAULT_V_MAX`.
+        w_max: angular rate limit of a unicycle (rad/s), ``|u2| ≤ w_max``.
+        radius: body radius, used for collisions and drawing. The paper asks that
+            d_des be no less than the distance between two robot centres in contact,
+            so ``2·radius ≤ d_des`` (checked by :class:`TaskConfig`).
+    """
+
+    v_max: float = DEFAULT_V_MAX
+    w_max: float = DEFAULT_W_MAX
+    radius: float = 0.025
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "v_max", _finite("v_max", self.v_max, positive=True))
+        object.__setattr__(self, "w_max", _finite("w_max", self.w_max, positive=True))
+        object.__setattr__(self, "radius", _finite("robot_radius", self.radius, nonneg=True))
+
+
+@dataclass(frozen=True)
+class SpawnRegion:
+    """The paper's "predefined area" where robots start (section 4).
+
+    Robots start uniformly at random in the axis-aligned box ``[low, high]`` (world
+    frame), at least ``min_separation`` apart, with a uniform random heading, unless
+    ``positions`` / ``heading`` fix them (the single-robot scenario starts at (2.5, −2)).
+
+    Attributes:
+        low: lower-left corner ``(x, y)`` of the box.
+        high: upper-right corner ``(x, y)``.
+        positions: fixed start positions, one ``(x, y)`` per robot, or ``None``.
+        heading: fixed start heading in radians for every robot, or ``None`` (uniform).
+        min_separation: minimal start distance between robots; ``None`` means twice the
+            robot radius (no overlapping bodies at the start).
+    """
+
+    low: tuple[float, float] = (-2.5, -2.5)
+    high: tuple[float, float] = (2.5, 2.5)
+    positions: tuple[tuple[float, float], ...] | None = None
+    heading: float | None = None
+    min_separation: float | None = None
+
+    def __post_init__(self) -> None:
+        low = _pair("spawn low", self.low)
+        high = _pair("spawn high", self.high)
+        if not (low[0] < high[0] and low[1] < high[1]):
+            raise ValueError(f"spawn region needs low < high componentwise, got {low}, {high}")
+        object.__setattr__(self, "low", low)
+        object.__setattr__(self, "high", high)
+        if self.positions is not None:
+            try:
+                pts = np.asarray(self.positions, dtype=np.float64)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"spawn positions must be (x, y) pairs, got {self.positions!r}") from exc
+            if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) == 0 or not np.all(np.isfinite(pts)):
+                raise ValueError(
+                    f"spawn positions must be a non-empty sequence of finite (x, y) pairs, "
+                    f"got {self.positions!r}"
+                )
+            object.__setattr__(self, "positions", tuple((float(x), float(y)) for x, y in pts))
+        if self.heading is not None:
+            object.__setattr__(self, "heading", _finite("spawn heading", self.heading))
+        if self.min_separation is not None:
+            object.__setattr__(
+                self, "min_separation", _finite("min_separation", self.min_separation, nonneg=True)
+            )
+
+    @property
+    def area(self) -> float:
+        """Area of the spawn box."""
+        return (self.high[0] - self.low[0]) * (self.high[1] - self.low[1])
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the per-robot reward terms (:mod:`formation_env.rewards`).
+
+    ``reward = Σ weight · term``; a weight of 0 switches a term off (it is still reported
+    in ``infos[agent]["reward_terms"]``). All terms are ≤ 0.
+
+    Attributes:
+        distance: algebraic distance, ``−s·|tanh(F/s)|`` with s the shape size (on).
+        spring: spring error over the two nearest neighbours (on).
+        collision: number of the two nearest neighbours in contact (off).
+        effort: mean squared normalised action (off).
+        tracking: distance to the phase-2 EFD tracking target (off).
+    """
+
+    distance: float = 1.0
+    spring: float = 1.0
+    collision: float = 0.0
+    effort: float = 0.0
+    tracking: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            object.__setattr__(
+                self, f.name, _finite(f"reward weight {f.name!r}", getattr(self, f.name), nonneg=True)
+            )
+
+    def as_dict(self) -> dict[str, float]:
+        """The weights keyed by term name (the keys of ``reward_terms``)."""
+        return {f.name: float(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+
+def _coerce(cls: type, name: str, value: Any) -> Any:
+    """Accept an instance of ``cls`` or a mapping of its fields."""
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        valid = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(value) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown {name} field(s) {unknown}; valid fields: {valid}")
+        return cls(**value)
+    raise ValueError(f"{name} must be a {cls.__name__} or a mapping, got {type(value).__name__}")
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """A complete formation task.
+
+    Attributes:
+        shape: a library shape name (see ``formation_env.shapes.list_shapes()``), a file
+            path accepted by ``load_shape``, or a ``Shape`` object. Default: the paper's
+            7-harmonic star (IP degree 14).
+        shape_sampler: optional callable ``sampler(rng: np.random.Generator) -> Shape``;
+            when set, a new shape is drawn at every reset and ``shape`` is ignored.
+        n_robots: swarm size N (≥ 1). Default 6 (section 5.1).
+        dynamics: ``"unicycle"`` (eq. (6), default) or ``"point"`` (eq. (16)).
+        max_cycles: episode length in steps; episodes truncate there. Default 800 (40 s).
+        dt: control period in seconds (zero-order hold).
+        d_des: desired spring length between neighbours (paper: 0.1).
+        sensing_radius: neighbours farther than this are not sensed (the spring cut-off of
+            section 4.1; the paper gives no value). Default 0.5 = 5·d_des.
+        arena_half_size: robots are confined to ``[−A, A]²`` around the world origin (a
+            wall: positions are clamped), which keeps every observation bounded.
+        curve_tolerance: a robot closer than this to the curve is "on the curve"; it then
+            latches its phase-2 tracking target.
+        spring_tolerance: max ``|d − d_des|`` over its existing neighbours for a robot on
+            the curve to count as "in formation".
+        tracking_rate: ω of eq. (26), the rate (rad/s of the EFD parameter) at which a
+            latched phase-2 tracking target advances counter-clockwise.
+        limits: :class:`RobotLimits`.
+        spawn: :class:`SpawnRegion`.
+        rewards: :class:`RewardWeights`.
+    """
+
+    shape: Any = "star"
+    shape_sampler: Callable[[np.random.Generator], Shape] | None = None
+    n_robots: int = 6
+    dynamics: str = "unicycle"
+    max_cycles: int = 800
+    dt: float = DEFAULT_DT
+    d_des: float = 0.1
+    sensing_radius: float = 0.5
+    arena_half_size: float = 4.0
+    curve_tolerance: float = 0.05
+    spring_tolerance: float = 0.05
+    tracking_rate: float = 0.2
+    limits: RobotLimits = field(default_factory=RobotLimits)
+    spawn: SpawnRegion = field(default_factory=SpawnRegion)
+    rewards: RewardWeights = field(default_factory=RewardWeights)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        if isinstance(self.shape, (str, bytes)) or hasattr(self.shape, "__fspath__"):
+            if isinstance(self.shape, str) and not self.shape.strip():
+                raise ValueError("shape must be a non-empty library name or path")
+        elif not _is_shape(self.shape):
+            raise ValueError(
+                f"shape must be a library name, a path or a formation_env.shapes.Shape, "
+                f"got {type(self.shape).__name__}"
+            )
+        if self.shape_sampler is not None and not callable(self.shape_sampler):
+            raise ValueError("shape_sampler must be a callable rng -> Shape")
+        n = self.n_robots
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n_robots must be an integer >= 1, got {n!r}")
+        set_(self, "n_robots", int(n))
+        if self.dynamics not in DYNAMICS:
+            raise ValueError(f"dynamics must be one of {list(DYNAMICS)}, got {self.dynamics!r}")
+        mc = self.max_cycles
+        if isinstance(mc, bool) or not isinstance(mc, (int, np.integer)) or mc < 1:
+            raise ValueError(f"max_cycles must be an integer >= 1, got {mc!r}")
+        set_(self, "max_cycles", int(mc))
+        set_(self, "dt", _finite("dt", self.dt, positive=True))
+        set_(self, "d_des", _finite("d_des", self.d_des, positive=True))
+        set_(self, "sensing_radius", _finite("sensing_radius", self.sensing_radius, positive=True))
+        set_(self, "arena_half_size", _finite("arena_half_size", self.arena_half_size, positive=True))
+        set_(self, "curve_tolerance", _finite("curve_tolerance", self.curve_tolerance, positive=True))
+        set_(
+            self, "spring_tolerance", _finite("spring_tolerance", self.spring_tolerance, positive=True)
+        )
+        set_(self, "tracking_rate", _finite("tracking_rate", self.tracking_rate))
+        set_(self, "limits", _coerce(RobotLimits, "limits", self.limits))
+        set_(self, "spawn", _coerce(SpawnRegion, "spawn", self.spawn))
+        set_(self, "rewards", _coerce(RewardWeights, "rewards", self.rewards))
+        if self.sensing_radius <= self.d_des:
+            raise ValueError(
+                f"sensing_radius ({self.sensing_radius}) must exceed d_des ({self.d_des}), "
+                "otherwise a spring at rest length is never sensed"
+            )
+        if 2.0 * self.limits.radius > self.d_des:
+            raise ValueError(
+                f"2·robot_radius ({2 * self.limits.radius}) must not exceed d_des ({self.d_des}): "
+                "robots at the desired spacing would overlap (paper, section 5)"
+            )
+        a = self.arena_half_size
+        sp = self.spawn
+        if min(sp.low) < -a or max(sp.high) > a:
+            raise ValueError(
+                f"spawn region {sp.low}..{sp.high} must lie inside the arena [-{a}, {a}]^2"
+            )
+        if sp.positions is not None:
+            if len(sp.positions) != self.n_robots:
+                raise ValueError(
+                    f"spawn positions give {len(sp.positions)} robots but n_robots = {self.n_robots}"
+                )
+            if np.max(np.abs(np.asarray(sp.positions))) > a:
+                raise ValueError(f"spawn positions must lie inside the arena [-{a}, {a}]^2")
+
+    # ------------------------------------------------------------------ derived values
+    @property
+    def min_separation(self) -> float:
+        """Minimal start distance between robots (default: two radii, no overlap)."""
+        ms = self.spawn.min_separation
+        return 2.0 * self.limits.radius if ms is None else ms
+
+    @property
+    def spring_saturation(self) -> float:
+        """``sensing_radius − d_des``: the spring error of an unsensed neighbour.
+
+        Saturating the error there makes the spring reward continuous at the cut-off (a
+        neighbour crossing the sensing radius does not make the reward jump) and bounded.
+        """
+        return self.sensing_radius - self.d_des
+
+    @property
+    def action_scale(self) -> np.ndarray:
+        """Multiplier from a normalised action in [−1, 1]² to physical controls, (2,)."""
+        if self.dynamics == "unicycle":
+            return np.array([self.limits.v_max, self.limits.w_max])
+        return np.array([self.limits.v_max, self.limits.v_max])
+
+    @property
+    def episode_seconds(self) -> float:
+        """Simulated time of a full episode."""
+        return self.max_cycles * self.dt
+
+    @property
+    def agent_ids(self) -> tuple[str, ...]:
+        """``robot_0 … robot_{N−1}``."""
+        return tuple(f"robot_{i}" for i in range(self.n_robots))
+
+    def replace(self, **changes: Any) -> TaskConfig:
+        """A copy with ``changes`` applied and validated (the config itself is frozen)."""
+        return dataclasses.replace(self, **changes)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> TaskConfig:
+        """Build a config from the flat keyword arguments of the environments.
+
+        Accepted keys are listed in :data:`ENV_KWARGS` (``render_mode`` is an environment
+        argument, not part of the task). Grouped values may be passed as dataclasses or
+        mappings (``limits``, ``spawn``, ``rewards`` / ``reward_weights``); flat ones
+        (``v_max``, ``w_max``, ``robot_radius``, ``spawn_low`` …) override fields of the
+        group. ``config=TaskConfig(...)`` starts from an existing config.
+
+        Raises:
+            ValueError: on an unknown key (listing the valid ones) or an invalid value.
+        """
+        unknown = sorted(set(kwargs) - set(ENV_KWARGS))
+        if unknown:
+            raise ValueError(
+                f"unknown keyword argument(s) {unknown}; valid arguments: {sorted(ENV_KWARGS)}"
+            )
+        base = kwargs.pop("config", None)
+        if base is None:
+            base = cls()
+        elif not isinstance(base, TaskConfig):
+            raise ValueError(f"config must be a TaskConfig, got {type(base).__name__}")
+        if "rewards" in kwargs and "reward_weights" in kwargs:
+            raise ValueError("pass only one of 'rewards' and 'reward_weights'")
+        if "reward_weights" in kwargs:
+            kwargs["rewards"] = kwargs.pop("reward_weights")
+        if "control_period" in kwargs:
+            if "dt" in kwargs:
+                raise ValueError("pass only one of 'dt' and 'control_period'")
+            kwargs["dt"] = kwargs.pop("control_period")
+
+        limits = _coerce(RobotLimits, "limits", kwargs.pop("limits", base.limits))
+        lim_changes = {
+            k_field: kwargs.pop(k_kw)
+            for k_kw, k_field in (("v_max", "v_max"), ("w_max", "w_max"), ("robot_radius", "radius"))
+            if k_kw in kwargs
+        }
+        if lim_changes:
+            limits = dataclasses.replace(limits, **lim_changes)
+
+        spawn = kwargs.pop("spawn", base.spawn)
+        if isinstance(spawn, (tuple, list)) and len(spawn) == 2 and not isinstance(spawn[0], str):
+            spawn = SpawnRegion(low=tuple(spawn[0]), high=tuple(spawn[1]))  # (low, high)
+        spawn = _coerce(SpawnRegion, "spawn", spawn)
+        sp_changes = {
+            k_field: kwargs.pop(k_kw)
+            for k_kw, k_field in (
+                ("spawn_low", "low"),
+                ("spawn_high", "high"),
+                ("spawn_positions", "positions"),
+                ("spawn_heading", "heading"),
+            )
+            if k_kw in kwargs
+        }
+        if sp_changes:
+            spawn = dataclasses.replace(spawn, **sp_changes)
+
+        rewards = _coerce(RewardWeights, "rewards", kwargs.pop("rewards", base.rewards))
+        return dataclasses.replace(base, limits=limits, spawn=spawn, rewards=rewards, **kwargs)
+
+
+def _is_shape(obj: Any) -> bool:
+    """Duck-type test for a ``Shape`` (avoids importing the shapes package eagerly)."""
+    return all(hasattr(obj, a) for a in ("ip_and_gradient", "closest", "efd", "center"))
+
+
+#: every keyword argument the environments accept (besides ``render_mode``)
+ENV_KWARGS: tuple[str, ...] = (
+    "config",
+    "shape",
+    "shape_sampler",
+    "n_robots",
+    "dynamics",
+    "max_cycles",
+    "dt",
+    "control_period",
+    "d_des",
+    "sensing_radius",
+    "arena_half_size",
+    "curve_tolerance",
+    "spring_tolerance",
+    "tracking_rate",
+    "limits",
+    "v_max",
+    "w_max",
+    "robot_radius",
+    "spawn",
+    "spawn_low",
+    "spawn_high",
+    "spawn_positions",
+    "spawn_heading",
+    "rewards",
+    "reward_weights",
+)

@@ -1,0 +1,145 @@
+"""The per-robot observation layout: one table that drives the spaces, the docs and tests.
+
+Every index of the observation vector is declared once in :data:`OBS_FIELDS`; the bounds
+of the Gymnasium spaces, the markdown table of the env docstring / docs, and the
+analytic policy's index constants (:data:`OBS_INDEX`) are all derived from it.
+
+Frames: "world" is the simulation frame; the *shape frame* is the world frame translated
+to ``shape.center`` (no rotation, so headings are the same in both); the *robot frame* is
+rotated by the robot's heading θ, ``v_robot = R(−θ)·v_world``. To rotate a robot-frame
+vector back: ``v_world = (c·x − s·y, s·x + c·y)`` with ``c, s`` = observation[0], [1].
+Point robots keep θ = 0, so their robot frame is the world frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation_env.config import TaskConfig
+
+__all__ = [
+    "ObsField",
+    "OBS_FIELDS",
+    "OBS_INDEX",
+    "OBS_DIM",
+    "obs_bounds",
+    "obs_table_markdown",
+]
+
+
+@dataclass(frozen=True)
+class ObsField:
+    """One named block of the observation vector.
+
+    Attributes:
+        name: key in :data:`OBS_INDEX`.
+        size: number of entries.
+        meaning: what the entries hold (markdown).
+        bound: symbolic bound, one of ``"unit"`` [−1, 1], ``"flag"`` [0, 1],
+            ``"pos"`` [−2A, 2A], ``"far"`` [−3A, 3A], ``"sense"`` [−R, R],
+            ``"spring"`` [−d_des, R − d_des] (A: arena half size, R: sensing radius).
+    """
+
+    name: str
+    size: int
+    meaning: str
+    bound: str
+
+
+OBS_FIELDS: tuple[ObsField, ...] = (
+    ObsField("cos_heading", 1, "cos θ, own heading (world = shape frame)", "unit"),
+    ObsField("sin_heading", 1, "sin θ", "unit"),
+    ObsField(
+        "control",
+        2,
+        "last applied control, normalised: (u1/v_max, u2/w_max) for unicycles, "
+        "(vx/v_max, vy/v_max) for points (own speed)",
+        "unit",
+    ),
+    ObsField("position", 2, "own position in the shape frame: (x − cx, y − cy)", "pos"),
+    ObsField("F", 1, "tanh(F/s): normalised algebraic distance (s = shape.size; < 0 inside)", "unit"),
+    ObsField("grad_dir", 2, "∇F/‖∇F‖ in the robot frame (0 where ∇F = 0)", "unit"),
+    ObsField("to_curve", 2, "closest EFD curve point minus own position, robot frame", "far"),
+    ObsField("tangent", 2, "unit tangent of the curve (counter-clockwise) there, robot frame", "unit"),
+    ObsField("signed_distance", 1, "geometric distance to the curve, sign of F (< 0 inside)", "far"),
+    ObsField("nb0_rel", 2, "nearest neighbour minus own position, robot frame (0 if unsensed)", "sense"),
+    ObsField("nb0_error", 1, "d₀ − d_des for the nearest neighbour (0 if unsensed)", "spring"),
+    ObsField("nb1_rel", 2, "second-nearest neighbour minus own position, robot frame", "sense"),
+    ObsField("nb1_error", 1, "d₁ − d_des for the second-nearest neighbour (0 if unsensed)", "spring"),
+    ObsField("nb_mask", 2, "1 where neighbour slot 0 / 1 is sensed (within R), else 0", "flag"),
+    ObsField(
+        "to_target",
+        2,
+        "phase-2 EFD tracking target minus own position, robot frame (= to_curve until latched)",
+        "far",
+    ),
+    ObsField("latched", 1, "1 once the robot has latched its phase-2 target (came on the curve)", "flag"),
+)
+
+
+def _index() -> dict[str, slice]:
+    out: dict[str, slice] = {}
+    i = 0
+    for f in OBS_FIELDS:
+        out[f.name] = slice(i, i + f.size)
+        i += f.size
+    return out
+
+
+#: name -> slice into the per-robot observation vector
+OBS_INDEX: dict[str, slice] = _index()
+#: length of the per-robot observation
+OBS_DIM: int = sum(f.size for f in OBS_FIELDS)
+
+
+def _bound_values(bound: str, config: TaskConfig) -> tuple[float, float]:
+    a = config.arena_half_size
+    r = config.sensing_radius
+    if bound == "unit":
+        return -1.0, 1.0
+    if bound == "flag":
+        return 0.0, 1.0
+    if bound == "pos":
+        return -2.0 * a, 2.0 * a
+    if bound == "far":
+        return -3.0 * a, 3.0 * a
+    if bound == "sense":
+        return -r, r
+    if bound == "spring":
+        return -config.d_des, r - config.d_des
+    raise ValueError(f"unknown bound kind {bound!r}")  # pragma: no cover
+
+
+def obs_bounds(config: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` float32 arrays ``(OBS_DIM,)`` of the per-robot observation."""
+    low = np.empty(OBS_DIM, dtype=np.float32)
+    high = np.empty(OBS_DIM, dtype=np.float32)
+    for f in OBS_FIELDS:
+        lo, hi = _bound_values(f.bound, config)
+        sl = OBS_INDEX[f.name]
+        low[sl] = lo
+        high[sl] = hi
+    return low, high
+
+
+_BOUND_TEXT = {
+    "unit": ("−1", "1"),
+    "flag": ("0", "1"),
+    "pos": ("−2A", "2A"),
+    "far": ("−3A", "3A"),
+    "sense": ("−R", "R"),
+    "spring": ("−d_des", "R − d_des"),
+}
+
+
+def obs_table_markdown() -> str:
+    """The observation table (index / name / meaning / min / max) as markdown."""
+    rows = ["| index | name | meaning | min | max |", "| --- | --- | --- | --- | --- |"]
+    for f in OBS_FIELDS:
+        sl = OBS_INDEX[f.name]
+        idx = str(sl.start) if f.size == 1 else f"{sl.start}–{sl.stop - 1}"
+        lo, hi = _BOUND_TEXT[f.bound]
+        rows.append(f"| {idx} | `{f.name}` | {f.meaning} | {lo} | {hi} |")
+    return "\n".join(rows)

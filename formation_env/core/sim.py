@@ -1,0 +1,364 @@
+"""The batched formation simulator: B independent swarms of N robots, one step function.
+
+Every environment API (PettingZoo, Gymnasium, the native vector env) runs this class;
+they only pack its arrays into their own containers. There is exactly one implementation
+of the step, the observation, the rewards and the reset.
+
+State (all float64 unless stated)::
+
+    pose      (B, N, 3)  x, y, heading θ (world frame; θ ≡ 0 for point robots)
+    control   (B, N, 2)  last applied control, normalised to [−1, 1]
+    t         (B,)       int64 steps since the swarm's reset
+    latched   (B, N)     bool, the robot has latched its phase-2 EFD target
+    phase     (B, N)     the EFD parameter of that target (advances at ω = tracking_rate)
+    shapes    list[Shape] of length B (one shared object unless a shape_sampler is set)
+
+After every reset/step the geometry (F, ∇F, closest curve point, neighbours) is cached,
+and :meth:`observe` / :meth:`infos` read it. Randomness: only from the numpy Generators
+passed to :meth:`reset`, one per swarm, drawn in a fixed order (shape, positions,
+headings), so swarm b of a batch equals a single env seeded like it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from formation_env import metrics, rewards
+from formation_env.config import TaskConfig
+from formation_env.core.layout import OBS_DIM, OBS_INDEX, obs_bounds
+from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
+from formation_env.neighbors import two_nearest
+
+__all__ = ["FormationCore", "StepResult", "resolve_shape", "check_shape"]
+
+_TINY = 1e-12
+_MAX_SPAWN_TRIES = 200
+
+
+def check_shape(obj: Any) -> Any:
+    """Raise a ValueError unless ``obj`` is a :class:`formation_env.shapes.Shape`."""
+    from formation_env.shapes import Shape
+
+    if not isinstance(obj, Shape):
+        raise ValueError(f"expected a formation_env.shapes.Shape, got {type(obj).__name__}")
+    return obj
+
+
+def resolve_shape(spec: Any) -> Any:
+    """A ``Shape`` from a library name, a file path or a ``Shape``."""
+    from formation_env.shapes import Shape, load_shape
+
+    if isinstance(spec, Shape):
+        return spec
+    return check_shape(load_shape(spec))
+
+
+class StepResult(NamedTuple):
+    """What one batched step returns.
+
+    Attributes:
+        obs: ``(B, N, OBS_DIM)`` float32, a fresh array (never reused).
+        reward: ``(B, N)`` float64, weighted sum of the terms.
+        terms: term name -> ``(B, N)`` float64, unweighted.
+        truncated: ``(B,)`` bool, the swarm reached ``max_cycles``.
+    """
+
+    obs: NDArray[np.float32]
+    reward: NDArray[np.float64]
+    terms: dict[str, NDArray[np.float64]]
+    truncated: NDArray[np.bool_]
+
+
+class FormationCore:
+    """B swarms × N robots, stepped together with numpy (no Python loop over robots).
+
+    Args:
+        config: the task.
+        num_swarms: B ≥ 1.
+    """
+
+    def __init__(self, config: TaskConfig, num_swarms: int = 1) -> None:
+        if not isinstance(config, TaskConfig):
+            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
+        if isinstance(num_swarms, bool) or not isinstance(num_swarms, (int, np.integer)):
+            raise ValueError(f"num_swarms must be an integer >= 1, got {num_swarms!r}")
+        if num_swarms < 1:
+            raise ValueError(f"num_swarms must be an integer >= 1, got {num_swarms!r}")
+        self.config = config
+        self.B = int(num_swarms)
+        self.N = config.n_robots
+        B, N = self.B, self.N
+        self._check_spawn_density()
+        self._fixed_shape = None if config.shape_sampler is not None else resolve_shape(config.shape)
+        self.shapes: list[Any] = [self._fixed_shape] * B
+        self.obs_low, self.obs_high = obs_bounds(config)
+        self._scale = config.action_scale  # (2,)
+        self._weights = config.rewards.as_dict()
+        self._exists = metrics.neighbor_exists(N)  # (2,)
+        self._unicycle = config.dynamics == "unicycle"
+        # state
+        self.pose = np.zeros((B, N, 3))
+        self.control = np.zeros((B, N, 2))
+        self.t = np.zeros(B, dtype=np.int64)
+        self.latched = np.zeros((B, N), dtype=bool)
+        self.phase = np.zeros((B, N))
+        self.ready = np.zeros(B, dtype=bool)
+        self._last_action = np.zeros((B, N, 2))
+        self._center = np.zeros((B, 1, 2))
+        self._fscale = np.ones((B, 1))
+        self._shared = self._fixed_shape is not None
+        # geometry cache (filled by _geometry)
+        self.F = np.zeros((B, N))
+        self.G = np.zeros((B, N, 2))
+        self.theta_c = np.zeros((B, N))
+        self.curve_dist = np.zeros((B, N))
+        self.curve_point = np.zeros((B, N, 2))
+        self.tangent = np.zeros((B, N, 2))
+        self.target = np.zeros((B, N, 2))
+        self.nb = two_nearest(np.zeros((B, N, 2)), config.sensing_radius)
+        self.obs = np.zeros((B, N, OBS_DIM), dtype=np.float32)
+        self.terms: dict[str, NDArray[np.float64]] = {k: np.zeros((B, N)) for k in rewards.TERM_NAMES}
+        self.reward = np.zeros((B, N))
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def pos(self) -> NDArray[np.float64]:
+        """Positions ``(B, N, 2)`` (a view of :attr:`pose`)."""
+        return self.pose[..., :2]
+
+    @property
+    def obs_dim(self) -> int:
+        """Length of one robot's observation."""
+        return OBS_DIM
+
+    # ------------------------------------------------------------------ reset
+    def _check_spawn_density(self) -> None:
+        cfg = self.config
+        sp = cfg.spawn
+        if sp.positions is not None or self.N == 1:
+            return
+        ms = cfg.min_separation
+        # random sequential packing jams near density 0.5; stay well below
+        if self.N * math.pi * (0.5 * ms) ** 2 > 0.3 * sp.area:
+            raise ValueError(
+                f"cannot place {self.N} robots at least {ms:g} apart in the spawn region "
+                f"{sp.low}..{sp.high}: enlarge the region or lower min_separation"
+            )
+
+    def _sample_positions(self, rng: np.random.Generator) -> NDArray[np.float64]:
+        """Uniform positions in the spawn box, resampling robots that start too close."""
+        cfg = self.config
+        sp = cfg.spawn
+        if sp.positions is not None:
+            return np.array(sp.positions, dtype=np.float64)
+        low, high = np.array(sp.low), np.array(sp.high)
+        p = rng.uniform(low, high, size=(self.N, 2))  # (N, 2)
+        ms = cfg.min_separation
+        if ms <= 0.0 or self.N == 1:
+            return p
+        for _ in range(_MAX_SPAWN_TRIES):
+            d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)  # (N, N)
+            close = np.tril(d < ms, k=-1).any(axis=1)  # the later robot of each close pair
+            n_bad = int(close.sum())
+            if n_bad == 0:
+                return p
+            p[close] = rng.uniform(low, high, size=(n_bad, 2))
+        raise ValueError(  # pragma: no cover - excluded by _check_spawn_density
+            f"could not place {self.N} robots {ms:g} apart in {sp.low}..{sp.high}"
+        )
+
+    def reset(
+        self,
+        rngs: Sequence[np.random.Generator],
+        index: Sequence[int] | NDArray[np.integer] | None = None,
+    ) -> None:
+        """Start new episodes for the swarms in ``index`` (default: all).
+
+        Args:
+            rngs: one Generator per swarm (length B); swarm b draws only from ``rngs[b]``.
+            index: the swarms to reset.
+        """
+        if len(rngs) != self.B:
+            raise ValueError(f"need {self.B} generators (one per swarm), got {len(rngs)}")
+        idx = np.arange(self.B) if index is None else np.asarray(index, dtype=np.int64).reshape(-1)
+        if idx.size == 0:
+            return
+        cfg = self.config
+        sp = cfg.spawn
+        for b in idx.tolist():
+            rng = rngs[b]
+            if cfg.shape_sampler is not None:
+                self.shapes[b] = check_shape(cfg.shape_sampler(rng))
+            self.pose[b, :, :2] = self._sample_positions(rng)
+            if not self._unicycle:
+                self.pose[b, :, 2] = 0.0
+            elif sp.heading is not None:
+                self.pose[b, :, 2] = wrap_angle(sp.heading)
+            else:
+                self.pose[b, :, 2] = wrap_angle(rng.uniform(-math.pi, math.pi, size=self.N))
+            shape = self.shapes[b]
+            self._center[b, 0] = shape.center
+            self._fscale[b, 0] = float(shape.size)
+        if cfg.shape_sampler is not None:
+            first = self.shapes[0]
+            self._shared = all(s is first for s in self.shapes)
+        self.control[idx] = 0.0
+        self._last_action[idx] = 0.0
+        self.t[idx] = 0
+        self.latched[idx] = False
+        self.phase[idx] = 0.0
+        self.ready[idx] = True
+        self._geometry()
+        newly = np.zeros((self.B, self.N), dtype=bool)
+        newly[idx] = self.curve_dist[idx] <= cfg.curve_tolerance
+        self._latch(newly)
+        self._targets()
+        self._rewards()
+        self.obs = self._observe()
+
+    # ------------------------------------------------------------------ step
+    def step(self, action: NDArray[np.float64]) -> StepResult:
+        """Advance every swarm by one control period.
+
+        Args:
+            action: ``(B, N, 2)`` finite normalised actions; values outside [−1, 1] are
+                clipped here (the env wrappers validate shape and finiteness).
+
+        Returns:
+            A :class:`StepResult`.
+        """
+        if not self.ready.all():
+            raise RuntimeError("reset() every swarm before step()")
+        cfg = self.config
+        a = np.clip(action, -1.0, 1.0)  # (B, N, 2)
+        u = a * self._scale
+        if self._unicycle:
+            self.pose = unicycle_step(self.pose, u, cfg.dt, cfg.limits.v_max, cfg.limits.w_max)
+            self.control = a
+        else:
+            v = saturate_speed(u, cfg.limits.v_max)
+            pos = point_step(self.pose[..., :2], v, cfg.dt, None)
+            self.pose = np.concatenate([pos, np.zeros((self.B, self.N, 1))], axis=-1)
+            self.control = v / cfg.limits.v_max
+        lim = cfg.arena_half_size
+        np.clip(self.pose[..., :2], -lim, lim, out=self.pose[..., :2])
+        self._last_action = a
+        self.t += 1
+        self._geometry()
+        self.phase += np.where(self.latched, cfg.tracking_rate * cfg.dt, 0.0)
+        self._latch(~self.latched & (self.curve_dist <= cfg.curve_tolerance))
+        self._targets()
+        self._rewards()
+        self.obs = self._observe()
+        return StepResult(self.obs, self.reward, self.terms, self.t >= cfg.max_cycles)
+
+    # ------------------------------------------------------------------ internals
+    def _per_shape(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
+        """Call a Shape method on ``arg (B, N, ...)``, once per distinct shape."""
+        if self._shared:
+            return getattr(self.shapes[0], fn_name)(arg)
+        outs = [getattr(s, fn_name)(arg[b : b + 1]) for b, s in enumerate(self.shapes)]
+        if isinstance(outs[0], tuple):
+            return tuple(np.concatenate(parts, axis=0) for parts in zip(*outs))
+        return np.concatenate(outs, axis=0)
+
+    def _geometry(self) -> None:
+        pos = np.ascontiguousarray(self.pose[..., :2])  # (B, N, 2)
+        self.F, self.G = self._per_shape("ip_and_gradient", pos)
+        self.theta_c, self.curve_dist = self._per_shape("closest", pos)
+        self.curve_point = self._per_shape("efd", self.theta_c)
+        self.tangent = self._per_shape("efd_derivative", self.theta_c)
+        self.nb = two_nearest(pos, self.config.sensing_radius)
+
+    def _latch(self, newly: NDArray[np.bool_]) -> None:
+        self.phase = np.where(newly, self.theta_c, self.phase)
+        self.latched = self.latched | newly
+
+    def _targets(self) -> None:
+        if self.latched.any():
+            tgt = self._per_shape("efd", self.phase)
+            self.target = np.where(self.latched[..., None], tgt, self.curve_point)
+        else:
+            self.target = self.curve_point
+
+    def _rewards(self) -> None:
+        cfg = self.config
+        nb = self.nb
+        pos = self.pose[..., :2]
+        self.terms = {
+            "distance": rewards.distance_term(self.F, self._fscale),
+            "spring": rewards.spring_term(nb.dist, self.N, cfg.d_des, cfg.spring_saturation),
+            "collision": rewards.collision_term(nb.dist, nb.mask, cfg.limits.radius),
+            "effort": rewards.effort_term(self._last_action),
+            "tracking": rewards.tracking_term(pos, self.target),
+        }
+        self.reward = rewards.combine(self.terms, self._weights)
+
+    def _observe(self) -> NDArray[np.float32]:
+        """Assemble the per-robot observations ``(B, N, OBS_DIM)`` from the cache."""
+        B, N = self.B, self.N
+        ix = OBS_INDEX
+        th = self.pose[..., 2]
+        c = np.cos(th)  # (B, N)
+        s = np.sin(th)
+        pos = self.pose[..., :2]
+
+        def rot(v: NDArray[np.float64]) -> NDArray[np.float64]:
+            # world -> robot frame; v (B, N, ..., 2), broadcast c/s over middle axes
+            extra = v.ndim - 3
+            cc = c.reshape(c.shape + (1,) * extra)
+            ss = s.reshape(s.shape + (1,) * extra)
+            x, y = v[..., 0], v[..., 1]
+            return np.stack([cc * x + ss * y, cc * y - ss * x], axis=-1)
+
+        gn = np.sqrt(self.G[..., 0] ** 2 + self.G[..., 1] ** 2)[..., None]
+        gdir = np.where(gn > _TINY, self.G / np.where(gn > _TINY, gn, 1.0), 0.0)
+        tn = np.sqrt(self.tangent[..., 0] ** 2 + self.tangent[..., 1] ** 2)[..., None]
+        tdir = np.where(tn > _TINY, self.tangent / np.where(tn > _TINY, tn, 1.0), 0.0)
+        nb = self.nb
+        mask = nb.mask
+        nb_err = np.where(mask, nb.dist - self.config.d_des, 0.0)  # (B, N, 2)
+        nb_rel = rot(nb.rel)  # (B, N, 2, 2)
+
+        out = np.empty((B, N, OBS_DIM), dtype=np.float32)
+        out[..., 0] = c
+        out[..., 1] = s
+        out[..., ix["control"]] = self.control
+        out[..., ix["position"]] = pos - self._center
+        out[..., ix["F"].start] = np.tanh(self.F / self._fscale)
+        out[..., ix["grad_dir"]] = rot(gdir)
+        out[..., ix["to_curve"]] = rot(self.curve_point - pos)
+        out[..., ix["tangent"]] = rot(tdir)
+        out[..., ix["signed_distance"].start] = np.where(self.F < 0, -self.curve_dist, self.curve_dist)
+        out[..., ix["nb0_rel"]] = nb_rel[:, :, 0]
+        out[..., ix["nb0_error"].start] = nb_err[..., 0]
+        out[..., ix["nb1_rel"]] = nb_rel[:, :, 1]
+        out[..., ix["nb1_error"].start] = nb_err[..., 1]
+        out[..., ix["nb_mask"]] = mask
+        out[..., ix["to_target"]] = rot(self.target - pos)
+        out[..., ix["latched"].start] = self.latched
+        np.clip(out, self.obs_low, self.obs_high, out=out)
+        return out
+
+    # ------------------------------------------------------------------ reporting
+    def spring_error(self) -> NDArray[np.float64]:
+        """Mean ``|d − d_des|`` over sensed neighbours, ``(B, N)`` (0 where none sensed)."""
+        return metrics.spring_error(self.nb.dist, self.nb.mask, self.config.d_des)
+
+    def in_formation(self) -> NDArray[np.bool_]:
+        """Per-robot in-formation flags ``(B, N)`` (:func:`formation_env.metrics.in_formation`)."""
+        cfg = self.config
+        return metrics.in_formation(
+            self.curve_dist, self.nb.dist, self.N, cfg.d_des, cfg.curve_tolerance, cfg.spring_tolerance
+        )
+
+    def state_vector(self) -> NDArray[np.float32]:
+        """Global state per swarm, ``(B, N·OBS_DIM + 1)``: every robot's observation and
+        the elapsed fraction of the episode (for centralised critics)."""
+        tail = (self.t / self.config.max_cycles).astype(np.float32)[:, None]
+        return np.concatenate([self.obs.reshape(self.B, -1), tail], axis=1)

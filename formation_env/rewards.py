@@ -1,0 +1,98 @@
+"""Per-robot reward terms: pure, batch-first functions returning ``(B, N)`` arrays.
+
+Every term is ≤ 0 and bounded, so a weighted sum (:func:`combine`) stays well scaled for
+any weights. The environments compute all terms every step and report them unweighted in
+``infos[agent]["reward_terms"]``; ``reward = Σ_k weight_k · term_k``
+(:class:`formation_env.config.RewardWeights`), so a weight of 0 switches a term off.
+
+Terms (units of length unless stated):
+
+``distance``
+    ``−s·|tanh(F/s)|``, with F the normalised implicit polynomial (mean ‖∇F‖ = 1 on the
+    curve, so F is a first-order signed distance there) and s the shape size. Equal to
+    the algebraic distance |F| of eq. (19) near the curve, bounded by s far away, where the
+    degree-14 polynomial would otherwise reach 1e10.
+``spring``
+    mean over the existing neighbour slots of ``min(|d − d_des|, R − d_des)``; eq. (18)'s
+    spring error, saturated at the sensing radius R (see
+    :func:`formation_env.metrics.spring_error_saturated`). 0 for a single robot.
+``collision``
+    ``−`` the number (0, 1, 2) of the two nearest neighbours closer than two radii.
+``effort``
+    ``−mean(a²)`` of the normalised action a ∈ [−1, 1]² (dimensionless).
+``tracking``
+    ``−‖p − p*‖`` to the phase-2 EFD target p* of eq. (26)–(27) once the robot has
+    latched it, else the distance to the closest curve point (continuous at the latch).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from formation_env.metrics import spring_error_saturated
+
+__all__ = [
+    "TERM_NAMES",
+    "distance_term",
+    "spring_term",
+    "collision_term",
+    "effort_term",
+    "tracking_term",
+    "combine",
+]
+
+#: the reward terms in reporting order; the keys of ``RewardWeights.as_dict()``
+TERM_NAMES: tuple[str, ...] = ("distance", "spring", "collision", "effort", "tracking")
+
+
+def distance_term(F: ArrayLike, scale: float) -> NDArray[np.float64]:
+    """``−scale·|tanh(F/scale)|``, ``(B, N)``: the bounded algebraic distance."""
+    F = np.asarray(F, dtype=np.float64)
+    return -scale * np.abs(np.tanh(F / scale))
+
+
+def spring_term(
+    nb_dist: ArrayLike, n_robots: int, d_des: float, saturation: float
+) -> NDArray[np.float64]:
+    """Minus the mean saturated spring error over the existing neighbour slots, ``(B, N)``."""
+    err = spring_error_saturated(nb_dist, n_robots, d_des, saturation)  # (B, N, 2)
+    n_slots = min(max(n_robots - 1, 0), 2)
+    if n_slots == 0:
+        return np.zeros(err.shape[:-1])
+    return -err.sum(axis=-1) / n_slots
+
+
+def collision_term(nb_dist: ArrayLike, nb_mask: ArrayLike, radius: float) -> NDArray[np.float64]:
+    """Minus the number of the two nearest neighbours in body contact, ``(B, N)``."""
+    d = np.asarray(nb_dist, dtype=np.float64)
+    hit = np.asarray(nb_mask, dtype=bool) & (d < 2.0 * radius)
+    return -hit.sum(axis=-1).astype(np.float64)
+
+
+def effort_term(action: ArrayLike) -> NDArray[np.float64]:
+    """Minus the mean squared normalised action, ``(B, N)`` from actions ``(B, N, 2)``."""
+    a = np.asarray(action, dtype=np.float64)
+    return -0.5 * (a[..., 0] ** 2 + a[..., 1] ** 2)
+
+
+def tracking_term(pos: ArrayLike, target: ArrayLike) -> NDArray[np.float64]:
+    """Minus the distance to the tracking target, ``(B, N)``."""
+    diff = np.asarray(target, dtype=np.float64) - np.asarray(pos, dtype=np.float64)
+    return -np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+
+
+def combine(terms: Mapping[str, NDArray], weights: Mapping[str, float]) -> NDArray[np.float64]:
+    """``Σ weight · term`` over the terms with a non-zero weight, ``(B, N)``."""
+    total: NDArray[np.float64] | None = None
+    for name, term in terms.items():
+        w = float(weights.get(name, 0.0))
+        if w == 0.0:
+            continue
+        total = w * term if total is None else total + w * term
+    if total is None:
+        first = next(iter(terms.values()))
+        return np.zeros(np.shape(first))
+    return total

@@ -1,0 +1,147 @@
+"""Numerical health report of a shape's implicit polynomial.
+
+Users of the potential-field law need to know where it can fail: where ``‖∇F‖`` nearly
+vanishes on the curve (the min-norm law (25) divides by it), where F has critical points
+off the curve (the flow stalls there), and whether F has real zeros away from the curve
+(robots could "arrive" at a phantom curve).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from formation_env.shapes.shape import Shape
+
+__all__ = ["diagnose", "critical_points"]
+
+
+def critical_points(shape: Shape, arena: float = 3.0, grid: int = 241) -> list[dict[str, Any]]:
+    """Critical points of F (∇F = 0) in the square ``center ± arena·size``.
+
+    Candidates are grid local minima of ``‖∇F‖``; Newton's method on ∇F with the analytic
+    Hessian refines them. Each record gives the location, F, the kind (``min``, ``max``,
+    ``saddle``), the distance to the curve and whether it is a *trap*: an extremum off the
+    curve where the phase-1 flow of eq. (25) comes to rest (a maximum with ``F <= 0`` or a
+    minimum with ``F >= 0``; interior minima repel the flow and are not traps).
+    """
+    half = arena * shape.size
+    cx, cy = shape.center
+    xs = np.linspace(cx - half, cx + half, grid)
+    ys = np.linspace(cy - half, cy + half, grid)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    pts = np.stack([gx, gy], axis=-1)  # (G, G, 2)
+    _, grad = shape.ip_and_gradient(pts)
+    gn = np.linalg.norm(grad, axis=-1)
+    inner = gn[1:-1, 1:-1]
+    is_min = np.ones_like(inner, dtype=bool)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di or dj:
+                is_min &= inner <= gn[1 + di : grid - 1 + di, 1 + dj : grid - 1 + dj]
+    cand = pts[1:-1, 1:-1][is_min]  # (C, 2)
+    if len(cand) == 0:
+        return []
+    x = cand.copy()
+    for _ in range(30):
+        _, g = shape.ip_and_gradient(x)
+        h = shape.ip_hessian(x)
+        det = h[:, 0, 0] * h[:, 1, 1] - h[:, 0, 1] * h[:, 1, 0]
+        ok = np.abs(det) > 1e-300
+        safe = np.where(ok, det, 1.0)
+        dx = np.where(
+            ok[:, None],
+            np.stack(
+                [
+                    (h[:, 1, 1] * g[:, 0] - h[:, 0, 1] * g[:, 1]) / safe,
+                    (-h[:, 1, 0] * g[:, 0] + h[:, 0, 0] * g[:, 1]) / safe,
+                ],
+                axis=-1,
+            ),
+            0.0,
+        )
+        step = np.linalg.norm(dx, axis=-1, keepdims=True)
+        cap = 0.05 * shape.size
+        x = x - dx * np.minimum(1.0, cap / np.maximum(step, 1e-300))
+    f, g = shape.ip_and_gradient(x)
+    h = shape.ip_hessian(x)
+    hess_scale = np.abs(h).reshape(len(x), -1).max(axis=1)
+    converged = np.linalg.norm(g, axis=-1) <= 1e-7 * np.maximum(1.0, hess_scale * shape.size)
+    inside_box = np.all(np.abs(x - shape.center) <= half, axis=-1)
+    keep = converged & inside_box
+    x, f, h = x[keep], f[keep], h[keep]
+    records: list[dict[str, Any]] = []
+    tol = 1e-4 * shape.size
+    for xi, fi, hi in zip(x, f, h, strict=True):
+        if any(np.linalg.norm(xi - r["xy"]) < tol for r in records):
+            continue
+        eig = np.linalg.eigvalsh(hi)
+        kind = "min" if eig[0] > 0 else "max" if eig[1] < 0 else "saddle"
+        _, dist = shape.closest(xi)
+        off_curve = float(dist) > 0.02 * shape.size
+        records.append(
+            {
+                "xy": xi,
+                "F": float(fi),
+                "kind": kind,
+                "distance_to_curve": float(dist),
+                # inside (F < 0) the flow climbs F, outside it descends: a maximum with
+                # F <= 0 or a minimum with F >= 0 attracts it (phantom zeros included)
+                "trap": bool(
+                    off_curve
+                    and ((kind == "max" and fi <= 1e-9) or (kind == "min" and fi >= -1e-9))
+                ),
+            }
+        )
+    for r in records:
+        r["xy"] = [float(v) for v in r["xy"]]
+    return records
+
+
+def diagnose(shape: Shape, arena: float = 3.0, grid: int = 241) -> dict[str, Any]:
+    """Residuals, gradient range, critical points and phantom zeros of ``shape``'s IP.
+
+    Returns a JSON-friendly dict:
+        ``residual_max``/``residual_mean``: ``|F|/‖∇F‖`` on the curve, over ``size``;
+        ``grad_min_over_mean``: smallest ``‖∇F‖`` on the curve relative to the mean (1);
+        ``critical_points``: see :func:`critical_points`; ``n_traps``;
+        ``extra_zero_set``: whether F changes sign, or has a near-zero critical value,
+        farther than ``0.05·size`` from the curve (a real zero set beyond the curve);
+        ``sign_errors``: arena grid points farther than ``0.02·size`` from the curve whose
+        sign of F disagrees with :meth:`Shape.contains`.
+    """
+    theta = np.linspace(0.0, 2.0 * np.pi, 8192, endpoint=False)
+    f_c, g_c = shape.ip_and_gradient(shape.efd(theta))
+    gn = np.linalg.norm(g_c, axis=-1)
+    resid = np.abs(f_c) / np.maximum(gn, 1e-300) / shape.size
+    half = arena * shape.size
+    xs = np.linspace(-half, half, grid) + shape.center[0]
+    ys = np.linspace(-half, half, grid) + shape.center[1]
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    pts = np.stack([gx, gy], axis=-1)
+    f = shape.ip(pts)
+    _, dist = shape.closest(pts)
+    far = dist > 0.02 * shape.size
+    sign_errors = int(np.sum(far & ((f < 0) != shape.contains(pts))))
+    away = dist > 0.05 * shape.size
+    flips_x = (np.sign(f[1:, :]) != np.sign(f[:-1, :])) & away[1:, :] & away[:-1, :]
+    flips_y = (np.sign(f[:, 1:]) != np.sign(f[:, :-1])) & away[:, 1:] & away[:, :-1]
+    crit = critical_points(shape, arena=arena, grid=min(grid, 161))
+    phantom = [
+        c for c in crit if c["distance_to_curve"] > 0.05 * shape.size and abs(c["F"]) < 1e-6
+    ]
+    return {
+        "name": shape.name,
+        "n_harmonics": shape.n_harmonics,
+        "degree": shape.degree,
+        "size": shape.size,
+        "residual_max": float(resid.max()),
+        "residual_mean": float(resid.mean()),
+        "grad_min_over_mean": float(gn.min() / gn.mean()),
+        "critical_points": crit,
+        "n_traps": int(sum(c["trap"] for c in crit)),
+        "extra_zero_set": bool(flips_x.any() or flips_y.any() or phantom),
+        "sign_errors": sign_errors,
+    }
