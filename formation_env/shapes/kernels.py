@@ -22,7 +22,7 @@ PARALLEL_THRESHOLD = 8192
 
 
 @numba.njit(cache=True, fastmath=True)
-def _block(u, v, c, start, m, f_out, gu_out, gv_out, tu, dtu, tv, dtv, g, gd, f, fu, fv):
+def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv):
     # pragma: no cover - numba; scratch arrays are (D+1, _BLOCK) / (_BLOCK,), reused
     d = c.shape[0]
     for p in range(m):
@@ -31,9 +31,9 @@ def _block(u, v, c, start, m, f_out, gu_out, gv_out, tu, dtu, tv, dtv, g, gd, f,
         tv[0, p] = 1.0
         dtv[0, p] = 0.0
         if d > 1:
-            tu[1, p] = u[start + p]
+            tu[1, p] = (xy[start + p, 0] - ox) * inv
             dtu[1, p] = 1.0
-            tv[1, p] = v[start + p]
+            tv[1, p] = (xy[start + p, 1] - oy) * inv
             dtv[1, p] = 1.0
     for k in range(2, d):
         for p in range(m):
@@ -62,12 +62,12 @@ def _block(u, v, c, start, m, f_out, gu_out, gv_out, tu, dtu, tv, dtv, g, gd, f,
             fv[p] += tu[i, p] * gd[p]
     for p in range(m):
         f_out[start + p] = f[p]
-        gu_out[start + p] = fu[p]
-        gv_out[start + p] = fv[p]
+        g_out[start + p, 0] = fu[p] * inv
+        g_out[start + p, 1] = fv[p] * inv
 
 
 @numba.njit(cache=True, fastmath=True)
-def _chunk(u, v, c, s0, s1, f_out, gu_out, gv_out):  # pragma: no cover - numba
+def _chunk(xy, ox, oy, inv, c, s0, s1, f_out, g_out):  # pragma: no cover - numba
     d = c.shape[0]
     tu = np.empty((d, _BLOCK))
     dtu = np.empty((d, _BLOCK))
@@ -80,23 +80,23 @@ def _chunk(u, v, c, s0, s1, f_out, gu_out, gv_out):  # pragma: no cover - numba
     fv = np.empty(_BLOCK)
     for start in range(s0, s1, _BLOCK):
         m = min(_BLOCK, s1 - start)
-        _block(u, v, c, start, m, f_out, gu_out, gv_out, tu, dtu, tv, dtv, g, gd, f, fu, fv)
+        _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv)
 
 
 @numba.njit(cache=True, fastmath=True)
-def _serial(u, v, c, f, gu, gv):  # pragma: no cover - numba
-    _chunk(u, v, c, 0, u.shape[0], f, gu, gv)
+def _serial(xy, ox, oy, inv, c, f, g):  # pragma: no cover - numba
+    _chunk(xy, ox, oy, inv, c, 0, xy.shape[0], f, g)
 
 
 @numba.njit(cache=True, fastmath=True, parallel=True)
-def _parallel(u, v, c, f, gu, gv, nchunks):  # pragma: no cover - numba
-    n = u.shape[0]
+def _parallel(xy, ox, oy, inv, c, f, g, nchunks):  # pragma: no cover - numba
+    n = xy.shape[0]
     per = (n + nchunks - 1) // nchunks
     for ch in numba.prange(nchunks):
         s0 = ch * per
         s1 = min(n, s0 + per)
         if s0 < s1:
-            _chunk(u, v, c, s0, s1, f, gu, gv)
+            _chunk(xy, ox, oy, inv, c, s0, s1, f, g)
 
 
 def ip_and_gradient(
@@ -105,21 +105,16 @@ def ip_and_gradient(
     """F ``(...,)`` and ∇F ``(..., 2)`` at ``xy: (..., 2)`` (world frame)."""
     xy = np.asarray(xy, dtype=np.float64)
     lead = xy.shape[:-1]
-    flat = xy.reshape(-1, 2)
-    inv = 1.0 / scale
-    u = (flat[:, 0] - center[0]) * inv
-    v = (flat[:, 1] - center[1]) * inv
-    n = u.shape[0]
+    flat = np.ascontiguousarray(xy.reshape(-1, 2))
+    n = flat.shape[0]
     f = np.empty(n)
-    gu = np.empty(n)
-    gv = np.empty(n)
-    if n >= PARALLEL_THRESHOLD:
-        _parallel(u, v, cheb_coeffs, f, gu, gv, numba.get_num_threads())
-    else:
-        _serial(u, v, cheb_coeffs, f, gu, gv)
     grad = np.empty((n, 2))
-    grad[:, 0] = gu * inv
-    grad[:, 1] = gv * inv
+    ox, oy = float(center[0]), float(center[1])
+    inv = 1.0 / float(scale)
+    if n >= PARALLEL_THRESHOLD:
+        _parallel(flat, ox, oy, inv, cheb_coeffs, f, grad, numba.get_num_threads())
+    else:
+        _serial(flat, ox, oy, inv, cheb_coeffs, f, grad)
     return f.reshape(lead), grad.reshape(lead + (2,))
 
 
