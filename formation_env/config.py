@@ -122,7 +122,9 @@ class SpawnRegion:
             try:
                 pts = np.asarray(self.positions, dtype=np.float64)
             except (TypeError, ValueError) as exc:
-                raise ValueError(f"spawn positions must be (x, y) pairs, got {self.positions!r}") from exc
+                raise ValueError(
+                    f"spawn positions must be (x, y) pairs, got {self.positions!r}"
+                ) from exc
             if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) == 0 or not np.all(np.isfinite(pts)):
                 raise ValueError(
                     f"spawn positions must be a non-empty sequence of finite (x, y) pairs, "
@@ -150,7 +152,7 @@ class RewardWeights:
     in ``infos[agent]["reward_terms"]``). All terms are ≤ 0.
 
     Attributes:
-        distance: algebraic distance, ``−s·|tanh(F/s)|`` with s the shape size (on).
+        distance: algebraic distance, ``−s·log(1 + |F|/s)`` with s the shape size (on).
         spring: spring error over the two nearest neighbours (on).
         collision: number of the two nearest neighbours in contact (off).
         effort: mean squared normalised action (off).
@@ -166,7 +168,9 @@ class RewardWeights:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             object.__setattr__(
-                self, f.name, _finite(f"reward weight {f.name!r}", getattr(self, f.name), nonneg=True)
+                self,
+                f.name,
+                _finite(f"reward weight {f.name!r}", getattr(self, f.name), nonneg=True),
             )
 
     def as_dict(self) -> dict[str, float]:
@@ -258,10 +262,16 @@ class TaskConfig:
         set_(self, "dt", _finite("dt", self.dt, positive=True))
         set_(self, "d_des", _finite("d_des", self.d_des, positive=True))
         set_(self, "sensing_radius", _finite("sensing_radius", self.sensing_radius, positive=True))
-        set_(self, "arena_half_size", _finite("arena_half_size", self.arena_half_size, positive=True))
-        set_(self, "curve_tolerance", _finite("curve_tolerance", self.curve_tolerance, positive=True))
         set_(
-            self, "spring_tolerance", _finite("spring_tolerance", self.spring_tolerance, positive=True)
+            self, "arena_half_size", _finite("arena_half_size", self.arena_half_size, positive=True)
+        )
+        set_(
+            self, "curve_tolerance", _finite("curve_tolerance", self.curve_tolerance, positive=True)
+        )
+        set_(
+            self,
+            "spring_tolerance",
+            _finite("spring_tolerance", self.spring_tolerance, positive=True),
         )
         set_(self, "tracking_rate", _finite("tracking_rate", self.tracking_rate))
         set_(self, "limits", _coerce(RobotLimits, "limits", self.limits))
@@ -286,7 +296,8 @@ class TaskConfig:
         if sp.positions is not None:
             if len(sp.positions) != self.n_robots:
                 raise ValueError(
-                    f"spawn positions give {len(sp.positions)} robots but n_robots = {self.n_robots}"
+                    f"spawn positions give {len(sp.positions)} robots "
+                    f"but n_robots = {self.n_robots}"
                 )
             if np.max(np.abs(np.asarray(sp.positions))) > a:
                 raise ValueError(f"spawn positions must lie inside the arena [-{a}, {a}]^2")
@@ -364,7 +375,11 @@ class TaskConfig:
         limits = _coerce(RobotLimits, "limits", kwargs.pop("limits", base.limits))
         lim_changes = {
             k_field: kwargs.pop(k_kw)
-            for k_kw, k_field in (("v_max", "v_max"), ("w_max", "w_max"), ("robot_radius", "radius"))
+            for k_kw, k_field in (
+                ("v_max", "v_max"),
+                ("w_max", "w_max"),
+                ("robot_radius", "radius"),
+            )
             if k_kw in kwargs
         }
         if lim_changes:

@@ -8,10 +8,12 @@ any weights. The environments compute all terms every step and report them unwei
 Terms (units of length unless stated):
 
 ``distance``
-    ``−s·|tanh(F/s)|``, with F the normalised implicit polynomial (mean ‖∇F‖ = 1 on the
-    curve, so F is a first-order signed distance there) and s the shape size. Equal to
-    the algebraic distance |F| of eq. (19) near the curve, bounded by s far away, where the
-    degree-14 polynomial would otherwise reach 1e10.
+    ``−s·log(1 + |F|/s)``, with F the normalised implicit polynomial (mean ‖∇F‖ = 1 on the
+    curve, so F is a first-order signed distance there) and s the shape size. Near the
+    curve it is the algebraic distance −|F| of eq. (19); far away it grows only
+    logarithmically (a degree-d polynomial gives ≈ −s·d·log r), so the degree-14 star's
+    F ≈ 1e7 at the arena's corners costs ≈ −28 instead of −1e7, and unlike a tanh the
+    term never goes flat: its slope in |F| is 1/(1 + |F|/s) > 0 everywhere.
 ``spring``
     mean over the existing neighbour slots of ``min(|d − d_des|, R − d_des)``; eq. (18)'s
     spring error, saturated at the sensing radius R (see
@@ -48,10 +50,10 @@ __all__ = [
 TERM_NAMES: tuple[str, ...] = ("distance", "spring", "collision", "effort", "tracking")
 
 
-def distance_term(F: ArrayLike, scale: float) -> NDArray[np.float64]:
-    """``−scale·|tanh(F/scale)|``, ``(B, N)``: the bounded algebraic distance."""
+def distance_term(F: ArrayLike, scale: ArrayLike) -> NDArray[np.float64]:
+    """``−scale·log(1 + |F|/scale)``, ``(B, N)``: the log-compressed algebraic distance."""
     F = np.asarray(F, dtype=np.float64)
-    return -scale * np.abs(np.tanh(F / scale))
+    return -scale * np.log1p(np.abs(F) / scale)
 
 
 def spring_term(
@@ -69,13 +71,13 @@ def collision_term(nb_dist: ArrayLike, nb_mask: ArrayLike, radius: float) -> NDA
     """Minus the number of the two nearest neighbours in body contact, ``(B, N)``."""
     d = np.asarray(nb_dist, dtype=np.float64)
     hit = np.asarray(nb_mask, dtype=bool) & (d < 2.0 * radius)
-    return -hit.sum(axis=-1).astype(np.float64)
+    return 0.0 - hit.sum(axis=-1).astype(np.float64)
 
 
 def effort_term(action: ArrayLike) -> NDArray[np.float64]:
     """Minus the mean squared normalised action, ``(B, N)`` from actions ``(B, N, 2)``."""
     a = np.asarray(action, dtype=np.float64)
-    return -0.5 * (a[..., 0] ** 2 + a[..., 1] ** 2)
+    return 0.0 - 0.5 * (a[..., 0] ** 2 + a[..., 1] ** 2)
 
 
 def tracking_term(pos: ArrayLike, target: ArrayLike) -> NDArray[np.float64]:

@@ -86,9 +86,7 @@ def closest_point_velocity(
     return lam * (target - pos), np.asarray(theta, dtype=np.float64), np.asarray(dist)
 
 
-def tangent_rate(
-    tangent: NDArray[np.float64], u_coord: NDArray[np.float64]
-) -> NDArray[np.float64]:
+def tangent_rate(tangent: NDArray[np.float64], u_coord: NDArray[np.float64]) -> NDArray[np.float64]:
     """Parameter rate that moves the target along the curve by the spring's tangential part.
 
     Args:

@@ -14,19 +14,21 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import Any, Literal
 
-from formation_env.dynamics import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
+from formation_env.dynamics import DEFAULT_V_MAX, DEFAULT_W_MAX
 
 __all__ = [
     "ControllerParams",
     "PHASE1_LAWS",
     "PHASE2_COUPLINGS",
     "SPACINGS",
+    "SPRING_MODELS",
     "desired_spacing",
 ]
 
 PHASE1_LAWS = ("paper", "robust")
 PHASE2_COUPLINGS = ("additive", "parameter")
 SPACINGS = ("fixed", "even")
+SPRING_MODELS = ("linear", "barrier")
 
 
 @dataclass(frozen=True)
@@ -44,16 +46,19 @@ class ControllerParams:
         k_switch_distance: a robot counts as *near* when ``|F| <`` this (F is normalised to
             a first-order signed distance). Ours: 0.25.
         sensing_factor: springs are switched off beyond ``sensing_factor · d_des`` (the
-            paper's unspecified threshold, section 4.1). Ours: 1.5, i.e. between the first
-            (d_des) and second (2 d_des) neighbour of an evenly spaced chain, so a chain's
-            end robot is not pulled by the robot two places away (see docs/paper.md).
+            paper's unspecified threshold, section 4.1). Ours: 3, so that a chain whose
+            gaps opened to ~2 d_des while landing still pulls itself together (at 1.5 the
+            six-robot star split into pieces that never rejoined, measured).
+        spring_model: ``"linear"`` is eq. (18); ``"barrier"`` (ours, default) stiffens a
+            compressed spring by ``d_des / d`` (see :mod:`formation_env.control.coordination`).
         damping: optional damping gain on the rate of change of each spring's length
             (section 4.1 suggests a damper). Ours: 0 (off).
         grad_eps: ε of the regularised minimum-norm solution of eq. (25):
             ``u = −λ F ∇F / (‖∇F‖² + ε²)``. Ours: 1e-2 (gradient is ~1 on the curve).
         v_max: speed limit of the point-particle law and of the robots' linear actuator
             (|u1| of a unicycle). Ours: :data:`~formation_env.dynamics.DEFAULT_V_MAX`.
-        w_max: angular-rate limit of a unicycle. Ours: :data:`~formation_env.dynamics.DEFAULT_W_MAX`.
+        w_max: angular-rate limit of a unicycle.
+            Ours: :data:`~formation_env.dynamics.DEFAULT_W_MAX`.
         ref_v_max: speed limit of the *virtual reference particle* of a unicycle (section
             4.4). Below ``v_max`` so the real robot can catch up with it. Ours: 0.7.
         switch_distance: a robot enters phase 2 once its distance to the curve (from
@@ -61,9 +66,11 @@ class ControllerParams:
         omega: ω, the rate of the phase-2 parameter in eq. (26), rad/s (positive =
             counter-clockwise). Ours: 0.25.
         phase2_coupling: ``"additive"`` is the printed law: eq. (31) plus the full spring
-            force of eq. (18). ``"parameter"`` (ours) lets the spring's tangential component
-            advance or retard the robot's own parameter θ_i and drops its normal component,
-            so the spacing equilibrium lies on the curve instead of fighting the target.
+            force of eq. (18). ``"parameter"`` (ours, default) lets the tangential component
+            of the chain springs (nearest neighbour ahead and behind) advance or retard the
+            robot's own parameter θ_i; of the normal component only the push of compressed
+            springs is kept. The spacing equilibrium then lies on the curve instead of
+            fighting the target.
         phase1_law: ``"paper"``: eq. (25), regularised and saturated. ``"robust"`` (ours):
             the same law while it behaves, and the EFD closest-point direction where it
             stalls or is trapped (see :mod:`formation_env.control.formation`).
@@ -82,6 +89,14 @@ class ControllerParams:
         rest_speed: below this filtered reference speed θ_r is held (eq. (9) undefined).
             Ours: 1e-3.
         u2r_max: clamp of the feed-forward angular rate u2r from eq. (9). Ours: 2·w_max.
+        governor: unicycles only (ours): a reference governor slows the virtual particle
+            (and its phase-2 clock) while the robot lags it: the particle runs at full speed
+            while the tracking error is below ``governor_min`` and stops at
+            ``governor_max``, linearly between. Without it, robots that start with random
+            headings turn around in a tight group and touch (0.008 minimum distance,
+            measured).
+        governor_min: tracking error up to which the reference runs at full speed. Ours: 0.02.
+        governor_max: tracking error at which the reference waits. Ours: 0.1.
     """
 
     lam: float = 3.0
@@ -90,7 +105,8 @@ class ControllerParams:
     k_far: float = 2.0
     k_near: float = 1.0
     k_switch_distance: float = 0.25
-    sensing_factor: float = 1.5
+    sensing_factor: float = 3.0
+    spring_model: Literal["linear", "barrier"] = "barrier"
     damping: float = 0.0
     grad_eps: float = 1e-2
     v_max: float = DEFAULT_V_MAX
@@ -110,6 +126,9 @@ class ControllerParams:
     k_lat: float = 16.0
     rest_speed: float = 1e-3
     u2r_max: float = 2.0 * DEFAULT_W_MAX
+    governor: bool = True
+    governor_min: float = 0.02
+    governor_max: float = 0.1
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -124,7 +143,8 @@ class ControllerParams:
         )  # fmt: skip
         for name in positive:
             if getattr(self, name) <= 0:
-                raise ValueError(f"ControllerParams.{name} must be > 0, got {getattr(self, name)!r}")
+                value = getattr(self, name)
+                raise ValueError(f"ControllerParams.{name} must be > 0, got {value!r}")
         if self.damping < 0:
             raise ValueError(f"ControllerParams.damping must be >= 0, got {self.damping!r}")
         if not 0.0 <= self.eta < 1.0:
@@ -133,6 +153,15 @@ class ControllerParams:
             raise ValueError(f"unknown spacing {self.spacing!r}; use one of {SPACINGS}")
         if self.phase1_law not in PHASE1_LAWS:
             raise ValueError(f"unknown phase1_law {self.phase1_law!r}; use one of {PHASE1_LAWS}")
+        if self.spring_model not in SPRING_MODELS:
+            raise ValueError(
+                f"unknown spring_model {self.spring_model!r}; use one of {SPRING_MODELS}"
+            )
+        if not 0.0 <= self.governor_min < self.governor_max:
+            raise ValueError(
+                f"need 0 <= governor_min < governor_max, got {self.governor_min!r}, "
+                f"{self.governor_max!r}"
+            )
         if self.phase2_coupling not in PHASE2_COUPLINGS:
             raise ValueError(
                 f"unknown phase2_coupling {self.phase2_coupling!r}; use one of {PHASE2_COUPLINGS}"
@@ -151,6 +180,22 @@ class ControllerParams:
                 f"ref_v_max ({self.ref_v_max}) must not exceed v_max ({self.v_max}): the robot "
                 "could never catch its reference"
             )
+
+    @classmethod
+    def printed(cls, **changes: Any) -> ControllerParams:
+        """The law as printed in the paper, with only the errata's corrections.
+
+        Linear springs with the cut-off at 1.5 d_des, the additive phase 2 of eq. (31) and
+        no reference governor. The regularisation of eq. (25), the saturation and the
+        Samson e2 term stay (errata). Used to measure what the printed law achieves.
+        """
+        base = cls(
+            spring_model="linear",
+            phase2_coupling="additive",
+            sensing_factor=1.5,
+            governor=False,
+        )
+        return replace(base, **changes)
 
     def with_(self, **changes: Any) -> ControllerParams:
         """Return a copy with some fields changed (validated again)."""

@@ -19,9 +19,16 @@ reference's velocity and acceleration are not known in closed form, so, as in th
    With ``V = (e1² + e2²)/2 + e3²/(2 k_lat)`` one gets ``V̇ = −k1 e1² − (k2/k_lat) e3² ≤ 0``
    while the reference keeps moving.
 
-The tracking error uses the raw reference position ``p_r`` (eq. (12) compares with the
-virtual robot itself); only the derivatives come from the filtered signal, so the filter's
-lag does not shift the robot off the curve.
+Which reference the robot tracks (our reading, measured): the robot tracks the *filtered*
+particle ``(p_f, θ_r, u1r, u2r)``, whose pose and inputs all come from one signal and so
+satisfy the nonholonomic model (8), as Samson's theorem requires. Comparing the robot with
+the raw ``p_r`` instead mixes a position with a heading that lags it by the filter's delay
+``τ = η T / (1 − η)``; on a curve of curvature κ that inconsistency leaves a steady
+lateral error ``e2 ≈ k2 κ τ / k_lat`` (0.05 on a unit circle at η = 0.8, measured), too
+large for the 0.05 acceptance. The filtered path itself cuts corners by only
+``R (Ω τ)² / 2`` (0.002 on that circle). The backward difference of eq. (11) is the
+derivative half a sample earlier, so the tracked heading is advanced by ``u2r · T / 2``
+(:func:`tracked_heading`); with both corrections the circle's steady errors are < 1e-4.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ __all__ = [
     "sinc",
     "filter_update",
     "reference_inputs",
+    "tracked_heading",
     "tracking_errors",
     "samson_control",
 ]
@@ -99,6 +107,18 @@ def reference_inputs(
     u2r = np.where(moving, num / np.where(moving, speed2, 1.0), 0.0)
     u2r = np.clip(u2r, -u2r_max, u2r_max)
     return u1r, u2r, theta_r
+
+
+def tracked_heading(
+    theta_r: NDArray[np.float64], u2r: NDArray[np.float64], dt: float
+) -> NDArray[np.float64]:
+    """Reference heading advanced by half a sample, ``wrap(θ_r + u2r·T/2)``.
+
+    The backward difference ``(p_f[k] − p_f[k−1]) / T`` is the exact velocity at
+    ``k − 1/2`` (for a path of constant curvature and speed); advancing the heading by
+    ``u2r·T/2`` removes that half-sample lag.
+    """
+    return wrap_angle(theta_r + 0.5 * dt * u2r)
 
 
 def tracking_errors(

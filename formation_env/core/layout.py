@@ -59,15 +59,25 @@ OBS_FIELDS: tuple[ObsField, ...] = (
         "unit",
     ),
     ObsField("position", 2, "own position in the shape frame: (x − cx, y − cy)", "pos"),
-    ObsField("F", 1, "tanh(F/s): normalised algebraic distance (s = shape.size; < 0 inside)", "unit"),
+    ObsField(
+        "F", 1, "tanh(F/s): normalised algebraic distance (s = shape.size; < 0 inside)", "unit"
+    ),
     ObsField("grad_dir", 2, "∇F/‖∇F‖ in the robot frame (0 where ∇F = 0)", "unit"),
     ObsField("to_curve", 2, "closest EFD curve point minus own position, robot frame", "far"),
-    ObsField("tangent", 2, "unit tangent of the curve (counter-clockwise) there, robot frame", "unit"),
-    ObsField("signed_distance", 1, "geometric distance to the curve, sign of F (< 0 inside)", "far"),
-    ObsField("nb0_rel", 2, "nearest neighbour minus own position, robot frame (0 if unsensed)", "sense"),
+    ObsField(
+        "tangent", 2, "unit tangent of the curve (counter-clockwise) there, robot frame", "unit"
+    ),
+    ObsField(
+        "signed_distance", 1, "geometric distance to the curve, sign of F (< 0 inside)", "far"
+    ),
+    ObsField(
+        "nb0_rel", 2, "nearest neighbour minus own position, robot frame (0 if unsensed)", "sense"
+    ),
     ObsField("nb0_error", 1, "d₀ − d_des for the nearest neighbour (0 if unsensed)", "spring"),
     ObsField("nb1_rel", 2, "second-nearest neighbour minus own position, robot frame", "sense"),
-    ObsField("nb1_error", 1, "d₁ − d_des for the second-nearest neighbour (0 if unsensed)", "spring"),
+    ObsField(
+        "nb1_error", 1, "d₁ − d_des for the second-nearest neighbour (0 if unsensed)", "spring"
+    ),
     ObsField("nb_mask", 2, "1 where neighbour slot 0 / 1 is sensed (within R), else 0", "flag"),
     ObsField(
         "to_target",
@@ -75,7 +85,9 @@ OBS_FIELDS: tuple[ObsField, ...] = (
         "phase-2 EFD tracking target minus own position, robot frame (= to_curve until latched)",
         "far",
     ),
-    ObsField("latched", 1, "1 once the robot has latched its phase-2 target (came on the curve)", "flag"),
+    ObsField(
+        "latched", 1, "1 once the robot has latched its phase-2 target (came on the curve)", "flag"
+    ),
 )
 
 

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from formation_env import metrics, rewards
 from formation_env.config import TaskConfig
+from formation_env.core.kernels import assemble
 from formation_env.core.layout import OBS_DIM, OBS_INDEX, obs_bounds
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
 from formation_env.neighbors import two_nearest
@@ -94,11 +95,14 @@ class FormationCore:
         self.N = config.n_robots
         B, N = self.B, self.N
         self._check_spawn_density()
-        self._fixed_shape = None if config.shape_sampler is not None else resolve_shape(config.shape)
+        self._fixed_shape = (
+            None if config.shape_sampler is not None else resolve_shape(config.shape)
+        )
         self.shapes: list[Any] = [self._fixed_shape] * B
         self.obs_low, self.obs_high = obs_bounds(config)
         self._scale = config.action_scale  # (2,)
         self._weights = config.rewards.as_dict()
+        self._weight_array = np.array([self._weights[k] for k in rewards.TERM_NAMES])
         self._exists = metrics.neighbor_exists(N)  # (2,)
         self._unicycle = config.dynamics == "unicycle"
         # state
@@ -122,7 +126,9 @@ class FormationCore:
         self.target = np.zeros((B, N, 2))
         self.nb = two_nearest(np.zeros((B, N, 2)), config.sensing_radius)
         self.obs = np.zeros((B, N, OBS_DIM), dtype=np.float32)
-        self.terms: dict[str, NDArray[np.float64]] = {k: np.zeros((B, N)) for k in rewards.TERM_NAMES}
+        self.terms: dict[str, NDArray[np.float64]] = {
+            k: np.zeros((B, N)) for k in rewards.TERM_NAMES
+        }
         self.reward = np.zeros((B, N))
 
     # ------------------------------------------------------------------ properties
@@ -218,8 +224,7 @@ class FormationCore:
         newly[idx] = self.curve_dist[idx] <= cfg.curve_tolerance
         self._latch(newly)
         self._targets()
-        self._rewards()
-        self.obs = self._observe()
+        self._assemble()
 
     # ------------------------------------------------------------------ step
     def step(self, action: NDArray[np.float64]) -> StepResult:
@@ -250,11 +255,12 @@ class FormationCore:
         self._last_action = a
         self.t += 1
         self._geometry()
-        self.phase += np.where(self.latched, cfg.tracking_rate * cfg.dt, 0.0)
+        self.phase = np.mod(
+            self.phase + np.where(self.latched, cfg.tracking_rate * cfg.dt, 0.0), 2 * np.pi
+        )
         self._latch(~self.latched & (self.curve_dist <= cfg.curve_tolerance))
         self._targets()
-        self._rewards()
-        self.obs = self._observe()
+        self._assemble()
         return StepResult(self.obs, self.reward, self.terms, self.t >= cfg.max_cycles)
 
     # ------------------------------------------------------------------ internals
@@ -285,6 +291,30 @@ class FormationCore:
             self.target = np.where(self.latched[..., None], tgt, self.curve_point)
         else:
             self.target = self.curve_point
+
+    def _assemble(self) -> None:
+        """Observations, reward terms and rewards from the cache (the fused kernel)."""
+        B, N = self.B, self.N
+        cfg = self.config
+        nb = self.nb
+        obs = np.empty((B, N, OBS_DIM), dtype=np.float32)
+        terms = np.empty((len(rewards.TERM_NAMES), B, N))
+        reward = np.empty((B, N))
+        assemble(
+            self.pose, self.control, self._center, self._fscale, self.F, self.G,
+            self.curve_point, self.tangent, self.curve_dist, nb.rel, nb.dist, nb.mask,
+            self.target, self.latched, self._last_action, self._exists, cfg.d_des,
+            cfg.spring_saturation, cfg.limits.radius, self._weight_array,
+            self.obs_low, self.obs_high, obs, terms, reward,
+        )  # fmt: skip
+        self.obs = obs
+        self.terms = dict(zip(rewards.TERM_NAMES, terms))
+        self.reward = reward
+
+    def _assemble_numpy(self) -> None:
+        """The numpy reference of :meth:`_assemble` (same results to rounding)."""
+        self._rewards()
+        self.obs = self._observe()
 
     def _rewards(self) -> None:
         cfg = self.config
@@ -334,7 +364,9 @@ class FormationCore:
         out[..., ix["grad_dir"]] = rot(gdir)
         out[..., ix["to_curve"]] = rot(self.curve_point - pos)
         out[..., ix["tangent"]] = rot(tdir)
-        out[..., ix["signed_distance"].start] = np.where(self.F < 0, -self.curve_dist, self.curve_dist)
+        out[..., ix["signed_distance"].start] = np.where(
+            self.F < 0, -self.curve_dist, self.curve_dist
+        )
         out[..., ix["nb0_rel"]] = nb_rel[:, :, 0]
         out[..., ix["nb0_error"].start] = nb_err[..., 0]
         out[..., ix["nb1_rel"]] = nb_rel[:, :, 1]
@@ -354,7 +386,12 @@ class FormationCore:
         """Per-robot in-formation flags ``(B, N)`` (:func:`formation_env.metrics.in_formation`)."""
         cfg = self.config
         return metrics.in_formation(
-            self.curve_dist, self.nb.dist, self.N, cfg.d_des, cfg.curve_tolerance, cfg.spring_tolerance
+            self.curve_dist,
+            self.nb.dist,
+            self.N,
+            cfg.d_des,
+            cfg.curve_tolerance,
+            cfg.spring_tolerance,
         )
 
     def state_vector(self) -> NDArray[np.float32]:

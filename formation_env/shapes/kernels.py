@@ -11,17 +11,24 @@ runs over a block of points and vectorises (SIMD). Large inputs are split over t
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
-__all__ = ["ip_and_gradient", "ip_and_gradient_numpy", "PARALLEL_THRESHOLD"]
+__all__ = [
+    "PARALLEL_THRESHOLD",
+    "closest_on_curve",
+    "ip_and_gradient",
+    "ip_and_gradient_numpy",
+]
 
 _BLOCK = 64
 #: below this many points the serial kernel is used (thread start-up would dominate)
 PARALLEL_THRESHOLD = 8192
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=False)
 def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv):
     # pragma: no cover - numba; scratch arrays are (D+1, _BLOCK) / (_BLOCK,), reused
     d = c.shape[0]
@@ -66,7 +73,7 @@ def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, 
         g_out[start + p, 1] = fv[p] * inv
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=False)
 def _chunk(xy, ox, oy, inv, c, s0, s1, f_out, g_out):  # pragma: no cover - numba
     d = c.shape[0]
     tu = np.empty((d, _BLOCK))
@@ -83,12 +90,12 @@ def _chunk(xy, ox, oy, inv, c, s0, s1, f_out, g_out):  # pragma: no cover - numb
         _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv)
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=False)
 def _serial(xy, ox, oy, inv, c, f, g):  # pragma: no cover - numba
     _chunk(xy, ox, oy, inv, c, 0, xy.shape[0], f, g)
 
 
-@numba.njit(cache=True, fastmath=True, parallel=True)
+@numba.njit(cache=True, fastmath=False, parallel=True)
 def _parallel(xy, ox, oy, inv, c, f, g, nchunks):  # pragma: no cover - numba
     n = xy.shape[0]
     per = (n + nchunks - 1) // nchunks
@@ -131,3 +138,147 @@ def ip_and_gradient_numpy(
     fu = cheb.chebval2d(u, v, cheb.chebder(cheb_coeffs, axis=0))
     fv = cheb.chebval2d(u, v, cheb.chebder(cheb_coeffs, axis=1))
     return f, np.stack([fu, fv], axis=-1) / scale
+
+
+@numba.njit(cache=True, inline="always")
+def _efd_point(a0, c0, coeffs, th):  # pragma: no cover - numba
+    """x(θ), x'(θ), x''(θ) by one angle-addition recurrence over the harmonics."""
+    c1 = math.cos(th)
+    s1 = math.sin(th)
+    ck = 1.0
+    sk = 0.0
+    x = a0
+    y = c0
+    dx = 0.0
+    dy = 0.0
+    ddx = 0.0
+    ddy = 0.0
+    for k in range(1, coeffs.shape[0] + 1):
+        ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
+        a = coeffs[k - 1, 0]
+        b = coeffs[k - 1, 1]
+        c = coeffs[k - 1, 2]
+        d = coeffs[k - 1, 3]
+        x += a * ck + b * sk
+        y += c * ck + d * sk
+        dx += k * (b * ck - a * sk)
+        dy += k * (d * ck - c * sk)
+        ddx -= k * k * (a * ck + b * sk)
+        ddy -= k * k * (c * ck + d * sk)
+    return x, y, dx, dy, ddx, ddy
+
+
+@numba.njit(cache=True)
+def _refine(a0, c0, coeffs, px, py, lo, hi, th, max_iter):  # pragma: no cover - numba
+    """Safeguarded Newton (Newton inside a bisection bracket) on g(θ) = r·x'(θ), the
+    derivative of ½‖x(θ) − p‖², whose root in [lo, hi] is the local closest point."""
+    for _ in range(max_iter):
+        x, y, dx, dy, ddx, ddy = _efd_point(a0, c0, coeffs, th)
+        rx = x - px
+        ry = y - py
+        g = rx * dx + ry * dy
+        h = dx * dx + dy * dy + rx * ddx + ry * ddy
+        if g < 0.0:
+            lo = th
+        else:
+            hi = th
+        # Newton; where the distance is not convex in θ, Gauss-Newton (still descent)
+        new = th - g / h if h > 0.0 else th - g / (dx * dx + dy * dy)
+        if not (lo < new < hi):
+            new = 0.5 * (lo + hi)
+        if abs(new - th) < 1e-10:  # distance error ~ h·Δθ², far below round-off
+            th = new
+            break
+        th = new
+    x, y, dx, dy, ddx, ddy = _efd_point(a0, c0, coeffs, th)
+    return th, math.sqrt((x - px) ** 2 + (y - py) ** 2)
+
+
+@numba.njit(cache=True, fastmath=True)
+def _coarse_pass(coarse, px, py, d2):  # pragma: no cover - numba
+    """Squared distances to the coarse samples and their minimum. fastmath only lets the
+    min-reduction over j vectorise; the result depends on this point alone."""
+    best = 1e300
+    for j in range(coarse.shape[0]):
+        dx = coarse[j, 0] - px
+        dy = coarse[j, 1] - py
+        d2[j] = dx * dx + dy * dy
+        best = min(best, d2[j])
+    return best
+
+
+@numba.njit(cache=True)
+def _closest_range(a0, c0, coeffs, coarse, p, q0, q1, out_theta, out_dist, d2):
+    # pragma: no cover - numba
+    m = coarse.shape[0]
+    h = 2.0 * math.pi / m
+    spacing = 0.0
+    for j in range(m):
+        jn = (j + 1) % m
+        spacing = max(spacing, (coarse[jn, 0] - coarse[j, 0]) ** 2
+                      + (coarse[jn, 1] - coarse[j, 1]) ** 2)
+    spacing = math.sqrt(spacing)
+    for q in range(q0, q1):
+        px = p[q, 0]
+        py = p[q, 1]
+        best = _coarse_pass(coarse, px, py, d2)
+        # every coarse local minimum within half a sample spacing (in length) of the best
+        # may hide the global minimum: refine each of them
+        margin = math.sqrt(best) + spacing
+        margin2 = margin * margin
+        bt = 0.0
+        bd = 1e300
+        for j in range(m):
+            if d2[j] > margin2:
+                continue
+            if d2[j] > d2[(j - 1) % m] or d2[j] > d2[(j + 1) % m]:
+                continue
+            th0 = j * h
+            th, dist = _refine(a0, c0, coeffs, px, py, th0 - h, th0 + h, th0, 30)
+            if dist < bd:
+                bd = dist
+                bt = th
+        out_theta[q] = bt % (2.0 * math.pi)
+        out_dist[q] = bd
+
+
+@numba.njit(cache=True)
+def _closest_serial(a0, c0, coeffs, coarse, p, out_theta, out_dist):  # pragma: no cover
+    d2 = np.empty(coarse.shape[0])
+    _closest_range(a0, c0, coeffs, coarse, p, 0, p.shape[0], out_theta, out_dist, d2)
+
+
+@numba.njit(cache=True, parallel=True)
+def _closest_parallel(a0, c0, coeffs, coarse, p, out_theta, out_dist, nchunks):
+    # pragma: no cover - numba
+    n = p.shape[0]
+    per = (n + nchunks - 1) // nchunks
+    for ch in numba.prange(nchunks):
+        q0 = ch * per
+        q1 = min(n, q0 + per)
+        if q0 < q1:
+            d2 = np.empty(coarse.shape[0])
+            _closest_range(a0, c0, coeffs, coarse, p, q0, q1, out_theta, out_dist, d2)
+
+
+def closest_on_curve(
+    a0: float, c0: float, coeffs: np.ndarray, coarse: np.ndarray, xy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest point of the EFD curve to each of ``xy: (n, 2)``: ``(theta, distance)``.
+
+    A brute-force pass over ``coarse`` (K curve points at parameters ``2πj/K``) finds every
+    coarse local minimum that could hold the global one (within one sample spacing of the
+    best); safeguarded Newton refines each, and the nearest wins. Exact to round-off, and a
+    point's answer never depends on the other points (batched equals single).
+    """
+    p = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+    n = p.shape[0]
+    theta = np.empty(n)
+    dist = np.empty(n)
+    co = np.ascontiguousarray(coeffs, dtype=np.float64)
+    if n >= 2048:
+        _closest_parallel(float(a0), float(c0), co, coarse, p, theta, dist,
+                          numba.get_num_threads())
+    else:
+        _closest_serial(float(a0), float(c0), co, coarse, p, theta, dist)
+    return theta, dist

@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from formation_env.shapes.efd import DEFAULT_RESAMPLE, efd_evaluate, fit_efd
 from formation_env.shapes.implicit import ImplicitPolynomial, build_implicit
-from formation_env.shapes.kernels import ip_and_gradient
+from formation_env.shapes.kernels import closest_on_curve, ip_and_gradient
 from formation_env.shapes.validation import (
     as_contour,
     check_finite_array,
@@ -32,7 +32,7 @@ MAX_HARMONICS = 12
 DEFAULT_HARMONIC_TOL = 1e-6
 #: samples of the curve used for closest-point search and containment
 _CURVE_SAMPLES = 4096
-_NEWTON_STEPS = 4
+_COARSE_SAMPLES = 256
 
 
 class Shape:
@@ -86,6 +86,10 @@ class Shape:
         self._theta_samples = theta
         self._curve = pts
         self._tree = cKDTree(pts)
+        self._coarse = efd_evaluate(  # (256, 2): the coarse pass of `closest`
+            self.a0, self.c0, self.coeffs,
+            np.arange(_COARSE_SAMPLES) * (2.0 * np.pi / _COARSE_SAMPLES),
+        )
         self._ip = self._build_ip()
 
     # ------------------------------------------------------------------ constructors
@@ -245,27 +249,15 @@ class Shape:
     def closest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Nearest curve point: ``(theta, distance)``, each ``(...,)``.
 
-        A KD-tree over 4096 curve samples gives the global nearest sample; Newton steps on
-        ``d/dθ ‖x(θ) − p‖² = 0`` refine it far below 1e-6 of the shape's size.
+        A coarse pass over 256 curve samples finds every local minimum that could be the
+        global one; safeguarded Newton on ``d/dθ ‖x(θ) − p‖² = 0`` refines each (numba),
+        to round-off, far below 1e-6 of the shape's size.
         """
         xy = np.asarray(xy, dtype=np.float64)
+        if xy.ndim == 0 or xy.shape[-1] != 2:
+            raise ValueError(f"xy must have shape (..., 2), got {xy.shape}")
         lead = xy.shape[:-1]
-        p = xy.reshape(-1, 2)
-        _, idx = self._tree.query(p, workers=1)
-        theta = self._theta_samples[idx]
-        half_step = np.pi / _CURVE_SAMPLES
-        lo, hi = theta - 2 * half_step, theta + 2 * half_step
-        for _ in range(_NEWTON_STEPS):
-            c = self.efd(theta)
-            d1 = self.efd_derivative(theta, 1)
-            d2 = self.efd_derivative(theta, 2)
-            r = c - p
-            g = np.einsum("ij,ij->i", r, d1)
-            h = np.einsum("ij,ij->i", d1, d1) + np.einsum("ij,ij->i", r, d2)
-            step = np.where(h > 0, -g / np.where(h > 0, h, 1.0), -np.sign(g) * half_step)
-            theta = np.clip(theta + step, lo, hi)
-        dist = np.linalg.norm(self.efd(theta) - p, axis=-1)
-        theta = np.mod(theta, 2.0 * np.pi)
+        theta, dist = closest_on_curve(self.a0, self.c0, self.coeffs, self._coarse, xy)
         return theta.reshape(lead), dist.reshape(lead)
 
     def signed_distance(self, xy: np.ndarray) -> np.ndarray:

@@ -1,0 +1,411 @@
+"""The complete analytic formation controller: a small state and one batched step.
+
+Design
+    The controller is a pure function ``controller_step(shape, params, state, own, rel,
+    mask, dt, dynamics) -> (state', command)`` on a small immutable
+    :class:`ControllerState`, vectorised over ``(B, N)`` (B swarms, N robots) with no
+    Python loop over robots or swarms. It sees what a robot could sense: its own pose
+    (or position) and its two nearest neighbours' *relative* positions with a validity mask
+    (see :mod:`formation_env.neighbors`). The paper reproduction, the basin study, the
+    environments' analytic reference policy and the benchmarks all call this one function,
+    so it is the single source of truth for sections 3-4.
+
+Point robots (eq. (16)-(31))
+    The command is the velocity ``u_total = u_form + u_coord`` (eq. (17)), saturated to
+    ``v_max``. ``u_form`` is phase 1 (IP, eq. (25), regularised; optionally the robust
+    fallback) until the robot is within ``switch_distance`` of the curve (measured with
+    ``shape.closest``, only for robots whose first-order distance ``|F|/‖∇F‖`` says they
+    may be close), then phase 2 (EFD tracking, eq. (31)) for good. ``u_coord`` is eq. (18)
+    with k = ``k_far`` / ``k_near`` and the cut-off ``sensing_factor · d_des``.
+
+Phase-2 coupling
+    ``"additive"`` is the paper: ``u = λ(x*(φ_i) − p) + ẋ* + u_coord`` with ``φ̇_i = ω``.
+    The springs then fight the fixed targets: a robot settles where ``λ·offset`` balances
+    the spring force, off its target and off the curve. ``"parameter"`` (ours, the
+    default) feeds the spring's tangential component into the robot's own parameter,
+    ``φ̇_i = ω + (x*' · u_coord)/‖x*'‖²``, and drops its normal component, so robots slide
+    along the curve to the spacing equilibrium and the target stays on the curve.
+
+Unicycles (section 4.4, eq. (8)-(15))
+    Each robot carries a virtual point particle (``state.ref_pos``), initialised at its
+    position and driven by the point law above (speed limit ``ref_v_max`` < ``v_max`` so
+    the robot can catch up; the springs use the sensed relative positions of the real
+    robots). The robot tracks it with :mod:`formation_env.control.tracking`: filter,
+    backward differences, θ_r, Samson's law, then actuator saturation. At step k the
+    filter takes in ``p_r[k]``; the robot's pose is compared with the filtered particle
+    ``p_f[k]`` and the heading ``θ_r`` advanced by half a sample (the reasons and
+    measurements are in :mod:`formation_env.control.tracking`); the particle then
+    advances to ``p_r[k+1]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from formation_env.control.coordination import (
+    compressed_normal_velocity,
+    curve_spring_velocity,
+    spring_constant,
+    spring_velocity,
+)
+from formation_env.control.formation import (
+    ip_velocity,
+    phase2_velocity,
+    robust_phase1,
+    tangent_rate,
+)
+from formation_env.control.params import ControllerParams, desired_spacing
+from formation_env.control.tracking import (
+    filter_update,
+    reference_inputs,
+    samson_control,
+    tracked_heading,
+    tracking_errors,
+)
+from formation_env.dynamics import saturate_speed, saturate_unicycle
+
+__all__ = [
+    "ControllerState",
+    "Dynamics",
+    "init_controller_state",
+    "controller_step",
+    "point_law",
+]
+
+Dynamics = Literal["point", "unicycle"]
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """Internal state of the controller for a batch of swarms.
+
+    Attributes:
+        time: seconds since the start.
+        step: number of steps taken.
+        d_des: the spring length in use (``d_des`` or ``perimeter / N``).
+        dynamics: ``"point"`` or ``"unicycle"``.
+        ref_pos: ``(B, N, 2)`` virtual reference particle (unicycles); for points the last
+            position seen.
+        filt_pos: ``(B, N, 2)`` low-pass filtered reference, eq. (10).
+        filt_vel: ``(B, N, 2)`` its backward-difference velocity, eq. (11).
+        theta_r: ``(B, N)`` reference heading, held while the reference is at rest.
+        in_phase2: ``(B, N)`` bool, robot has reached the curve (per-robot switch).
+        phase: ``(B, N)`` φ_i, the robot's curve parameter in phase 2 (θ_i + ωt + spring
+            share); meaningless in phase 1.
+        fallback: ``(B, N)`` bool, robust mode: latched to the closest-point law.
+        check_dist: ``(B, N)`` robust mode: distance at the last cross-check (NaN = none).
+        prev_dist: ``(B, N, 2)`` spring lengths of the last step (NaN = none), for damping.
+    """
+
+    time: float
+    step: int
+    d_des: float
+    dynamics: str
+    ref_pos: NDArray[np.float64]
+    filt_pos: NDArray[np.float64]
+    filt_vel: NDArray[np.float64]
+    theta_r: NDArray[np.float64]
+    in_phase2: NDArray[np.bool_]
+    phase: NDArray[np.float64]
+    fallback: NDArray[np.bool_]
+    check_dist: NDArray[np.float64]
+    prev_dist: NDArray[np.float64]
+
+    @property
+    def batch_shape(self) -> tuple[int, int]:
+        """``(B, N)``."""
+        return self.in_phase2.shape  # type: ignore[return-value]
+
+
+def _finite(x: ArrayLike, name: str) -> NDArray[np.float64]:
+    arr = np.asarray(x, dtype=np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return arr
+
+
+def init_controller_state(
+    pose_or_pos: ArrayLike, params: ControllerParams, shape: Any | None = None
+) -> ControllerState:
+    """Initial controller state for robots at ``pose_or_pos``.
+
+    Args:
+        pose_or_pos: unicycle poses ``(B, N, 3)`` or point positions ``(B, N, 2)``; the last
+            dimension selects the dynamics.
+        params: controller parameters.
+        shape: the formation shape; required for ``spacing="even"`` (its perimeter).
+
+    Returns:
+        A fresh :class:`ControllerState` (all robots in phase 1, filter at rest).
+
+    Raises:
+        ValueError: on a wrong shape, NaN/inf, or a missing shape for even spacing.
+    """
+    x = _finite(pose_or_pos, "pose_or_pos")
+    if x.ndim != 3 or x.shape[-1] not in (2, 3):
+        raise ValueError(
+            f"pose_or_pos must be (B, N, 2) positions or (B, N, 3) poses, got {x.shape}"
+        )
+    B, N = x.shape[:2]
+    if B < 1 or N < 1:
+        raise ValueError(f"need at least one swarm and one robot, got {x.shape}")
+    dynamics = "unicycle" if x.shape[-1] == 3 else "point"
+    perimeter = None if shape is None else float(shape.perimeter)
+    d_des = desired_spacing(params, perimeter, N)
+    pos = x[..., :2].copy()
+    heading = x[..., 2].copy() if dynamics == "unicycle" else np.zeros((B, N))
+    return ControllerState(
+        time=0.0,
+        step=0,
+        d_des=d_des,
+        dynamics=dynamics,
+        ref_pos=pos,
+        filt_pos=pos.copy(),
+        filt_vel=np.zeros((B, N, 2)),
+        theta_r=heading,
+        in_phase2=np.zeros((B, N), dtype=bool),
+        phase=np.zeros((B, N)),
+        fallback=np.zeros((B, N), dtype=bool),
+        check_dist=np.full((B, N), np.nan),
+        prev_dist=np.full((B, N, 2), np.nan),
+    )
+
+
+def point_law(
+    shape: Any,
+    params: ControllerParams,
+    state: ControllerState,
+    pos: NDArray[np.float64],
+    neighbor_rel: NDArray[np.float64],
+    neighbor_mask: NDArray[np.bool_],
+    dt: float,
+    v_limit: float,
+    time_scale: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], ControllerState]:
+    """The point-particle controller, eq. (16)-(31), at positions ``pos``.
+
+    Args:
+        shape: the formation shape.
+        params: controller parameters.
+        state: the present state (its phase flags, parameters, robust latches).
+        pos: where the law is evaluated ``(B, N, 2)``: the robots (point) or the virtual
+            particles (unicycle).
+        neighbor_rel: ``(B, N, 2, 2)`` sensed neighbour minus own position.
+        neighbor_mask: ``(B, N, 2)`` sensed neighbours.
+        dt: control period.
+        v_limit: speed limit of the resulting velocity.
+        time_scale: ``(B, N)`` factor on the phase-2 clock (the unicycle's reference
+            governor); None = 1.
+
+    Returns:
+        ``(velocity (B, N, 2), state)``: the state with updated phase flags, parameters,
+        robust latches and spring lengths (time, filter and reference untouched).
+    """
+    B, N = pos.shape[:2]
+    lam = params.lam
+    F, G = shape.ip_and_gradient(pos)  # F: (B, N), G: (B, N, 2)
+    F = np.asarray(F, dtype=np.float64).reshape(B, N)
+    G = np.asarray(G, dtype=np.float64).reshape(B, N, 2)
+    gnorm = np.sqrt(np.sum(G * G, axis=-1))  # (B, N)
+
+    # --- per-robot phase switch: has this robot reached the curve? -------------------
+    in_p2 = state.in_phase2.copy()
+    phase = state.phase.copy()
+    est = np.abs(F) / np.sqrt(gnorm * gnorm + params.grad_eps**2)  # first-order distance
+    cand = ~in_p2 & (est < 3.0 * params.switch_distance)
+    if np.any(cand):
+        theta_c, d_c = shape.closest(pos[cand])
+        hit = np.asarray(d_c) <= params.switch_distance
+        idx = np.nonzero(cand)
+        hit_b, hit_n = idx[0][hit], idx[1][hit]
+        in_p2[hit_b, hit_n] = True
+        phase[hit_b, hit_n] = np.asarray(theta_c, dtype=np.float64)[hit]
+
+    # --- coordination, eq. (18) -------------------------------------------------------
+    k = spring_constant(np.abs(F), in_p2, params.k_far, params.k_near, params.k_switch_distance)
+    u_coord, dist, active = spring_velocity(
+        neighbor_rel,
+        neighbor_mask,
+        state.d_des,
+        k,
+        params.sensing_factor * state.d_des,
+        params.damping,
+        state.prev_dist,
+        dt,
+        params.spring_model,
+    )
+
+    # --- phase 1, eq. (25) (paper or robust) ------------------------------------------
+    p1 = ~in_p2
+    u_ip = saturate_speed(ip_velocity(F, G, lam, params.grad_eps), v_limit)
+    fallback, check_dist = state.fallback, state.check_dist
+    if params.phase1_law == "robust":
+        every = int(params.robust_check_every)
+        u_form1, fallback, check_dist = robust_phase1(
+            shape,
+            pos,
+            u_ip,
+            gnorm,
+            p1,
+            state.fallback,
+            state.check_dist,
+            state.step % every == 0,
+            lam,
+            v_limit,
+            every * dt,
+            params.robust_grad_min,
+            params.robust_cos_min,
+            params.robust_progress,
+            2.0 * params.switch_distance,
+        )
+    else:
+        u_form1 = u_ip
+    u = u_form1 + u_coord  # phase-1 robots, eq. (17)
+
+    # --- phase 2, eq. (26)-(31) -------------------------------------------------------
+    if np.any(in_p2):
+        ph = phase[in_p2]  # (M,)
+        p2_pos = pos[in_p2]  # (M, 2)
+        tangent = shape.efd_derivative(ph, 1)  # (M, 2)
+        speed = np.sqrt(np.sum(tangent * tangent, axis=-1))  # ‖x*'(φ)‖, (M,)
+        t_hat = tangent / np.maximum(speed, 1e-12)[:, None]
+        # eq. (3): θ is normalised arc length, so θ = ωt travels at ω·L/(2π) along the
+        # curve; dividing by ‖x*'‖ keeps that speed for EFDs that are not arc-length exact
+        rate = params.omega * (float(shape.perimeter) / (2.0 * np.pi)) / np.maximum(speed, 1e-12)
+        if params.phase2_coupling == "parameter":
+            rel2 = neighbor_rel[in_p2]  # (M, 2, 2)
+            act2 = active[in_p2]  # (M, 2)
+            dist2 = dist[in_p2]  # (M, 2)
+            k2 = k[in_p2]  # (M,)
+            # which sensed neighbours are on the curve themselves (first-order distance)
+            Fn, Gn = shape.ip_and_gradient(p2_pos[:, None, :] + rel2)  # (M, 2), (M, 2, 2)
+            est_n = np.abs(Fn) / np.sqrt(np.sum(Gn * Gn, axis=-1) + params.grad_eps**2)
+            on_curve = est_n <= 2.0 * params.switch_distance
+            u_t, _ = curve_spring_velocity(
+                rel2, act2, dist2, state.d_des, k2, t_hat, on_curve, params.spring_model
+            )
+            rate = rate + tangent_rate(tangent, u_t)
+            v2 = phase2_velocity(shape, ph, rate, p2_pos, lam, dt)
+            v2 = v2 + compressed_normal_velocity(
+                rel2, act2, dist2, state.d_des, k2, t_hat, params.spring_model
+            )
+        else:  # the printed law: eq. (31) plus the full spring force, eq. (17)
+            v2 = phase2_velocity(shape, ph, rate, p2_pos, lam, dt) + u_coord[in_p2]
+        u[in_p2] = v2
+        scale = 1.0 if time_scale is None else time_scale[in_p2]
+        phase[in_p2] = ph + rate * dt * scale
+    u = saturate_speed(u, v_limit)
+    new_state = replace(
+        state,
+        in_phase2=in_p2,
+        phase=phase,
+        fallback=fallback,
+        check_dist=check_dist,
+        prev_dist=np.where(neighbor_mask, dist, np.nan),
+    )
+    return u, new_state
+
+
+def controller_step(
+    shape: Any,
+    params: ControllerParams,
+    state: ControllerState,
+    own: ArrayLike,
+    neighbor_rel: ArrayLike,
+    neighbor_mask: ArrayLike,
+    dt: float,
+    dynamics: Dynamics = "point",
+) -> tuple[ControllerState, NDArray[np.float64]]:
+    """One control step for every robot of every swarm.
+
+    Args:
+        shape: the formation shape (:class:`formation_env.shapes.Shape` API).
+        params: controller parameters.
+        state: the controller state from :func:`init_controller_state` or the last step.
+        own: ``(B, N, 2)`` positions (point) or ``(B, N, 3)`` poses (unicycle).
+        neighbor_rel: ``(B, N, 2, 2)`` neighbour minus own position (world frame).
+        neighbor_mask: ``(B, N, 2)`` bool, neighbour sensed.
+        dt: control period in seconds (also the sampling time T of eq. (11)).
+        dynamics: ``"point"`` or ``"unicycle"``.
+
+    Returns:
+        ``(new_state, command)`` with ``command (B, N, 2)``: the velocity (vx, vy) for
+        points, saturated to ``v_max``; (u1, u2) for unicycles, clipped to
+        ``|u1| ≤ v_max, |u2| ≤ w_max``.
+
+    Raises:
+        ValueError: on wrong shapes, NaN/inf, a bad ``dt`` or an unknown ``dynamics``.
+    """
+    if dynamics not in ("point", "unicycle"):
+        raise ValueError(f"unknown dynamics {dynamics!r}; use 'point' or 'unicycle'")
+    dt = float(dt)
+    if not math.isfinite(dt) or dt <= 0:
+        raise ValueError(f"dt must be a finite positive number, got {dt!r}")
+    B, N = state.batch_shape
+    own_arr = _finite(own, "own")
+    want = 3 if dynamics == "unicycle" else 2
+    if own_arr.shape != (B, N, want):
+        raise ValueError(
+            f"own must have shape {(B, N, want)} for dynamics={dynamics!r}, got {own_arr.shape}"
+        )
+    rel = _finite(neighbor_rel, "neighbor_rel")
+    if rel.shape != (B, N, 2, 2):
+        raise ValueError(f"neighbor_rel must have shape {(B, N, 2, 2)}, got {rel.shape}")
+    mask = np.asarray(neighbor_mask)
+    if mask.shape != (B, N, 2):
+        raise ValueError(f"neighbor_mask must have shape {(B, N, 2)}, got {mask.shape}")
+    mask = mask.astype(bool)
+    if state.dynamics != dynamics:
+        raise ValueError(
+            f"state was initialised for {state.dynamics!r} robots, step called with {dynamics!r}"
+        )
+
+    if dynamics == "point":
+        u, st = point_law(shape, params, state, own_arr, rel, mask, dt, params.v_max)
+        st = replace(st, time=state.time + dt, step=state.step + 1, ref_pos=own_arr.copy())
+        return st, u
+
+    # unicycle: track the virtual particle p_r[k], then advance it to p_r[k+1]
+    p_r = state.ref_pos
+    filt_pos, filt_vel, acc = filter_update(state.filt_pos, state.filt_vel, p_r, params.eta, dt)
+    u1r, u2r, theta_r = reference_inputs(
+        filt_vel, acc, state.theta_r, params.rest_speed, params.u2r_max
+    )
+    errors = tracking_errors(own_arr, filt_pos, tracked_heading(theta_r, u2r, dt))
+    cmd = samson_control(errors, u1r, u2r, params.k1, params.k2, params.k_lat)
+    cmd = saturate_unicycle(cmd, params.v_max, params.w_max)
+    import os
+    SAFE = float(os.environ.get("SAFE", "0"))
+    if SAFE > 0:
+        STOP = float(os.environ.get("STOP", "0.035"))
+        th = own_arr[..., 2]
+        h = np.sign(cmd[..., 0])[..., None] * np.stack([np.cos(th), np.sin(th)], axis=-1)
+        d = np.sqrt(np.sum(rel * rel, axis=-1))
+        c = np.einsum("bnsk,bnk->bns", rel, h) / np.maximum(d, 1e-12)
+        f = np.clip((d - STOP) / (SAFE - STOP), 0.0, 1.0)
+        f = np.where(mask & (c > 0.0), f, 1.0).min(axis=-1)
+        cmd = cmd.copy()
+        cmd[..., 0] *= f
+    g = None
+    if params.governor:  # reference governor: the particle waits for a lagging robot
+        e = np.linalg.norm(own_arr[..., :2] - p_r, axis=-1)  # (B, N)
+        span = params.governor_max - params.governor_min
+        g = np.clip((params.governor_max - e) / span, 0.0, 1.0)
+    v_ref, st = point_law(shape, params, state, p_r, rel, mask, dt, params.ref_v_max, g)
+    if g is not None:
+        v_ref = v_ref * g[..., None]
+    st = replace(
+        st,
+        time=state.time + dt,
+        step=state.step + 1,
+        ref_pos=p_r + dt * v_ref,
+        filt_pos=filt_pos,
+        filt_vel=filt_vel,
+        theta_r=theta_r,
+    )
+    return st, cmd

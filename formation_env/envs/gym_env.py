@@ -1,0 +1,147 @@
+"""A centralised single-agent Gymnasium view of one swarm (``formation_env/Formation-v0``).
+
+One controller sees every robot and commands all of them: the observation is the
+per-robot observations of :class:`~formation_env.envs.pettingzoo_env.FormationParallelEnv`
+concatenated robot by robot, ``(N·25,)``, the action the per-robot actions concatenated,
+``(2N,)`` (robot i owns entries ``2i, 2i+1``), and the reward is their mean. It runs the
+same batched core (B = 1) as the multi-agent env; see that class for the tables.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from formation_env.config import TaskConfig
+from formation_env.core.api import (
+    RENDER_FPS,
+    RENDER_MODES,
+    CoreRenderer,
+    ResetNeededError,
+    actions_from_flat,
+    check_render_mode,
+)
+from formation_env.core.layout import OBS_DIM, obs_bounds
+from formation_env.core.sim import FormationCore
+from formation_env.rewards import TERM_NAMES
+
+__all__ = ["FormationEnv", "swarm_infos"]
+
+
+def swarm_infos(core: FormationCore) -> dict[str, NDArray]:
+    """Swarm-level info arrays ``(B,)`` shared by the Gymnasium and the vector env.
+
+    Keys: ``distance_to_curve`` (mean geometric distance), ``spring_error`` (mean over
+    robots), ``fraction_in_formation``, ``in_formation`` (all robots), and
+    ``reward_terms`` (term -> mean over robots).
+    """
+    inf = core.in_formation()
+    return {
+        "distance_to_curve": core.curve_dist.mean(axis=1),
+        "spring_error": core.spring_error().mean(axis=1),
+        "fraction_in_formation": inf.mean(axis=1),
+        "in_formation": inf.all(axis=1),
+        "reward_terms": {k: core.terms[k].mean(axis=1) for k in TERM_NAMES},
+    }
+
+
+class FormationEnv(gym.Env):
+    """Centralised formation control of one swarm (single-agent Gymnasium env).
+
+    ## Action space
+
+    `Box(-1, 1, (2N,), float32)`: robot i's normalised action is `action[2i:2i+2]`,
+    scaled to (u1, u2) for unicycles or (vx, vy) for points as in the multi-agent env.
+    Out-of-range values are clipped; NaN/inf or a wrong shape raise `ValueError`.
+
+    ## Observation space
+
+    `Box((N·25,), float32)`: robot i's 25-vector (table in
+    :class:`~formation_env.envs.pettingzoo_env.FormationParallelEnv`) at
+    `obs[25i:25i+25]`.
+
+    ## Rewards
+
+    The mean over robots of the per-robot rewards. `info["reward_terms"]` holds the mean
+    of every unweighted term; `info` also has `distance_to_curve`, `spring_error`,
+    `fraction_in_formation` (floats) and `in_formation` (all robots, bool).
+
+    ## Episode end
+
+    Never terminates; truncates after `max_cycles` steps (default 800).
+
+    ## Arguments
+
+    The keyword arguments of the multi-agent env, all passed through, plus `render_mode`.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        self.render_mode = check_render_mode(render_mode)
+        self._config = TaskConfig.from_kwargs(**kwargs)
+        self.core = FormationCore(self._config, 1)
+        n = self._config.n_robots
+        low, high = obs_bounds(self._config)
+        self.observation_space = spaces.Box(
+            np.tile(low, n), np.tile(high, n), (n * OBS_DIM,), np.float32
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
+        self._render = CoreRenderer(self.core, self.render_mode)
+
+    @property
+    def config(self) -> TaskConfig:
+        """The frozen task configuration."""
+        return self._config
+
+    @property
+    def shape(self) -> Any:
+        """The current episode's target ``Shape``."""
+        if self.core.shapes[0] is None:
+            raise ResetNeededError("the shape is drawn at reset(); call reset() first")
+        return self.core.shapes[0]
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        """Start an episode; the same seed gives the same episode."""
+        super().reset(seed=seed)
+        self.core.reset([self.np_random])
+        self._render.on_reset()
+        if self.render_mode == "human":
+            self._render.render()
+        return self.core.obs[0].reshape(-1), self._info()
+
+    def step(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        """One control period for all robots."""
+        if not self.core.ready[0]:
+            raise ResetNeededError("step() called before reset()")
+        arr = actions_from_flat(action, self._config.n_robots)
+        res = self.core.step(arr[None])
+        reward = float(res.reward[0].mean())
+        self._render.on_step()
+        if self.render_mode == "human":
+            self._render.render()
+        return res.obs[0].reshape(-1), reward, False, bool(res.truncated[0]), self._info()
+
+    def _info(self) -> dict[str, Any]:
+        s = swarm_infos(self.core)
+        return {
+            "distance_to_curve": float(s["distance_to_curve"][0]),
+            "spring_error": float(s["spring_error"][0]),
+            "fraction_in_formation": float(s["fraction_in_formation"][0]),
+            "in_formation": bool(s["in_formation"][0]),
+            "reward_terms": {k: float(v[0]) for k, v in s["reward_terms"].items()},
+        }
+
+    def render(self) -> NDArray[np.uint8] | None:  # type: ignore[override]
+        """``rgb_array``: an ``(H, W, 3)`` uint8 frame; ``human``: draw to the window."""
+        return self._render.render()
+
+    def close(self) -> None:
+        """Close the render window, if any."""
+        self._render.close()

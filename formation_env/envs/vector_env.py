@@ -1,0 +1,200 @@
+"""The native Gymnasium VectorEnv: B swarms stepped together by the batched core.
+
+``gymnasium.make_vec("formation_env/Formation-v0", num_envs=B,
+vectorization_mode="vector_entry_point")`` returns :class:`FormationVectorEnv`. Each
+sub-environment is one swarm seen centrally, exactly like ``Formation-v0``: observation
+``(N·25,)``, action ``(2N,)``, reward = mean over robots. There is no Python loop over
+sub-environments in ``step`` (only in ``reset``, to draw from each sub-env's own
+Generator, which makes sub-env i equal to a single env seeded with ``seed + i``).
+
+Autoreset mode: ``AutoresetMode.SAME_STEP`` (``metadata["autoreset_mode"]``). When a
+sub-env truncates, the same ``step`` call resets it and returns the *new* episode's first
+observation; the last observation of the finished episode is in
+``infos["final_obs"][i]`` (object array, ``infos["_final_obs"]`` is the mask) and its
+info in ``infos["final_info"]``. We chose SAME_STEP because no step is wasted on a reset
+(every swarm truncates at the same step, so NEXT_STEP would waste a whole batched step per
+episode) and because it is what stable-baselines3's VecEnv expects
+(``terminal_observation``). Gymnasium's vector *observation* wrappers accept only
+NEXT_STEP/DISABLED; apply observation transforms in the policy instead.
+
+``reset(options={"reset_mask": mask})`` resets only the masked sub-envs.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from formation_env.config import TaskConfig
+from formation_env.core.api import (
+    RENDER_FPS,
+    CoreRenderer,
+    ResetNeededError,
+    actions_from_batch,
+    check_render_mode,
+)
+from formation_env.core.layout import OBS_DIM, obs_bounds
+from formation_env.core.sim import FormationCore
+from formation_env.envs.gym_env import swarm_infos
+
+__all__ = ["FormationVectorEnv"]
+
+
+def _with_masks(infos: dict[str, Any], num_envs: int) -> dict[str, Any]:
+    """Add Gymnasium's ``_key`` masks (all True) to a dict of batched infos."""
+    out: dict[str, Any] = {}
+    for k, v in infos.items():
+        out[k] = _with_masks(v, num_envs) if isinstance(v, dict) else v
+        out[f"_{k}"] = np.ones(num_envs, dtype=bool)
+    return out
+
+
+class FormationVectorEnv(VectorEnv):
+    """B independent swarms, each a centralised ``Formation-v0`` sub-env (see module doc).
+
+    Args:
+        num_envs: B ≥ 1.
+        render_mode: ``None`` or ``"rgb_array"`` (renders sub-env 0; ``render()``
+            returns a one-frame tuple).
+        max_episode_steps: accepted for ``gymnasium.make_vec``; overrides ``max_cycles``.
+        **kwargs: the task arguments of the multi-agent env.
+    """
+
+    metadata: dict[str, Any] = {
+        "render_modes": ["rgb_array"],
+        "render_fps": RENDER_FPS,
+        "autoreset_mode": AutoresetMode.SAME_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        render_mode: str | None = None,
+        max_episode_steps: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if (
+            isinstance(num_envs, bool)
+            or not isinstance(num_envs, (int, np.integer))
+            or num_envs < 1
+        ):
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.render_mode = check_render_mode(render_mode, ("rgb_array",))
+        if max_episode_steps is not None:
+            kwargs["max_cycles"] = max_episode_steps
+        self._config = TaskConfig.from_kwargs(**kwargs)
+        self.num_envs = int(num_envs)
+        self.core = FormationCore(self._config, self.num_envs)
+        n = self._config.n_robots
+        low, high = obs_bounds(self._config)
+        self.single_observation_space = spaces.Box(
+            np.tile(low, n), np.tile(high, n), (n * OBS_DIM,), np.float32
+        )
+        self.single_action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._rngs: list[np.random.Generator] | None = None
+        self._render = CoreRenderer(self.core, self.render_mode)
+
+    @property
+    def config(self) -> TaskConfig:
+        """The frozen task configuration (shared by all sub-envs)."""
+        return self._config
+
+    @property
+    def shapes(self) -> list[Any]:
+        """The current target shape of every sub-env (one shared object without a sampler)."""
+        return list(self.core.shapes)
+
+    def _seed(self, seed: int | list[int | None] | None) -> None:
+        if seed is None:
+            if self._rngs is None:
+                self._rngs = [seeding.np_random()[0] for _ in range(self.num_envs)]
+            return
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds: list[int | None] = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"need {self.num_envs} seeds, got {len(seeds)}")
+        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        """Reset all sub-envs (or those in ``options["reset_mask"]``).
+
+        ``seed``: an int gives sub-env i the seed ``seed + i``; a list gives one seed each.
+        """
+        self._seed(seed)
+        assert self._rngs is not None
+        index = None
+        if options and "reset_mask" in options:
+            mask = np.asarray(options["reset_mask"])
+            if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
+                raise ValueError(f"reset_mask must be a bool array of shape ({self.num_envs},)")
+            if not self.core.ready.all() and not mask.all():
+                raise ResetNeededError("the first reset must reset every sub-env")
+            index = np.nonzero(mask)[0]
+        self.core.reset(self._rngs, index)
+        if index is None or 0 in index:
+            self._render.on_reset()
+        return self.core.obs.reshape(self.num_envs, -1), self._infos()
+
+    def step(
+        self, actions: Any
+    ) -> tuple[
+        NDArray[np.float32],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        dict[str, Any],
+    ]:
+        """Step every sub-env; truncated ones are reset in the same call (SAME_STEP)."""
+        if not self.core.ready.all():
+            raise ResetNeededError("step() called before reset()")
+        arr = actions_from_batch(actions, self.num_envs, self._config.n_robots)
+        res = self.core.step(arr)
+        B = self.num_envs
+        obs = res.obs.reshape(B, -1)
+        reward = res.reward.mean(axis=1)
+        terminated = np.zeros(B, dtype=bool)
+        truncated = res.truncated.copy()
+        infos = self._infos()
+        if truncated.any():
+            done = np.nonzero(truncated)[0]
+            final_obs = np.full(B, None, dtype=object)
+            for i in done.tolist():
+                final_obs[i] = obs[i]
+            final_info = infos
+            assert self._rngs is not None
+            self.core.reset(self._rngs, done)
+            obs = self.core.obs.reshape(B, -1)
+            infos = self._infos()
+            infos["final_obs"] = final_obs
+            infos["_final_obs"] = truncated.copy()
+            infos["final_info"] = final_info
+            infos["_final_info"] = truncated.copy()
+            if truncated[0]:
+                self._render.on_reset()
+        else:
+            self._render.on_step()
+        return obs, reward, terminated, truncated, infos
+
+    def _infos(self) -> dict[str, Any]:
+        return _with_masks(swarm_infos(self.core), self.num_envs)
+
+    def render(self) -> tuple[NDArray[np.uint8], ...] | None:
+        """``rgb_array``: a one-frame tuple showing sub-env 0."""
+        frame = self._render.render()
+        return None if frame is None else (frame,)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Release the renderer."""
+        self._render.close()

@@ -1,0 +1,179 @@
+"""Task configuration, reward terms and formation metrics (pure functions)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from formation_env import metrics, rewards
+from formation_env.config import ENV_KWARGS, RewardWeights, RobotLimits, SpawnRegion, TaskConfig
+from formation_env.dynamics import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
+from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
+
+
+def test_defaults_reproduce_the_paper():
+    cfg = TaskConfig()
+    assert cfg.shape == "star" and cfg.n_robots == 6 and cfg.dynamics == "unicycle"
+    assert cfg.d_des == 0.1
+    assert cfg.dt == DEFAULT_DT
+    assert cfg.limits.v_max == DEFAULT_V_MAX and cfg.limits.w_max == DEFAULT_W_MAX
+    assert cfg.rewards.distance > 0 and cfg.rewards.spring > 0
+    assert cfg.rewards.collision == cfg.rewards.effort == cfg.rewards.tracking == 0.0
+    assert cfg.agent_ids == tuple(f"robot_{i}" for i in range(6))
+    assert cfg.spring_saturation == pytest.approx(cfg.sensing_radius - cfg.d_des)
+    np.testing.assert_array_equal(cfg.action_scale, [DEFAULT_V_MAX, DEFAULT_W_MAX])
+    assert TaskConfig(dynamics="point").action_scale.tolist() == [DEFAULT_V_MAX] * 2
+
+
+def test_frozen():
+    cfg = TaskConfig()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.n_robots = 3  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.limits.v_max = 3.0  # type: ignore[misc]
+
+
+def test_unknown_kwarg_lists_valid_ones():
+    with pytest.raises(
+        ValueError, match="unknown keyword argument.*n_robot.*valid arguments.*n_robots"
+    ):
+        TaskConfig.from_kwargs(n_robot=3)
+
+
+def test_from_kwargs_flat_and_grouped():
+    cfg = TaskConfig.from_kwargs(
+        n_robots=3,
+        v_max=2.0,
+        robot_radius=0.01,
+        spawn=((-1, -1), (1, 1)),
+        reward_weights={"effort": 0.5},
+        control_period=0.1,
+    )
+    assert cfg.n_robots == 3 and cfg.dt == 0.1
+    assert cfg.limits == RobotLimits(v_max=2.0, radius=0.01)
+    assert cfg.spawn.low == (-1.0, -1.0) and cfg.spawn.high == (1.0, 1.0)
+    assert cfg.rewards == RewardWeights(effort=0.5)
+    cfg2 = TaskConfig.from_kwargs(config=cfg, spawn_positions=((0, 0), (1, 0), (0, 1)))
+    assert cfg2.n_robots == 3 and cfg2.spawn.positions == ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))
+    assert set(ENV_KWARGS) >= {"shape", "shape_sampler", "n_robots", "dynamics", "max_cycles"}
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"n_robots": 0}, "n_robots"),
+        ({"n_robots": 2.5}, "n_robots"),
+        ({"n_robots": True}, "n_robots"),
+        ({"dynamics": "car"}, "dynamics"),
+        ({"max_cycles": 0}, "max_cycles"),
+        ({"dt": -0.1}, "dt"),
+        ({"dt": float("nan")}, "dt"),
+        ({"d_des": 0.0}, "d_des"),
+        ({"sensing_radius": 0.05}, "sensing_radius"),
+        ({"v_max": 0.0}, "v_max"),
+        ({"w_max": float("inf")}, "w_max"),
+        ({"robot_radius": 0.2}, "robot_radius"),
+        ({"robot_radius": -1.0}, "robot_radius"),
+        ({"reward_weights": {"distance": -1.0}}, "distance"),
+        ({"reward_weights": {"bogus": 1.0}}, "bogus"),
+        ({"spawn_low": (3, 3)}, "low < high"),
+        ({"spawn": ((-9, -9), (9, 9))}, "arena"),
+        ({"spawn_positions": ((0, 0),)}, "n_robots"),
+        ({"shape": 3}, "shape"),
+        ({"shape_sampler": 3}, "shape_sampler"),
+        ({"config": {"n_robots": 3}}, "TaskConfig"),
+        ({"dt": 0.1, "control_period": 0.1}, "only one"),
+    ],
+)
+def test_bad_values_raise_clear_errors(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        TaskConfig.from_kwargs(**kwargs)
+
+
+def test_spawn_region_validation():
+    with pytest.raises(ValueError, match="spawn positions"):
+        SpawnRegion(positions=((0, 0, 0),))
+    with pytest.raises(ValueError, match="finite"):
+        SpawnRegion(low=(float("nan"), 0))
+    assert SpawnRegion().area == pytest.approx(25.0)
+
+
+# ---------------------------------------------------------------- rewards
+def test_distance_term_matches_algebraic_distance_near_curve_and_never_flat():
+    F = np.array([[0.0, 1e-3, -1e-3, 1.0, 1e7]])
+    r = rewards.distance_term(F, 1.0)
+    assert r[0, 0] == 0.0
+    np.testing.assert_allclose(r[0, 1:3], -1e-3, rtol=1e-3)
+    assert np.all(np.diff(r[0, [0, 1, 3, 4]]) < 0)  # strictly decreasing in |F|
+    assert r[0, 4] > -20.0  # logarithmic, bounded far away
+
+
+def test_spring_term_saturates_and_ignores_missing_slots():
+    d_des, sat = 0.1, 0.4
+    dist = np.array([[[0.1, 0.1], [0.2, NO_NEIGHBOR_DISTANCE], [NO_NEIGHBOR_DISTANCE] * 2]])
+    r = rewards.spring_term(dist, 6, d_des, sat)
+    np.testing.assert_allclose(r, [[0.0, -(0.1 + 0.4) / 2, -0.4]])
+    # N = 2: only slot 0 exists; N = 1: no spring at all
+    r2 = rewards.spring_term(dist[:, :2], 2, d_des, sat)
+    np.testing.assert_allclose(r2, [[0.0, -0.1]])
+    assert rewards.spring_term(dist[:, :1], 1, d_des, sat).tolist() == [[0.0]]
+
+
+def test_other_terms_and_combine():
+    dist = np.array([[[0.01, 0.3], [0.04, 0.06]]])
+    mask = np.array([[[True, True], [True, False]]])
+    np.testing.assert_array_equal(rewards.collision_term(dist, mask, 0.025), [[-1.0, -1.0]])
+    a = np.array([[[1.0, 0.0], [1.0, -1.0]]])
+    np.testing.assert_allclose(rewards.effort_term(a), [[-0.5, -1.0]])
+    pos = np.zeros((1, 2, 2))
+    tgt = np.array([[[3.0, 4.0], [0.0, 0.0]]])
+    np.testing.assert_allclose(rewards.tracking_term(pos, tgt), [[-5.0, 0.0]])
+    terms = {"distance": np.ones((1, 2)), "spring": 2 * np.ones((1, 2))}
+    np.testing.assert_allclose(rewards.combine(terms, {"distance": 0.5, "spring": 0.0}), 0.5)
+    np.testing.assert_allclose(rewards.combine(terms, {}), 0.0)
+    assert rewards.TERM_NAMES == tuple(RewardWeights().as_dict())
+
+
+# ---------------------------------------------------------------- metrics
+def test_metrics_spring_error_and_in_formation():
+    dist = np.array([[[0.12, 0.09], [0.1, NO_NEIGHBOR_DISTANCE], [NO_NEIGHBOR_DISTANCE] * 2]])
+    mask = dist < 1.0
+    se = metrics.spring_error(dist, mask, 0.1)
+    np.testing.assert_allclose(se, [[0.015, 0.0, 0.0]], atol=1e-12)
+    curve = np.array([[0.0, 0.0, 0.0]])
+    inf = metrics.in_formation(curve, dist, 6, 0.1, 0.05, 0.05)
+    assert inf.tolist() == [[True, False, False]]
+    # with two robots the second slot does not exist
+    inf2 = metrics.in_formation(curve[:, :2], dist[:, :2], 2, 0.1, 0.05, 0.05)
+    assert inf2.tolist() == [[True, True]]
+    assert metrics.in_formation(np.array([[0.1]]), dist[:, :1], 1, 0.1, 0.05, 0.05).tolist() == [
+        [False]
+    ]
+
+
+def test_pair_metrics():
+    pos = np.array([[[0, 0], [0.03, 0], [1, 1]], [[0, 0], [2, 0], [0, 2]]], dtype=float)
+    np.testing.assert_allclose(metrics.min_pair_distance(pos), [0.03, 2.0])
+    assert metrics.collision_count(pos, 0.025).tolist() == [1, 0]
+    d = metrics.pairwise_distances(pos)
+    assert d.shape == (2, 3, 3) and np.isinf(np.diagonal(d, axis1=1, axis2=2)).all()
+
+
+def test_metrics_on_a_shape():
+    from formation_env.shapes import get_shape
+
+    shape = get_shape("circle")
+    pos = np.array([[[1.0, 0.0], [0.0, 1.1], [0.0, 0.0]]])
+    np.testing.assert_allclose(metrics.distance_to_curve(shape, pos), [[0.0, 0.1, 1.0]], atol=1e-5)
+    sd = metrics.signed_distance_to_curve(shape, pos)
+    assert sd[0, 2] < 0 < sd[0, 1]
+    summ = metrics.swarm_summary(shape, pos, 0.1, 0.5, 0.025, 0.05, 0.05)
+    assert set(summ) >= {
+        "mean_distance",
+        "fraction_in_formation",
+        "min_pair_distance",
+        "collisions",
+    }
+    assert all(v.shape == (1,) for v in summ.values())
