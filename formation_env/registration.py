@@ -10,6 +10,7 @@ B swarms in one batched core):
 | ``formation_env/SingleRobot-v0`` | one unicycle from (2.5, −2) to the 7-harmonic star (paper, section 5.1) |
 | ``formation_env/Ellipse5-v0`` | five unicycles on the ellipse (1 harmonic, IP degree 2) |
 | ``formation_env/Star6-v0`` | six unicycles on the 7-harmonic star (IP degree 14) |
+| ``formation_env/RandomShape-v0`` | five unicycles, a new random 7-harmonic shape each episode |
 
 PettingZoo 1.27 has a registry (``pettingzoo.register`` / ``pettingzoo.make``, separate
 for AEC and parallel envs), so the multi-agent env is registered there too as
@@ -24,10 +25,20 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["GYM_IDS", "PETTINGZOO_ID", "PRESETS", "register_envs"]
+__all__ = ["GYM_IDS", "PETTINGZOO_ID", "PRESETS", "random_shape_sampler", "register_envs"]
 
 _ENTRY = "formation_env.envs.gym_env:FormationEnv"
 _VECTOR_ENTRY = "formation_env.envs.vector_env:FormationVectorEnv"
+
+def random_shape_sampler(rng: Any) -> Any:
+    """A new random 7-harmonic shape per episode, drawn from the env's ``np_random``.
+
+    A module-level function (not a lambda) so that envs using it pickle.
+    """
+    from formation_env.shapes import random_shape
+
+    return random_shape(rng, n_harmonics=7)
+
 
 #: preset keyword arguments of each Gymnasium id
 PRESETS: dict[str, dict[str, Any]] = {
@@ -40,6 +51,11 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "formation_env/Ellipse5-v0": {"shape": "ellipse", "n_robots": 5, "dynamics": "unicycle"},
     "formation_env/Star6-v0": {"shape": "star", "n_robots": 6, "dynamics": "unicycle"},
+    "formation_env/RandomShape-v0": {
+        "n_robots": 5,
+        "dynamics": "unicycle",
+        "shape_sampler": random_shape_sampler,
+    },
 }
 GYM_IDS: tuple[str, ...] = tuple(PRESETS)
 #: the PettingZoo id (AEC and parallel registries)

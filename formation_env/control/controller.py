@@ -276,7 +276,11 @@ def point_law(
         t_hat = tangent / np.maximum(speed, 1e-12)[:, None]
         # eq. (3): θ is normalised arc length, so θ = ωt travels at ω·L/(2π) along the
         # curve; dividing by ‖x*'‖ keeps that speed for EFDs that are not arc-length exact
-        rate = params.omega * (float(shape.perimeter) / (2.0 * np.pi)) / np.maximum(speed, 1e-12)
+        if params.phase2_clock == "arc_length":
+            rate = params.omega * (float(shape.perimeter) / (2.0 * np.pi))
+            rate = rate / np.maximum(speed, 1e-12)
+        else:  # θ_i + ωt in the EFD's own parameter
+            rate = np.full(ph.shape, params.omega)
         if params.phase2_coupling == "parameter":
             rel2 = neighbor_rel[in_p2]  # (M, 2, 2)
             act2 = active[in_p2]  # (M, 2)
@@ -309,6 +313,43 @@ def point_law(
         prev_dist=np.where(neighbor_mask, dist, np.nan),
     )
     return u, new_state
+
+
+def _separation_monitor(
+    cmd: NDArray[np.float64],
+    heading: NDArray[np.float64],
+    rel: NDArray[np.float64],
+    mask: NDArray[np.bool_],
+    params: ControllerParams,
+) -> NDArray[np.float64]:
+    """Speed-and-separation monitoring of a unicycle (ours): slow down towards a neighbour.
+
+    The spring law keeps the *virtual particles* apart, but a unicycle that has to turn
+    around drives along its own heading and can cut across a neighbour (measured: 0.007
+    minimum distance in 3 of 24 random six-robot starts). Where a sensed neighbour lies
+    ahead in the direction of motion (positive cosine) and closer than
+    ``safety_distance``, ``u1`` is scaled by ``(d − safety_stop) / (safety_distance −
+    safety_stop)``, clipped to [0, 1]; turning is never limited.
+
+    Args:
+        cmd: saturated ``(u1, u2)`` ``(B, N, 2)``.
+        heading: robot headings ``(B, N)``.
+        rel: neighbour minus own position ``(B, N, 2, 2)``.
+        mask: sensed neighbours ``(B, N, 2)``.
+        params: controller parameters.
+
+    Returns:
+        The monitored command ``(B, N, 2)``.
+    """
+    motion = np.sign(cmd[..., 0])[..., None] * np.stack([np.cos(heading), np.sin(heading)], -1)
+    d = np.sqrt(np.sum(rel * rel, axis=-1))  # (B, N, 2)
+    ahead = np.einsum("bnsk,bnk->bns", rel, motion) > 0.0
+    span = params.safety_distance - params.safety_stop
+    f = np.clip((d - params.safety_stop) / span, 0.0, 1.0)
+    f = np.where(mask & ahead, f, 1.0).min(axis=-1)  # (B, N)
+    out = cmd.copy()
+    out[..., 0] *= f
+    return out
 
 
 def controller_step(
@@ -376,21 +417,14 @@ def controller_step(
     u1r, u2r, theta_r = reference_inputs(
         filt_vel, acc, state.theta_r, params.rest_speed, params.u2r_max
     )
-    errors = tracking_errors(own_arr, filt_pos, tracked_heading(theta_r, u2r, dt))
+    if params.track_reference == "filtered":
+        errors = tracking_errors(own_arr, filt_pos, tracked_heading(theta_r, u2r, dt))
+    else:  # the raw particle with the filtered heading, as eq. (12) reads literally
+        errors = tracking_errors(own_arr, p_r, theta_r)
     cmd = samson_control(errors, u1r, u2r, params.k1, params.k2, params.k_lat)
     cmd = saturate_unicycle(cmd, params.v_max, params.w_max)
-    import os
-    SAFE = float(os.environ.get("SAFE", "0"))
-    if SAFE > 0:
-        STOP = float(os.environ.get("STOP", "0.035"))
-        th = own_arr[..., 2]
-        h = np.sign(cmd[..., 0])[..., None] * np.stack([np.cos(th), np.sin(th)], axis=-1)
-        d = np.sqrt(np.sum(rel * rel, axis=-1))
-        c = np.einsum("bnsk,bnk->bns", rel, h) / np.maximum(d, 1e-12)
-        f = np.clip((d - STOP) / (SAFE - STOP), 0.0, 1.0)
-        f = np.where(mask & (c > 0.0), f, 1.0).min(axis=-1)
-        cmd = cmd.copy()
-        cmd[..., 0] *= f
+    if params.safety_distance > 0.0:
+        cmd = _separation_monitor(cmd, own_arr[..., 2], rel, mask, params)
     g = None
     if params.governor:  # reference governor: the particle waits for a lagging robot
         e = np.linalg.norm(own_arr[..., :2] - p_r, axis=-1)  # (B, N)

@@ -64,13 +64,22 @@ class ControllerParams:
         switch_distance: a robot enters phase 2 once its distance to the curve (from
             ``shape.closest``) is at most this. Ours: 0.02.
         omega: ω, the rate of the phase-2 parameter in eq. (26), rad/s (positive =
-            counter-clockwise). Ours: 0.25.
+            counter-clockwise); θ is normalised arc length (eq. (3)), so robots travel at
+            ``ω·L/(2π)``. Ours: 0.15 (0.19 units/s on the star, whose tightest bend of
+            radius ≈ 0.1 then needs 1.9 rad/s of the 3 available; at 0.25 it needed more
+            than w_max and unicycles lagged by 0.05-0.08).
         phase2_coupling: ``"additive"`` is the printed law: eq. (31) plus the full spring
             force of eq. (18). ``"parameter"`` (ours, default) lets the tangential component
             of the chain springs (nearest neighbour ahead and behind) advance or retard the
             robot's own parameter θ_i; of the normal component only the push of compressed
             springs is kept. The spacing equilibrium then lies on the curve instead of
             fighting the target.
+        phase2_clock: ``"arc_length"`` (default): θ of eq. (26) is the normalised arc length
+            of eq. (3), so ``φ̇_i = ω·(L/2π)/‖x*'(φ_i)‖`` and robots travel at ``ω·L/(2π)``
+            even where the EFD is not arc-length exact (the library ellipse is the classic
+            (a cos θ, b sin θ)). ``"parameter"``: ``φ̇_i = ω`` in the EFD's own parameter;
+            on the ellipse the chain then breathes with ‖x*'‖ and the springs lag
+            (0.012 mean spring error, measured).
         phase1_law: ``"paper"``: eq. (25), regularised and saturated. ``"robust"`` (ours):
             the same law while it behaves, and the EFD closest-point direction where it
             stalls or is trapped (see :mod:`formation_env.control.formation`).
@@ -79,8 +88,14 @@ class ControllerParams:
         robust_grad_min: robust mode falls back where ``‖∇F‖`` is below this. Ours: 0.05.
         robust_cos_min: robust mode falls back where the IP direction makes a cosine below
             this with the direction to the closest curve point. Ours: 0.2.
-        robust_progress: robust mode falls back where the true distance did not shrink by
-            at least this fraction over one check window. Ours: 0.05.
+        robust_progress: robust mode falls back where the true distance shrank by less
+            than this fraction of the ideal progress ``min(λ d, v_max) · window`` over one
+            check window (a stall). Ours: 0.05.
+        track_reference: ``"filtered"`` (default): the unicycle tracks the filtered
+            particle with a half-sample heading lead (see
+            :mod:`formation_env.control.tracking`). ``"raw"``: the raw particle with the
+            filtered heading, eq. (12) read literally (steady lateral error ≈ 0.05 on a
+            unit circle, measured).
         eta: η of the low-pass filter, eq. (10). Paper: 0.8 ≤ η ≤ 0.95; ours 0.8 (least lag).
         k1: Samson's longitudinal gain, eq. (15). Ours: 3.
         k2: Samson's heading gain, eq. (15). Ours: 4.
@@ -97,6 +112,11 @@ class ControllerParams:
             measured).
         governor_min: tracking error up to which the reference runs at full speed. Ours: 0.02.
         governor_max: tracking error at which the reference waits. Ours: 0.1.
+        safety_distance: unicycles only (ours): speed-and-separation monitoring slows
+            ``u1`` while a sensed neighbour ahead is closer than this; 0 disables it.
+            Ours: 0.05 (half of d_des).
+        safety_stop: distance at which a unicycle stops driving towards a neighbour.
+            Ours: 0.035 (the acceptance clearance is 0.03).
     """
 
     lam: float = 3.0
@@ -113,13 +133,15 @@ class ControllerParams:
     w_max: float = DEFAULT_W_MAX
     ref_v_max: float = 0.7
     switch_distance: float = 0.02
-    omega: float = 0.25
+    omega: float = 0.15
     phase2_coupling: Literal["additive", "parameter"] = "parameter"
+    phase2_clock: Literal["arc_length", "parameter"] = "arc_length"
     phase1_law: Literal["paper", "robust"] = "paper"
     robust_check_every: int = 5
     robust_grad_min: float = 0.05
     robust_cos_min: float = 0.2
     robust_progress: float = 0.05
+    track_reference: Literal["filtered", "raw"] = "filtered"
     eta: float = 0.8
     k1: float = 3.0
     k2: float = 4.0
@@ -129,6 +151,8 @@ class ControllerParams:
     governor: bool = True
     governor_min: float = 0.02
     governor_max: float = 0.1
+    safety_distance: float = 0.05
+    safety_stop: float = 0.035
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -153,6 +177,14 @@ class ControllerParams:
             raise ValueError(f"unknown spacing {self.spacing!r}; use one of {SPACINGS}")
         if self.phase1_law not in PHASE1_LAWS:
             raise ValueError(f"unknown phase1_law {self.phase1_law!r}; use one of {PHASE1_LAWS}")
+        if self.phase2_clock not in ("arc_length", "parameter"):
+            raise ValueError(
+                f"unknown phase2_clock {self.phase2_clock!r}; use 'arc_length' or 'parameter'"
+            )
+        if self.track_reference not in ("filtered", "raw"):
+            raise ValueError(
+                f"unknown track_reference {self.track_reference!r}; use 'filtered' or 'raw'"
+            )
         if self.spring_model not in SPRING_MODELS:
             raise ValueError(
                 f"unknown spring_model {self.spring_model!r}; use one of {SPRING_MODELS}"
@@ -162,6 +194,13 @@ class ControllerParams:
                 f"need 0 <= governor_min < governor_max, got {self.governor_min!r}, "
                 f"{self.governor_max!r}"
             )
+        if self.safety_distance != 0.0 and not 0.0 <= self.safety_stop < self.safety_distance:
+            raise ValueError(
+                f"need 0 <= safety_stop < safety_distance (or safety_distance = 0), got "
+                f"{self.safety_stop!r}, {self.safety_distance!r}"
+            )
+        if self.safety_distance < 0.0:
+            raise ValueError(f"safety_distance must be >= 0, got {self.safety_distance!r}")
         if self.phase2_coupling not in PHASE2_COUPLINGS:
             raise ValueError(
                 f"unknown phase2_coupling {self.phase2_coupling!r}; use one of {PHASE2_COUPLINGS}"
@@ -185,15 +224,20 @@ class ControllerParams:
     def printed(cls, **changes: Any) -> ControllerParams:
         """The law as printed in the paper, with only the errata's corrections.
 
-        Linear springs with the cut-off at 1.5 d_des, the additive phase 2 of eq. (31) and
-        no reference governor. The regularisation of eq. (25), the saturation and the
-        Samson e2 term stay (errata). Used to measure what the printed law achieves.
+        Linear springs with the cut-off at 1.5 d_des, the additive phase 2 of eq. (31) with
+        ``φ̇ = ω`` in the EFD parameter, the unicycle tracking the raw particle, no
+        reference governor and no separation monitor. The regularisation of eq. (25), the
+        saturation and the Samson e2 term stay (errata). Used to measure what the printed
+        law achieves.
         """
         base = cls(
             spring_model="linear",
             phase2_coupling="additive",
             sensing_factor=1.5,
             governor=False,
+            safety_distance=0.0,
+            phase2_clock="parameter",
+            track_reference="raw",
         )
         return replace(base, **changes)
 

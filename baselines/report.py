@@ -1,0 +1,397 @@
+"""Tables, files and figures of an evaluation: text / markdown tables, JSON, CSV, plots, GIFs.
+
+Everything here only formats :class:`~baselines.evaluate.EvaluationResult` objects; the
+numbers come from :mod:`baselines.evaluate`. Results are passed around as
+``{task: {policy: result}}``. Figures use matplotlib's Agg backend (no display needed).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from baselines.evaluate import METRICS, EvaluationResult, _jsonable
+
+__all__ = [
+    "Results",
+    "COLUMNS",
+    "format_table",
+    "write_json",
+    "write_csv",
+    "plot_trajectories",
+    "plot_curves",
+    "save_episode_gif",
+    "file_stem",
+    "results_markdown",
+]
+
+Results = Mapping[str, Mapping[str, EvaluationResult]]
+
+#: table columns: (summary key, header, format)
+COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("success_rate", "success", "{:.2f}"),
+    ("final_mean_distance", "final mean dist", "{:.4f}"),
+    ("final_max_distance", "final max dist", "{:.4f}"),
+    ("time_to_formation", "time to formation (s)", "{:.2f}"),
+    ("spring_error", "spring err after formation", "{:.4f}"),
+    ("min_pair_distance", "min pair dist", "{:.3f}"),
+    ("collisions", "collisions", "{:.2f}"),
+    ("control_effort", "effort", "{:.3f}"),
+    ("saturated_fraction", "saturated", "{:.3f}"),
+    ("mean_return", "return", "{:.0f}"),
+    ("spacing_cv", "spacing CV", "{:.2f}"),
+)
+
+
+def file_stem(text: str) -> str:
+    """A file-name-safe version of a task or policy label."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "x"
+
+
+def _cell(summary: Mapping[str, float], key: str, fmt: str, ci: bool) -> str:
+    m = summary.get(key, math.nan)
+    if m is None or not math.isfinite(m):
+        return "—"
+    text = fmt.format(m)
+    if ci:
+        lo, hi = summary.get(f"{key}_ci_low"), summary.get(f"{key}_ci_high")
+        if lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi):
+            text += f" [{fmt.format(lo)}, {fmt.format(hi)}]"
+    if key == "time_to_formation":
+        text += f" (n={int(summary.get('n_formed', 0))})"
+    return text
+
+
+def format_table(results: Results, markdown: bool = False, ci: bool = True) -> str:
+    """One row per (task, policy): the aggregates with their 95 % intervals.
+
+    Args:
+        results: ``{task: {policy: result}}``.
+        markdown: a markdown table instead of aligned text.
+        ci: append ``[low, high]`` to every mean.
+    """
+    header = ["task", "policy", "episodes"] + [h for _, h, _ in COLUMNS]
+    rows = []
+    for task, by_policy in results.items():
+        for pol, res in by_policy.items():
+            s = res.summary
+            rows.append(
+                [task, pol, str(int(s["n_episodes"]))] + [_cell(s, k, f, ci) for k, _, f in COLUMNS]
+            )
+    if markdown:
+        lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        return "\n".join(lines) + "\n"
+    widths = [
+        max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)
+    ]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    lines = [fmt.format(*header), fmt.format(*("-" * w for w in widths))]
+    lines += [fmt.format(*r) for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def write_json(results: Results, path: str, extra: Mapping[str, Any] | None = None) -> None:
+    """All summaries and episode records as JSON (non-finite numbers as ``null``)."""
+    doc: dict[str, Any] = {
+        "results": {t: {p: r.to_dict() for p, r in bp.items()} for t, bp in results.items()}
+    }
+    if extra:
+        doc.update(_jsonable(dict(extra)))
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(doc, fh, indent=2)
+        fh.write("\n")
+
+
+def write_csv(results: Results, episodes_path: str, summary_path: str) -> None:
+    """Two CSV files: one row per episode, and one row per (task, policy) summary."""
+    ep_fields = ["task", "policy", "seed", "success", "formed", *METRICS, "steps"]
+    with open(episodes_path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=ep_fields, extrasaction="ignore")
+        w.writeheader()
+        for task, bp in results.items():
+            for pol, res in bp.items():
+                for e in res.episodes:
+                    w.writerow({"task": task, "policy": pol, **{k: _csv(v) for k, v in e.items()}})
+    keys = ["n_episodes", "n_formed", "success_rate", "success_rate_ci_low", "success_rate_ci_high"]
+    for m in METRICS:
+        keys += [m, f"{m}_ci_low", f"{m}_ci_high"]
+    with open(summary_path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["task", "policy", *keys])
+        for task, bp in results.items():
+            for pol, res in bp.items():
+                w.writerow([task, pol, *(_csv(res.summary.get(k)) for k in keys)])
+
+
+def _csv(v: Any) -> Any:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return ""
+    return v
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_trajectories(
+    by_policy: Mapping[str, EvaluationResult], path: str, title: str = ""
+) -> None:
+    """The first episode of every policy (same seed): curve, paths, start and end poses."""
+    plt = _pyplot()
+    k = len(by_policy)
+    fig, axes = plt.subplots(1, k, figsize=(4.2 * k, 4.4), squeeze=False)
+    for ax, (pol, res) in zip(axes[0], by_policy.items()):
+        traj = res.trajectory  # (T+1, N, 3)
+        n = traj.shape[1]
+        curve = res.shape.sample(512)
+        curve = np.vstack([curve, curve[:1]])
+        ax.plot(curve[:, 0], curve[:, 1], "k--", lw=1.0)
+        colors = plt.cm.tab10(np.arange(n) % 10)
+        for i in range(n):  # drawing only: one line per robot
+            ax.plot(traj[:, i, 0], traj[:, i, 1], "-", color=colors[i], lw=0.9, alpha=0.85)
+        ax.scatter(
+            traj[0, :, 0], traj[0, :, 1], s=18, facecolors="none", edgecolors=colors, zorder=3
+        )
+        end = traj[-1]
+        if res.extra.get("dynamics") == "unicycle":
+            ax.quiver(
+                end[:, 0],
+                end[:, 1],
+                np.cos(end[:, 2]),
+                np.sin(end[:, 2]),
+                color=colors,
+                scale=22,
+                width=0.007,
+                zorder=4,
+            )
+        else:
+            ax.scatter(end[:, 0], end[:, 1], s=22, color=colors, zorder=4)
+        ep = res.episodes[0]
+        verdict = "success" if ep["success"] else "no success"
+        ax.set_title(f"{pol}: seed {ep['seed']}, {verdict}", fontsize=9)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title or "trajectories (o: start, arrows/dots: end)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_curves(by_policy: Mapping[str, EvaluationResult], path: str, title: str = "") -> None:
+    """Mean distance to the curve and mean spring error over time, per policy.
+
+    Median over episodes with the 25-75 % band (the distribution is skewed: a few
+    episodes stuck far away would dominate a mean).
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 3.8))
+    colors = plt.cm.tab10(np.arange(len(by_policy)) % 10)
+    for c, (pol, res) in zip(colors, by_policy.items()):
+        t = res.times
+        for ax, key in zip(axes, ("mean_distance", "spring_error")):
+            x = res.traces[key]  # (E, T+1)
+            q25, q50, q75 = np.quantile(x, [0.25, 0.5, 0.75], axis=0)
+            ax.plot(t, q50, color=c, lw=1.3, label=f"{pol} (median)")
+            ax.fill_between(t, q25, q75, color=c, alpha=0.2, lw=0)
+    axes[0].set_yscale("log")
+    axes[0].set_ylabel("mean distance to the curve")
+    axes[0].axhline(0.05, color="gray", ls=":", lw=1)
+    axes[1].set_ylabel("spring error min(|d − d_des|, R − d_des)")
+    for ax in axes:
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    n = next(iter(by_policy.values())).summary["n_episodes"]
+    fig.suptitle(title or f"median and interquartile band over {int(n)} episodes", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def save_episode_gif(
+    policy: Any,
+    env_kwargs: Mapping[str, Any],
+    seed: int,
+    path: str,
+    every: int = 4,
+) -> int:
+    """Animate one episode of a policy (a spec or a factory ``env -> policy``) as a GIF.
+
+    Args:
+        policy: spec string or factory.
+        env_kwargs: the task.
+        seed: the episode seed.
+        path: output ``.gif``.
+        every: keep every this many steps (the GIF plays at 20 fps).
+
+    Returns:
+        The number of frames written.
+    """
+    from baselines.policies import load_policy_spec
+    from baselines.tasks import make_env
+    from formation_env.rendering import save_gif
+
+    env = make_env(env_kwargs, render_mode="rgb_array")
+    pol = load_policy_spec(policy, env) if isinstance(policy, str) else policy(env)
+    obs, _ = env.reset(seed=int(seed))
+    pol.reset(seed=int(seed))
+    frames = [env.render()]
+    t = 0
+    while env.agents:
+        obs, *_ = env.step(pol.act(obs))
+        t += 1
+        if t % every == 0 or not env.agents:
+            frames.append(env.render())
+    save_gif(frames, path, fps=20)
+    env.close()
+    return len(frames)
+
+
+def _verdict(task: str, by_policy: Mapping[str, EvaluationResult]) -> str:
+    parts = []
+    for pol, res in by_policy.items():
+        s = res.summary
+        n = int(s["n_episodes"])
+        wins = round(s["success_rate"] * n)
+        parts.append(
+            f"`{pol}` {wins}/{n} ({100 * s['success_rate']:.0f} %, 95 % CI "
+            f"{100 * s['success_rate_ci_low']:.0f}-{100 * s['success_rate_ci_high']:.0f} %)"
+        )
+    return f"- **{task}**: " + "; ".join(parts) + "."
+
+
+def _seed_list(episodes: Sequence[Mapping[str, Any]], limit: int = 12) -> str:
+    text = ", ".join(str(e["seed"]) for e in episodes[:limit])
+    return text + (", …" if len(episodes) > limit else "")
+
+
+def _failures(by_policy: Mapping[str, EvaluationResult], success_distance: float) -> list[str]:
+    """One line per policy that failed somewhere: off the curve, or too close."""
+    lines = []
+    for pol, res in by_policy.items():
+        failed = [e for e in res.episodes if not e["success"]]
+        far = [e for e in failed if (e["final_max_distance"] or 0.0) > success_distance]
+        close = [e for e in failed if e not in far]
+        bits = []
+        if far:
+            bits.append(f"{len(far)} not on the curve at the end (seeds {_seed_list(far)})")
+        if close:
+            worst = min(e["min_pair_distance"] for e in close)
+            bits.append(
+                f"{len(close)} on the curve but two robots came closer than the clearance "
+                f"(closest approach {worst:.3f}; seeds {_seed_list(close)})"
+            )
+        if bits:
+            lines.append(f"  - `{pol}`: " + "; ".join(bits) + ".")
+    return lines
+
+
+def results_markdown(
+    results: Results,
+    figures: Mapping[str, Sequence[str]],
+    command: str,
+    reproduction: str | None = None,
+    success_distance: float = 0.05,
+    success_min_pair: float = 0.03,
+    wall_time: float | None = None,
+    targets: Mapping[str, float] | None = None,
+) -> str:
+    """The text of ``docs/results.md``.
+
+    Args:
+        results: ``{task: {policy: result}}``.
+        figures: ``{task: [figure paths relative to the markdown file]}``.
+        command: the command that produced it.
+        reproduction: the markdown table of :func:`baselines.reproduce.reproduction_markdown`.
+        success_distance: the success threshold used.
+        success_min_pair: the clearance threshold used.
+        wall_time: seconds the evaluation took.
+        targets: ``{policy: minimal success rate}`` to check (the issue's acceptance:
+            ``{"robust": 0.95}``); a line per policy says whether every task met it.
+    """
+    first = next(iter(next(iter(results.values())).values()))
+    seeds = first.seeds
+    lines = [
+        "# Evaluation results",
+        "",
+        f"Produced by `{command}`. Every policy runs on the same episode seeds "
+        f"({seeds[0]}…{seeds[-1]}, {len(seeds)} per task): seed s is `env.reset(seed=s)`, the "
+        "same random start positions and headings in the spawn box for every policy. "
+        f"An episode lasts {first.times[-1]:.0f} s ({len(first.times) - 1} steps of "
+        f"{first.extra.get('dt', 0.05)} s).",
+        "",
+        "## Verdict",
+        "",
+    ]
+    for task, bp in results.items():
+        lines.append(_verdict(task, bp))
+        lines += _failures(bp, success_distance)
+    for pol, target in (targets or {}).items():
+        rates = {t: bp[pol].summary["success_rate"] for t, bp in results.items() if pol in bp}
+        if not rates:
+            continue
+        missed = [f"{t} {100 * r:.0f} %" for t, r in rates.items() if r < target]
+        verdict = "met" if not missed else "**not met** (" + ", ".join(missed) + ")"
+        lines.append(
+            f"- Target: success ≥ {100 * target:.0f} % for `{pol}` on every task — {verdict}."
+        )
+    lines += [
+        "",
+        f"**Success**: at the end every robot is within {success_distance} of the curve "
+        f"(geometric distance, `shape.closest`) and no two robots ever came closer than "
+        f"{success_min_pair}. The spring error is reported beside it, not folded into it. "
+        "Intervals are 95 %: Wilson's for the success rate, Student's t for the means.",
+        "",
+        "## Table",
+        "",
+        format_table(results, markdown=True),
+        "Columns: *time to formation* — from when on every robot stays within "
+        f"{success_distance} of the curve (mean over the n episodes that got there); *spring "
+        "err after formation* — mean over that time of the robots' spring error, the mean "
+        "over their two neighbour slots of `min(|d − d_des|, R − d_des)`: a neighbour beyond "
+        "the sensing radius R counts R − d_des (0.4 by default), as in the env's spring reward, so "
+        "robots spread around the curve out of each other's range score close to 0.4 and a "
+        "perfect open chain of N robots about d_des/N (its end robots' second neighbour is "
+        "2·d_des away); *min pair dist* — closest approach of two robots in the episode; "
+        "*collisions* — body contacts (distance < 2·radius) per episode, each counted once; "
+        "*effort* — mean squared normalised action; *saturated* — share of commands at an "
+        "actuator limit; "
+        "*return* — per-robot return of the env's default reward; *spacing CV* — "
+        "coefficient of variation of the arc-length gaps between consecutive robots around "
+        "the curve at the end (0 = spread evenly over the whole curve; a chain at d_des "
+        "that covers only part of it scores high).",
+        "",
+        "## Figures",
+        "",
+    ]
+    for task, paths in figures.items():
+        for p in paths:
+            lines.append(f"![{task}]({p})")
+            lines.append("")
+    if reproduction:
+        lines += [
+            "## The policy in the env against the direct simulation",
+            "",
+            "The six scenarios of `formation_env.paper`, run once through the env with "
+            "`AnalyticPolicy(mode='paper')` (float32 observations, normalised actions) and "
+            "once by `formation_env.paper.simulate` from the same initial state. "
+            "Acceptance: the final distances agree within 10 % (or both lie below the "
+            "float32 resolution, 1e-6).",
+            "",
+            reproduction,
+        ]
+    if wall_time is not None:
+        lines += [f"Wall time of the whole evaluation: {wall_time:.0f} s.", ""]
+    return "\n".join(lines)

@@ -1,0 +1,261 @@
+"""``formation-env evaluate``: compare policies on the same tasks and seeds.
+
+Examples::
+
+    formation-env evaluate --policy analytic,robust,random --task ellipse5 --episodes 20
+    formation-env evaluate --policy robust --task star6 --n-robots 8 --seed 100 --json
+    formation-env evaluate --policy ppo:runs/ppo/model.zip --policy analytic --task star6
+    formation-env evaluate --main      # the README's main job: writes docs/results.md
+
+Writes into ``--out``: ``eval_results.json`` (summaries and every episode record),
+``eval_episodes.csv``, ``eval_summary.csv``, and per task ``eval_<task>_trajectories.png``
+(one episode per policy) and ``eval_<task>_curves.png`` (distance and spring error over
+time); ``--video`` adds ``eval_<task>_<policy>.gif``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from typing import Any
+
+__all__ = ["add_parser", "run", "MAIN_POLICIES", "MAIN_TASKS", "MAIN_EPISODES", "MAIN_TARGETS"]
+
+#: what ``--main`` runs
+MAIN_POLICIES: tuple[str, ...] = ("analytic", "robust", "random")
+MAIN_TASKS: tuple[str, ...] = ("ellipse5", "star6")
+MAIN_EPISODES: int = 50
+#: the issue's acceptance, checked in the report: success rate of a policy on every task
+MAIN_TARGETS: dict[str, float] = {"robust": 0.95}
+_MAIN_OUT = os.path.join("docs", "figures")
+_MAIN_RESULTS = os.path.join("docs", "results.md")
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register the ``evaluate`` subcommand."""
+    from baselines.tasks import TASKS
+
+    p = subparsers.add_parser(
+        "evaluate",
+        help="compare policies on the same seeds: table, JSON/CSV, figures",
+        description="Run every policy on the same tasks and episode seeds (S, S+1, ...) and "
+        "report success rate, distances, spring error, clearance, effort and return with "
+        "95%% confidence intervals.",
+    )
+    p.add_argument(
+        "--policy",
+        action="append",
+        metavar="SPEC",
+        help="analytic (the paper's law), robust, random, zero or ppo:PATH; repeatable or "
+        "comma-separated (default: analytic)",
+    )
+    p.add_argument(
+        "--task",
+        action="append",
+        metavar="NAME",
+        help=f"task: {', '.join(TASKS)}; repeatable or comma-separated (default: star6)",
+    )
+    p.add_argument("--shape", metavar="NAME_OR_FILE", help="override the task's shape")
+    p.add_argument("--n-robots", type=int, metavar="N", help="override the swarm size")
+    p.add_argument("--dynamics", choices=("unicycle", "point"), help="override the robot model")
+    p.add_argument("--max-cycles", type=int, metavar="T", help="override the episode length")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help=f"episodes per task (default 20; --main: {MAIN_EPISODES})",
+    )
+    p.add_argument("--seed", type=int, default=0, help="first episode seed S (default 0)")
+    p.add_argument(
+        "--out", default=None, help=f"output folder (default runs/evaluate; --main: {_MAIN_OUT})"
+    )
+    p.add_argument("--json", action="store_true", help="print the summaries as JSON to stdout")
+    p.add_argument("--video", action="store_true", help="also write a GIF of the first episode")
+    p.add_argument(
+        "--backend",
+        choices=("auto", "env", "batch"),
+        default="auto",
+        help="env: one ParallelEnv episode after another; batch: all seeds in the batched core "
+        "(same records, faster); auto: batch where the policy supports it",
+    )
+    p.add_argument(
+        "--reproduce",
+        action="store_true",
+        help="also compare the policy in the env with the direct simulation of the paper's "
+        "six scenarios (always done by --main)",
+    )
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument(
+        "--main",
+        action="store_true",
+        help=f"the main job: {', '.join(MAIN_POLICIES)} on {', '.join(MAIN_TASKS)}, "
+        f"{MAIN_EPISODES} seeds each; writes {_MAIN_RESULTS} and figures in {_MAIN_OUT}",
+    )
+    p.set_defaults(func=run)
+
+
+def _split(values: list[str] | None) -> list[str]:
+    out: list[str] = []
+    for v in values or []:
+        for part in v.split(","):
+            part = part.strip()
+            if part and part not in out:
+                out.append(part)
+    return out
+
+
+def _plan(args: argparse.Namespace) -> tuple[list[str], list[tuple[str, dict[str, Any]]], int, str]:
+    """Validate the options: ``(policy specs, [(task label, env kwargs)], episodes, out)``."""
+    from baselines.policies import policy_factory, split_policy_specs
+    from baselines.tasks import resolve_task
+
+    if args.main:
+        given = [
+            flag
+            for flag, v in (
+                ("--policy", args.policy),
+                ("--task", args.task),
+                ("--shape", args.shape),
+                ("--n-robots", args.n_robots),
+                ("--dynamics", args.dynamics),
+                ("--max-cycles", args.max_cycles),
+            )
+            if v is not None
+        ]
+        if given:
+            raise ValueError(
+                f"--main runs exactly {', '.join(MAIN_POLICIES)} on {', '.join(MAIN_TASKS)}; "
+                f"drop {', '.join(given)} (or leave out --main)"
+            )
+        specs = list(MAIN_POLICIES)
+        task_names = list(MAIN_TASKS)
+        episodes = MAIN_EPISODES if args.episodes is None else args.episodes
+        out = args.out or _MAIN_OUT
+    else:
+        specs = split_policy_specs(args.policy) or ["analytic"]
+        task_names = _split(args.task) or ["star6"]
+        episodes = 20 if args.episodes is None else args.episodes
+        out = args.out or os.path.join("runs", "evaluate")
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    if args.n_robots is not None and args.n_robots < 1:
+        raise ValueError(f"--n-robots must be >= 1, got {args.n_robots}")
+    for s in specs:
+        policy_factory(s)  # unknown names fail now, listing the known ones
+    overrides = {
+        "shape": args.shape,
+        "n_robots": args.n_robots,
+        "dynamics": args.dynamics,
+        "max_cycles": args.max_cycles,
+    }
+    tasks = [resolve_task(name, **overrides) for name in task_names]
+    if args.shape is not None:
+        from formation_env.shapes import load_shape
+
+        load_shape(args.shape)  # a bad name or file fails before any rollout
+    return specs, tasks, episodes, out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the evaluation; 0 on success, 2 on bad options (message on stderr)."""
+    try:
+        specs, tasks, episodes, out = _plan(args)
+    except ValueError as exc:
+        print(f"formation-env evaluate: error: {exc}", file=sys.stderr)
+        return 2
+    from baselines.evaluate import compare
+    from baselines.report import (
+        file_stem,
+        format_table,
+        plot_curves,
+        plot_trajectories,
+        results_markdown,
+        save_episode_gif,
+        write_csv,
+        write_json,
+    )
+
+    log = sys.stderr if args.json else sys.stdout
+    t0 = time.perf_counter()
+    seeds = list(range(args.seed, args.seed + episodes))
+    results: dict[str, dict[str, Any]] = {}
+    try:
+        for label, kwargs in tasks:
+            results[label] = compare(
+                specs, kwargs, seeds, backend=args.backend, progress=True, task_label=label
+            )
+    except ValueError as exc:
+        print(f"formation-env evaluate: error: {exc}", file=sys.stderr)
+        return 2
+    reproduction = None
+    repro_records = None
+    if args.main or args.reproduce:
+        from baselines.reproduce import compare_with_direct, reproduction_markdown
+
+        repro_records = compare_with_direct(progress=True)
+        reproduction = reproduction_markdown(repro_records)
+    wall = time.perf_counter() - t0
+
+    os.makedirs(out, exist_ok=True)
+    written = []
+    path = os.path.join(out, "eval_results.json")
+    write_json(results, path, {"reproduction": repro_records} if repro_records else None)
+    written.append(path)
+    ep_path, sum_path = (
+        os.path.join(out, "eval_episodes.csv"),
+        os.path.join(out, "eval_summary.csv"),
+    )
+    write_csv(results, ep_path, sum_path)
+    written += [ep_path, sum_path]
+    figures: dict[str, list[str]] = {}
+    if not args.no_figures:
+        for label, by_policy in results.items():
+            stem = file_stem(label)
+            traj = os.path.join(out, f"eval_{stem}_trajectories.png")
+            curves = os.path.join(out, f"eval_{stem}_curves.png")
+            plot_trajectories(by_policy, traj, f"{label}: seed {seeds[0]}, every policy")
+            plot_curves(
+                by_policy, curves, f"{label}: median and 25-75 % band over {episodes} episodes"
+            )
+            figures[label] = [traj, curves]
+            written += [traj, curves]
+    if args.video:
+        for (label, kwargs), by_policy in zip(tasks, results.values()):
+            for spec, pol in zip(specs, by_policy):
+                gif = os.path.join(out, f"eval_{file_stem(label)}_{file_stem(pol)}.gif")
+                save_episode_gif(spec, kwargs, seeds[0], gif)
+                written.append(gif)
+    if args.main:
+        md_dir = os.path.dirname(_MAIN_RESULTS)
+        rel = {t: [os.path.relpath(p, md_dir) for p in ps] for t, ps in figures.items()}
+        command = "formation-env evaluate --main"
+        if args.episodes is not None:
+            command += f" --episodes {episodes}"
+        if args.seed:
+            command += f" --seed {args.seed}"
+        text = results_markdown(
+            results, rel, command, reproduction, wall_time=wall, targets=MAIN_TARGETS
+        )
+        os.makedirs(md_dir, exist_ok=True)
+        with open(_MAIN_RESULTS, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        written.append(_MAIN_RESULTS)
+
+    if args.json:
+        summary = {
+            t: {p: r.to_dict()["summary"] for p, r in bp.items()} for t, bp in results.items()
+        }
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_table(results), file=log)
+        if reproduction:
+            print("env vs direct simulation (paper scenarios):", file=log)
+            print(reproduction, file=log)
+    print("wrote: " + ", ".join(written), file=sys.stderr if args.json else log)
+    print(f"wall time: {wall:.1f} s", file=sys.stderr if args.json else log)
+    return 0

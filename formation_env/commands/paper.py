@@ -1,0 +1,55 @@
+"""``formation-env paper``: reproduce the six simulations of the paper's section 5."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register the ``paper`` subcommand."""
+    p = subparsers.add_parser(
+        "paper",
+        help="run the six simulations of section 5 (figures + results table)",
+        description=(
+            "Run the paper's six simulations (Figs. 5-10), write trajectory figures with "
+            "snapshots and a results table (markdown and JSON), and check the acceptance "
+            "bars. Exit status 1 if a scenario fails."
+        ),
+    )
+    p.add_argument(
+        "--out",
+        default=os.path.join("docs", "figures"),
+        help="output folder for paper_*.png and paper_results.{md,json} (default: docs/figures)",
+    )
+    p.add_argument("--json", action="store_true", help="print the records as JSON to stdout")
+    p.add_argument("--law", choices=("paper", "robust"), default="paper", help="phase-1 law")
+    p.add_argument(
+        "--printed",
+        action="store_true",
+        help="use the law exactly as printed (plus errata) instead of our corrected defaults",
+    )
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the reproduction; print a table (or JSON); 0 if every scenario passed."""
+    from formation_env.control import ControllerParams
+    from formation_env.paper import results_markdown, run_paper
+
+    params = ControllerParams.printed() if args.printed else ControllerParams()
+    params = params.with_(phase1_law=args.law)
+    records = run_paper(args.out, params, figures=not args.no_figures, progress=not args.json)
+    if args.json:
+        json.dump(records, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(results_markdown(records))
+        print(f"figures and tables written to {args.out}")
+    return 0 if all(r["passed"] for r in records) else 1

@@ -1,0 +1,337 @@
+"""SB3 callbacks of the PPO recipe: progress bar, formation metrics, evaluation, checkpoints.
+
+All subclass :class:`stable_baselines3.common.callbacks.BaseCallback`. Checkpoints embed
+the VecNormalize statistics (:func:`training.policy.write_extras`), so every file they
+write is a complete policy that ``ppo:PATH`` and ``--resume`` load by themselves.
+
+Evaluation runs the held-out seeds as one batch of swarms in the batched core
+(:func:`batched_evaluate`): swarm j is reset from ``gymnasium.utils.seeding.np_random(
+seeds[j])``, which is exactly what ``env.reset(seed=seeds[j])`` of the PettingZoo env does,
+so the episodes are those the evaluation harness plays, at a fraction of the cost (one
+policy forward pass for all robots of all seeds per step).
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from numpy.typing import NDArray
+from stable_baselines3.common.callbacks import BaseCallback
+
+from formation_env.config import TaskConfig
+from formation_env.core.layout import OBS_DIM
+from formation_env.core.sim import FormationCore
+
+#: the evaluation harness's success thresholds (baselines.evaluate): final distance to the
+#: curve of every robot, and the closest approach of two robots over the episode
+_SUCCESS_DISTANCE = 0.05
+_SUCCESS_MIN_PAIR = 0.03
+
+__all__ = [
+    "batched_evaluate",
+    "save_checkpoint",
+    "ProgressBarCallback",
+    "FormationMetricsCallback",
+    "PeriodicEvalCallback",
+    "CheckpointCallback",
+]
+
+
+def batched_evaluate(
+    act: Callable[[NDArray[np.float32]], NDArray[Any]],
+    config: TaskConfig,
+    seeds: Sequence[int],
+    max_cycles: int | None = None,
+) -> dict[str, float]:
+    """Play one episode per seed, all seeds at once, and summarise the final state.
+
+    Args:
+        act: ``(M, OBS_DIM)`` raw observations -> ``(M, 2)`` actions.
+        config: the task.
+        seeds: one episode per seed (the PettingZoo env's ``reset(seed=...)`` episodes).
+        max_cycles: episode length (default ``config.max_cycles``).
+
+    Returns:
+        ``success_rate`` with the evaluation harness's definition (at the end every
+        robot within 0.05 of the curve, and no two robots ever closer than 0.03),
+        ``final_mean_distance``, ``final_max_distance``, ``spring_error`` (at the end),
+        ``fraction_in_formation`` (the env's strict in-formation test, at the end),
+        ``min_pair_distance`` and ``mean_reward`` (per robot-step).
+    """
+    from formation_env.metrics import min_pair_distance
+
+    steps = config.max_cycles if max_cycles is None else int(max_cycles)
+    cfg = config.replace(max_cycles=max(steps, 1))
+    core = FormationCore(cfg, len(seeds))
+    core.reset([seeding.np_random(int(s))[0] for s in seeds])
+    B, N = core.B, core.N
+    total = 0.0
+    min_pair = min_pair_distance(core.pos)
+    for _ in range(steps):
+        a = np.asarray(act(core.obs.reshape(B * N, OBS_DIM)), dtype=np.float64)
+        res = core.step(a.reshape(B, N, 2))
+        total += float(res.reward.mean())
+        min_pair = np.minimum(min_pair, min_pair_distance(core.pos))
+    inf = core.in_formation()
+    ok = (core.curve_dist.max(axis=1) <= _SUCCESS_DISTANCE) & (min_pair >= _SUCCESS_MIN_PAIR)
+    return {
+        "success_rate": float(ok.mean()),
+        "final_mean_distance": float(core.curve_dist.mean()),
+        "final_max_distance": float(core.curve_dist.max(axis=1).mean()),
+        "min_pair_distance": float(np.mean(min_pair)),
+        "spring_error": float(core.spring_error().mean()),
+        "fraction_in_formation": float(inf.mean()),
+        "mean_reward": total / max(steps, 1),
+    }
+
+
+def _vecnormalize_stats(venv: Any) -> dict[str, Any] | None:
+    """The VecNormalize in ``venv``'s wrapper chain, as JSON-ready statistics."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    v = venv
+    while v is not None and not isinstance(v, VecNormalize):
+        v = getattr(v, "venv", None)
+    if v is None:
+        return None
+    return {
+        "norm_obs": bool(v.norm_obs),
+        "norm_reward": bool(v.norm_reward),
+        "clip_obs": float(v.clip_obs),
+        "clip_reward": float(v.clip_reward),
+        "gamma": float(v.gamma),
+        "epsilon": float(v.epsilon),
+        "obs_rms": {
+            "mean": v.obs_rms.mean.tolist(),
+            "var": v.obs_rms.var.tolist(),
+            "count": float(v.obs_rms.count),
+        },
+        "ret_rms": {
+            "mean": float(v.ret_rms.mean),
+            "var": float(v.ret_rms.var),
+            "count": float(v.ret_rms.count),
+        },
+    }
+
+
+def save_checkpoint(
+    model: Any,
+    path: str | Path,
+    meta: dict[str, Any] | None = None,
+) -> Path:
+    """``model.save`` plus the VecNormalize statistics and ``meta`` inside the zip.
+
+    Args:
+        model: the PPO model (its env carries the VecNormalize).
+        path: destination ``.zip``.
+        meta: JSON-ready task/run description stored beside the statistics.
+
+    Adam's state stays in the file: ``--resume`` needs it, and SB3's loader insists on it.
+    """
+    from training.policy import write_extras
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    model.save(path)
+    extras = dict(meta or {})
+    extras["vecnormalize"] = _vecnormalize_stats(model.get_env())
+    extras["num_timesteps"] = int(model.num_timesteps)
+    write_extras(path, extras)
+    return path
+
+
+class ProgressBarCallback(BaseCallback):
+    """A tqdm progress bar over environment steps (SB3's own needs ``rich``, ours does not)."""
+
+    def __init__(self, total_timesteps: int) -> None:
+        super().__init__()
+        self.total = int(total_timesteps)
+        self._bar: Any = None
+        self._last = 0
+
+    def _on_training_start(self) -> None:
+        from tqdm.auto import tqdm
+
+        self._last = self.num_timesteps
+        self._bar = tqdm(total=self.total, initial=self.num_timesteps, unit="step", smoothing=0.1)
+
+    def _on_step(self) -> bool:
+        if self._bar is not None:
+            self._bar.update(self.num_timesteps - self._last)
+            self._last = self.num_timesteps
+        return True
+
+    def _on_training_end(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+class FormationMetricsCallback(BaseCallback):
+    """Logs the episode-end formation metrics and reward terms that the adapter reports.
+
+    Reads ``infos[k]["formation"]`` and ``infos[k]["reward_terms"]`` of finished episodes
+    (see :mod:`training.vec_adapter`) and records their means under ``formation/`` and
+    ``reward_terms/`` at every rollout end; the env-steps/s counter goes to ``time/``.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._sums: dict[str, float] = {}
+        self._counts: dict[str, int] = {}
+        self._swarm_ok: list[float] = []
+        self._t0 = 0.0
+        self._steps0 = 0
+
+    def _on_training_start(self) -> None:
+        self._t0 = time.perf_counter()
+        self._steps0 = self.num_timesteps
+
+    def _add(self, key: str, value: float) -> None:
+        self._sums[key] = self._sums.get(key, 0.0) + float(value)
+        self._counts[key] = self._counts.get(key, 0) + 1
+
+    def _on_step(self) -> bool:
+        dones = self.locals.get("dones")
+        if dones is None or not np.any(dones):
+            return True
+        infos = self.locals.get("infos", [])
+        for k in np.nonzero(dones)[0].tolist():
+            info = infos[k]
+            for name, v in info.get("formation", {}).items():
+                self._add(f"formation/{name}", v)
+            for name, v in info.get("reward_terms", {}).items():
+                self._add(f"reward_terms/{name}", v)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        for key, total in self._sums.items():
+            self.logger.record(key, total / max(self._counts[key], 1))
+        self._sums.clear()
+        self._counts.clear()
+        wall = time.perf_counter() - self._t0
+        if wall > 0:
+            self.logger.record("time/env_steps_per_s", (self.num_timesteps - self._steps0) / wall)
+
+
+class PeriodicEvalCallback(BaseCallback):
+    """Evaluates the deterministic policy on held-out seeds; keeps the best model.
+
+    Args:
+        config: the evaluation task (the registry's, full episode length).
+        seeds: held-out evaluation seeds (disjoint from training: training swarms draw
+            from ``SeedSequence(seed)`` children, never from integer reset seeds).
+        eval_freq: evaluate every this many environment (robot) steps.
+        best_path: where to save the best checkpoint (by success rate, then distance).
+        csv_path: learning-curve file (one row per evaluation).
+        meta: stored in the saved checkpoint.
+        extra_features: the policy sees :func:`training.policy.augment_obs` features.
+    """
+
+    def __init__(
+        self,
+        config: TaskConfig,
+        seeds: Sequence[int],
+        eval_freq: int,
+        best_path: str | Path | None = None,
+        csv_path: str | Path | None = None,
+        meta: dict[str, Any] | None = None,
+        extra_features: bool = False,
+    ) -> None:
+        super().__init__()
+        self.extra_features = extra_features
+        self.config = config
+        self.seeds = list(seeds)
+        self.eval_freq = int(eval_freq)
+        self.best_path = None if best_path is None else Path(best_path)
+        self.csv_path = None if csv_path is None else Path(csv_path)
+        self.meta = meta or {}
+        self.best_key: tuple[float, float] | None = None
+        self.history: list[dict[str, float]] = []
+        self._next = 0
+        self._t0 = 0.0
+
+    def _on_training_start(self) -> None:
+        self._t0 = time.perf_counter()
+        self._next = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
+
+    def _act(self, obs: NDArray[np.float32]) -> NDArray[Any]:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        from training.policy import augment_obs
+
+        env = self.model.get_env()
+        if self.extra_features:
+            obs = augment_obs(obs)
+        x = env.normalize_obs(obs) if isinstance(env, VecNormalize) else obs
+        actions, _ = self.model.policy.predict(x, deterministic=True)
+        return actions
+
+    def evaluate_now(self) -> dict[str, float]:
+        """Run the evaluation, log it, update the best model."""
+        t = time.perf_counter()
+        res = batched_evaluate(self._act, self.config, self.seeds)
+        res["eval_wall_s"] = time.perf_counter() - t
+        res["timesteps"] = float(self.num_timesteps)
+        res["wall_s"] = time.perf_counter() - self._t0
+        self.history.append(res)
+        for k in ("success_rate", "final_mean_distance", "spring_error", "fraction_in_formation"):
+            self.logger.record(f"eval/{k}", res[k])
+        key = (res["success_rate"], -res["final_mean_distance"])
+        if self.best_path is not None and (self.best_key is None or key > self.best_key):
+            self.best_key = key
+            save_checkpoint(self.model, self.best_path, {**self.meta, "eval": res})
+        if self.csv_path is not None:
+            new = not self.csv_path.exists()
+            self.csv_path.parent.mkdir(parents=True, exist_ok=True)
+            with self.csv_path.open("a", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=list(res))
+                if new:
+                    w.writeheader()
+                w.writerow(res)
+        if self.verbose:
+            print(
+                f"[eval {self.num_timesteps}] success {res['success_rate']:.2f} "
+                f"dist {res['final_mean_distance']:.4f} spring {res['spring_error']:.4f}"
+            )
+        return res
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next += self.eval_freq
+            self.evaluate_now()
+        return True
+
+
+class CheckpointCallback(BaseCallback):
+    """Saves a resumable checkpoint (weights, optimizer, VecNormalize) every ``save_freq`` steps.
+
+    Args:
+        save_freq: environment (robot) steps between checkpoints.
+        directory: where ``step_<T>.zip`` and ``last.zip`` go.
+        meta: stored in each checkpoint (task, arguments).
+    """
+
+    def __init__(self, save_freq: int, directory: str | Path, meta: dict[str, Any] | None = None):
+        super().__init__()
+        self.save_freq = int(save_freq)
+        self.directory = Path(directory)
+        self.meta = meta or {}
+        self._next = 0
+
+    def _on_training_start(self) -> None:
+        self._next = (self.num_timesteps // self.save_freq + 1) * self.save_freq
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next += self.save_freq
+            step_path = self.directory / f"step_{self.num_timesteps}.zip"
+            save_checkpoint(self.model, step_path, self.meta)
+            save_checkpoint(self.model, self.directory / "last.zip", self.meta)
+        return True

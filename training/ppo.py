@@ -1,0 +1,455 @@
+"""PPO with one policy shared by every robot: the single-file recipe (CleanRL style).
+
+Run it as ``formation-env train --task ellipse5 --timesteps 3000000 --seed 0 --out runs/``
+or ``python -m training.ppo --task ellipse5 ...``. Everything the run does is in this file,
+top to bottom: the arguments (:class:`Args`, one docstring per field), the tasks, the
+environment (:func:`make_env`), the seeding block, the model, the callbacks, and the
+final save.
+
+Parameter sharing: every robot of every swarm is one slot of an SB3 ``VecEnv``
+(:class:`training.vec_adapter.FormationSB3VecEnv`), so PPO's single actor-critic acts for
+all robots with their local observations and learns from all their rewards. Robots are
+interchangeable in this task, so sharing is both the natural inductive bias and what
+makes a policy trained on N robots run on any N.
+
+A step count (``total_timesteps``, ``eval_freq`` ...) counts *robot* steps, SB3's unit
+(one step of one slot).
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "Args",
+    "TRAIN_TASKS",
+    "ShapePool",
+    "task_env_kwargs",
+    "make_env",
+    "build_model",
+    "train",
+    "TrainResult",
+    "field_docs",
+    "main",
+]
+
+
+@dataclass
+class Args:
+    """Arguments of one PPO run (every field is a ``--flag`` of ``formation-env train``)."""
+
+    task: str = "ellipse5"
+    """task name: a baselines task (ellipse5, star6, single, ...) or 'random' (RandomShape)"""
+    total_timesteps: int = 6_000_000
+    """robot-steps to train for (SB3 counts one step of one robot slot)"""
+    seed: int = 0
+    """seed of everything: torch, the SB3 seeding helper and the per-swarm env Generators"""
+    out: str = "runs"
+    """output directory; the run goes to OUT/RUN_NAME/"""
+    run_name: str | None = None
+    """run name (default: TASK__ppo__sSEED__TIME)"""
+    resume: str | None = None
+    """a checkpoint zip to continue from (weights, Adam state, VecNormalize, step count)"""
+    num_swarms: int = 32
+    """swarms simulated together; num_envs = num_swarms x n_robots slots"""
+    train_max_cycles: int = 400
+    """training episode length in steps (evaluation keeps the task's own, 800)"""
+    n_steps: int = 64
+    """rollout length per slot; a rollout holds n_steps x num_envs samples"""
+    batch_size: int = 2048
+    """minibatch size"""
+    n_epochs: int = 4
+    """PPO epochs per rollout"""
+    learning_rate: float = 1e-3
+    """Adam step size (annealed linearly to 0 when anneal_lr)"""
+    anneal_lr: bool = True
+    """decay the learning rate linearly over the run"""
+    gamma: float = 0.98
+    """discount (0.98 = a 2.5 s horizon at dt = 0.05)"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    clip_range: float = 0.2
+    """PPO clip range"""
+    ent_coef: float = 0.0
+    """entropy bonus"""
+    vf_coef: float = 0.5
+    """value loss weight"""
+    max_grad_norm: float = 0.5
+    """gradient clipping"""
+    target_kl: float | None = None
+    """early stop of the epochs at this KL (None: off)"""
+    net_arch: tuple[int, ...] = (64, 64)
+    """hidden layers of the actor and of the critic (separate networks)"""
+    log_std_init: float = -0.5
+    """initial log std of the Gaussian actions"""
+    norm_obs: bool = True
+    """normalise observations with running statistics (stored in the checkpoint)"""
+    norm_reward: bool = True
+    """scale rewards by the running std of the discounted return"""
+    w_distance: float = 1.0
+    """reward weight of the distance term"""
+    w_spring: float = 1.0
+    """reward weight of the spring term"""
+    w_tracking: float = 0.0
+    """reward weight of the phase-2 tracking term"""
+    w_effort: float = 0.0
+    """reward weight of the effort term"""
+    w_collision: float = 3.0
+    """reward weight of the collision term (contacts closer than 2 radii = 0.05)"""
+    extra_features: bool = True
+    """append fine-scale distance features tanh(d/0.025) to the observation"""
+    shape_gather: float = 0.0
+    """weight of the 'gather' shaping term (true distances to the two nearest robots)"""
+    shape_precision: float = 1.0
+    """weight of the 'precision' bonus exp(-distance/0.01)"""
+    shape_formation: float = 0.0
+    """weight of the in-formation bonus"""
+    shape_geometric: float = 0.0
+    """weight of minus the geometric distance to the curve (use with w_distance 0 on stars)"""
+    eval_freq: int = 500_000
+    """robot-steps between evaluations on held-out seeds (0: off)"""
+    eval_episodes: int = 16
+    """held-out evaluation seeds per evaluation"""
+    eval_seed_start: int = 900_000
+    """first held-out evaluation seed (the results table uses other seeds)"""
+    checkpoint_freq: int = 1_000_000
+    """robot-steps between resumable checkpoints (0: off)"""
+    progress_bar: bool = True
+    """show a tqdm progress bar"""
+    tensorboard: bool = True
+    """write TensorBoard logs under the run directory"""
+    torch_threads: int = 1
+    """torch CPU threads (1: the small MLP gains nothing from more on 2 cores)"""
+    verbose: int = 0
+    """SB3 verbosity"""
+
+
+def field_docs(cls: type = Args) -> dict[str, str]:
+    """The docstring under each dataclass field (for ``--help``), read from the source."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for node, nxt in zip(body, body[1:]):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
+            docs[node.target.id] = nxt.value.value.strip()
+    return docs
+
+
+# ---------------------------------------------------------------------------- tasks
+#: training tasks that are not evaluation tasks of ``baselines.tasks``
+TRAIN_TASKS: dict[str, dict[str, Any]] = {
+    # RandomShape-v0: 5 unicycles, a new random 7-harmonic shape every episode
+    "random": {"n_robots": 5, "dynamics": "unicycle"},
+}
+
+
+class ShapePool:
+    """A shape sampler ``rng -> Shape`` drawing from a lazily built pool of random shapes.
+
+    Why a pool: fitting a random shape (EFD + exact implicit polynomial) costs ~0.15 s,
+    as much as 10 simulated steps of a whole batch; a pool of ``size`` shapes, each built
+    once from ``SeedSequence([seed, i])``, keeps resets cheap while still giving every
+    episode a shape drawn at random (``rng`` picks the index). ``size=None`` draws a fresh
+    shape from ``rng`` every time (the RandomShape-v0 task itself).
+
+    Args:
+        size: number of distinct shapes (``None``: unbounded, no pool).
+        n_harmonics: harmonics of the random shapes.
+        seed: seed of the pool's shapes.
+    """
+
+    def __init__(self, size: int | None = 256, n_harmonics: int = 7, seed: int = 0) -> None:
+        self.size = size
+        self.n_harmonics = int(n_harmonics)
+        self.seed = int(seed)
+        self._pool: dict[int, Any] = {}
+
+    def __call__(self, rng: np.random.Generator) -> Any:
+        from formation_env.shapes import random_shape
+
+        if self.size is None:
+            return random_shape(rng, n_harmonics=self.n_harmonics)
+        i = int(rng.integers(self.size))
+        if i not in self._pool:
+            shape_rng = np.random.default_rng(np.random.SeedSequence([self.seed, i]))
+            self._pool[i] = random_shape(shape_rng, n_harmonics=self.n_harmonics)
+        return self._pool[i]
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"size": self.size, "n_harmonics": self.n_harmonics, "seed": self.seed, "_pool": {}}
+
+
+def task_env_kwargs(task: str, pool_seed: int = 0) -> dict[str, Any]:
+    """Env keyword arguments of a task name (baselines' registry, or :data:`TRAIN_TASKS`)."""
+    if task in TRAIN_TASKS:
+        kwargs = dict(TRAIN_TASKS[task])
+        kwargs["shape_sampler"] = ShapePool(256, 7, pool_seed)
+        return kwargs
+    from baselines.tasks import resolve_task
+
+    _, kwargs = resolve_task(task)
+    return kwargs
+
+
+def _reward_weights(args: Args) -> dict[str, float]:
+    return {
+        "distance": args.w_distance,
+        "spring": args.w_spring,
+        "tracking": args.w_tracking,
+        "effort": args.w_effort,
+        "collision": args.w_collision,
+    }
+
+
+def _jsonable(kwargs: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in kwargs.items():
+        out[k] = v if isinstance(v, (str, int, float, bool, type(None), list, tuple)) else repr(v)
+    return out
+
+
+# ---------------------------------------------------------------------------- env
+def make_env(args: Args, seed: int | None = None) -> Any:
+    """The training VecEnv: adapter (one slot per robot) → VecMonitor → VecNormalize.
+
+    VecMonitor reports SB3's ``rollout/ep_rew_mean`` (raw per-robot returns, before
+    normalisation); VecNormalize sits outermost so the policy sees normalised inputs.
+    """
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from training.vec_adapter import FormationSB3VecEnv
+
+    kwargs = task_env_kwargs(args.task, pool_seed=args.seed)
+    kwargs["max_cycles"] = args.train_max_cycles
+    kwargs["reward_weights"] = _reward_weights(args)
+    shaping = {
+        "gather": args.shape_gather,
+        "precision": args.shape_precision,
+        "formation": args.shape_formation,
+        "geometric": args.shape_geometric,
+    }
+    venv = FormationSB3VecEnv(
+        num_swarms=args.num_swarms,
+        seed=seed,
+        extra_features=args.extra_features,
+        shaping=shaping,
+        **kwargs,
+    )
+    venv = VecMonitor(venv)
+    return VecNormalize(
+        venv, norm_obs=args.norm_obs, norm_reward=args.norm_reward, gamma=args.gamma, clip_obs=10.0
+    )
+
+
+def _eval_config(args: Args) -> Any:
+    from formation_env.config import TaskConfig
+
+    kwargs = task_env_kwargs(args.task, pool_seed=args.seed + 1)
+    kwargs["reward_weights"] = _reward_weights(args)
+    return TaskConfig.from_kwargs(**kwargs)
+
+
+def build_model(args: Args, venv: Any, tensorboard_log: str | None = None) -> Any:
+    """A fresh PPO on ``venv`` with the recipe's hyperparameters."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule
+
+    lr = (
+        LinearSchedule(args.learning_rate, 0.0, 1.0)
+        if args.anneal_lr
+        else ConstantSchedule(args.learning_rate)
+    )
+    arch = list(args.net_arch)
+    return PPO(
+        "MlpPolicy",
+        venv,
+        learning_rate=lr,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        n_epochs=args.n_epochs,
+        gamma=args.gamma,
+        gae_lambda=args.gae_lambda,
+        clip_range=args.clip_range,
+        ent_coef=args.ent_coef,
+        vf_coef=args.vf_coef,
+        max_grad_norm=args.max_grad_norm,
+        target_kl=args.target_kl,
+        policy_kwargs={
+            "net_arch": {"pi": arch, "vf": arch},
+            "activation_fn": torch.nn.Tanh,
+            "log_std_init": args.log_std_init,
+        },
+        tensorboard_log=tensorboard_log,
+        seed=args.seed,
+        device="cpu",
+        verbose=args.verbose,
+    )
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` returns.
+
+    Attributes:
+        run_dir: the run's directory.
+        final_path: the final checkpoint (``final.zip``).
+        best_path: the best checkpoint on the held-out evaluation seeds, if evaluated.
+        wall_s: training wall time in seconds (``learn`` only).
+        num_timesteps: robot-steps done (cumulative over resumes).
+        history: the periodic evaluations.
+        model: the trained PPO model.
+    """
+
+    run_dir: Path
+    final_path: Path
+    best_path: Path | None
+    wall_s: float
+    num_timesteps: int
+    history: list[dict[str, float]] = field(default_factory=list)
+    model: Any = None
+
+
+def _restore_vecnormalize(venv: Any, stats: dict[str, Any] | None) -> None:
+    if not stats:
+        return
+    venv.obs_rms.mean = np.asarray(stats["obs_rms"]["mean"], dtype=np.float64)
+    venv.obs_rms.var = np.asarray(stats["obs_rms"]["var"], dtype=np.float64)
+    venv.obs_rms.count = float(stats["obs_rms"]["count"])
+    venv.ret_rms.mean = np.float64(stats["ret_rms"]["mean"])
+    venv.ret_rms.var = np.float64(stats["ret_rms"]["var"])
+    venv.ret_rms.count = float(stats["ret_rms"]["count"])
+
+
+def train(args: Args) -> TrainResult:
+    """Run (or resume) one PPO training run and save its checkpoints."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.utils import set_random_seed
+
+    from training.callbacks import (
+        CheckpointCallback,
+        FormationMetricsCallback,
+        PeriodicEvalCallback,
+        ProgressBarCallback,
+        save_checkpoint,
+    )
+    from training.policy import read_extras, resolve_checkpoint
+
+    # ------------------------------------------------------------ seeding block
+    # torch, numpy's legacy global state (used inside SB3) and python's random, then the
+    # per-swarm env Generators (SeedSequence(seed) children, via PPO(seed=...) -> env.seed)
+    torch.set_num_threads(max(1, args.torch_threads))
+    set_random_seed(args.seed)
+    torch.manual_seed(args.seed)
+
+    # ------------------------------------------------------------ run directory
+    resume_path = resolve_checkpoint(args.resume) if args.resume else None
+    if resume_path is not None and resume_path.parent.name == "checkpoints":
+        run_dir = resume_path.parent.parent
+    else:
+        name = args.run_name or f"{args.task}__ppo__s{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
+        run_dir = Path(args.out) / name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=1))
+    meta = {
+        "task": args.task,
+        "env_kwargs": _jsonable(task_env_kwargs(args.task)),
+        "args": dataclasses.asdict(args),
+        "extra_features": bool(args.extra_features),
+    }
+
+    # ------------------------------------------------------------ env and model
+    venv = make_env(args, seed=args.seed)
+    tb = str(run_dir / "tb") if args.tensorboard else None
+    if resume_path is not None:
+        model = PPO.load(resume_path, env=venv, device="cpu", tensorboard_log=tb)
+        _restore_vecnormalize(venv, read_extras(resume_path).get("vecnormalize"))
+        model.set_random_seed(args.seed + model.num_timesteps)
+        venv.seed(args.seed + model.num_timesteps)
+        model._last_obs = None  # force a reset with the restored statistics
+    else:
+        model = build_model(args, venv, tb)
+    done = int(model.num_timesteps)
+    remaining = max(0, int(args.total_timesteps) - done)
+
+    # ------------------------------------------------------------ callbacks
+    callbacks: list[Any] = [FormationMetricsCallback()]
+    evaluator = None
+    if args.eval_freq > 0:
+        seeds = range(args.eval_seed_start, args.eval_seed_start + args.eval_episodes)
+        evaluator = PeriodicEvalCallback(
+            _eval_config(args),
+            seeds,
+            args.eval_freq,
+            best_path=run_dir / "best.zip",
+            csv_path=run_dir / "eval.csv",
+            meta=meta,
+            extra_features=args.extra_features,
+        )
+        evaluator.verbose = args.verbose
+        callbacks.append(evaluator)
+    if args.checkpoint_freq > 0:
+        callbacks.append(CheckpointCallback(args.checkpoint_freq, run_dir / "checkpoints", meta))
+    if args.progress_bar:
+        callbacks.append(ProgressBarCallback(args.total_timesteps))
+
+    # ------------------------------------------------------------ learn
+    t0 = time.perf_counter()
+    if remaining > 0:
+        model.learn(
+            total_timesteps=remaining,
+            callback=CallbackList(callbacks),
+            reset_num_timesteps=resume_path is None,
+            tb_log_name="ppo",
+        )
+    wall = time.perf_counter() - t0
+    if evaluator is not None and remaining > 0:
+        evaluator.evaluate_now()
+    meta["train_wall_s"] = wall
+    final = save_checkpoint(model, run_dir / "final.zip", meta)
+    if args.checkpoint_freq > 0:
+        save_checkpoint(model, run_dir / "checkpoints" / "last.zip", meta)
+    best = run_dir / "best.zip"
+    return TrainResult(
+        run_dir=run_dir,
+        final_path=final,
+        best_path=best if best.exists() else None,
+        wall_s=wall,
+        num_timesteps=int(model.num_timesteps),
+        history=list(evaluator.history) if evaluator is not None else [],
+        model=model,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m training.ppo``: the same flags as ``formation-env train``."""
+    import argparse
+
+    from formation_env.commands.train import add_arguments, args_from_namespace
+
+    parser = argparse.ArgumentParser(prog="python -m training.ppo", description=__doc__)
+    add_arguments(parser)
+    res = train(args_from_namespace(parser.parse_args(argv)))
+    print(f"saved {res.final_path} ({res.num_timesteps} steps, {res.wall_s:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

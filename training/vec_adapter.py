@@ -1,0 +1,247 @@
+"""A stable-baselines3 ``VecEnv`` over the batched core: one slot per robot (parameter sharing).
+
+Why a native adapter: SB3's ``VecEnv`` is a flat list of independent slots and one policy
+acts for all of them. Making every robot of every swarm a slot is exactly parameter
+sharing, and the batched :class:`formation_env.core.FormationCore` already steps B swarms ×
+N robots in one numpy call, so the adapter only reshapes ``(B·N, 2)`` actions into
+``(B, N, 2)`` and back. There is no per-robot Python loop on the hot path except building
+SB3's list of info dicts (which SB3 requires).
+
+Slot ``b·N + i`` is robot ``i`` of swarm ``b``. All robots of a swarm truncate together at
+``max_cycles``; the adapter then reports ``dones = True`` for the swarm's N slots with
+``infos[k]["TimeLimit.truncated"] = True`` and ``infos[k]["terminal_observation"]``, so
+PPO bootstraps the value there (the episode did not really end: formation is a
+maintenance task), and resets the swarm in the same call (SB3's autoreset convention).
+
+At the end of an episode each of the swarm's slots also gets ``infos[k]["formation"]``
+(final distance to the curve, spring error, in-formation flags of the robot and of the
+whole swarm) and ``infos[k]["reward_terms"]`` (episode mean of every unweighted reward
+term), which :class:`training.callbacks.FormationMetricsCallback` logs to TensorBoard.
+
+Training-only additions (both off by default, both recorded in the checkpoint so that
+:class:`training.policy.PPOPolicy` reproduces them):
+
+- ``extra_features``: appends :func:`training.policy.augment_obs`'s fine distance features.
+- ``shaping``: extra reward terms that use privileged simulator state, allowed because
+  they shape training only (the policy still acts on local observations):
+  ``gather`` = −mean over the two nearest robots of ``min(|d − d_des|, 2)`` with *true*
+  distances (the env's spring term saturates for unsensed neighbours, so it gives no
+  pull towards robots outside the sensing radius); ``precision`` =
+  ``exp(−distance/0.01)`` (a bonus sharp enough to reward the last millimetres);
+  ``formation`` = 1 for a robot in formation (the success criterion itself);
+  ``geometric`` = −(geometric distance to the curve). The env's distance term is the
+  algebraic |F|, and a degree-14 F is nearly flat and small inside the star: robots
+  parked at the centre of the star lose almost nothing, and PPO learned exactly that.
+
+Seeding: ``seed(s)`` (called by ``PPO(seed=s)``) derives one Generator per swarm from
+``numpy.random.SeedSequence(s)``; each swarm then draws its whole stream of episodes from
+its own Generator, so a run is a deterministic function of the seed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from formation_env.config import TaskConfig
+from formation_env.core.layout import OBS_DIM, obs_bounds
+from formation_env.core.sim import FormationCore
+from formation_env.metrics import pairwise_distances
+from formation_env.rewards import TERM_NAMES
+from training.policy import EXTRA_FEATURES, augment_obs
+
+__all__ = ["FormationSB3VecEnv", "SHAPING_TERMS"]
+
+#: the training-only shaping terms (see module doc)
+SHAPING_TERMS: tuple[str, ...] = ("gather", "precision", "formation", "geometric")
+
+
+class FormationSB3VecEnv(VecEnv):
+    """B swarms × N robots as ``B·N`` SB3 slots sharing one policy.
+
+    Args:
+        num_swarms: B, the number of swarms simulated together.
+        seed: seed of the per-swarm Generators (``None``: fresh OS entropy). ``seed()``
+            may reseed later; the new seed applies at the next ``reset()``.
+        config: a whole :class:`~formation_env.config.TaskConfig`; otherwise
+            ``env_kwargs`` build one (the keyword arguments of the PettingZoo env).
+        extra_features: append the fine distance features (see module doc).
+        shaping: weights of the training-only shaping terms (see module doc).
+        **env_kwargs: task arguments (``shape``, ``n_robots``, ``max_cycles``, ...).
+    """
+
+    def __init__(
+        self,
+        num_swarms: int = 16,
+        seed: int | None = None,
+        config: TaskConfig | None = None,
+        extra_features: bool = False,
+        shaping: Mapping[str, float] | None = None,
+        **env_kwargs: Any,
+    ) -> None:
+        if config is None:
+            config = TaskConfig.from_kwargs(**env_kwargs)
+        elif env_kwargs:
+            config = TaskConfig.from_kwargs(config=config, **env_kwargs)
+        self.config = config
+        self.num_swarms = int(num_swarms)
+        self.n_robots = config.n_robots
+        self.core = FormationCore(config, self.num_swarms)
+        self.render_mode = None
+        low, high = obs_bounds(config)
+        self.extra_features = bool(extra_features)
+        if self.extra_features:
+            low = np.concatenate([low, -np.ones(len(EXTRA_FEATURES), np.float32)])
+            high = np.concatenate([high, np.ones(len(EXTRA_FEATURES), np.float32)])
+        self.obs_dim = int(low.shape[0])
+        self.shaping = {k: float(v) for k, v in (shaping or {}).items() if float(v) != 0.0}
+        unknown = sorted(set(self.shaping) - set(SHAPING_TERMS))
+        if unknown:
+            raise ValueError(f"unknown shaping term(s) {unknown}; known: {list(SHAPING_TERMS)}")
+        obs_space = spaces.Box(low, high, (self.obs_dim,), np.float32)
+        act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        super().__init__(self.num_swarms * self.n_robots, obs_space, act_space)
+        self._seed_value: int | None = seed
+        self._rngs: list[np.random.Generator] | None = None
+        self._actions: NDArray[np.float64] | None = None
+        self._names = TERM_NAMES + tuple(f"shaping_{k}" for k in self.shaping)
+        self._term_sums = {k: np.zeros((self.num_swarms, self.n_robots)) for k in self._names}
+
+    # ------------------------------------------------------------------ seeding / reset
+    def seed(self, seed: int | None = None) -> Sequence[None | int]:  # type: ignore[override]
+        """Reseed the per-swarm Generators at the next :meth:`reset` (SB3 calls this)."""
+        self._seed_value = seed
+        self._rngs = None
+        return [seed] * self.num_envs
+
+    def _make_rngs(self) -> list[np.random.Generator]:
+        ss = np.random.SeedSequence(self._seed_value)
+        return [np.random.default_rng(child) for child in ss.spawn(self.num_swarms)]
+
+    def reset(self) -> NDArray[np.float32]:
+        """Reset every swarm; returns ``(B·N, OBS_DIM)`` observations."""
+        if self._rngs is None:
+            self._rngs = self._make_rngs()
+        self.core.reset(self._rngs)
+        for v in self._term_sums.values():
+            v[:] = 0.0
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return self._obs()
+
+    def _obs(self) -> NDArray[np.float32]:
+        obs = self.core.obs.reshape(self.num_envs, OBS_DIM)
+        return augment_obs(obs) if self.extra_features else obs
+
+    def _shaping_terms(self) -> dict[str, NDArray[np.float64]]:
+        core = self.core
+        out: dict[str, NDArray[np.float64]] = {}
+        if "gather" in self.shaping:
+            if self.n_robots < 2:
+                out["gather"] = np.zeros((self.num_swarms, self.n_robots))
+            else:
+                d = pairwise_distances(core.pos)  # (B, N, N), inf on the diagonal
+                k = min(2, self.n_robots - 1)
+                near = np.sort(d, axis=-1)[..., :k]
+                err = np.minimum(np.abs(near - self.config.d_des), 2.0)
+                out["gather"] = -err.mean(axis=-1)
+        if "precision" in self.shaping:
+            out["precision"] = np.exp(-core.curve_dist / 0.01)
+        if "geometric" in self.shaping:
+            out["geometric"] = -core.curve_dist
+        if "formation" in self.shaping:
+            out["formation"] = core.in_formation().astype(np.float64)
+        return out
+
+    # ------------------------------------------------------------------ stepping
+    def step_async(self, actions: NDArray[Any]) -> None:
+        """Store the ``(B·N, 2)`` actions for :meth:`step_wait`."""
+        self._actions = np.asarray(actions, dtype=np.float64).reshape(
+            self.num_swarms, self.n_robots, 2
+        )
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Step every swarm; truncated swarms are reset in the same call."""
+        if self._actions is None:
+            raise RuntimeError("step_async() must be called before step_wait()")
+        core = self.core
+        res = core.step(self._actions)
+        self._actions = None
+        B, N = self.num_swarms, self.n_robots
+        obs = self._obs()
+        reward = res.reward
+        for k in TERM_NAMES:
+            self._term_sums[k] += res.terms[k]
+        if self.shaping:
+            reward = reward.copy()
+            for k, term in self._shaping_terms().items():
+                reward += self.shaping[k] * term
+                self._term_sums[f"shaping_{k}"] += term
+        rewards = reward.reshape(B * N).astype(np.float32)
+        dones = np.repeat(res.truncated, N)
+        infos: list[dict[str, Any]] = [{} for _ in range(B * N)]
+        if res.truncated.any():
+            done = np.nonzero(res.truncated)[0]
+            inf = core.in_formation()
+            se = core.spring_error()
+            length = float(core.t[done[0]])
+            for b in done.tolist():
+                swarm_ok = bool(inf[b].all())
+                for i in range(N):
+                    k = b * N + i
+                    infos[k]["terminal_observation"] = obs[k].copy()
+                    infos[k]["TimeLimit.truncated"] = True
+                    infos[k]["formation"] = {
+                        "final_distance": float(core.curve_dist[b, i]),
+                        "spring_error": float(se[b, i]),
+                        "in_formation": bool(inf[b, i]),
+                        "swarm_in_formation": swarm_ok,
+                    }
+                    infos[k]["reward_terms"] = {
+                        t: float(self._term_sums[t][b, i]) / length for t in self._names
+                    }
+            for v in self._term_sums.values():
+                v[done] = 0.0
+            assert self._rngs is not None
+            core.reset(self._rngs, done)
+            obs = self._obs()
+        return obs, rewards, dones, infos
+
+    def close(self) -> None:
+        """Nothing to release (no subprocesses, no window)."""
+
+    # ------------------------------------------------------------------ attribute access
+    def _indices(self, indices: VecEnvIndices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """The adapter's attribute ``attr_name``, once per requested slot."""
+        value = getattr(self, attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Set an attribute of the adapter (all slots share one simulator)."""
+        setattr(self, attr_name, value)
+
+    def env_method(
+        self,
+        method_name: str,
+        *method_args: Any,
+        indices: VecEnvIndices = None,
+        **method_kwargs: Any,
+    ) -> list[Any]:
+        """Call a method of the adapter once, reported for every requested slot."""
+        out = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [out for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        """No slot is a Gymnasium env, so none is wrapped."""
+        return [False for _ in self._indices(indices)]
