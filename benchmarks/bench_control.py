@@ -18,7 +18,12 @@ import time
 
 import numpy as np
 
-from formation_env.control import ControllerParams, controller_step, init_controller_state
+from formation_env.control import (
+    ControllerParams,
+    ControllerState,
+    controller_step,
+    init_controller_state,
+)
 from formation_env.dynamics import DEFAULT_DT, point_step, unicycle_step
 from formation_env.neighbors import two_nearest
 from formation_env.shapes import get_shape
@@ -45,7 +50,7 @@ def bench(
     state = init_controller_state(x, params, shape)
     dt = DEFAULT_DT
 
-    def step(x, state):
+    def step(x: np.ndarray, state: ControllerState) -> tuple[np.ndarray, ControllerState]:
         nb = two_nearest(x[..., :2])
         state, u = controller_step(shape, params, state, x, nb.rel, nb.mask, dt, dynamics)
         if dynamics == "point":

@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -43,6 +43,9 @@ __all__ = [
     "plot_scenario",
     "REACH_TIME",
     "RUN_TIME",
+    "ABLATIONS",
+    "seed_sweep",
+    "sweep_markdown",
 ]
 
 #: every robot must be on the curve by this time (acceptance, seconds)
@@ -232,7 +235,9 @@ def initial_state(scenario: Scenario, rng: np.random.Generator) -> NDArray[np.fl
     return pos[None]
 
 
-def _first_time_all_within(dist: NDArray[np.float64], times: NDArray[np.float64], tol: float):
+def _first_time_all_within(
+    dist: NDArray[np.float64], times: NDArray[np.float64], tol: float
+) -> float:
     """First time after which every robot stays within ``tol`` (inf if never)."""
     bad = (dist > tol).any(axis=-1)  # (T,)
     if bad[-1]:
@@ -464,7 +469,7 @@ def plot_scenario(
                 ax.plot(segs_x, segs_y, "-", color=c, lw=0.6, alpha=0.7)
     ax.set_aspect("equal")
     ax.set_title(title)
-    ax.legend(loc="upper left", fontsize=7)
+    ax.legend(loc="best", fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -518,5 +523,80 @@ def run_paper(
     return records
 
 
-# keep dataclasses' field import used for type checkers of subclasses
-_ = field
+def _ablations() -> dict[str, ControllerParams]:
+    base = ControllerParams()
+    return {
+        "our defaults": base,
+        "printed law": ControllerParams.printed(),
+        "additive phase 2": base.with_(phase2_coupling="additive"),
+        "linear spring": base.with_(spring_model="linear"),
+        "cut-off 1.5 d_des": base.with_(sensing_factor=1.5),
+        "raw-reference tracking": base.with_(track_reference="raw"),
+        "no reference governor": base.with_(governor=False),
+        "no separation monitor": base.with_(safety_distance=0.0),
+        "phi rate = omega in the EFD parameter": base.with_(phase2_clock="parameter"),
+        "omega = 0.25": base.with_(omega=0.25),
+    }
+
+
+#: named configurations of the closing note: our defaults with one change removed each
+ABLATIONS: dict[str, ControllerParams] = _ablations()
+
+
+def seed_sweep(
+    params: ControllerParams,
+    n_seeds: int = 24,
+    scenarios: tuple[Scenario, ...] = SCENARIOS,
+    progress: bool = False,
+) -> list[dict[str, Any]]:
+    """Run every scenario from ``n_seeds`` start clusters (seeds 0..n-1; one run for N = 1).
+
+    Returns:
+        One record per scenario: ``passed`` / ``runs`` and the worst ``max_final_distance``,
+        ``spring_error`` and ``min_pair_distance`` over the runs, and whether all runs
+        stayed ``connected``.
+    """
+    from dataclasses import replace as _replace
+
+    out = []
+    it: Any = scenarios
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(scenarios, desc="seed sweep", unit="scenario", leave=False)
+    for sc in it:
+        seeds = [sc.seed] if sc.n_robots == 1 else list(range(n_seeds))
+        recs = [run_scenario(_replace(sc, seed=s), params)[0] for s in seeds]
+        out.append(
+            {
+                "scenario": sc.number,
+                "name": sc.name,
+                "passed": int(sum(r["passed"] for r in recs)),
+                "runs": len(recs),
+                "worst_max_final_distance": max(r["max_final_distance"] for r in recs),
+                "worst_spring_error": max(r["spring_error"] for r in recs),
+                "worst_min_pair_distance": min(r["min_pair_distance"] for r in recs),
+                "all_connected": all(r["connected"] for r in recs),
+            }
+        )
+    return out
+
+
+def sweep_markdown(sweeps: dict[str, list[dict[str, Any]]]) -> str:
+    """Markdown table of named seed sweeps (one row per configuration)."""
+    first = next(iter(sweeps.values()))
+    head = "| configuration | " + " | ".join(f"#{r['scenario']}" for r in first) + " |\n"
+    head += "| --- |" + " --- |" * len(first) + "\n"
+    rows = []
+    for name, recs in sweeps.items():
+        cells = []
+        for r in recs:
+            mp = r["worst_min_pair_distance"]
+            mp_s = "—" if mp is None or not math.isfinite(mp) else f"{mp:.3f}"
+            split = "" if r["all_connected"] else ", split"
+            cells.append(
+                f"{r['passed']}/{r['runs']}: {r['worst_max_final_distance']:.3f} / "
+                f"{r['worst_spring_error']:.3f} / {mp_s}{split}"
+            )
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    return head + "\n".join(rows) + "\n"

@@ -71,7 +71,9 @@ class Circle:
 CIRCLE = Circle()
 
 
-def _run(shape, params, init, steps, dt=0.05):
+def _run(
+    shape: Circle, params: ControllerParams, init: np.ndarray, steps: int, dt: float = 0.05
+) -> tuple[np.ndarray, np.ndarray, object]:
     """Closed loop for tests; returns (poses history, commands history, final state)."""
     x = np.asarray(init, dtype=float)
     dynamics = "unicycle" if x.shape[-1] == 3 else "point"

@@ -94,3 +94,17 @@ def test_cli_paper_json(tmp_path, capsys) -> None:
     assert (tmp_path / "paper_results.md").exists()
     assert (tmp_path / "paper_results.json").exists()
     assert len(list(tmp_path.glob("paper_*.png"))) == 6
+
+
+def test_seed_sweep_and_cli(capsys) -> None:
+    from formation_env.cli import main
+    from formation_env.paper import ABLATIONS, seed_sweep, sweep_markdown
+
+    assert "printed law" in ABLATIONS and "our defaults" in ABLATIONS
+    recs = seed_sweep(ControllerParams(), 2, scenarios=SCENARIOS[:2])
+    assert [r["runs"] for r in recs] == [1, 2]
+    assert all(r["passed"] == r["runs"] for r in recs)
+    assert "| our |" in sweep_markdown({"our": recs})
+    rc = main(["paper", "--seeds", "1", "--json"])
+    sweeps = json.loads(capsys.readouterr().out)
+    assert rc == 0 and len(sweeps["this configuration"]) == 6

@@ -169,10 +169,35 @@ def test_supersuit_route_trains_with_fixes() -> None:
     np.testing.assert_array_equal(s0.reset(), s1.reset())
 
 
+def test_proximity_shaping_plain_and_potential() -> None:
+    kw = {"shape": "ellipse", "n_robots": 4, "max_cycles": 6, "spawn_positions":
+          ((0.0, 0.0), (0.04, 0.0), (1.0, 1.0), (-1.0, -1.0))}
+    plain = FormationSB3VecEnv(num_swarms=1, seed=0, shaping={"proximity": 1.0}, **kw)
+    plain.reset()
+    phi0 = plain._proximity()
+    # robots 0 and 1 are 0.04 apart: each pays 1 - 0.04/0.06; the others pay nothing
+    np.testing.assert_allclose(phi0[0], [-1 / 3, -1 / 3, 0.0, 0.0], atol=1e-9)
+    pot = FormationSB3VecEnv(num_swarms=1, seed=0, shaping={"proximity": 1.0},
+                             proximity_potential=True, gamma=0.9, **kw)
+    pot.reset()
+    _, _, _, infos = pot.step(np.zeros((4, 2), dtype=np.float32))
+    zero = np.zeros((4, 2), dtype=np.float32)
+    for _ in range(5):
+        _, _, dones, infos = pot.step(zero)
+    assert dones.all()
+    # a robot standing still: the potential form pays (gamma - 1) * phi every step
+    mean = infos[0]["reward_terms"]["shaping_proximity"]
+    np.testing.assert_allclose(mean, (0.9 - 1.0) * phi0[0, 0], rtol=0.05)
+    with pytest.raises(ValueError, match="unknown shaping"):
+        FormationSB3VecEnv(num_swarms=1, shaping={"nope": 1.0}, **kw)
+
+
 # ---------------------------------------------------------------------------- shipped
-@pytest.mark.parametrize("task", ["ellipse5", "star6"])
-def test_shipped_checkpoint_loads_and_acts(task: str) -> None:
-    path = _ROOT / "training" / "checkpoints" / f"{task}.zip"
+@pytest.mark.parametrize(
+    ("name", "task"), [("ellipse5", "ellipse5"), ("star6", "star6"), ("random5", "ellipse5")]
+)
+def test_shipped_checkpoint_loads_and_acts(name: str, task: str) -> None:
+    path = _ROOT / "training" / "checkpoints" / f"{name}.zip"
     if not path.is_file():
         pytest.skip(f"{path.name} not trained yet")
     from baselines.policies import load_policy_spec
@@ -183,6 +208,6 @@ def test_shipped_checkpoint_loads_and_acts(task: str) -> None:
     assert read_extras(path)["vecnormalize"]["norm_obs"] is True
     env = make_env(resolve_task(task)[1])
     obs, _ = env.reset(seed=0)
-    policy = load_policy_spec(f"ppo:training/checkpoints/{task}.zip", env)
+    policy = load_policy_spec(f"ppo:training/checkpoints/{name}.zip", env)
     act = policy.act(obs)
     assert all(np.all(np.abs(a) <= 1) for a in act.values())

@@ -115,6 +115,12 @@ class Args:
     """weight of the in-formation bonus"""
     shape_geometric: float = 0.0
     """weight of minus the geometric distance to the curve (use with w_distance 0 on stars)"""
+    shape_proximity: float = 0.0
+    """weight of the 'proximity' term: -sum_j max(0, 1 - d_ij/margin), true distances"""
+    proximity_margin: float = 0.06
+    """distance below which the proximity term is non-zero (success needs > 0.03)"""
+    proximity_potential: bool = False
+    """apply the proximity term as potential-based shaping gamma*Phi(s') - Phi(s)"""
     eval_freq: int = 500_000
     """robot-steps between evaluations on held-out seeds (0: off)"""
     eval_episodes: int = 16
@@ -242,12 +248,16 @@ def make_env(args: Args, seed: int | None = None) -> Any:
         "precision": args.shape_precision,
         "formation": args.shape_formation,
         "geometric": args.shape_geometric,
+        "proximity": args.shape_proximity,
     }
     venv = FormationSB3VecEnv(
         num_swarms=args.num_swarms,
         seed=seed,
         extra_features=args.extra_features,
         shaping=shaping,
+        proximity_margin=args.proximity_margin,
+        proximity_potential=args.proximity_potential,
+        gamma=args.gamma,
         **kwargs,
     )
     venv = VecMonitor(venv)

@@ -18,7 +18,16 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ROW_METRICS", "fmt", "table_rows", "evaluate_rows", "plot_learning_curve", "main"]
+__all__ = [
+    "GENERALISATION_SHAPES",
+    "ROW_METRICS",
+    "fmt",
+    "table_rows",
+    "evaluate_rows",
+    "plot_learning_curve",
+    "table_header",
+    "main",
+]
 
 #: the columns of the table, in the harness's order
 ROW_METRICS: tuple[str, ...] = (
@@ -48,8 +57,10 @@ def fmt(summary: Mapping[str, float], key: str) -> str:
     digits = 2 if key in ("success_rate", "fraction_in_formation", "time_to_formation") else 4
     if key in ("mean_return", "collisions"):
         digits = 1 if key == "mean_return" else 2
+
     def f(v: float) -> str:
         return "nan" if v is None or math.isnan(v) else f"{v:.{digits}f}"
+
     return f"{f(m)} [{f(lo)}, {f(hi)}]"
 
 
@@ -117,36 +128,65 @@ def plot_learning_curve(csv_paths: Mapping[str, str | Path], out: str | Path, ti
     plt.close(fig)
 
 
+#: library shapes the RandomShape policy is evaluated on (it trained on random draws only)
+GENERALISATION_SHAPES: tuple[str, ...] = ("ellipse", "star", "heart", "blob", "rounded_rectangle")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Evaluate the shipped checkpoints against the baselines; print rows and JSON."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument(
+        "--tasks", nargs="*", default=["ellipse5", "star6"], help="tasks with a shipped PPO"
+    )
+    parser.add_argument(
+        "--ckpt-dir", default="training/checkpoints", help="where TASK.zip checkpoints are"
+    )
     parser.add_argument("--random-ckpt", default=None, help="checkpoint trained on RandomShape")
+    parser.add_argument(
+        "--shapes",
+        nargs="*",
+        default=list(GENERALISATION_SHAPES),
+        help="library shapes (5 unicycles) for the RandomShape generalisation rows",
+    )
+    parser.add_argument(
+        "--curve",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("OUT_PNG", "LABEL=CSV,..."),
+        help="also draw a learning curve from runs' eval.csv files",
+    )
     parser.add_argument("--json", default=None, help="write the summaries here")
     ns = parser.parse_args(argv)
     import torch
 
     torch.set_num_threads(1)
+    for out, spec in ns.curve:
+        paths = dict(item.split("=", 1) for item in spec.split(","))
+        plot_learning_curve(paths, out, Path(out).stem.replace("learning_curve_", ""))
     seeds = list(range(ns.first_seed, ns.first_seed + ns.episodes))
     lines = table_header()
     dump: dict[str, Any] = {}
-    for task in ("ellipse5", "star6"):
+    for task in ns.tasks:
         pols = [
-            ("PPO", f"ppo:training/checkpoints/{task}.zip"),
+            ("PPO", f"ppo:{ns.ckpt_dir}/{task}.zip"),
             ("analytic (paper)", "analytic"),
             ("analytic (robust)", "robust"),
             ("random", "random"),
         ]
-        if ns.random_ckpt:
-            pols.insert(1, ("PPO (RandomShape)", f"ppo:{ns.random_ckpt}"))
         rows, summ = evaluate_rows(task, pols, seeds)
         lines += rows
         dump[task] = summ
     if ns.random_ckpt:
-        for shape in ("heart", "blob", "lshape", "quadrangle"):
+        for shape in ns.shapes:
             kw = {"shape": shape, "n_robots": 5, "dynamics": "unicycle"}
-            pols = [("PPO (RandomShape)", f"ppo:{ns.random_ckpt}"), ("analytic (robust)", "robust")]
+            pols = [
+                ("PPO (RandomShape)", f"ppo:{ns.random_ckpt}"),
+                ("analytic (paper)", "analytic"),
+                ("analytic (robust)", "robust"),
+            ]
             rows, summ = evaluate_rows(kw, pols, seeds, task_label=f"{shape}, 5 unicycles")
             lines += rows
             dump[shape] = summ

@@ -31,7 +31,15 @@ Training-only additions (both off by default, both recorded in the checkpoint so
   ``formation`` = 1 for a robot in formation (the success criterion itself);
   ``geometric`` = −(geometric distance to the curve). The env's distance term is the
   algebraic |F|, and a degree-14 F is nearly flat and small inside the star: robots
-  parked at the centre of the star lose almost nothing, and PPO learned exactly that.
+  parked at the centre of the star lose almost nothing, and PPO learned exactly that;
+  ``proximity`` = −Σ_j max(0, 1 − d_ij/m) over *all* other robots j (true distances,
+  margin m = ``proximity_margin``, 0.06 by default). Why: success fails on any approach
+  closer than 0.03, but the env's collision term only fires below 2 radii (0.05) and
+  only for the two sensed nearest neighbours, so it says nothing until contact; this
+  term grows linearly from 0 at m. With ``proximity_potential`` it is applied as
+  potential-based shaping ``γΦ(s') − Φ(s)`` with Φ = −Σ_j max(0, 1 − d_ij/m) (which
+  leaves the optimal policy unchanged and only warns earlier), otherwise as a plain
+  penalty (which changes the optimum towards keeping a margin).
 
 Seeding: ``seed(s)`` (called by ``PPO(seed=s)``) derives one Generator per swarm from
 ``numpy.random.SeedSequence(s)``; each swarm then draws its whole stream of episodes from
@@ -58,7 +66,7 @@ from training.policy import EXTRA_FEATURES, augment_obs
 __all__ = ["FormationSB3VecEnv", "SHAPING_TERMS"]
 
 #: the training-only shaping terms (see module doc)
-SHAPING_TERMS: tuple[str, ...] = ("gather", "precision", "formation", "geometric")
+SHAPING_TERMS: tuple[str, ...] = ("gather", "precision", "formation", "geometric", "proximity")
 
 
 class FormationSB3VecEnv(VecEnv):
@@ -72,6 +80,10 @@ class FormationSB3VecEnv(VecEnv):
             ``env_kwargs`` build one (the keyword arguments of the PettingZoo env).
         extra_features: append the fine distance features (see module doc).
         shaping: weights of the training-only shaping terms (see module doc).
+        proximity_margin: distance below which the ``proximity`` term is non-zero.
+        proximity_potential: apply ``proximity`` as potential-based shaping with
+            discount ``gamma`` rather than as a plain penalty.
+        gamma: the discount of the potential-based form (the PPO discount).
         **env_kwargs: task arguments (``shape``, ``n_robots``, ``max_cycles``, ...).
     """
 
@@ -82,6 +94,9 @@ class FormationSB3VecEnv(VecEnv):
         config: TaskConfig | None = None,
         extra_features: bool = False,
         shaping: Mapping[str, float] | None = None,
+        proximity_margin: float = 0.06,
+        proximity_potential: bool = False,
+        gamma: float = 0.99,
         **env_kwargs: Any,
     ) -> None:
         if config is None:
@@ -103,6 +118,10 @@ class FormationSB3VecEnv(VecEnv):
         unknown = sorted(set(self.shaping) - set(SHAPING_TERMS))
         if unknown:
             raise ValueError(f"unknown shaping term(s) {unknown}; known: {list(SHAPING_TERMS)}")
+        self.proximity_margin = float(proximity_margin)
+        self.proximity_potential = bool(proximity_potential)
+        self.gamma = float(gamma)
+        self._phi: NDArray[np.float64] | None = None
         obs_space = spaces.Box(low, high, (self.obs_dim,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         super().__init__(self.num_swarms * self.n_robots, obs_space, act_space)
@@ -130,12 +149,20 @@ class FormationSB3VecEnv(VecEnv):
         self.core.reset(self._rngs)
         for v in self._term_sums.values():
             v[:] = 0.0
+        self._phi = self._proximity() if "proximity" in self.shaping else None
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return self._obs()
 
     def _obs(self) -> NDArray[np.float32]:
         obs = self.core.obs.reshape(self.num_envs, OBS_DIM)
         return augment_obs(obs) if self.extra_features else obs
+
+    def _proximity(self) -> NDArray[np.float64]:
+        """−Σ_j max(0, 1 − d_ij/margin) over the other robots, ``(B, N)`` (true distances)."""
+        if self.n_robots < 2:
+            return np.zeros((self.num_swarms, self.n_robots))
+        d = pairwise_distances(self.core.pos)  # (B, N, N), inf on the diagonal
+        return -np.maximum(0.0, 1.0 - d / self.proximity_margin).sum(axis=-1)
 
     def _shaping_terms(self) -> dict[str, NDArray[np.float64]]:
         core = self.core
@@ -155,6 +182,14 @@ class FormationSB3VecEnv(VecEnv):
             out["geometric"] = -core.curve_dist
         if "formation" in self.shaping:
             out["formation"] = core.in_formation().astype(np.float64)
+        if "proximity" in self.shaping:
+            phi = self._proximity()
+            if self.proximity_potential:
+                assert self._phi is not None
+                out["proximity"] = self.gamma * phi - self._phi
+            else:
+                out["proximity"] = phi
+            self._phi = phi
         return out
 
     # ------------------------------------------------------------------ stepping
@@ -208,6 +243,8 @@ class FormationSB3VecEnv(VecEnv):
                 v[done] = 0.0
             assert self._rngs is not None
             core.reset(self._rngs, done)
+            if self._phi is not None:
+                self._phi[done] = self._proximity()[done]
             obs = self._obs()
         return obs, rewards, dones, infos
 

@@ -34,6 +34,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="use the law exactly as printed (plus errata) instead of our corrected defaults",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead: run every group scenario from N seeded start clusters and print the "
+        "pass counts and worst values",
+    )
+    p.add_argument(
+        "--ablation",
+        action="store_true",
+        help="with --seeds: sweep every configuration of the closing note (docs/paper.md)",
+    )
     p.set_defaults(func=run)
     return p
 
@@ -45,6 +58,10 @@ def run(args: argparse.Namespace) -> int:
 
     params = ControllerParams.printed() if args.printed else ControllerParams()
     params = params.with_(phase1_law=args.law)
+    if args.seeds < 0:
+        raise ValueError(f"--seeds must be >= 0, got {args.seeds}")
+    if args.seeds > 0:
+        return _sweep(args, params)
     records = run_paper(args.out, params, figures=not args.no_figures, progress=not args.json)
     if args.json:
         json.dump(records, sys.stdout, indent=2)
@@ -53,3 +70,20 @@ def run(args: argparse.Namespace) -> int:
         print(results_markdown(records))
         print(f"figures and tables written to {args.out}")
     return 0 if all(r["passed"] for r in records) else 1
+
+
+def _sweep(args: argparse.Namespace, params: object) -> int:
+    from formation_env.paper import ABLATIONS, _json_safe, seed_sweep, sweep_markdown
+
+    configs = dict(ABLATIONS) if args.ablation else {"this configuration": params}
+    sweeps = {}
+    for name, p in configs.items():
+        if not args.json:
+            print(f"sweeping: {name}", file=sys.stderr)
+        sweeps[name] = seed_sweep(p, args.seeds, progress=not args.json)
+    if args.json:
+        json.dump(_json_safe(sweeps), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(sweep_markdown(sweeps))
+    return 0

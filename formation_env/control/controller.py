@@ -19,12 +19,15 @@ Point robots (eq. (16)-(31))
     with k = ``k_far`` / ``k_near`` and the cut-off ``sensing_factor · d_des``.
 
 Phase-2 coupling
-    ``"additive"`` is the paper: ``u = λ(x*(φ_i) − p) + ẋ* + u_coord`` with ``φ̇_i = ω``.
+    ``"additive"`` is the paper: ``u = λ(x*(φ_i) − p) + ẋ* + u_coord`` with ``φ̇_i`` fixed.
     The springs then fight the fixed targets: a robot settles where ``λ·offset`` balances
     the spring force, off its target and off the curve. ``"parameter"`` (ours, the
-    default) feeds the spring's tangential component into the robot's own parameter,
-    ``φ̇_i = ω + (x*' · u_coord)/‖x*'‖²``, and drops its normal component, so robots slide
-    along the curve to the spacing equilibrium and the target stays on the curve.
+    default) feeds the tangential component of the chain springs (the nearest neighbour
+    ahead and the nearest behind, :func:`~formation_env.control.coordination.chain_springs`)
+    into the robot's own parameter, ``φ̇_i = φ̇_0 + (x*' · u_t)/‖x*'‖²``, and keeps of the
+    normal component only the push of compressed springs (collision avoidance), so robots
+    slide along the curve to the spacing equilibrium and the target stays on the curve.
+    ``φ̇_0`` is ω in normalised arc length (eq. (3)): ``ω·(L/2π)/‖x*'(φ_i)‖``.
 
 Unicycles (section 4.4, eq. (8)-(15))
     Each robot carries a virtual point particle (``state.ref_pos``), initialised at its
@@ -35,7 +38,10 @@ Unicycles (section 4.4, eq. (8)-(15))
     filter takes in ``p_r[k]``; the robot's pose is compared with the filtered particle
     ``p_f[k]`` and the heading ``θ_r`` advanced by half a sample (the reasons and
     measurements are in :mod:`formation_env.control.tracking`); the particle then
-    advances to ``p_r[k+1]``.
+    advances to ``p_r[k+1]``. Two safeguards of ours act only on unicycles: a reference
+    governor (the particle and its phase-2 clock slow down while the robot lags it by more
+    than ``governor_min``) and speed-and-separation monitoring (``u1`` drops to 0 towards
+    a sensed neighbour closer than ``safety_distance``).
 """
 
 from __future__ import annotations
@@ -325,9 +331,9 @@ def _separation_monitor(
     """Speed-and-separation monitoring of a unicycle (ours): slow down towards a neighbour.
 
     The spring law keeps the *virtual particles* apart, but a unicycle that has to turn
-    around drives along its own heading and can cut across a neighbour (measured: 0.007
-    minimum distance in 3 of 24 random six-robot starts). Where a sensed neighbour lies
-    ahead in the direction of motion (positive cosine) and closer than
+    around drives along its own heading and can cut across a neighbour (measured: minimum
+    distance 0.007-0.010 in 5 of 48 random five- and six-robot starts). Where a sensed
+    neighbour lies ahead in the direction of motion (positive cosine) and closer than
     ``safety_distance``, ``u1`` is scaled by ``(d − safety_stop) / (safety_distance −
     safety_stop)``, clipped to [0, 1]; turning is never limited.
 

@@ -19,8 +19,9 @@ Choices made here (see :class:`~formation_env.control.params.ControllerParams`):
       ``k (d − d_des) d_des / d``, identical to first order at ``d = d_des`` (same
       equilibrium and stiffness) but growing towards contact. Section 4.1 notes that the
       linear model "makes sense if the deflection is small"; at large compression it is too
-      weak to keep robots apart against the pull of λ = 3 (measured: 0.008-0.02 minimum
-      distance, docs/paper.md). The factor is capped at 10 (``d ≥ d_des / 10``).
+      weak to keep robots apart against the pull of λ = 3 (measured: 0.027 minimum
+      distance in 3 of 24 six-robot starts, docs/paper.md). The factor is capped at 10
+      (``d ≥ d_des / 10``).
     * Optional damping acts on the rate of change of the spring length, estimated by a
       backward difference of the previous step's length in the same slot.
     * Coinciding robots: the unit direction ``rel / d`` is replaced by 0 when

@@ -65,9 +65,9 @@ class ControllerParams:
             ``shape.closest``) is at most this. Ours: 0.02.
         omega: ω, the rate of the phase-2 parameter in eq. (26), rad/s (positive =
             counter-clockwise); θ is normalised arc length (eq. (3)), so robots travel at
-            ``ω·L/(2π)``. Ours: 0.15 (0.19 units/s on the star, whose tightest bend of
-            radius ≈ 0.1 then needs 1.9 rad/s of the 3 available; at 0.25 it needed more
-            than w_max and unicycles lagged by 0.05-0.08).
+            ``ω·L/(2π)``. Ours: 0.15, i.e. 0.19 units/s on the star, whose tightest bend
+            (radius ≈ 0.1) then needs 1.9 of the 3 rad/s available; at 0.25 it would need
+            3.2 rad/s > w_max and the governor has to slow unicycles in the bends.
         phase2_coupling: ``"additive"`` is the printed law: eq. (31) plus the full spring
             force of eq. (18). ``"parameter"`` (ours, default) lets the tangential component
             of the chain springs (nearest neighbour ahead and behind) advance or retard the
@@ -79,7 +79,7 @@ class ControllerParams:
             even where the EFD is not arc-length exact (the library ellipse is the classic
             (a cos θ, b sin θ)). ``"parameter"``: ``φ̇_i = ω`` in the EFD's own parameter;
             on the ellipse the chain then breathes with ‖x*'‖ and the springs lag
-            (0.012 mean spring error, measured).
+            (0.009 mean spring error instead of 0.0001, measured).
         phase1_law: ``"paper"``: eq. (25), regularised and saturated. ``"robust"`` (ours):
             the same law while it behaves, and the EFD closest-point direction where it
             stalls or is trapped (see :mod:`formation_env.control.formation`).
@@ -108,8 +108,8 @@ class ControllerParams:
             (and its phase-2 clock) while the robot lags it: the particle runs at full speed
             while the tracking error is below ``governor_min`` and stops at
             ``governor_max``, linearly between. Without it, robots that start with random
-            headings turn around in a tight group and touch (0.008 minimum distance,
-            measured).
+            headings turn around in a tight group and come too close (minimum distance
+            0.016-0.024 in 12 of 48 starts, measured).
         governor_min: tracking error up to which the reference runs at full speed. Ours: 0.02.
         governor_max: tracking error at which the reference waits. Ours: 0.1.
         safety_distance: unicycles only (ours): speed-and-separation monitoring slows

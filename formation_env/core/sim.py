@@ -33,12 +33,41 @@ from formation_env.config import TaskConfig
 from formation_env.core.kernels import assemble
 from formation_env.core.layout import OBS_DIM, OBS_INDEX, obs_bounds
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
-from formation_env.neighbors import two_nearest
+from formation_env.neighbors import Neighbors, two_nearest
 
 __all__ = ["FormationCore", "StepResult", "resolve_shape", "check_shape"]
 
 _TINY = 1e-12
 _MAX_SPAWN_TRIES = 200
+_DENSE_SPAWN_MAX_N = 512
+
+
+def _close_later(p: NDArray[np.float64], ms: float) -> NDArray[np.bool_]:
+    """``close[j]``: robot j has an earlier robot i < j closer than ``ms``.
+
+    Dense (N, N) distances for small swarms; a KD-tree above ``_DENSE_SPAWN_MAX_N`` keeps a
+    10,000-robot reset in O(N) memory instead of 1.6 GB. Both give the same flags.
+    """
+    n = p.shape[0]
+    if n <= _DENSE_SPAWN_MAX_N:
+        d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)  # (N, N)
+        return np.tril(d < ms, k=-1).any(axis=1)
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(p).query_pairs(ms, output_type="ndarray")  # (K, 2), i < j, d <= ms
+    close = np.zeros(n, dtype=bool)
+    if pairs.size:
+        d = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=-1)
+        close[pairs[d < ms, 1]] = True
+    return close
+
+
+def _writable(a: Any, dtype: Any = np.float64) -> NDArray[Any]:
+    """A writeable C-contiguous copy. Why: numba compiles one specialisation per array
+    type, and a read-only array (a Shape's coefficients) is a different type from the
+    writeable one an unpickled Shape has; always passing copies keeps one specialisation
+    (one compilation, one cached entry) for every core."""
+    return np.array(a, dtype=dtype, order="C", copy=True)
 
 
 def check_shape(obj: Any) -> Any:
@@ -81,9 +110,12 @@ class FormationCore:
     Args:
         config: the task.
         num_swarms: B ≥ 1.
+        fast: step with the fused numba kernel (:mod:`formation_env.core.fast`) whenever
+            every swarm shares one shape; ``False`` keeps the numpy reference path (the
+            equivalence tests compare the two).
     """
 
-    def __init__(self, config: TaskConfig, num_swarms: int = 1) -> None:
+    def __init__(self, config: TaskConfig, num_swarms: int = 1, *, fast: bool = True) -> None:
         if not isinstance(config, TaskConfig):
             raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
         if isinstance(num_swarms, bool) or not isinstance(num_swarms, (int, np.integer)):
@@ -130,6 +162,11 @@ class FormationCore:
             k: np.zeros((B, N)) for k in rewards.TERM_NAMES
         }
         self.reward = np.zeros((B, N))
+        self.fast = bool(fast)
+        self._fast_key: tuple[Any, Any] | None = None
+        self._fast_static: tuple[Any, ...] = ()
+        self._se_cache: NDArray[np.float64] | None = None
+        self._inf_cache: NDArray[np.bool_] | None = None
 
     # ------------------------------------------------------------------ properties
     @property
@@ -168,8 +205,7 @@ class FormationCore:
         if ms <= 0.0 or self.N == 1:
             return p
         for _ in range(_MAX_SPAWN_TRIES):
-            d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)  # (N, N)
-            close = np.tril(d < ms, k=-1).any(axis=1)  # the later robot of each close pair
+            close = _close_later(p, ms)  # the later robot of each close pair
             n_bad = int(close.sum())
             if n_bad == 0:
                 return p
@@ -239,6 +275,8 @@ class FormationCore:
         """
         if not self.ready.all():
             raise RuntimeError("reset() every swarm before step()")
+        if self.fast and self._shared:
+            return self._step_fast(action)
         cfg = self.config
         a = np.clip(action, -1.0, 1.0)  # (B, N, 2)
         u = a * self._scale
@@ -263,6 +301,66 @@ class FormationCore:
         self._assemble()
         return StepResult(self.obs, self.reward, self.terms, self.t >= cfg.max_cycles)
 
+    # ------------------------------------------------------------------ fast path
+    def _static(self) -> tuple[Any, ...]:
+        """Per-core constants of the fused kernel, rebuilt when the shape or config changes."""
+        from formation_env.core.fast import curve_grid
+
+        shape = self.shapes[0]
+        key = (shape, self.config)
+        fk = self._fast_key
+        if fk is not None and fk[0] is shape and fk[1] is self.config:
+            return self._fast_static
+        cfg = self.config
+        grid = curve_grid(shape, cfg.arena_half_size)
+        ip = shape._ip
+        w = self._weight_array
+        P = np.array([
+            cfg.dt, cfg.limits.v_max, cfg.limits.w_max, self._scale[0], self._scale[1],
+            cfg.arena_half_size, cfg.tracking_rate * cfg.dt, cfg.curve_tolerance, cfg.d_des,
+            cfg.spring_saturation, cfg.limits.radius, float(cfg.sensing_radius),
+            cfg.spring_tolerance, *w,
+        ], dtype=np.float64)  # fmt: skip
+        self._fast_static = (
+            P, self._unicycle, bool(self._exists[0]), bool(self._exists[1]),
+            float(shape.a0), float(shape.c0), _writable(shape.coeffs),
+            _writable(shape._coarse), grid.spacing, grid.origin, grid.cell, grid.n,
+            grid.start, grid.idx, float(ip.center[0]), float(ip.center[1]),
+            1.0 / float(ip.scale), _writable(ip.cheb_coeffs),
+            _writable(shape.center), float(shape.size),
+            _writable(self.obs_low, np.float32), _writable(self.obs_high, np.float32),
+        )  # fmt: skip
+        self._fast_key = key
+        return self._fast_static
+
+    def _step_fast(self, action: NDArray[np.float64]) -> StepResult:
+        """The fused kernel's step; every exposed array is new (none aliases an earlier one)."""
+        from formation_env.core.fast import fused_step
+
+        pose, control, geo, nbi, nbf, flags, obs, terms, reward = fused_step(
+            self, action, self._static()
+        )
+        self.pose = pose
+        self.control = control
+        self._last_action = np.clip(action, -1.0, 1.0)
+        self.t += 1
+        self.F = geo[..., 0]
+        self.G = geo[..., 1:3]
+        self.theta_c = geo[..., 3]
+        self.curve_dist = geo[..., 4]
+        self.curve_point = geo[..., 5:7]
+        self.tangent = geo[..., 7:9]
+        self.target = geo[..., 9:11]
+        self.phase = geo[..., 11]
+        self._se_cache = geo[..., 12]
+        self.latched = flags[..., 2]
+        self._inf_cache = flags[..., 3]
+        self.nb = Neighbors(index=nbi, rel=nbf[..., :2], dist=nbf[..., 2], mask=flags[..., :2])
+        self.obs = obs
+        self.terms = dict(zip(rewards.TERM_NAMES, terms))
+        self.reward = reward
+        return StepResult(obs, reward, self.terms, self.t >= self.config.max_cycles)
+
     # ------------------------------------------------------------------ internals
     def _per_shape(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
         """Call a Shape method on ``arg (B, N, ...)``, once per distinct shape."""
@@ -274,6 +372,8 @@ class FormationCore:
         return np.concatenate(outs, axis=0)
 
     def _geometry(self) -> None:
+        self._se_cache = None
+        self._inf_cache = None
         pos = np.ascontiguousarray(self.pose[..., :2])  # (B, N, 2)
         self.F, self.G = self._per_shape("ip_and_gradient", pos)
         self.theta_c, self.curve_dist = self._per_shape("closest", pos)
@@ -380,10 +480,14 @@ class FormationCore:
     # ------------------------------------------------------------------ reporting
     def spring_error(self) -> NDArray[np.float64]:
         """Mean ``|d − d_des|`` over sensed neighbours, ``(B, N)`` (0 where none sensed)."""
+        if self._se_cache is not None:
+            return self._se_cache
         return metrics.spring_error(self.nb.dist, self.nb.mask, self.config.d_des)
 
     def in_formation(self) -> NDArray[np.bool_]:
         """Per-robot in-formation flags ``(B, N)`` (:func:`formation_env.metrics.in_formation`)."""
+        if self._inf_cache is not None:
+            return self._inf_cache
         cfg = self.config
         return metrics.in_formation(
             self.curve_dist,

@@ -171,7 +171,13 @@ def _efd_point(a0, c0, coeffs, th):  # pragma: no cover - numba
 @numba.njit(cache=True)
 def _refine(a0, c0, coeffs, px, py, lo, hi, th, max_iter):  # pragma: no cover - numba
     """Safeguarded Newton (Newton inside a bisection bracket) on g(θ) = r·x'(θ), the
-    derivative of ½‖x(θ) − p‖², whose root in [lo, hi] is the local closest point."""
+    derivative of ½‖x(θ) − p‖², whose root in [lo, hi] is the local closest point.
+
+    Returns ``(θ, distance, x, y, x', y')`` at the returned θ. Both stopping rules return
+    the iterate whose curve point was just evaluated, so no further evaluation of the
+    curve is needed (by the caller either: the fused step takes its curve point and
+    tangent from here); that saves one of the ~4.5 evaluations per refinement.
+    """
     for _ in range(max_iter):
         x, y, dx, dy, ddx, ddy = _efd_point(a0, c0, coeffs, th)
         rx = x - px
@@ -182,16 +188,22 @@ def _refine(a0, c0, coeffs, px, py, lo, hi, th, max_iter):  # pragma: no cover -
             lo = th
         else:
             hi = th
+        # ½‖r‖² can only drop by |g|·(hi − lo) more within the bracket: once that is at
+        # round-off relative to ‖r‖², the distance is exact even where it is so flat in θ
+        # (points near a centre of curvature) that θ itself converges slowly
+        if abs(g) * (hi - lo) <= 1e-13 * (rx * rx + ry * ry) + 1e-26:
+            return th, math.sqrt(rx * rx + ry * ry), x, y, dx, dy
         # Newton; where the distance is not convex in θ, Gauss-Newton (still descent)
         new = th - g / h if h > 0.0 else th - g / (dx * dx + dy * dy)
         if not (lo < new < hi):
             new = 0.5 * (lo + hi)
-        if abs(new - th) < 1e-10:  # distance error ~ h·Δθ², far below round-off
-            th = new
-            break
+        if abs(new - th) < 1e-10:
+            # θ is within ~1e-10 of the root and the distance within ~h·Δθ² (far below
+            # round-off) of the minimum: keep the evaluated iterate
+            return th, math.sqrt(rx * rx + ry * ry), x, y, dx, dy
         th = new
     x, y, dx, dy, ddx, ddy = _efd_point(a0, c0, coeffs, th)
-    return th, math.sqrt((x - px) ** 2 + (y - py) ** 2)
+    return th, math.sqrt((x - px) ** 2 + (y - py) ** 2), x, y, dx, dy
 
 
 @numba.njit(cache=True, fastmath=True)
@@ -234,7 +246,7 @@ def _closest_range(a0, c0, coeffs, coarse, p, q0, q1, out_theta, out_dist, d2):
             if d2[j] > d2[(j - 1) % m] or d2[j] > d2[(j + 1) % m]:
                 continue
             th0 = j * h
-            th, dist = _refine(a0, c0, coeffs, px, py, th0 - h, th0 + h, th0, 30)
+            th, dist, _, _, _, _ = _refine(a0, c0, coeffs, px, py, th0 - h, th0 + h, th0, 30)
             if dist < bd:
                 bd = dist
                 bt = th

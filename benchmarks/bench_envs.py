@@ -1,0 +1,465 @@
+"""Environment throughput, side by side with MPE2 and VMAS in the same run (issue 7).
+
+Run: ``python -m benchmarks.bench_envs`` (or ``formation-env bench``; ``--quick`` for a
+short run, ``--json`` for machine-readable output, ``--plot PATH`` for the scaling plot).
+
+Why side by side: the machine this package is developed on has 2 cores shared with other
+jobs, so absolute figures move by 2× from minute to minute. Every peer is therefore timed
+in the same process, interleaved with ours in rounds (ours, peer, ours, peer, ...), and
+the table reports medians over rounds and the *ratio*, which is what the targets are.
+
+Cases
+    1. PettingZoo Parallel API, one swarm of N = 6 unicycles on the degree-14 star, random
+       actions, vs ``mpe2.simple_spread_v3`` (continuous actions, N = 6).
+    2. The native vector env, agent-steps/s at (B, N) = (4096, 5) and (1024, 50), vs a
+       VMAS swarm of ``DiffDrive`` agents observing their two nearest neighbours (a small
+       scenario written here on VMAS's public API; no collisions, CPU).
+    3. Scaling: one swarm of N = 10 … 10,000 through the vector env (and the PettingZoo
+       figure beside it), the ratio t(10,000)/t(1,000) and the peak RSS of a process that
+       runs only our N = 10,000 swarm.
+    4. The IP kernel (F and ∇F at degree 14), from ``benchmarks.bench_shapes``.
+
+Peers are optional (``pip install formation_env[bench]``): a missing one is skipped with
+a note. No peer code is copied here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+__all__ = ["run_benchmark", "format_table", "plot_scaling", "main"]
+
+Step = Callable[[], None]
+
+
+# ---------------------------------------------------------------------- timing helpers
+def _interleaved(
+    makers: dict[str, Callable[[], Step]], rounds: int, steps: int
+) -> dict[str, float]:
+    """Median seconds per step of each maker's step function, timed in alternating rounds."""
+    fns = {name: make() for name, make in makers.items()}
+    for fn in fns.values():  # warm-up: compilation, caches, first allocations
+        for _ in range(max(2, steps // 5)):
+            fn()
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                fn()
+            times[name].append((time.perf_counter() - t0) / steps)
+    return {name: float(np.median(v)) for name, v in times.items()}
+
+
+def _set_threads(side: str, n: int) -> None:
+    """Threads of one side: numba's pool for ours, torch's intra-op pool for VMAS."""
+    if side == "vmas":
+        import torch
+
+        torch.set_num_threads(n)
+    else:
+        import numba
+
+        numba.set_num_threads(n)
+
+
+def _best_threads(side: str, fn: Step, steps: int) -> int:
+    """1 or all cores, whichever is faster right now. On a shared, loaded machine a
+    spinning OpenMP pool can be 50x slower than one thread (torch.sin on 4096 floats took
+    7 ms here), so each side gets its own best setting rather than a fixed one."""
+    import os
+
+    ncpu = os.cpu_count() or 1
+    if ncpu == 1:
+        return 1
+    best, best_t = 1, float("inf")
+    for n in (1, ncpu, 1, ncpu):
+        _set_threads(side, n)
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            fn()
+        dt = time.perf_counter() - t0
+        if dt < best_t:
+            best, best_t = n, dt
+    _set_threads(side, best)
+    return best
+
+
+def _have(module: str) -> bool:
+    try:
+        __import__(module)
+    except Exception:  # any import failure means "skip this peer"
+        return False
+    return True
+
+
+# ---------------------------------------------------------------------- ours
+def _ours_parallel(n: int, seed: int = 0, **kw: Any) -> Step:
+    import formation_env
+
+    env = formation_env.parallel_env(shape="star", n_robots=n, max_cycles=10**9, **kw)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    acts = [
+        {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents}
+        for _ in range(64)
+    ]
+    k = [0]
+
+    def step() -> None:
+        env.step(acts[k[0] % 64])
+        k[0] += 1
+
+    return step
+
+
+def _large_kwargs(n: int) -> dict[str, Any]:
+    """Spawn settings that fit n robots (the default box holds a few thousand)."""
+    if n <= 1000:
+        return {}
+    return {"robot_radius": 0.01, "spawn": ((-3.5, -3.5), (3.5, 3.5))}
+
+
+def _ours_vector(b: int, n: int, seed: int = 0, **kw: Any) -> Step:
+    from formation_env.envs.vector_env import FormationVectorEnv
+
+    env = FormationVectorEnv(num_envs=b, shape="star", n_robots=n, max_cycles=10**9, **kw)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    acts = [rng.uniform(-1, 1, (b, 2 * n)).astype(np.float32) for _ in range(4)]
+    k = [0]
+
+    def step() -> None:
+        env.step(acts[k[0] % 4])
+        k[0] += 1
+
+    return step
+
+
+# ---------------------------------------------------------------------- peers
+def _mpe2_parallel(n: int, seed: int = 0) -> Step:
+    from mpe2 import simple_spread_v3
+
+    env = simple_spread_v3.parallel_env(N=n, continuous_actions=True, max_cycles=10**9)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    acts = [
+        {a: rng.uniform(0, 1, env.action_space(a).shape).astype(np.float32) for a in env.agents}
+        for _ in range(64)
+    ]
+    k = [0]
+
+    def step() -> None:
+        env.step(acts[k[0] % 64])
+        k[0] += 1
+
+    return step
+
+
+def _vmas_scenario() -> Any:
+    """A VMAS scenario: N DiffDrive agents, observation = own state + 2 nearest neighbours."""
+    import torch
+    from vmas.simulator.core import Agent, World
+    from vmas.simulator.dynamics.diff_drive import DiffDrive
+    from vmas.simulator.scenario import BaseScenario
+
+    class Swarm2NN(BaseScenario):
+        def make_world(self, batch_dim: int, device: torch.device, **kwargs: Any) -> World:
+            self.n = int(kwargs.get("n_agents", 5))
+            world = World(batch_dim, device, dt=0.05)
+            for i in range(self.n):
+                world.add_agent(
+                    Agent(name=f"agent_{i}", collide=False, dynamics=DiffDrive(world))
+                )
+            self._nb: torch.Tensor | None = None
+            return world
+
+        def reset_world_at(self, env_index: int | None = None) -> None:
+            for agent in self.world.agents:
+                shape = (1, 2) if env_index is not None else (self.world.batch_dim, 2)
+                pos = torch.empty(shape, device=self.world.device).uniform_(-2.5, 2.5)
+                agent.set_pos(pos.squeeze(0) if env_index is not None else pos, env_index)
+
+        def observation(self, agent: Any) -> torch.Tensor:
+            agents = self.world.agents
+            if agent is agents[0]:  # one pairwise pass per step, shared by all agents
+                pos = torch.stack([a.state.pos for a in agents], dim=1)  # (B, N, 2)
+                d = torch.cdist(pos, pos)
+                d.diagonal(dim1=1, dim2=2).fill_(float("inf"))
+                idx = d.topk(2, dim=-1, largest=False).indices  # (B, N, 2)
+                nb = torch.gather(
+                    pos.unsqueeze(1).expand(-1, pos.shape[1], -1, -1),
+                    2,
+                    idx.unsqueeze(-1).expand(-1, -1, -1, 2),
+                )  # (B, N, 2, 2)
+                self._nb = (nb - pos.unsqueeze(2)).flatten(2)  # (B, N, 4)
+            i = agents.index(agent)
+            assert self._nb is not None
+            return torch.cat(
+                [agent.state.pos, agent.state.vel, agent.state.rot, self._nb[:, i]], dim=-1
+            )
+
+        def reward(self, agent: Any) -> torch.Tensor:
+            return -torch.linalg.vector_norm(agent.state.pos, dim=-1)
+
+    return Swarm2NN()
+
+
+def _vmas_vector(b: int, n: int, seed: int = 0) -> Step:
+    import torch
+    import vmas
+
+    env = vmas.make_env(
+        scenario=_vmas_scenario(), num_envs=b, device="cpu", continuous_actions=True,
+        seed=seed, n_agents=n,
+    )  # fmt: skip
+    env.reset()
+    gen = torch.Generator().manual_seed(seed)
+    acts = [[torch.rand((b, 2), generator=gen) * 2 - 1 for _ in range(n)] for _ in range(4)]
+    k = [0]
+
+    def step() -> None:
+        with torch.no_grad():
+            env.step(acts[k[0] % 4])
+        k[0] += 1
+
+    return step
+
+
+# ---------------------------------------------------------------------- RSS child
+_RSS_CHILD = """
+import resource, sys, time
+import numpy as np
+sys.path[:0] = {path!r}
+from benchmarks.bench_envs import _ours_vector, _large_kwargs
+n = {n}
+step = _ours_vector(1, n, **_large_kwargs(n))
+for _ in range({steps}):
+    step()
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def _child_rss_mb(n: int, steps: int) -> float | None:
+    """Peak RSS (MB) of a fresh process that builds our N = n swarm and steps it."""
+    code = _RSS_CHILD.format(path=list(sys.path), n=n, steps=steps)
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600
+        )
+        return int(out.stdout.strip().splitlines()[-1]) / 1024.0
+    except (subprocess.SubprocessError, ValueError, IndexError):
+        return None
+
+
+# ---------------------------------------------------------------------- driver
+def run_benchmark(quick: bool = False) -> dict[str, Any]:
+    """Measure every case; returns a dict (the table is :func:`format_table`)."""
+    import numba
+    import torch
+
+    ncpu = numba.config.NUMBA_NUM_THREADS
+    del torch  # imported early so that its thread pool exists before ours is probed
+    rounds = 3 if quick else 7
+    notes: list[str] = []
+    res: dict[str, Any] = {"notes": notes}
+
+    # 1. PettingZoo parallel, N = 6
+    makers: dict[str, Callable[[], Step]] = {"ours": lambda: _ours_parallel(6)}
+    if _have("mpe2"):
+        makers["mpe2"] = lambda: _mpe2_parallel(6)
+    else:
+        notes.append("mpe2 not installed: case 1 has no peer (pip install mpe2)")
+    t = _interleaved(makers, rounds, 100 if quick else 400)
+    res["parallel6"] = {k: 1.0 / v for k, v in t.items()}  # env-steps/s
+
+    # 2. vector env vs VMAS
+    have_vmas = _have("vmas")
+    if not have_vmas:
+        notes.append("vmas not installed: case 2 has no peer (pip install vmas)")
+    res["vector"] = []
+    for b, n in ((4096, 5), (1024, 50)):
+        makers = {"ours": lambda b=b, n=n: _ours_vector(b, n)}
+        if have_vmas:
+            makers["vmas"] = lambda b=b, n=n: _vmas_vector(b, n)
+        fns = {k: m() for k, m in makers.items()}
+        threads = {k: _best_threads(k, fn, 2) for k, fn in fns.items()}
+        # each side at its own best thread count, alternating sides round by round
+        t: dict[str, list[float]] = {k: [] for k in fns}
+        steps = 3 if quick else 10
+        for _ in range(rounds):
+            for k, fn in fns.items():
+                _set_threads(k, threads[k])
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    fn()
+                t[k].append((time.perf_counter() - t0) / steps)
+        del fns
+        row = {"B": b, "N": n, **{k: b * n / float(np.median(v)) for k, v in t.items()}}
+        row["threads"] = threads
+        res["vector"].append(row)
+    _set_threads("ours", ncpu)
+
+    # 3. scaling, one swarm
+    sizes = (10, 100, 1000, 10000)
+    res["scaling"] = []
+    big = _ours_vector(1, sizes[-1], **_large_kwargs(sizes[-1]))
+    res["scaling_threads"] = _best_threads("ours", big, 2 if quick else 5)
+    del big
+    for n in sizes:
+        steps = max(3, min(200, 20000 // n)) if not quick else max(2, min(50, 5000 // n))
+        kw = _large_kwargs(n)
+        t = _interleaved(
+            {
+                "vector": lambda n=n, kw=kw: _ours_vector(1, n, **kw),
+                "parallel": lambda n=n, kw=kw: _ours_parallel(n, **kw),
+            },
+            rounds,
+            steps,
+        )
+        res["scaling"].append({"N": n, "vector_s": t["vector"], "parallel_s": t["parallel"]})
+    by_n = {r["N"]: r for r in res["scaling"]}
+    res["ratio_10k_1k"] = by_n[10000]["vector_s"] / by_n[1000]["vector_s"]
+    res["rss_mb_10k"] = _child_rss_mb(10000, 20 if quick else 100)
+
+    # 4. IP kernel
+    try:
+        from benchmarks.bench_shapes import run_benchmark as bench_shapes
+
+        ip = bench_shapes(sizes=(10**4,) if quick else (10**4, 10**5), repeats=3 if quick else 5)
+        res["ip"] = {r["points"]: r["fast_per_s"] for r in ip["rows"]}
+    except ImportError:
+        notes.append("benchmarks.bench_shapes not importable: no IP figure")
+        res["ip"] = {}
+    res["machine"] = _machine()
+    return res
+
+
+def _machine() -> dict[str, Any]:
+    import os
+    import platform
+
+    import numba
+
+    info: dict[str, Any] = {
+        "cpus": os.cpu_count(),
+        "numba_threads": numba.get_num_threads(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+    }
+    for mod in ("torch", "vmas", "mpe2", "pettingzoo", "gymnasium"):
+        try:
+            m = __import__(mod)
+            info[mod] = getattr(m, "__version__", "?")
+        except Exception:  # a broken optional peer is reported as missing
+            info[mod] = None
+    try:
+        info["load_avg_1min"] = os.getloadavg()[0]
+    except OSError:
+        pass
+    return info
+
+
+def _ratio(a: float | None, b: float | None) -> str:
+    return f"{a / b:7.1f}x" if a and b else "      -"
+
+
+def format_table(res: dict[str, Any]) -> str:
+    """The one table of issue 7: ours, peers, ratios, scaling, RSS, IP kernel."""
+    lines = []
+    add = lines.append
+    add(f"{'case':<62s} {'ours':>12s} {'peer':>12s} {'ratio':>8s} {'target':>8s}")
+    p = res["parallel6"]
+    add(f"{'PettingZoo N=6 star [env-steps/s] vs mpe2':<62s} {p['ours']:12,.0f} "
+        f"{p.get('mpe2', float('nan')):12,.0f} {_ratio(p['ours'], p.get('mpe2'))} {'>=15x':>8s}")
+    for r in res["vector"]:
+        th = r.get("threads", {})
+        name = f"vector env (B={r['B']}, N={r['N']}) [agent-steps/s] vs VMAS"
+        name += f" (threads {th.get('ours', '?')}/{th.get('vmas', '-')})"
+        add(f"{name:<62s} {r['ours']:12,.0f} {r.get('vmas', float('nan')):12,.0f} "
+            f"{_ratio(r['ours'], r.get('vmas'))} {'>=1.5x':>8s}")
+    add("")
+    add(f"{'one swarm, N':<14s} {'vector [env-steps/s]':>22s} {'ms/step':>9s} "
+        f"{'PettingZoo [env-steps/s]':>26s}")
+    for r in res["scaling"]:
+        add(f"{r['N']:<14,d} {1 / r['vector_s']:22,.1f} {r['vector_s'] * 1e3:9.2f} "
+            f"{1 / r['parallel_s']:26,.1f}")
+    add(f"(numba threads {res.get('scaling_threads', '?')}) "
+        f"t(10,000)/t(1,000) = {res['ratio_10k_1k']:.2f} (target <= 12); "
+        f"peak RSS of an N=10,000 process = "
+        + (f"{res['rss_mb_10k']:.0f} MB" if res["rss_mb_10k"] else "n/a")
+        + " (target < 500 MB)")
+    if res["ip"]:
+        add("IP kernel, F and grad F at degree 14: "
+            + ", ".join(f"{n:,d} pts {v / 1e6:.1f} M/s" for n, v in res["ip"].items())
+            + " (target >= 20 M/s)")
+    m = res["machine"]
+    add(f"machine: {m['cpus']} CPUs, numba threads {m['numba_threads']}, "
+        f"1-min load {m.get('load_avg_1min', float('nan')):.1f}; python {m['python']}, "
+        f"numpy {m['numpy']}, numba {m['numba']}, torch {m['torch']}, vmas {m['vmas']}, "
+        f"mpe2 {m['mpe2']}")
+    for note in res["notes"]:
+        add(f"note: {note}")
+    return "\n".join(lines)
+
+
+def plot_scaling(res: dict[str, Any], path: str) -> None:
+    """Log-log plot of step time against N (one swarm), with a linear reference line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = np.array([r["N"] for r in res["scaling"]], dtype=float)
+    tv = np.array([r["vector_s"] for r in res["scaling"]]) * 1e3
+    tp = np.array([r["parallel_s"] for r in res["scaling"]]) * 1e3
+    fig, ax = plt.subplots(figsize=(5.0, 3.6))
+    ax.loglog(n, tv, "o-", label="native vector env (B = 1)")
+    ax.loglog(n, tp, "s--", label="PettingZoo ParallelEnv")
+    ax.loglog(n, tv[-1] * n / n[-1], ":", color="gray", label="linear in N")
+    ax.axhline(5.0, color="red", lw=0.8, label="200 env-steps/s")
+    ax.set_xlabel("robots in the swarm, N")
+    ax.set_ylabel("time per step [ms]")
+    ax.set_title("formation_env: one swarm, degree-14 star")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point (also ``formation-env bench``)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run_from_args(parser.parse_args(argv))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options shared by ``python -m benchmarks.bench_envs`` and ``formation-env bench``."""
+    parser.add_argument("--quick", action="store_true", help="fewer rounds and steps")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    parser.add_argument("--plot", default=None, help="write the log-log scaling plot here")
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    """Run, print the table (or JSON) and optionally write the plot."""
+    res = run_benchmark(quick=args.quick)
+    if args.plot:
+        plot_scaling(res, args.plot)
+    print(json.dumps(res, indent=2, default=str) if args.json else format_table(res))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

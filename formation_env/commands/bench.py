@@ -1,0 +1,44 @@
+"""``formation-env bench``: environment throughput beside MPE2 and VMAS (issue 7).
+
+The measurement lives in ``benchmarks/bench_envs.py`` (one implementation, also runnable
+as ``python -m benchmarks.bench_envs``); this command is a thin front end for it, so it
+needs a source checkout (the ``benchmarks`` folder is not part of the wheel).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``bench`` with the CLI."""
+    p = subparsers.add_parser(
+        "bench", help="benchmark the envs against MPE2 / VMAS in the same run"
+    )
+    p.add_argument("--quick", action="store_true", help="a short run (fewer rounds and steps)")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--plot", default=None,
+                   help="write the log-log scaling plot here (e.g. docs/figures/scaling.png)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the benchmark; 2 if the ``benchmarks`` package cannot be imported."""
+    import os
+
+    # the console script's sys.path holds neither the working directory nor the source
+    # tree: look for benchmarks/ in both (an editable install or a run from the root)
+    here = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    for root in (os.getcwd(), here):
+        if os.path.isdir(os.path.join(root, "benchmarks")) and root not in sys.path:
+            sys.path.insert(0, root)
+    try:
+        from benchmarks.bench_envs import run_from_args
+    except ImportError:
+        print("formation-env bench needs a source checkout: run it from the repository root "
+              "(the benchmarks/ folder is not installed)", file=sys.stderr)
+        return 2
+    return run_from_args(args)

@@ -1,0 +1,691 @@
+"""The fused numba step of :class:`formation_env.core.FormationCore` (the fast path).
+
+Why: the numpy step costs ~40 array operations (≈ 2 µs each) per call whatever the size,
+plus three full EFD evaluations and a 256-sample closest-point pass per robot. This module
+does one step of every robot in one compiled pass over the robots: exact unicycle / point
+dynamics, the two nearest neighbours, F and ∇F, the closest curve point, the phase-2
+target, the observation, the reward terms and the per-robot infos.
+
+Every per-robot result depends on that robot's inputs (and its own swarm) only: nothing is
+vectorised across robots with reassociated arithmetic, so swarm b of a batch equals a
+single swarm bit for bit. The formulas are those of :mod:`formation_env.dynamics`,
+:mod:`formation_env.neighbors`, :mod:`formation_env.shapes.kernels` and
+:mod:`formation_env.core.kernels`; ``tests/test_performance_equivalence.py`` checks this
+module against the numpy reference path of the core to 1e-9.
+
+Two algorithmic changes, both exact:
+
+* Closest point: a grid over the arena stores, per cell, the coarse curve samples that can
+  be the best sample or a refined local minimum for *any* point of the cell (a conservative
+  superset, by the triangle inequality). A query then runs the reference's tests and its
+  safeguarded Newton on those few samples instead of all 256: the same candidates, the same
+  refinement, the same answer. Points outside the grid take the full pass.
+* Neighbours: brute force for small swarms; above :data:`CELL_LIST_MIN_N` a cell list with
+  ring search (exact: rings stop once no unvisited robot can be nearer, or once they lie
+  beyond the sensing radius, where a neighbour would not be sensed). Ties are broken by
+  the lower index, as in the brute-force reference.
+"""
+
+from __future__ import annotations
+
+import glob
+import math
+import os
+import weakref
+from typing import Any, NamedTuple
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
+from formation_env.shapes.kernels import _block, _efd_point, _refine
+
+__all__ = [
+    "CELL_LIST_MIN_N",
+    "PARALLEL_MIN_ROBOTS",
+    "CurveGrid",
+    "curve_grid",
+    "fused_step",
+    "GEO_COLUMNS",
+]
+
+#: swarms of at least this many robots use the cell list for neighbours (brute force
+#: below). Measured on the shared 2-core CPU, whole fused step per robot, one thread,
+#: B·N ≈ 8192 (brute / cells, µs): N = 32 2.53/2.56, N = 64 2.40/2.31, N = 128 2.83/2.61,
+#: N = 256 4.10/2.57, N = 1000 8.97/3.23. The crossover is N ≈ 64.
+CELL_LIST_MIN_N: int = 64
+#: below this many robots in total the serial kernel runs (thread start-up dominates)
+PARALLEL_MIN_ROBOTS: int = 2048
+#: cells per side of the closest-point grid over the arena
+_GRID_CELLS: int = 256
+
+def _drop_stale_cache() -> None:
+    """Delete this module's numba cache index files when ``shapes/kernels.py`` is newer.
+
+    Why: numba's ``cache=True`` checks an entry against the modification time of the file
+    that defines the function only. The kernels here compile in ``_refine``, ``_efd_point``
+    and ``_block`` from :mod:`formation_env.shapes.kernels`, so after an edit there the
+    cache would keep serving the old machine code. This happened once: a stale ``_refine``
+    in one cached specialisation made a pickled env differ from its original in the last
+    bit. Only the in-tree cache (``__pycache__`` next to this file) is checked.
+    """
+    here = os.path.dirname(os.path.abspath(__file__))
+    dep = os.path.join(os.path.dirname(here), "shapes", "kernels.py")
+    try:
+        t_dep = os.path.getmtime(dep)
+        for path in glob.glob(os.path.join(here, "__pycache__", "fast.*.nbi")):
+            if os.path.getmtime(path) < t_dep:
+                os.remove(path)
+    except OSError:  # read-only install or a concurrent removal: nothing to do
+        pass
+
+
+_drop_stale_cache()
+
+
+#: columns of the float64 geometry buffer ``geo (M, len)`` the kernel fills
+GEO_COLUMNS: dict[str, int] = {
+    "F": 0, "Gx": 1, "Gy": 2, "theta": 3, "dist": 4, "cpx": 5, "cpy": 6, "tx": 7, "ty": 8,
+    "tgx": 9, "tgy": 10, "phase": 11, "spring_error": 12,
+}  # fmt: skip
+_NGEO = 13
+_EPS = float(np.finfo(np.float64).eps)
+
+# indices of the float64 parameter vector
+_P_DT, _P_VMAX, _P_WMAX, _P_S0, _P_S1, _P_LIM, _P_RATE_DT, _P_CTOL = 0, 1, 2, 3, 4, 5, 6, 7
+_P_DDES, _P_SAT, _P_RAD, _P_SENSE, _P_STOL, _P_W = 8, 9, 10, 11, 12, 13  # weights 13..17
+
+
+class CurveGrid(NamedTuple):
+    """Per-cell candidate coarse samples for the closest-point search (see module doc)."""
+
+    origin: float  # the grid covers [origin, origin + n·cell]² (both axes)
+    cell: float
+    n: int
+    start: NDArray[np.int64]  # (n·n + 1,) CSR offsets into idx
+    idx: NDArray[np.int32]  # candidate sample indices, increasing within a cell
+    spacing: float  # the reference's largest coarse-sample spacing
+
+
+@numba.njit(cache=True)
+def _spacing(coarse):  # pragma: no cover - numba
+    m = coarse.shape[0]
+    spacing = 0.0
+    for j in range(m):
+        jn = (j + 1) % m
+        spacing = max(spacing, (coarse[jn, 0] - coarse[j, 0]) ** 2
+                      + (coarse[jn, 1] - coarse[j, 1]) ** 2)
+    return math.sqrt(spacing)
+
+
+@numba.njit(cache=True)
+def _build_grid(coarse, origin, cell, n, spacing):  # pragma: no cover - numba
+    m = coarse.shape[0]
+    half_diag = 0.5 * cell * math.sqrt(2.0)
+    counts = np.zeros(n * n + 1, dtype=np.int64)
+    dc = np.empty(m)
+    # two passes: count, then fill
+    for rep in range(2):
+        if rep == 1:
+            for c in range(n * n):
+                counts[c + 1] += counts[c]
+            idx = np.empty(counts[n * n], dtype=np.int32)
+            fill = counts[:-1].copy()
+        for iy in range(n):
+            cy = origin + (iy + 0.5) * cell
+            for ix in range(n):
+                cx = origin + (ix + 0.5) * cell
+                best = 1e300
+                for j in range(m):
+                    d = math.sqrt((coarse[j, 0] - cx) ** 2 + (coarse[j, 1] - cy) ** 2)
+                    dc[j] = d
+                    best = min(best, d)
+                bound = best + 2.0 * half_diag + spacing + 1e-9 * (1.0 + best)
+                c = iy * n + ix
+                for j in range(m):
+                    if dc[j] <= bound:
+                        if rep == 0:
+                            counts[c + 1] += 1
+                        else:
+                            idx[fill[c]] = j
+                            fill[c] += 1
+    return counts, idx
+
+
+_GRIDS: weakref.WeakKeyDictionary[Any, dict[float, CurveGrid]] = weakref.WeakKeyDictionary()
+
+
+def curve_grid(shape: Any, half_size: float) -> CurveGrid:
+    """The closest-point grid of ``shape`` over ``[−half_size, half_size]²`` (cached per
+    shape object: ~30 ms to build, then every step reuses it)."""
+    per = _GRIDS.setdefault(shape, {})
+    key = float(half_size)
+    if key not in per:
+        coarse = np.ascontiguousarray(shape._coarse, dtype=np.float64)
+        spacing = float(_spacing(coarse))
+        n = _GRID_CELLS
+        origin = -key * (1.0 + 1e-9)
+        cell = 2.0 * -origin / n
+        start, idx = _build_grid(coarse, origin, cell, n, spacing)
+        per[key] = CurveGrid(origin, cell, n, start, idx, spacing)
+    return per[key]
+
+
+# ---------------------------------------------------------------------- per-robot parts
+@numba.njit(cache=True, inline="always")
+def _closest(a0, c0, coeffs, coarse, spacing, g_origin, g_cell, g_n, g_start, g_idx, px, py):
+    """``(θ mod 2π, distance, x, y, x', y')`` of the closest curve point to (px, py).
+
+    The reference is ``shapes.kernels._closest_range``: the same candidate tests and the
+    same refinement, over the cell's candidates instead of all samples (the full pass
+    outside the grid). The curve point and tangent come from the refinement itself.
+    """  # pragma: no cover - numba
+    m = coarse.shape[0]
+    h = 2.0 * math.pi / m
+    fx = (px - g_origin) / g_cell
+    fy = (py - g_origin) / g_cell
+    inside = 0.0 <= fx < g_n and 0.0 <= fy < g_n
+    if inside:
+        c = int(fy) * g_n + int(fx)
+        s0 = g_start[c]
+        s1 = g_start[c + 1]
+    else:  # outside the grid: the full coarse pass
+        s0 = 0
+        s1 = m
+    best = 1e300
+    for t in range(s0, s1):
+        j = g_idx[t] if inside else t
+        dx = coarse[j, 0] - px
+        dy = coarse[j, 1] - py
+        best = min(best, dx * dx + dy * dy)
+    margin = math.sqrt(best) + spacing
+    margin2 = margin * margin
+    bt = 0.0
+    bd = 1e300
+    bx = 0.0
+    by = 0.0
+    btx = 0.0
+    bty = 0.0
+    for t in range(s0, s1):
+        j = g_idx[t] if inside else t
+        dx = coarse[j, 0] - px
+        dy = coarse[j, 1] - py
+        dj = dx * dx + dy * dy
+        if dj > margin2:
+            continue
+        # neighbours without an integer modulo (a division; ~25 % of this search)
+        jm = j - 1 if j > 0 else m - 1
+        dx = coarse[jm, 0] - px
+        dy = coarse[jm, 1] - py
+        if dj > dx * dx + dy * dy:
+            continue
+        jp = j + 1 if j < m - 1 else 0
+        dx = coarse[jp, 0] - px
+        dy = coarse[jp, 1] - py
+        if dj > dx * dx + dy * dy:
+            continue
+        th0 = j * h
+        th, dist, x, y, tx, ty = _refine(a0, c0, coeffs, px, py, th0 - h, th0 + h, th0, 30)
+        if dist < bd:
+            bd = dist
+            bt = th
+            bx = x
+            by = y
+            btx = tx
+            bty = ty
+    if bd == 1e300:  # pragma: no cover - the best sample always qualifies
+        bx, by, btx, bty, _, _ = _efd_point(a0, c0, coeffs, 0.0)
+    return bt % (2.0 * math.pi), bd, bx, by, btx, bty
+
+
+@numba.njit(cache=True)
+def _dynamics(pose, action, P, unicycle, out_pose, out_control, xy, q0, q1):
+    # pragma: no cover - numba; bit-identical to dynamics.unicycle_step / point_step
+    dt = P[_P_DT]
+    vmax = P[_P_VMAX]
+    wmax = P[_P_WMAX]
+    lim = P[_P_LIM]
+    for q in range(q0, q1):
+        a0 = min(max(action[q, 0], -1.0), 1.0)
+        a1 = min(max(action[q, 1], -1.0), 1.0)
+        u0 = a0 * P[_P_S0]
+        u1 = a1 * P[_P_S1]
+        if unicycle:
+            v = min(max(u0, -vmax), vmax)
+            w = min(max(u1, -wmax), wmax)
+            th = pose[q, 2]
+            half = 0.5 * w * dt
+            y = math.pi * (half / math.pi)  # np.sinc(half / π), as numpy computes it
+            if y == 0.0:
+                y = _EPS
+            chord = v * dt * (math.sin(y) / y)
+            mid = th + half
+            x = pose[q, 0] + chord * math.cos(mid)
+            yy = pose[q, 1] + chord * math.sin(mid)
+            out_pose[q, 2] = math.pi - np.mod(math.pi - (th + w * dt), 2.0 * math.pi)
+            out_control[q, 0] = a0
+            out_control[q, 1] = a1
+        else:
+            speed = math.sqrt(u0 * u0 + u1 * u1)
+            scale = min(1.0, vmax / max(speed, 1e-300))
+            vx = u0 * scale
+            vy = u1 * scale
+            x = pose[q, 0] + dt * vx
+            yy = pose[q, 1] + dt * vy
+            out_pose[q, 2] = 0.0
+            out_control[q, 0] = vx / vmax
+            out_control[q, 1] = vy / vmax
+        x = min(max(x, -lim), lim)
+        yy = min(max(yy, -lim), lim)
+        out_pose[q, 0] = x
+        out_pose[q, 1] = yy
+        xy[q, 0] = x
+        xy[q, 1] = yy
+
+
+@numba.njit(cache=True, inline="always")
+def _offer(d2, j, b0, j0, b1, j1):  # pragma: no cover - numba
+    """Insert candidate (d2, j) into the sorted pair; ties go to the lower index."""
+    if d2 < b0 or (d2 == b0 and j < j0):
+        return d2, j, b0, j0
+    if d2 < b1 or (d2 == b1 and j < j1):
+        return b0, j0, d2, j
+    return b0, j0, b1, j1
+
+
+@numba.njit(cache=True)
+def _build_cells(xy, B, N, sense):  # pragma: no cover - numba
+    """Per-swarm cell lists: (cell of each robot, robots sorted by cell, CSR offsets,
+    per-swarm grid (x0, y0, h, nx, ny, offset))."""
+    meta = np.empty((B, 6))
+    offs = np.empty(B + 1, dtype=np.int64)
+    offs[0] = 0
+    for b in range(B):
+        x0 = 1e300
+        y0 = 1e300
+        x1 = -1e300
+        y1 = -1e300
+        for i in range(N):
+            q = b * N + i
+            x0 = min(x0, xy[q, 0])
+            y0 = min(y0, xy[q, 1])
+            x1 = max(x1, xy[q, 0])
+            y1 = max(y1, xy[q, 1])
+        wx = max(x1 - x0, 1e-9)
+        wy = max(y1 - y0, 1e-9)
+        h = math.sqrt(wx * wy / (0.5 * N))  # about two robots per cell
+        h = max(h, 1e-9)
+        if sense < 1e300:
+            h = min(h, max(sense, 1e-9) * 4.0)
+        nx = min(int(wx / h) + 1, 4 * N)
+        ny = min(int(wy / h) + 1, 4 * N)
+        h = max(wx / nx, wy / ny) * (1.0 + 1e-12)
+        if h <= 0.0:
+            h = 1e-9
+        meta[b, 0] = x0
+        meta[b, 1] = y0
+        meta[b, 2] = h
+        meta[b, 3] = nx
+        meta[b, 4] = ny
+        meta[b, 5] = offs[b]
+        offs[b + 1] = offs[b] + nx * ny
+    total = offs[B]
+    start = np.zeros(total + 1, dtype=np.int64)
+    cell_of = np.empty(B * N, dtype=np.int64)
+    for b in range(B):
+        x0 = meta[b, 0]
+        y0 = meta[b, 1]
+        h = meta[b, 2]
+        nx = int(meta[b, 3])
+        ny = int(meta[b, 4])
+        base = offs[b]
+        for i in range(N):
+            q = b * N + i
+            cx = min(int((xy[q, 0] - x0) / h), nx - 1)
+            cy = min(int((xy[q, 1] - y0) / h), ny - 1)
+            c = base + cy * nx + cx
+            cell_of[q] = c
+            start[c + 1] += 1
+    for c in range(total):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(B * N, dtype=np.int64)
+    for q in range(B * N):  # increasing q: robots of a cell stay in index order
+        c = cell_of[q]
+        order[fill[c]] = q
+        fill[c] += 1
+    return meta, start, order
+
+
+@numba.njit(cache=True, inline="always")
+def _nb_cells(xy, q, b, N, meta, start, order, sense):  # pragma: no cover - numba
+    px = xy[q, 0]
+    py = xy[q, 1]
+    x0 = meta[b, 0]
+    y0 = meta[b, 1]
+    h = meta[b, 2]
+    nx = int(meta[b, 3])
+    ny = int(meta[b, 4])
+    base = int(meta[b, 5])
+    cx = min(int((px - x0) / h), nx - 1)
+    cy = min(int((py - y0) / h), ny - 1)
+    b0 = np.inf
+    b1 = np.inf
+    j0 = -1
+    j1 = -1
+    kmax = max(nx, ny)
+    for k in range(kmax + 1):
+        lo_y = max(cy - k, 0)
+        hi_y = min(cy + k, ny - 1)
+        for yy in range(lo_y, hi_y + 1):
+            edge = yy == cy - k or yy == cy + k
+            step = 1 if edge else 2 * k
+            xx = cx - k
+            while xx <= cx + k:
+                if 0 <= xx < nx:
+                    c = base + yy * nx + xx
+                    for t in range(start[c], start[c + 1]):
+                        r = order[t]
+                        if r == q:
+                            continue
+                        dx = xy[r, 0] - px
+                        dy = xy[r, 1] - py
+                        b0, j0, b1, j1 = _offer(dx * dx + dy * dy, r - b * N, b0, j0, b1, j1)
+                if step == 0:
+                    break
+                xx += step
+        reach = k * h  # no unvisited robot is nearer than this
+        if b1 < reach * reach or reach > sense:
+            break
+    return j0, j1
+
+
+@numba.njit(cache=True)
+def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0, exists1,
+            use_cells, meta, start, order, a0, c0, coeffs, coarse, spacing, g_origin, g_cell,
+            g_n, g_start, g_idx, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+            geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1):
+    # pragma: no cover - numba; one contiguous range of robots [q0, q1)
+    d = cheb.shape[0]
+    bs = 64
+    tu = np.empty((d, bs))
+    dtu = np.empty((d, bs))
+    tv = np.empty((d, bs))
+    dtv = np.empty((d, bs))
+    g = np.empty(bs)
+    gd = np.empty(bs)
+    f = np.empty(bs)
+    fu = np.empty(bs)
+    fv = np.empty(bs)
+    Fb = np.empty(q1 - q0)
+    Gb = np.empty((q1 - q0, 2))
+    for s in range(q0, q1, bs):
+        mm = min(bs, q1 - s)
+        _block(xy[q0:q1], ip_ox, ip_oy, ip_inv, cheb, s - q0, mm, Fb, Gb,
+               tu, dtu, tv, dtv, g, gd, f, fu, fv)
+    sense = P[_P_SENSE]
+    d_des = P[_P_DDES]
+    sat = P[_P_SAT]
+    radius = P[_P_RAD]
+    ctol = P[_P_CTOL]
+    stol = P[_P_STOL]
+    rate_dt = P[_P_RATE_DT]
+    cx = center[0]
+    cy = center[1]
+    s_f = fscale
+    n_slots = (1 if exists0 else 0) + (1 if exists1 else 0)
+    D = obs.shape[1]
+    twopi = 2.0 * math.pi
+    for q in range(q0, q1):
+        b = q // N
+        i = q - b * N
+        x = xy[q, 0]
+        y = xy[q, 1]
+        # --- neighbours (neighbors.two_nearest)
+        if N >= 3:
+            if use_cells:
+                k0, k1 = _nb_cells(xy, q, b, N, meta, start, order, sense)
+            else:
+                bb0 = np.inf
+                bb1 = np.inf
+                k0 = -1
+                k1 = -1
+                for j in range(N):
+                    if j == i:
+                        continue
+                    r = b * N + j
+                    dx = xy[r, 0] - x
+                    dy = xy[r, 1] - y
+                    bb0, k0, bb1, k1 = _offer(dx * dx + dy * dy, j, bb0, k0, bb1, k1)
+        elif N == 2:
+            k0 = 1 - i
+            k1 = -1
+        else:
+            k0 = -1
+            k1 = -1
+        se_sum = 0.0
+        se_cnt = 0
+        ok_all = True
+        spring = 0.0
+        hits = 0.0
+        for slot in range(2):
+            k = k0 if slot == 0 else k1
+            ex = exists0 if slot == 0 else exists1
+            m = False
+            rx = 0.0
+            ry = 0.0
+            dist = NO_NEIGHBOR_DISTANCE
+            if k >= 0:
+                rx = xy[b * N + k, 0] - x
+                ry = xy[b * N + k, 1] - y
+                dd = math.sqrt(rx * rx + ry * ry)
+                if dd <= sense:
+                    m = True
+                    dist = dd
+                else:
+                    rx = 0.0
+                    ry = 0.0
+            nb_index[q, slot] = k if m else i
+            nb_f[q, slot, 0] = rx
+            nb_f[q, slot, 1] = ry
+            nb_f[q, slot, 2] = dist
+            flags[q, slot] = m
+            if m:
+                se_sum += abs(dist - d_des)
+                se_cnt += 1
+                if dist < 2.0 * radius:
+                    hits += 1.0
+            if ex:
+                e = abs(dist - d_des)
+                spring += e if e < sat else sat
+                if not (abs(dist - d_des) <= stol):
+                    ok_all = False
+        # --- F, grad F, closest point, tangent
+        fq = Fb[q - q0]
+        gx = Gb[q - q0, 0]
+        gy = Gb[q - q0, 1]
+        th_c, cdist, cpx, cpy, tx, ty = _closest(a0, c0, coeffs, coarse, spacing, g_origin,
+                                                 g_cell, g_n, g_start, g_idx, x, y)
+        # --- phase-2 target (FormationCore.step / _latch / _targets)
+        was = latched_old[q]
+        ph = np.mod(phase_old[q] + (rate_dt if was else 0.0), twopi)
+        lat = was
+        if not was and cdist <= ctol:
+            ph = th_c
+            lat = True
+        if lat:
+            tgx, tgy, _, _, _, _ = _efd_point(a0, c0, coeffs, ph)
+        else:
+            tgx = cpx
+            tgy = cpy
+        flags[q, 2] = lat
+        flags[q, 3] = (cdist <= ctol) and ok_all
+        gq = geo[q]
+        gq[0] = fq
+        gq[1] = gx
+        gq[2] = gy
+        gq[3] = th_c
+        gq[4] = cdist
+        gq[5] = cpx
+        gq[6] = cpy
+        gq[7] = tx
+        gq[8] = ty
+        gq[9] = tgx
+        gq[10] = tgy
+        gq[11] = ph
+        gq[12] = se_sum / se_cnt if se_cnt > 0 else 0.0
+        # --- observation (core.kernels.assemble)
+        c = math.cos(pose[q, 2])
+        s = math.sin(pose[q, 2])
+        o = obs[q]
+        o[0] = c
+        o[1] = s
+        o[2] = control[q, 0]
+        o[3] = control[q, 1]
+        o[4] = x - cx
+        o[5] = y - cy
+        o[6] = math.tanh(fq / s_f)
+        gn = math.sqrt(gx * gx + gy * gy)
+        if gn > 1e-12:
+            gx /= gn
+            gy /= gn
+        else:
+            gx = 0.0
+            gy = 0.0
+        o[7] = c * gx + s * gy
+        o[8] = c * gy - s * gx
+        vx = cpx - x
+        vy = cpy - y
+        o[9] = c * vx + s * vy
+        o[10] = c * vy - s * vx
+        tn = math.sqrt(tx * tx + ty * ty)
+        if tn > 1e-12:
+            tx /= tn
+            ty /= tn
+        else:
+            tx = 0.0
+            ty = 0.0
+        o[11] = c * tx + s * ty
+        o[12] = c * ty - s * tx
+        o[13] = -cdist if fq < 0.0 else cdist
+        for slot in range(2):
+            m = flags[q, slot]
+            rx = nb_f[q, slot, 0]
+            ry = nb_f[q, slot, 1]
+            base = 14 + 3 * slot
+            o[base] = c * rx + s * ry
+            o[base + 1] = c * ry - s * rx
+            o[base + 2] = (nb_f[q, slot, 2] - d_des) if m else 0.0
+            o[20 + slot] = 1.0 if m else 0.0
+        wx = tgx - x
+        wy = tgy - y
+        o[22] = c * wx + s * wy
+        o[23] = c * wy - s * wx
+        o[24] = 1.0 if lat else 0.0
+        for j in range(D):
+            if o[j] < low[j]:
+                o[j] = low[j]
+            elif o[j] > high[j]:
+                o[j] = high[j]
+        # --- reward terms (formation_env.rewards)
+        t_dist = -s_f * math.log1p(abs(fq) / s_f)
+        t_spring = -spring / n_slots if n_slots > 0 else 0.0
+        t_coll = 0.0 - hits
+        aa0 = min(max(action[q, 0], -1.0), 1.0)
+        aa1 = min(max(action[q, 1], -1.0), 1.0)
+        t_eff = 0.0 - 0.5 * (aa0 * aa0 + aa1 * aa1)
+        t_track = -math.sqrt(wx * wx + wy * wy)
+        terms[0, q] = t_dist
+        terms[1, q] = t_spring
+        terms[2, q] = t_coll
+        terms[3, q] = t_eff
+        terms[4, q] = t_track
+        reward[q] = (P[_P_W] * t_dist + P[_P_W + 1] * t_spring + P[_P_W + 2] * t_coll
+                     + P[_P_W + 3] * t_eff + P[_P_W + 4] * t_track)
+
+
+@numba.njit(cache=True)
+def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
+                 exists1, a0, c0, coeffs, coarse, spacing, g_origin, g_cell, g_n, g_start,
+                 g_idx, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+                 pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, use_cells):
+    # pragma: no cover - numba
+    M = B * N
+    xy = np.empty((M, 2))
+    _dynamics(pose_old, action, P, unicycle, pose, control, xy, 0, M)
+    if use_cells:
+        meta, start, order = _build_cells(xy, B, N, P[_P_SENSE])
+    else:
+        meta = np.empty((1, 6))
+        start = np.empty(1, dtype=np.int64)
+        order = np.empty(1, dtype=np.int64)
+    _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0, exists1,
+            use_cells, meta, start, order, a0, c0, coeffs, coarse, spacing, g_origin, g_cell,
+            g_n, g_start, g_idx, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+            geo, nb_index, nb_f, flags, obs, terms, reward, 0, M)
+
+
+@numba.njit(cache=True, parallel=True)
+def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
+                   exists1, a0, c0, coeffs, coarse, spacing, g_origin, g_cell, g_n, g_start,
+                   g_idx, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+                   pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, use_cells,
+                   nchunks):
+    # pragma: no cover - numba
+    M = B * N
+    xy = np.empty((M, 2))
+    per = (M + nchunks - 1) // nchunks
+    for ch in numba.prange(nchunks):
+        q0 = ch * per
+        q1 = min(M, q0 + per)
+        if q0 < q1:
+            _dynamics(pose_old, action, P, unicycle, pose, control, xy, q0, q1)
+    if use_cells:
+        meta, start, order = _build_cells(xy, B, N, P[_P_SENSE])
+    else:
+        meta = np.empty((1, 6))
+        start = np.empty(1, dtype=np.int64)
+        order = np.empty(1, dtype=np.int64)
+    for ch in numba.prange(nchunks):
+        q0 = ch * per
+        q1 = min(M, q0 + per)
+        if q0 < q1:
+            _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
+                    exists1, use_cells, meta, start, order, a0, c0, coeffs, coarse, spacing,
+                    g_origin, g_cell, g_n, g_start, g_idx, ip_ox, ip_oy, ip_inv, cheb, center,
+                    fscale, low, high, geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1)
+
+
+def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
+    """One step of every robot; returns the fresh output arrays (see ``FormationCore``).
+
+    ``static`` holds the per-core constants prepared once (:meth:`FormationCore._fast_static`).
+    """
+    B, N = core.B, core.N
+    M = B * N
+    pose = np.empty((B, N, 3))
+    control = np.empty((B, N, 2))
+    geo = np.empty((B, N, _NGEO))
+    nb_index = np.empty((B, N, 2), dtype=np.int64)
+    nb_f = np.empty((B, N, 2, 3))
+    flags = np.empty((B, N, 4), dtype=np.bool_)
+    obs = np.empty((B, N, static[-1].shape[0]), dtype=np.float32)
+    terms = np.empty((5, B, N))
+    reward = np.empty((B, N))
+    act = np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2)
+    args = (
+        np.ascontiguousarray(core.pose).reshape(M, 3), act,
+        np.ascontiguousarray(core.latched).reshape(M),
+        np.ascontiguousarray(core.phase).reshape(M), B, N,
+        *static,
+        pose.reshape(M, 3), control.reshape(M, 2), geo.reshape(M, _NGEO),
+        nb_index.reshape(M, 2), nb_f.reshape(M, 2, 3), flags.reshape(M, 4),
+        obs.reshape(M, -1), terms.reshape(5, M), reward.reshape(M), N >= CELL_LIST_MIN_N,
+    )
+    nthreads = numba.get_num_threads()
+    if M >= PARALLEL_MIN_ROBOTS and nthreads > 1:
+        _step_parallel(*args, max(1, min(4 * nthreads, M // 256)))
+    else:
+        _step_serial(*args)
+    return pose, control, geo, nb_index, nb_f, flags, obs, terms, reward

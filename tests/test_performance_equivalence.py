@@ -1,0 +1,100 @@
+"""The fused numba step equals the numpy reference path of the core (issue 7 guard).
+
+The reference (``FormationCore(..., fast=False)``) is the straightforward numpy step built
+from :mod:`formation_env.dynamics`, :mod:`formation_env.neighbors` and ``Shape``'s methods.
+Both cores are put into the same random states (positions inside and outside the arena,
+random headings, random latches and phases) and stepped with the same random, partly
+out-of-range actions; every float64 output must agree to 1e-9.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from formation_env.config import TaskConfig
+from formation_env.core.sim import FormationCore
+
+TOL = 1e-9
+
+
+def _pair(kwargs: dict, B: int) -> tuple[FormationCore, FormationCore]:
+    cfg = TaskConfig.from_kwargs(**kwargs)
+    fast = FormationCore(cfg, B)
+    ref = FormationCore(cfg, B, fast=False)
+    for core in (fast, ref):
+        core.reset([np.random.default_rng(s) for s in range(B)])
+    return fast, ref
+
+
+def _randomise(rng: np.random.Generator, cores: tuple[FormationCore, ...]) -> None:
+    B, N = cores[0].B, cores[0].N
+    lim = cores[0].config.arena_half_size
+    pose = np.concatenate(
+        [rng.uniform(-1.1 * lim, 1.1 * lim, (B, N, 2)), rng.uniform(-np.pi, np.pi, (B, N, 1))],
+        axis=-1,
+    )
+    if cores[0].config.dynamics == "point":
+        pose[..., 2] = 0.0
+    latched = rng.random((B, N)) < 0.3
+    phase = rng.uniform(0, 2 * np.pi, (B, N))
+    for core in cores:
+        core.pose = pose.copy()
+        core.latched = latched.copy()
+        core.phase = phase.copy()
+
+
+def _close(a: np.ndarray, b: np.ndarray, what: str) -> None:
+    np.testing.assert_allclose(a, b, rtol=TOL, atol=TOL, err_msg=what)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "B"),
+    [
+        ({"n_robots": 6}, 4),
+        ({"n_robots": 2, "dynamics": "point"}, 3),
+        ({"n_robots": 1}, 2),
+        ({"n_robots": 50, "reward_weights": {"collision": 1, "effort": 0.5, "tracking": 2}}, 2),
+        ({"n_robots": 300, "robot_radius": 0.01, "sensing_radius": 0.3}, 1),  # cell list
+        ({"n_robots": 120, "shape": "ellipse", "dynamics": "point"}, 2),  # cell list, B > 1
+    ],
+    ids=["N6", "N2-point", "N1", "N50-all-terms", "N300-cells", "N120-cells-B2"],
+)
+def test_fused_step_equals_reference(kwargs: dict, B: int) -> None:
+    fast, ref = _pair(kwargs, B)
+    rng = np.random.default_rng(7)
+    for k in range(4):
+        if k % 2 == 0:
+            _randomise(rng, (fast, ref))
+        action = rng.uniform(-1.5, 1.5, (B, fast.N, 2))
+        rf = fast.step(action)
+        rr = ref.step(action)
+        for name in ("pose", "control", "F", "G", "curve_dist", "curve_point", "tangent",
+                     "target", "phase"):
+            _close(getattr(fast, name), getattr(ref, name), name)
+        dth = np.angle(np.exp(1j * (fast.theta_c - ref.theta_c)))
+        _close(dth, np.zeros_like(dth), "theta_c")
+        np.testing.assert_array_equal(fast.latched, ref.latched)
+        np.testing.assert_array_equal(fast.nb.mask, ref.nb.mask)
+        np.testing.assert_array_equal(fast.nb.index, ref.nb.index)
+        _close(fast.nb.rel, ref.nb.rel, "nb.rel")
+        _close(fast.nb.dist, ref.nb.dist, "nb.dist")
+        _close(rf.reward, rr.reward, "reward")
+        for term in rr.terms:
+            _close(rf.terms[term], rr.terms[term], term)
+        np.testing.assert_allclose(rf.obs, rr.obs, rtol=1e-6, atol=1e-6)
+        _close(fast.spring_error(), ref.spring_error(), "spring_error")
+        np.testing.assert_array_equal(fast.in_formation(), ref.in_formation())
+        np.testing.assert_array_equal(rf.truncated, rr.truncated)
+
+
+def test_fast_step_returns_fresh_arrays() -> None:
+    """No returned array may share memory with one returned earlier (issue 7)."""
+    fast, _ = _pair({"n_robots": 6}, 2)
+    a = np.zeros((2, 6, 2))
+    r1 = fast.step(a)
+    pose1 = fast.pose
+    r2 = fast.step(a)
+    assert not np.shares_memory(r1.obs, r2.obs)
+    assert not np.shares_memory(r1.reward, r2.reward)
+    assert not np.shares_memory(pose1, fast.pose)
