@@ -236,22 +236,55 @@ def _vmas_vector(b: int, n: int, seed: int = 0) -> Step:
 
 
 # ---------------------------------------------------------------------- RSS child
-_RSS_CHILD = """
-import resource, sys, time
-import numpy as np
+_PEAK = """
+def _peak_kb():
+    # VmHWM: the peak RSS of this process's own address space. Not ru_maxrss: on Linux
+    # that keeps the parent's high-water mark across fork/exec, so a child started from a
+    # benchmark that holds torch and VMAS reported the parent's ~600 MB whatever it ran
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+"""
+
+_RSS_CHILD = _PEAK + """
+import sys
 sys.path[:0] = {path!r}
+import numba
+numba.set_num_threads({threads})
 from benchmarks.bench_envs import _ours_vector, _large_kwargs
 n = {n}
 step = _ours_vector(1, n, **_large_kwargs(n))
 for _ in range({steps}):
     step()
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+print(_peak_kb())
+"""
+
+_IMPORT_CHILD = _PEAK + """
+import formation_env
+print(_peak_kb())
 """
 
 
-def _child_rss_mb(n: int, steps: int) -> float | None:
-    """Peak RSS (MB) of a fresh process that builds our N = n swarm and steps it."""
-    code = _RSS_CHILD.format(path=list(sys.path), n=n, steps=steps)
+def _child_rss_mb(n: int | None, steps: int = 0, threads: int = 1) -> float | None:
+    """Peak RSS (MB) of a fresh process that builds our N = n swarm and steps it; with
+    ``n=None``, of a bare ``import formation_env`` (the reference the figure sits on).
+
+    The child imports only the benchmark module (numpy at its top) and the env: no torch,
+    VMAS, MPE2 or matplotlib. It runs at ``threads`` numba threads, the count the scaling
+    rows were timed at, so it runs the kernel the parent has just compiled and cached
+    (serial or parallel). A kernel compiled in the child instead adds the compiler's
+    memory: about 290-300 MB peak for this child, against about 190 MB from the cache.
+    """
+    code = (
+        _IMPORT_CHILD if n is None
+        else _RSS_CHILD.format(path=list(sys.path), n=n, steps=steps, threads=threads)
+    )
     try:
         out = subprocess.run(
             [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600
@@ -316,7 +349,9 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
     res["scaling_threads"] = _best_threads("ours", big, 2 if quick else 5)
     del big
     for n in sizes:
-        steps = max(3, min(200, 20000 // n)) if not quick else max(2, min(50, 5000 // n))
+        # at least 10 (4) steps a round: with 3, one load spike on this shared machine moved
+        # t(10,000)/t(1,000) between 10 and 17 from run to run
+        steps = max(10, min(200, 20000 // n)) if not quick else max(4, min(50, 5000 // n))
         kw = _large_kwargs(n)
         t = _interleaved(
             {
@@ -329,7 +364,8 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
         res["scaling"].append({"N": n, "vector_s": t["vector"], "parallel_s": t["parallel"]})
     by_n = {r["N"]: r for r in res["scaling"]}
     res["ratio_10k_1k"] = by_n[10000]["vector_s"] / by_n[1000]["vector_s"]
-    res["rss_mb_10k"] = _child_rss_mb(10000, 20 if quick else 100)
+    res["rss_mb_10k"] = _child_rss_mb(10000, 20 if quick else 100, res["scaling_threads"])
+    res["rss_mb_import"] = _child_rss_mb(None)
 
     # 4. IP kernel
     try:
@@ -398,7 +434,9 @@ def format_table(res: dict[str, Any]) -> str:
         f"t(10,000)/t(1,000) = {res['ratio_10k_1k']:.2f} (target <= 12); "
         f"peak RSS of an N=10,000 process = "
         + (f"{res['rss_mb_10k']:.0f} MB" if res["rss_mb_10k"] else "n/a")
-        + " (target < 500 MB)")
+        + " (target < 500 MB)"
+        + (f"; bare `import formation_env` = {res['rss_mb_import']:.0f} MB"
+           if res.get("rss_mb_import") else ""))
     if res["ip"]:
         add("IP kernel, F and grad F at degree 14: "
             + ", ".join(f"{n:,d} pts {v / 1e6:.1f} M/s" for n, v in res["ip"].items())

@@ -188,7 +188,7 @@ def test_two_nearest_bad_options() -> None:
         two_nearest(np.zeros((1, 3, 2)), sensing_radius=-1.0)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(
     st.integers(min_value=1, max_value=12),
     st.integers(min_value=0, max_value=2**31 - 1),

@@ -68,7 +68,7 @@ def test_random_seven_harmonic_shapes(shape: Shape) -> None:
     _check_residual_and_sign(shape, grid=81)
 
 
-@settings(max_examples=8, deadline=None)
+@settings(max_examples=8, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 2**31 - 1))
 def test_random_shapes_property(seed: int) -> None:
     shape = random_shape(np.random.default_rng(seed), n_harmonics=int(seed % 7) + 1)

@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         nargs=2,
         action="append",
         default=[],
-        metavar=("OUT_PNG", "LABEL=CSV,..."),
+        metavar=("OUT_PNG", "LABEL=CSV;..."),
         help="also draw a learning curve from runs' eval.csv files",
     )
     parser.add_argument("--json", default=None, help="write the summaries here")
@@ -164,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     for out, spec in ns.curve:
-        paths = dict(item.split("=", 1) for item in spec.split(","))
+        paths = dict(item.split("=", 1) for item in spec.split(";"))
         plot_learning_curve(paths, out, Path(out).stem.replace("learning_curve_", ""))
     seeds = list(range(ns.first_seed, ns.first_seed + ns.episodes))
     lines = table_header()

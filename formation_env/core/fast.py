@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
-from formation_env.shapes.kernels import _block, _efd_point, _refine
+from formation_env.shapes.kernels import _block, _efd_point, _parabola_start, _refine
 
 __all__ = [
     "CELL_LIST_MIN_N",
@@ -218,15 +218,18 @@ def _closest(a0, c0, coeffs, coarse, spacing, g_origin, g_cell, g_n, g_start, g_
         jm = j - 1 if j > 0 else m - 1
         dx = coarse[jm, 0] - px
         dy = coarse[jm, 1] - py
-        if dj > dx * dx + dy * dy:
+        dm = dx * dx + dy * dy
+        if dj > dm:
             continue
         jp = j + 1 if j < m - 1 else 0
         dx = coarse[jp, 0] - px
         dy = coarse[jp, 1] - py
-        if dj > dx * dx + dy * dy:
+        dp = dx * dx + dy * dy
+        if dj > dp:
             continue
         th0 = j * h
-        th, dist, x, y, tx, ty = _refine(a0, c0, coeffs, px, py, th0 - h, th0 + h, th0, 30)
+        t0 = _parabola_start(th0, h, dm, dj, dp)
+        th, dist, x, y, tx, ty = _refine(a0, c0, coeffs, px, py, th0 - h, th0 + h, t0, 30)
         if dist < bd:
             bd = dist
             bt = th
@@ -402,6 +405,40 @@ def _nb_cells(xy, q, b, N, meta, start, order, sense):  # pragma: no cover - num
 
 
 @numba.njit(cache=True)
+def _sq_dists(xy, base, n, x, y, d2):  # pragma: no cover - numba
+    """``d2[j]``: squared distance from (x, y) to robot ``base + j`` (a loop that
+    vectorises; same arithmetic as the scalar search, no fastmath)."""
+    for j in range(n):
+        dx = xy[base + j, 0] - x
+        dy = xy[base + j, 1] - y
+        d2[j] = dx * dx + dy * dy
+
+
+@numba.njit(cache=True, fastmath={"nnan", "nsz"})
+def _argmin2(d2, n, i):  # pragma: no cover - numba
+    """The two nearest of ``d2[:n]`` other than ``i`` (ties to the lower index, as the
+    reference); ``d2`` is scratch. Why: with 50 robots the branchy one-pass insertion was
+    a third of the step. Two min-reductions vectorise (nnan/nsz only let LLVM use SIMD
+    minima; a minimum is exact in any order, and squared distances are never NaN or −0)
+    and two short scans find the first index attaining each."""
+    d2[i] = np.inf
+    m0 = np.inf
+    for j in range(n):
+        m0 = min(m0, d2[j])
+    j0 = 0
+    while d2[j0] != m0:
+        j0 += 1
+    d2[j0] = np.inf
+    m1 = np.inf
+    for j in range(n):
+        m1 = min(m1, d2[j])
+    j1 = 0
+    while d2[j1] != m1:
+        j1 += 1
+    return j0, j1
+
+
+@numba.njit(cache=True)
 def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0, exists1,
             use_cells, meta, start, order, a0, c0, coeffs, coarse, spacing, g_origin, g_cell,
             g_n, g_start, g_idx, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
@@ -420,6 +457,7 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
     fv = np.empty(bs)
     Fb = np.empty(q1 - q0)
     Gb = np.empty((q1 - q0, 2))
+    d2nb = np.empty(N)
     for s in range(q0, q1, bs):
         mm = min(bs, q1 - s)
         _block(xy[q0:q1], ip_ox, ip_oy, ip_inv, cheb, s - q0, mm, Fb, Gb,
@@ -447,17 +485,8 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
             if use_cells:
                 k0, k1 = _nb_cells(xy, q, b, N, meta, start, order, sense)
             else:
-                bb0 = np.inf
-                bb1 = np.inf
-                k0 = -1
-                k1 = -1
-                for j in range(N):
-                    if j == i:
-                        continue
-                    r = b * N + j
-                    dx = xy[r, 0] - x
-                    dy = xy[r, 1] - y
-                    bb0, k0, bb1, k1 = _offer(dx * dx + dy * dy, j, bb0, k0, bb1, k1)
+                _sq_dists(xy, b * N, N, x, y, d2nb)
+                k0, k1 = _argmin2(d2nb, N, i)
         elif N == 2:
             k0 = 1 - i
             k1 = -1
