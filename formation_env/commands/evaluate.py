@@ -22,12 +22,41 @@ import sys
 import time
 from typing import Any
 
-__all__ = ["add_parser", "run", "MAIN_POLICIES", "MAIN_TASKS", "MAIN_EPISODES", "MAIN_TARGETS"]
+__all__ = [
+    "add_parser",
+    "run",
+    "MAIN_POLICIES",
+    "MAIN_PPO",
+    "MAIN_TASKS",
+    "MAIN_EPISODES",
+    "MAIN_TARGETS",
+]
+
+
+def _shipped_ppo(task: str) -> list[str]:
+    """The task's shipped PPO spec, if the training extra is installed (else nothing)."""
+    spec = MAIN_PPO.get(task)
+    if spec is None:
+        return []
+    try:
+        import stable_baselines3  # noqa: F401
+
+        from training.policy import PPOPolicy  # noqa: F401
+    except ImportError:
+        print(f"note: {spec} skipped (install the 'train' extra to compare PPO)",
+              file=sys.stderr)
+        return []
+    return [spec]
 
 #: what ``--main`` runs
 MAIN_POLICIES: tuple[str, ...] = ("analytic", "robust", "random")
 MAIN_TASKS: tuple[str, ...] = ("ellipse5", "star6")
 MAIN_EPISODES: int = 50
+#: the shipped PPO checkpoint of each main task, compared too when it loads
+MAIN_PPO: dict[str, str] = {
+    "ellipse5": "ppo:training/checkpoints/ellipse5.zip",
+    "star6": "ppo:training/checkpoints/star6.zip",
+}
 #: the issue's acceptance, checked in the report: success rate of a policy on every task
 MAIN_TARGETS: dict[str, float] = {"robust": 0.95}
 _MAIN_OUT = os.path.join("docs", "figures")
@@ -186,8 +215,10 @@ def run(args: argparse.Namespace) -> int:
     results: dict[str, dict[str, Any]] = {}
     try:
         for label, kwargs in tasks:
+            task_specs = specs + (_shipped_ppo(label) if args.main else [])
             results[label] = compare(
-                specs, kwargs, seeds, backend=args.backend, progress=True, task_label=label
+                task_specs, kwargs, seeds, backend=args.backend, progress=True,
+                task_label=label,
             )
     except ValueError as exc:
         print(f"formation-env evaluate: error: {exc}", file=sys.stderr)
