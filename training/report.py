@@ -104,7 +104,8 @@ def plot_learning_curve(csv_paths: Mapping[str, str | Path], out: str | Path, ti
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    rows_of_legend = (len(csv_paths) + 2) // 3
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4 + 0.25 * rows_of_legend))
     for label, path in csv_paths.items():
         with Path(path).open() as fh:
             rows = list(csv.DictReader(fh))
@@ -120,9 +121,11 @@ def plot_learning_curve(csv_paths: Mapping[str, str | Path], out: str | Path, ti
     for ax in axes:
         ax.set_xlabel("robot-steps (millions)")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    # below the plots: with many runs a legend inside an axis hides the curves
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.07 * rows_of_legend, 1.0, 1.0))
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
