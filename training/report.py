@@ -18,6 +18,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from baselines.evaluate import METRICS as HARNESS_METRICS
+
 __all__ = [
     "GENERALISATION_SHAPES",
     "ROW_METRICS",
@@ -29,22 +31,8 @@ __all__ = [
     "main",
 ]
 
-#: the columns of the table, in the harness's order
-ROW_METRICS: tuple[str, ...] = (
-    "success_rate",
-    "final_mean_distance",
-    "final_max_distance",
-    "time_to_formation",
-    "spring_error",
-    "final_spring_error",
-    "fraction_in_formation",
-    "min_pair_distance",
-    "collisions",
-    "control_effort",
-    "saturated_fraction",
-    "mean_return",
-    "spacing_cv",
-)
+#: the columns of the table, in the harness's order (its metric list is the one source)
+ROW_METRICS: tuple[str, ...] = ("success_rate", *HARNESS_METRICS)
 
 
 def fmt(summary: Mapping[str, float], key: str) -> str:
