@@ -300,8 +300,13 @@ def summarize(episodes: Sequence[Mapping[str, Any]], confidence: float = 0.95) -
 
     ``None`` values (undefined: no formation, a single robot's pair distance) are left
     out of that metric's mean; ``n_formed`` counts the episodes with a formation.
+
+    Raises:
+        ValueError: no episodes (there is nothing to aggregate).
     """
     n = len(episodes)
+    if n == 0:
+        raise ValueError("no episodes to summarize")
     wins = sum(bool(e["success"]) for e in episodes)
     lo, hi = mx.wilson_interval(wins, n, confidence) if n else (math.nan, math.nan)
     out: dict[str, float] = {
@@ -406,14 +411,19 @@ def resolve_seeds(
         ValueError: no episodes, a negative or non-integer seed, or both a list and a
             different ``episodes``.
     """
+    def _seed(value: Any) -> int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise ValueError(f"seeds must be integers, got {value!r}")
+        return int(value)
+
     if seeds is None or isinstance(seeds, (int, np.integer)):
-        first = seed if seeds is None else int(seeds)
+        first = _seed(seed if seeds is None else seeds)
         n = 20 if episodes is None else episodes
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
         out = list(range(int(first), int(first) + int(n)))
     else:
-        out = [int(s) for s in seeds]
+        out = [_seed(s) for s in seeds]
         if not out:
             raise ValueError("seeds must not be empty")
         if episodes is not None and episodes != len(out):
@@ -483,6 +493,12 @@ def evaluate(
     """
     if backend not in ("auto", "env", "batch"):
         raise ValueError(f"unknown backend {backend!r}; use 'auto', 'env' or 'batch'")
+    for pname, pval in (("success_distance", success_distance),
+                        ("success_min_pair", success_min_pair)):
+        if not (isinstance(pval, (int, float)) and math.isfinite(pval) and pval > 0):
+            raise ValueError(f"{pname} must be a finite number > 0, got {pval!r}")
+    if not (isinstance(confidence, (int, float)) and 0.0 < confidence < 1.0):
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
     make_policy, default_label = _as_factory(policy)
     default_task, env_kwargs = resolve_task(task, max_cycles=max_cycles)
     task_label = task_label or default_task

@@ -1,9 +1,9 @@
 """The ``formation-env`` command line.
 
 Each subcommand lives in its own module under :mod:`formation_env.commands` and exposes
-``add_parser(subparsers)`` and ``run(args) -> int``. Modules are imported lazily so that
-``formation-env --help`` stays fast and one broken optional dependency cannot take the
-whole CLI down.
+``add_parser(subparsers)`` and ``run(args) -> int``. The modules import their heavy
+dependencies (matplotlib, torch, stable-baselines3) inside ``run``, so building the parser
+stays fast and an optional extra that is not installed only affects its own command.
 """
 
 from __future__ import annotations
@@ -35,12 +35,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module_name in SUBCOMMANDS.values():
-        try:
-            module = importlib.import_module(f"formation_env.commands.{module_name}")
-        except ModuleNotFoundError as exc:  # a command whose module is not written yet
-            if exc.name == f"formation_env.commands.{module_name}":
-                continue
-            raise
+        module = importlib.import_module(f"formation_env.commands.{module_name}")
         module.add_parser(sub)
     return parser
 

@@ -88,11 +88,14 @@ def wrap_angle(a: ArrayLike) -> NDArray[np.float64]:
     Args:
         a: angles in radians, any shape.
 
+    Raises:
+        ValueError: NaN or inf (an angle that cannot be wrapped).
+
     Returns:
         The wrapped angles, same shape. ``π`` maps to ``π`` and ``−π`` maps to ``π``, so the
         interval is half-open on the left as documented in the architecture.
     """
-    a = np.asarray(a, dtype=np.float64)
+    a = _as_float_array(a, "angle")
     # (-pi, pi]: -((-a + pi) mod 2pi - pi) maps pi -> pi and -pi -> pi
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 

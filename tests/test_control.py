@@ -365,3 +365,18 @@ def test_robust_mode_runs_on_circle() -> None:
     hist, _, state = _run(CIRCLE, p, np.array([[[2.5, -2.0], [0.0, 0.05]]]), 200)
     assert np.abs(np.linalg.norm(hist[-1, 0], axis=-1) - 1.0).max() < 1e-3
     assert state.in_phase2.all()
+
+
+def test_controller_step_rejects_a_fuzzy_neighbor_mask() -> None:
+    """A float mask must be exactly 0/1: 0.5 or NaN would silently read as True."""
+    p = ControllerParams()
+    x = np.array([[[2.0, 0.0], [2.05, 0.0], [2.1, 0.0]]])
+    nb = two_nearest(x)
+    state = init_controller_state(x, p, CIRCLE)
+    ok = nb.mask.astype(np.float32)
+    controller_step(CIRCLE, p, state, x, nb.rel, ok, 0.05)  # exact 0/1 floats are fine
+    for bad in (0.5, np.nan):
+        fuzzy = ok.copy()
+        fuzzy[0, 0, 0] = bad
+        with pytest.raises(ValueError, match="neighbor_mask must be boolean"):
+            controller_step(CIRCLE, p, state, x, nb.rel, fuzzy, 0.05)

@@ -204,3 +204,9 @@ def test_two_nearest_property(n: int, seed: int, cluster: bool) -> None:
         assert np.all(np.isfinite(nb.rel)) and np.all(np.isfinite(nb.dist))
         assert np.all(nb.mask.sum(axis=-1) == min(n - 1, 2))
         assert np.all(nb.dist[..., 0] <= nb.dist[..., 1] + 1e-12)
+
+
+def test_wrap_angle_rejects_non_finite() -> None:
+    for bad in (np.nan, np.inf, [0.0, -np.inf]):
+        with pytest.raises(ValueError, match="NaN or inf"):
+            dyn.wrap_angle(bad)

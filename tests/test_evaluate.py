@@ -184,3 +184,29 @@ def test_results_markdown_reports_targets_and_failures():
 def test_cli_main_validates_before_running(capsys):
     assert main(["evaluate", "--main", "--episodes", "0"]) == 2
     assert "--episodes must be >= 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"success_distance": float("nan")}, "success_distance"),
+        ({"success_distance": -1.0}, "success_distance"),
+        ({"success_min_pair": 0.0}, "success_min_pair"),
+        ({"confidence": 2.0}, "confidence"),
+        ({"seeds": [1.7, 2.2]}, "integers"),
+        ({"seeds": ["3"]}, "integers"),
+    ],
+)
+def test_evaluate_rejects_bad_parameters(kwargs: dict, match: str) -> None:
+    from baselines import evaluate
+
+    kwargs = {"seeds": [0], **kwargs}
+    with pytest.raises(ValueError, match=match):
+        evaluate("zero", "ellipse5", max_cycles=5, **kwargs)
+
+
+def test_summarize_needs_episodes() -> None:
+    from baselines.evaluate import summarize
+
+    with pytest.raises(ValueError, match="no episodes"):
+        summarize([])

@@ -370,3 +370,14 @@ def test_unknown_names_list_the_known_ones() -> None:
         load_shape("no_such_shape_or_file")
     with pytest.raises(ValueError, match="not found"):
         Shape.from_file("missing.csv")
+
+
+@pytest.mark.parametrize("method", ["ip", "ip_gradient", "ip_and_gradient", "closest", "contains"])
+def test_bad_query_points(method: str) -> None:
+    shape = get_shape("ellipse")
+    with pytest.raises(ValueError, match="NaN or inf"):
+        getattr(shape, method)(np.array([[0.0, np.nan]]))
+    with pytest.raises(ValueError, match=r"\(\.\.\., 2\)"):
+        getattr(shape, method)(np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        shape.efd(np.array([np.inf]))

@@ -406,7 +406,11 @@ def controller_step(
     mask = np.asarray(neighbor_mask)
     if mask.shape != (B, N, 2):
         raise ValueError(f"neighbor_mask must have shape {(B, N, 2)}, got {mask.shape}")
-    mask = mask.astype(bool)
+    if mask.dtype != np.bool_:
+        # a mask decoded from float observations must be exactly 0 or 1, never "truthy"
+        if not np.all((mask == 0) | (mask == 1)):
+            raise ValueError("neighbor_mask must be boolean or hold only 0 and 1")
+        mask = mask.astype(bool)
     if state.dynamics != dynamics:
         raise ValueError(
             f"state was initialised for {state.dynamics!r} robots, step called with {dynamics!r}"

@@ -215,12 +215,13 @@ class Shape:
     # ------------------------------------------------------------------ EFD
     def efd(self, theta: np.ndarray | float) -> np.ndarray:
         """Points of eq. (2) at parameters ``theta: (...)``; returns ``(..., 2)``."""
-        return efd_evaluate(self.a0, self.c0, self.coeffs, theta, 0)
+        return efd_evaluate(self.a0, self.c0, self.coeffs, check_finite_array("theta", theta), 0)
 
     def efd_derivative(self, theta: np.ndarray | float, order: int = 1) -> np.ndarray:
         """``d^order x / dθ^order`` of eq. (2), ``(..., 2)``; ``order`` is 1 or 2 (or more)."""
         if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 1:
             raise ValueError(f"order must be an integer >= 1, got {order!r}")
+        theta = check_finite_array("theta", theta)
         return efd_evaluate(self.a0, self.c0, self.coeffs, theta, int(order))
 
     def sample(self, n: int) -> np.ndarray:
@@ -231,7 +232,7 @@ class Shape:
     def ip_and_gradient(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """F ``(...,)`` and its analytic gradient ``(..., 2)`` in one pass (the fast kernel)."""
         ip = self._ip
-        return ip_and_gradient(xy, ip.center, ip.scale, ip.cheb_coeffs)
+        return ip_and_gradient(_points(xy), ip.center, ip.scale, ip.cheb_coeffs)
 
     def ip(self, xy: np.ndarray) -> np.ndarray:
         """F at ``xy: (..., 2)``, shaped ``(...,)``."""
@@ -253,9 +254,7 @@ class Shape:
         global one; safeguarded Newton on ``d/dθ ‖x(θ) − p‖² = 0`` refines each (numba),
         to round-off, far below 1e-6 of the shape's size.
         """
-        xy = np.asarray(xy, dtype=np.float64)
-        if xy.ndim == 0 or xy.shape[-1] != 2:
-            raise ValueError(f"xy must have shape (..., 2), got {xy.shape}")
+        xy = _points(xy)
         lead = xy.shape[:-1]
         theta, dist = closest_on_curve(self.a0, self.c0, self.coeffs, self._coarse, xy)
         return theta.reshape(lead), dist.reshape(lead)
@@ -271,7 +270,7 @@ class Shape:
         Decided geometrically (point in the 4096-gon of the curve), independently of F,
         so that tests can check the IP's sign against it.
         """
-        xy = np.asarray(xy, dtype=np.float64)
+        xy = _points(xy)
         lead = xy.shape[:-1]
         inside = self._path.contains_points(xy.reshape(-1, 2)) if xy.size else np.zeros(0, bool)
         return np.asarray(inside, dtype=bool).reshape(lead)
@@ -317,6 +316,14 @@ class Shape:
 
     def __reduce__(self) -> tuple[Any, ...]:
         return (_rebuild, (self.a0, self.c0, np.array(self.coeffs), self.name))
+
+
+def _points(xy: object) -> np.ndarray:
+    """Query points as float64 ``(..., 2)``; NaN, inf or another last axis raise."""
+    arr = check_finite_array("xy", xy)
+    if arr.ndim == 0 or arr.shape[-1] != 2:
+        raise ValueError(f"xy must have shape (..., 2), got {arr.shape}")
+    return arr
 
 
 def _rebuild(a0: float, c0: float, coeffs: np.ndarray, name: str) -> Shape:
