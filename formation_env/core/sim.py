@@ -363,7 +363,9 @@ class FormationCore:
 
     # ------------------------------------------------------------------ internals
     def _per_shape(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
-        """Call a Shape method on ``arg (B, N, ...)``, once per distinct shape."""
+        """Call a Shape method on ``arg (B, N, ...)``: once for a shared shape, else once per
+        swarm (a ``shape_sampler`` gives each swarm its own polynomial; a padded
+        multi-shape kernel would remove this loop over swarms)."""
         if self._shared:
             return getattr(self.shapes[0], fn_name)(arg)
         outs = [getattr(s, fn_name)(arg[b : b + 1]) for b, s in enumerate(self.shapes)]
