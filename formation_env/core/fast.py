@@ -28,24 +28,21 @@ Two algorithmic changes, both exact:
 
 from __future__ import annotations
 
-import glob
 import math
-import os
-import weakref
-from typing import Any, NamedTuple
+from typing import Any
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from formation_env._numba_cache import drop_stale_cache
+from formation_env.core.closest import closest_table, table_point
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
-from formation_env.shapes.kernels import _block, _efd_point, _parabola_start, _refine
+from formation_env.shapes.kernels import _block
 
 __all__ = [
     "CELL_LIST_MIN_N",
     "PARALLEL_MIN_ROBOTS",
-    "CurveGrid",
-    "curve_grid",
     "fused_step",
     "GEO_COLUMNS",
 ]
@@ -57,31 +54,8 @@ __all__ = [
 CELL_LIST_MIN_N: int = 64
 #: below this many robots in total the serial kernel runs (thread start-up dominates)
 PARALLEL_MIN_ROBOTS: int = 2048
-#: cells per side of the closest-point grid over the arena
-_GRID_CELLS: int = 256
 
-def _drop_stale_cache() -> None:
-    """Delete this module's numba cache index files when ``shapes/kernels.py`` is newer.
-
-    Why: numba's ``cache=True`` checks an entry against the modification time of the file
-    that defines the function only. The kernels here compile in ``_refine``, ``_efd_point``
-    and ``_block`` from :mod:`formation_env.shapes.kernels`, so after an edit there the
-    cache would keep serving the old machine code. This happened once: a stale ``_refine``
-    in one cached specialisation made a pickled env differ from its original in the last
-    bit. Only the in-tree cache (``__pycache__`` next to this file) is checked.
-    """
-    here = os.path.dirname(os.path.abspath(__file__))
-    dep = os.path.join(os.path.dirname(here), "shapes", "kernels.py")
-    try:
-        t_dep = os.path.getmtime(dep)
-        for path in glob.glob(os.path.join(here, "__pycache__", "fast.*.nbi")):
-            if os.path.getmtime(path) < t_dep:
-                os.remove(path)
-    except OSError:  # read-only install or a concurrent removal: nothing to do
-        pass
-
-
-_drop_stale_cache()
+drop_stale_cache(__file__, "shapes/kernels.py", "core/closest.py")
 
 
 #: columns of the float64 geometry buffer ``geo (M, len)`` the kernel fills
@@ -95,151 +69,6 @@ _EPS = float(np.finfo(np.float64).eps)
 # indices of the float64 parameter vector
 _P_DT, _P_VMAX, _P_WMAX, _P_S0, _P_S1, _P_LIM, _P_RATE_DT, _P_CTOL = 0, 1, 2, 3, 4, 5, 6, 7
 _P_DDES, _P_SAT, _P_RAD, _P_SENSE, _P_STOL, _P_W = 8, 9, 10, 11, 12, 13  # weights 13..17
-
-
-class CurveGrid(NamedTuple):
-    """Per-cell candidate coarse samples for the closest-point search (see module doc)."""
-
-    origin: float  # the grid covers [origin, origin + n·cell]² (both axes)
-    cell: float
-    n: int
-    start: NDArray[np.int64]  # (n·n + 1,) CSR offsets into idx
-    idx: NDArray[np.int32]  # candidate sample indices, increasing within a cell
-    spacing: float  # the reference's largest coarse-sample spacing
-
-
-@numba.njit(cache=True)
-def _spacing(coarse):  # pragma: no cover - numba
-    m = coarse.shape[0]
-    spacing = 0.0
-    for j in range(m):
-        jn = (j + 1) % m
-        spacing = max(spacing, (coarse[jn, 0] - coarse[j, 0]) ** 2
-                      + (coarse[jn, 1] - coarse[j, 1]) ** 2)
-    return math.sqrt(spacing)
-
-
-@numba.njit(cache=True)
-def _build_grid(coarse, origin, cell, n, spacing):  # pragma: no cover - numba
-    m = coarse.shape[0]
-    half_diag = 0.5 * cell * math.sqrt(2.0)
-    counts = np.zeros(n * n + 1, dtype=np.int64)
-    dc = np.empty(m)
-    # two passes: count, then fill
-    for rep in range(2):
-        if rep == 1:
-            for c in range(n * n):
-                counts[c + 1] += counts[c]
-            idx = np.empty(counts[n * n], dtype=np.int32)
-            fill = counts[:-1].copy()
-        for iy in range(n):
-            cy = origin + (iy + 0.5) * cell
-            for ix in range(n):
-                cx = origin + (ix + 0.5) * cell
-                best = 1e300
-                for j in range(m):
-                    d = math.sqrt((coarse[j, 0] - cx) ** 2 + (coarse[j, 1] - cy) ** 2)
-                    dc[j] = d
-                    best = min(best, d)
-                bound = best + 2.0 * half_diag + spacing + 1e-9 * (1.0 + best)
-                c = iy * n + ix
-                for j in range(m):
-                    if dc[j] <= bound:
-                        if rep == 0:
-                            counts[c + 1] += 1
-                        else:
-                            idx[fill[c]] = j
-                            fill[c] += 1
-    return counts, idx
-
-
-_GRIDS: weakref.WeakKeyDictionary[Any, dict[float, CurveGrid]] = weakref.WeakKeyDictionary()
-
-
-def curve_grid(shape: Any, half_size: float) -> CurveGrid:
-    """The closest-point grid of ``shape`` over ``[−half_size, half_size]²`` (cached per
-    shape object: ~30 ms to build, then every step reuses it)."""
-    per = _GRIDS.setdefault(shape, {})
-    key = float(half_size)
-    if key not in per:
-        coarse = np.ascontiguousarray(shape._coarse, dtype=np.float64)
-        spacing = float(_spacing(coarse))
-        n = _GRID_CELLS
-        origin = -key * (1.0 + 1e-9)
-        cell = 2.0 * -origin / n
-        start, idx = _build_grid(coarse, origin, cell, n, spacing)
-        per[key] = CurveGrid(origin, cell, n, start, idx, spacing)
-    return per[key]
-
-
-# ---------------------------------------------------------------------- per-robot parts
-@numba.njit(cache=True, inline="always")
-def _closest(a0, c0, coeffs, coarse, spacing, g_origin, g_cell, g_n, g_start, g_idx, px, py):
-    """``(θ mod 2π, distance, x, y, x', y')`` of the closest curve point to (px, py).
-
-    The reference is ``shapes.kernels._closest_range``: the same candidate tests and the
-    same refinement, over the cell's candidates instead of all samples (the full pass
-    outside the grid). The curve point and tangent come from the refinement itself.
-    """  # pragma: no cover - numba
-    m = coarse.shape[0]
-    h = 2.0 * math.pi / m
-    fx = (px - g_origin) / g_cell
-    fy = (py - g_origin) / g_cell
-    inside = 0.0 <= fx < g_n and 0.0 <= fy < g_n
-    if inside:
-        c = int(fy) * g_n + int(fx)
-        s0 = g_start[c]
-        s1 = g_start[c + 1]
-    else:  # outside the grid: the full coarse pass
-        s0 = 0
-        s1 = m
-    best = 1e300
-    for t in range(s0, s1):
-        j = g_idx[t] if inside else t
-        dx = coarse[j, 0] - px
-        dy = coarse[j, 1] - py
-        best = min(best, dx * dx + dy * dy)
-    margin = math.sqrt(best) + spacing
-    margin2 = margin * margin
-    bt = 0.0
-    bd = 1e300
-    bx = 0.0
-    by = 0.0
-    btx = 0.0
-    bty = 0.0
-    for t in range(s0, s1):
-        j = g_idx[t] if inside else t
-        dx = coarse[j, 0] - px
-        dy = coarse[j, 1] - py
-        dj = dx * dx + dy * dy
-        if dj > margin2:
-            continue
-        # neighbours without an integer modulo (a division; ~25 % of this search)
-        jm = j - 1 if j > 0 else m - 1
-        dx = coarse[jm, 0] - px
-        dy = coarse[jm, 1] - py
-        dm = dx * dx + dy * dy
-        if dj > dm:
-            continue
-        jp = j + 1 if j < m - 1 else 0
-        dx = coarse[jp, 0] - px
-        dy = coarse[jp, 1] - py
-        dp = dx * dx + dy * dy
-        if dj > dp:
-            continue
-        th0 = j * h
-        t0 = _parabola_start(th0, h, dm, dj, dp)
-        th, dist, x, y, tx, ty = _refine(a0, c0, coeffs, px, py, th0 - h, th0 + h, t0, 30)
-        if dist < bd:
-            bd = dist
-            bt = th
-            bx = x
-            by = y
-            btx = tx
-            bty = ty
-    if bd == 1e300:  # pragma: no cover - the best sample always qualifies
-        bx, by, btx, bty, _, _ = _efd_point(a0, c0, coeffs, 0.0)
-    return bt % (2.0 * math.pi), bd, bx, by, btx, bty
 
 
 @numba.njit(cache=True)
@@ -440,8 +269,8 @@ def _argmin2(d2, n, i):  # pragma: no cover - numba
 
 @numba.njit(cache=True)
 def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0, exists1,
-            use_cells, meta, start, order, a0, c0, coeffs, coarse, spacing, g_origin, g_cell,
-            g_n, g_start, g_idx, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+            use_cells, meta, start, order, coef, tab_h, padded, spacing, g_origin, g_cell,
+            g_n, g_start, g_runs, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
             geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1):
     # pragma: no cover - numba; one contiguous range of robots [q0, q1)
     d = cheb.shape[0]
@@ -534,8 +363,8 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
         fq = Fb[q - q0]
         gx = Gb[q - q0, 0]
         gy = Gb[q - q0, 1]
-        th_c, cdist, cpx, cpy, tx, ty = _closest(a0, c0, coeffs, coarse, spacing, g_origin,
-                                                 g_cell, g_n, g_start, g_idx, x, y)
+        th_c, cdist, cpx, cpy, tx, ty = closest_table(coef, tab_h, padded, spacing, g_origin,
+                                                 g_cell, g_n, g_start, g_runs, x, y)
         # --- phase-2 target (FormationCore.step / _latch / _targets)
         was = latched_old[q]
         ph = np.mod(phase_old[q] + (rate_dt if was else 0.0), twopi)
@@ -544,7 +373,7 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
             ph = th_c
             lat = True
         if lat:
-            tgx, tgy, _, _, _, _ = _efd_point(a0, c0, coeffs, ph)
+            tgx, tgy, _, _, _, _ = table_point(coef, tab_h, ph)
         else:
             tgx = cpx
             tgy = cpy
@@ -636,8 +465,8 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
 
 @numba.njit(cache=True)
 def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
-                 exists1, a0, c0, coeffs, coarse, spacing, g_origin, g_cell, g_n, g_start,
-                 g_idx, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+                 exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
+                 g_runs, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
                  pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, use_cells):
     # pragma: no cover - numba
     M = B * N
@@ -650,15 +479,15 @@ def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, ex
         start = np.empty(1, dtype=np.int64)
         order = np.empty(1, dtype=np.int64)
     _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0, exists1,
-            use_cells, meta, start, order, a0, c0, coeffs, coarse, spacing, g_origin, g_cell,
-            g_n, g_start, g_idx, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+            use_cells, meta, start, order, coef, tab_h, padded, spacing, g_origin, g_cell,
+            g_n, g_start, g_runs, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
             geo, nb_index, nb_f, flags, obs, terms, reward, 0, M)
 
 
 @numba.njit(cache=True, parallel=True)
 def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
-                   exists1, a0, c0, coeffs, coarse, spacing, g_origin, g_cell, g_n, g_start,
-                   g_idx, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+                   exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
+                   g_runs, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
                    pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, use_cells,
                    nchunks):
     # pragma: no cover - numba
@@ -681,8 +510,8 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
         q1 = min(M, q0 + per)
         if q0 < q1:
             _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
-                    exists1, use_cells, meta, start, order, a0, c0, coeffs, coarse, spacing,
-                    g_origin, g_cell, g_n, g_start, g_idx, ip_ox, ip_oy, ip_inv, cheb, center,
+                    exists1, use_cells, meta, start, order, coef, tab_h, padded, spacing,
+                    g_origin, g_cell, g_n, g_start, g_runs, ip_ox, ip_oy, ip_inv, cheb, center,
                     fscale, low, high, geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1)
 
 

@@ -304,7 +304,7 @@ class FormationCore:
     # ------------------------------------------------------------------ fast path
     def _static(self) -> tuple[Any, ...]:
         """Per-core constants of the fused kernel, rebuilt when the shape or config changes."""
-        from formation_env.core.fast import curve_grid
+        from formation_env.core.closest import curve_table, run_grid
 
         shape = self.shapes[0]
         key = (shape, self.config)
@@ -312,7 +312,8 @@ class FormationCore:
         if fk is not None and fk[0] is shape and fk[1] is self.config:
             return self._fast_static
         cfg = self.config
-        grid = curve_grid(shape, cfg.arena_half_size)
+        grid = run_grid(shape, cfg.arena_half_size)
+        table = curve_table(shape)
         ip = shape._ip
         w = self._weight_array
         P = np.array([
@@ -323,9 +324,8 @@ class FormationCore:
         ], dtype=np.float64)  # fmt: skip
         self._fast_static = (
             P, self._unicycle, bool(self._exists[0]), bool(self._exists[1]),
-            float(shape.a0), float(shape.c0), _writable(shape.coeffs),
-            _writable(shape._coarse), grid.spacing, grid.origin, grid.cell, grid.n,
-            grid.start, grid.idx, float(ip.center[0]), float(ip.center[1]),
+            table.coef, table.h, grid.padded, grid.spacing, grid.origin, grid.cell, grid.n,
+            grid.start, grid.runs, float(ip.center[0]), float(ip.center[1]),
             1.0 / float(ip.scale), _writable(ip.cheb_coeffs),
             _writable(shape.center), float(shape.size),
             _writable(self.obs_low, np.float32), _writable(self.obs_high, np.float32),

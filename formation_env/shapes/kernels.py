@@ -168,6 +168,42 @@ def _efd_point(a0, c0, coeffs, th):  # pragma: no cover - numba
     return x, y, dx, dy, ddx, ddy
 
 
+@numba.njit(cache=True, inline="always")
+def _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi):  # pragma: no cover - numba
+    """One step of the safeguarded Newton of :func:`_refine`, given the curve at θ.
+
+    Returns ``(done, θ_next, lo, hi, ‖r‖²)``; ``done`` means the evaluated θ is the answer.
+    Shared by every refinement (the exact curve here, the fused step's Taylor table in
+    :mod:`formation_env.core.closest`), so the stopping rules exist once.
+    """
+    rx = x - px
+    ry = y - py
+    r2 = rx * rx + ry * ry
+    g = rx * dx + ry * dy
+    h = dx * dx + dy * dy + rx * ddx + ry * ddy
+    if g < 0.0:
+        lo = th
+    else:
+        hi = th
+    # ½‖r‖² can only drop by |g|·(hi − lo) more within the bracket: once that is at
+    # round-off relative to ‖r‖², the distance is exact even where it is so flat in θ
+    # (points near a centre of curvature) that θ itself converges slowly
+    if abs(g) * (hi - lo) <= 1e-13 * r2 + 1e-26:
+        return True, th, lo, hi, r2
+    # Newton; where the distance is not convex in θ, Gauss-Newton (still descent)
+    new = th - g / h if h > 0.0 else th - g / (dx * dx + dy * dy)
+    # θ within ~1e-10 of the root: the distance is within ~h·Δθ² (far below round-off)
+    # of the minimum, so the evaluated iterate is kept. This test comes before the
+    # bracket safeguard: at the root, g is round-off and the step can round to θ itself,
+    # which equals the bracket end just set, and bisecting from there would throw the
+    # converged θ away (it cost up to 25 bisections and left θ 1e-9 off).
+    if abs(new - th) < 1e-10:
+        return True, th, lo, hi, r2
+    if not (lo < new < hi):
+        new = 0.5 * (lo + hi)
+    return False, new, lo, hi, r2
+
+
 @numba.njit(cache=True)
 def _refine(a0, c0, coeffs, px, py, lo, hi, th, max_iter):  # pragma: no cover - numba
     """Safeguarded Newton (Newton inside a bisection bracket) on g(θ) = r·x'(θ), the
@@ -175,32 +211,13 @@ def _refine(a0, c0, coeffs, px, py, lo, hi, th, max_iter):  # pragma: no cover -
 
     Returns ``(θ, distance, x, y, x', y')`` at the returned θ. Both stopping rules return
     the iterate whose curve point was just evaluated, so no further evaluation of the
-    curve is needed (by the caller either: the fused step takes its curve point and
-    tangent from here); that saves one of the ~4.5 evaluations per refinement.
+    curve is needed.
     """
     for _ in range(max_iter):
         x, y, dx, dy, ddx, ddy = _efd_point(a0, c0, coeffs, th)
-        rx = x - px
-        ry = y - py
-        g = rx * dx + ry * dy
-        h = dx * dx + dy * dy + rx * ddx + ry * ddy
-        if g < 0.0:
-            lo = th
-        else:
-            hi = th
-        # ½‖r‖² can only drop by |g|·(hi − lo) more within the bracket: once that is at
-        # round-off relative to ‖r‖², the distance is exact even where it is so flat in θ
-        # (points near a centre of curvature) that θ itself converges slowly
-        if abs(g) * (hi - lo) <= 1e-13 * (rx * rx + ry * ry) + 1e-26:
-            return th, math.sqrt(rx * rx + ry * ry), x, y, dx, dy
-        # Newton; where the distance is not convex in θ, Gauss-Newton (still descent)
-        new = th - g / h if h > 0.0 else th - g / (dx * dx + dy * dy)
-        if not (lo < new < hi):
-            new = 0.5 * (lo + hi)
-        if abs(new - th) < 1e-10:
-            # θ is within ~1e-10 of the root and the distance within ~h·Δθ² (far below
-            # round-off) of the minimum: keep the evaluated iterate
-            return th, math.sqrt(rx * rx + ry * ry), x, y, dx, dy
+        done, new, lo, hi, r2 = _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi)
+        if done:
+            return th, math.sqrt(r2), x, y, dx, dy
         th = new
     x, y, dx, dy, ddx, ddy = _efd_point(a0, c0, coeffs, th)
     return th, math.sqrt((x - px) ** 2 + (y - py) ** 2), x, y, dx, dy

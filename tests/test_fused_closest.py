@@ -1,0 +1,134 @@
+"""The fused step's closest point (`formation_env.core.closest`) against independent
+computations: the EFD itself for the Taylor table, and the reference search
+(`Shape.closest`, all 256 samples, exact EFD) plus a dense brute force for the query."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+from formation_env.core.closest import (
+    TABLE_TOLERANCE,
+    closest_table,
+    curve_table,
+    run_grid,
+    table_point,
+)
+from formation_env.shapes import get_shape, list_shapes, random_shape
+
+LIBRARY = list_shapes()
+
+
+@numba.njit
+def _table_many(coef, h, theta, out):  # pragma: no cover - numba
+    for i in range(theta.shape[0]):
+        out[i] = table_point(coef, h, theta[i])
+
+
+@numba.njit
+def _closest_many(coef, h, padded, spacing, go, gc, gn, gs, gr, xy, out):
+    # pragma: no cover - numba
+    for i in range(xy.shape[0]):
+        out[i] = closest_table(coef, h, padded, spacing, go, gc, gn, gs, gr,
+                               xy[i, 0], xy[i, 1])
+
+
+def _table_eval(shape, theta):
+    table = curve_table(shape)
+    out = np.empty((theta.shape[0], 6))
+    _table_many(table.coef, table.h, theta, out)
+    return table, out
+
+
+def _query(shape, xy, half):
+    table = curve_table(shape)
+    g = run_grid(shape, half)
+    out = np.empty((xy.shape[0], 6))
+    _closest_many(table.coef, table.h, g.padded, g.spacing, g.origin, g.cell, g.n, g.start,
+                  g.runs, np.ascontiguousarray(xy), out)
+    return out
+
+
+@pytest.mark.parametrize("name", LIBRARY)
+def test_table_is_the_curve_within_its_certified_bound(name: str) -> None:
+    shape = get_shape(name)
+    rng = np.random.default_rng(1)
+    # angles beyond [0, 2π) too: the segment index must wrap both ways
+    theta = np.concatenate([rng.uniform(-7.0, 14.0, 4000), np.arange(-4, 5) * np.pi])
+    table, out = _table_eval(shape, theta)
+    assert table.bound <= TABLE_TOLERANCE * shape.size
+    assert table.coef.shape[0] & (table.coef.shape[0] - 1) == 0  # a power of two
+    for order, cols in ((0, [0, 1]), (1, [2, 3])):
+        exact = shape.efd(theta) if order == 0 else shape.efd_derivative(theta, 1)
+        err = np.abs(out[:, cols] - exact).max()
+        # the certified remainder plus round-off of the ~10-term Horner sum
+        assert err <= table.bound + 1e-14 * shape.size, (order, err, table.bound)
+    # x'' only steers Newton; it must still be close
+    np.testing.assert_allclose(out[:, 4:6], shape.efd_derivative(theta, 2), atol=1e-8 * shape.size)
+
+
+def test_table_segments_grow_with_harmonic_content() -> None:
+    smooth = curve_table(get_shape("ellipse")).coef.shape[0]
+    spiky = curve_table(get_shape("spiky_star")).coef.shape[0]
+    assert smooth < spiky
+
+
+@pytest.mark.parametrize("name", [*LIBRARY, "random"])
+def test_fused_closest_equals_reference_search(name: str) -> None:
+    rng = np.random.default_rng(7)
+    shape = random_shape(rng) if name == "random" else get_shape(name)
+    half = 4.0 * shape.size
+    # inside the grid, on and near the curve, and outside the grid (full pass)
+    xy = np.concatenate([
+        rng.uniform(-half, half, (3000, 2)),
+        shape.sample(500) + rng.normal(0.0, 0.01 * shape.size, (500, 2)),
+        rng.uniform(-3.0 * half, 3.0 * half, (300, 2)),
+    ])  # fmt: skip
+    out = _query(shape, xy, half)
+    theta, dist = shape.closest(xy)
+    np.testing.assert_allclose(out[:, 1], dist, rtol=0, atol=1e-12 * shape.size)
+    # θ: equal modulo 2π wherever it is well conditioned. Near a centre of curvature the
+    # distance is flat in θ and both searches stop on the distance (|g|·bracket at
+    # round-off), so θ itself is only determined to ~1e-13/curvature there
+    dtheta = np.angle(np.exp(1j * (out[:, 0] - theta)))
+    g2 = shape.efd_derivative(theta, 1)
+    r = shape.efd(theta) - xy
+    curv = np.einsum("ij,ij->i", g2, g2) + np.einsum("ij,ij->i", r, shape.efd_derivative(theta, 2))
+    well = curv > 0.1 * np.einsum("ij,ij->i", g2, g2)
+    assert np.abs(dtheta[well]).max() < 1e-9
+    # point and tangent are the curve's at the returned θ
+    np.testing.assert_allclose(out[:, 2:4], shape.efd(out[:, 0]), atol=1e-12 * shape.size)
+    np.testing.assert_allclose(
+        out[:, 4:6], shape.efd_derivative(out[:, 0], 1), atol=1e-11 * shape.size
+    )
+
+
+def test_fused_closest_against_dense_brute_force() -> None:
+    shape = get_shape("star")
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(-3.0, 3.0, (400, 2))
+    dense = shape.efd(np.linspace(0.0, 2.0 * np.pi, 200_000, endpoint=False))
+    brute = np.sqrt(((xy[:, None, :] - dense[None]) ** 2).sum(-1)).min(axis=1)
+    out = _query(shape, xy, 4.0)
+    # the dense polygon is within ~(2π·|x'|/2e5)²·|x''| of the curve
+    assert np.all(out[:, 1] <= brute + 1e-12)
+    assert np.abs(out[:, 1] - brute).max() < 1e-7
+
+
+def test_runs_cover_the_reference_candidates() -> None:
+    """Every cell's runs hold the best sample of each of its corners and centre."""
+    shape = get_shape("heart")
+    g = run_grid(shape, 4.0)
+    rng = np.random.default_rng(0)
+    cells = rng.integers(0, g.n * g.n, 500)
+    coarse = g.padded[1:-1]
+    for c in cells:
+        iy, ix = divmod(int(c), g.n)
+        members = set()
+        for lo, hi in g.runs[g.start[c] : g.start[c + 1]]:
+            assert 0 <= lo <= hi < coarse.shape[0]
+            members.update(range(lo, hi + 1))
+        for fx, fy in ((0, 0), (1, 0), (0, 1), (1, 1), (0.5, 0.5)):
+            p = np.array([g.origin + (ix + fx) * g.cell, g.origin + (iy + fy) * g.cell])
+            assert int(np.argmin(((coarse - p) ** 2).sum(-1))) in members
