@@ -10,7 +10,8 @@ import pytest
 
 from formation_env.core.closest import (
     TABLE_TOLERANCE,
-    closest_table,
+    TASK_COLUMNS,
+    closest_block,
     curve_table,
     run_grid,
     table_point,
@@ -26,14 +27,6 @@ def _table_many(coef, h, theta, out):  # pragma: no cover - numba
         out[i] = table_point(coef, h, theta[i])
 
 
-@numba.njit
-def _closest_many(coef, h, padded, spacing, go, gc, gn, gs, gr, xy, out):
-    # pragma: no cover - numba
-    for i in range(xy.shape[0]):
-        out[i] = closest_table(coef, h, padded, spacing, go, gc, gn, gs, gr,
-                               xy[i, 0], xy[i, 1])
-
-
 def _table_eval(shape, theta):
     table = curve_table(shape)
     out = np.empty((theta.shape[0], 6))
@@ -44,9 +37,12 @@ def _table_eval(shape, theta):
 def _query(shape, xy, half):
     table = curve_table(shape)
     g = run_grid(shape, half)
+    xy = np.ascontiguousarray(xy, dtype=np.float64)
     out = np.empty((xy.shape[0], 6))
-    _closest_many(table.coef, table.h, g.padded, g.spacing, g.origin, g.cell, g.n, g.start,
-                  g.runs, np.ascontiguousarray(xy), out)
+    # a small task buffer, so that the queue is flushed many times
+    tasks = np.empty((g.padded.shape[0] + 40, TASK_COLUMNS))
+    closest_block(table.coef, table.h, g.padded, g.spacing, g.origin, g.cell, g.n, g.start,
+                  g.runs, xy, 0, xy.shape[0], out, tasks)
     return out
 
 

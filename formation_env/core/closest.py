@@ -42,7 +42,8 @@ __all__ = [
     "curve_table",
     "run_grid",
     "table_point",
-    "closest_table",
+    "closest_block",
+    "TASK_COLUMNS",
 ]
 
 #: degree of each segment's Taylor polynomial
@@ -52,6 +53,7 @@ TABLE_TOLERANCE: float = 1e-13
 #: cells per side of the closest-point grid over the arena
 GRID_CELLS: int = 256
 _MIN_SEGMENTS = 64
+_INV_TWO_PI = 1.0 / (2.0 * math.pi)
 _MAX_SEGMENTS = 1 << 16
 
 drop_stale_cache(__file__, "shapes/kernels.py")
@@ -120,20 +122,19 @@ def curve_table(shape: Any) -> CurveTable:
     return table
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", fastmath={"contract"})
 def table_point(coef, h, th):  # pragma: no cover - numba
     """x(θ), x'(θ), x''(θ) from the table: one Horner pass per coordinate."""
-    kk = math.floor(th / h)
+    kk = math.floor(th * (coef.shape[0] * _INV_TWO_PI))
     s = th - (kk + 0.5) * h
     k = int(kk) & (coef.shape[0] - 1)  # K is a power of two; wraps negative k too
-    deg = coef.shape[2] - 1
-    x = coef[k, 0, deg]
-    y = coef[k, 1, deg]
+    x = coef[k, 0, TAYLOR_DEGREE]
+    y = coef[k, 1, TAYLOR_DEGREE]
     dx = 0.0
     dy = 0.0
     ddx = 0.0
     ddy = 0.0
-    for n in range(deg - 1, -1, -1):
+    for n in range(TAYLOR_DEGREE - 1, -1, -1):  # a compile-time trip count: unrolled
         ddx = ddx * s + 2.0 * dx
         ddy = ddy * s + 2.0 * dy
         dx = dx * s + x
@@ -143,7 +144,7 @@ def table_point(coef, h, th):  # pragma: no cover - numba
     return x, y, dx, dy, ddx, ddy
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"contract"})
 def _refine_table(coef, h, px, py, lo, hi, th, max_iter):  # pragma: no cover - numba
     """``shapes.kernels._refine`` (the same safeguarded Newton and stopping rules, through
     :func:`~formation_env.shapes.kernels._newton_update`) on the table's curve."""
@@ -164,14 +165,17 @@ def _sq(padded, i, px, py):  # pragma: no cover - numba
     return dx * dx + dy * dy
 
 
-@numba.njit(cache=True, inline="always")
-def closest_table(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, px, py):
-    """``(θ mod 2π, distance, x, y, x', y')`` of the closest curve point to (px, py).
+#: columns of the task buffer of :func:`closest_block` (one row per coarse local minimum)
+_T_ROBOT, _T_LO, _T_HI, _T_START, _T_PX, _T_PY = 0, 1, 2, 3, 4, 5
+TASK_COLUMNS: int = 6
 
-    The candidates and the tests are those of ``shapes.kernels._closest_range``: the best
-    coarse sample, then every coarse local minimum within ``√best + spacing`` refined from
-    the vertex of its parabola in the bracket ``θ_j ± h``. Sample j is ``padded[j + 1]``.
-    """  # pragma: no cover - numba
+
+@numba.njit(cache=True, inline="always")
+def _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, px, py, q, tasks,
+                  nt):  # pragma: no cover - numba
+    """Append to ``tasks`` every coarse local minimum of (px, py) that the reference would
+    refine (the tests of ``shapes.kernels._closest_range``, on the cell's runs); returns the
+    new task count."""
     m = padded.shape[0] - 2
     hc = 2.0 * math.pi / m
     fx = (px - g_origin) / g_cell
@@ -192,12 +196,6 @@ def closest_table(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
             best = min(best, _sq(padded, j, px, py))
     margin = math.sqrt(best) + spacing
     margin2 = margin * margin
-    bt = 0.0
-    bd = 1e300
-    bx = 0.0
-    by = 0.0
-    btx = 0.0
-    bty = 0.0
     for r in range(r0, r1):
         lo = g_runs[r, 0] if inside else 0
         hi = g_runs[r, 1] if inside else m - 1
@@ -207,21 +205,102 @@ def closest_table(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
             dp = _sq(padded, j + 2, px, py)
             if dj <= margin2 and dj <= dm and dj <= dp:
                 th0 = j * hc
-                t0 = _parabola_start(th0, hc, dm, dj, dp)
-                th, dist, x, y, tx, ty = _refine_table(coef, h, px, py, th0 - hc, th0 + hc,
-                                                       t0, 30)
-                if dist < bd:
-                    bd = dist
-                    bt = th
-                    bx = x
-                    by = y
-                    btx = tx
-                    bty = ty
+                row = tasks[nt]
+                row[_T_ROBOT] = q
+                row[_T_LO] = th0 - hc
+                row[_T_HI] = th0 + hc
+                row[_T_START] = _parabola_start(th0, hc, dm, dj, dp)
+                row[_T_PX] = px
+                row[_T_PY] = py
+                nt += 1
             dm = dj
             dj = dp
-    if bd == 1e300:  # pragma: no cover - the best sample always qualifies
-        bx, by, btx, bty, _, _ = table_point(coef, h, 0.0)
-    return bt % (2.0 * math.pi), bd, bx, by, btx, bty
+    return nt
+
+
+@numba.njit(cache=True, inline="always")
+def _solve_task(coef, h, row):  # pragma: no cover - numba
+    """``(θ, distance, x, y, x', y')`` of one refinement.
+
+    Why not the safeguarded loop directly: its iterations depend on each other and its
+    exit is unpredictable, so it runs at the latency of an evaluation. Here two Newton
+    steps from the parabola's vertex run without a data-dependent jump (the bracket and
+    the Gauss-Newton switch are selects), so consecutive tasks overlap in the CPU. The
+    third evaluation is then checked with the stopping rules of
+    :func:`~formation_env.shapes.kernels._newton_update`; the rare task that fails them
+    (a point near a centre of curvature, where θ converges slowly) is re-solved by the
+    safeguarded loop from the same start.
+    """
+    px = row[_T_PX]
+    py = row[_T_PY]
+    lo = row[_T_LO]
+    hi = row[_T_HI]
+    th = row[_T_START]
+    for _ in range(2):
+        x, y, dx, dy, ddx, ddy = table_point(coef, h, th)
+        rx = x - px
+        ry = y - py
+        g = rx * dx + ry * dy
+        hh = dx * dx + dy * dy + rx * ddx + ry * ddy
+        neg = g < 0.0
+        lo = th if neg else lo
+        hi = hi if neg else th
+        den = hh if hh > 0.0 else dx * dx + dy * dy
+        new = th - g / den
+        # converged (the step may round to θ, a bracket end): stay, as _newton_update does
+        stay = abs(new - th) < 1e-10
+        inside = lo < new < hi
+        th = th if stay else (new if inside else 0.5 * (lo + hi))
+    x, y, dx, dy, ddx, ddy = table_point(coef, h, th)
+    done, _, _, _, r2 = _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi)
+    if done:
+        return th, math.sqrt(r2), x, y, dx, dy
+    return _refine_table(coef, h, px, py, row[_T_LO], row[_T_HI], row[_T_START], 30)
+
+
+@numba.njit(cache=True, fastmath={"contract"})
+def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, xy, q0,
+                  q1, out, tasks):  # pragma: no cover - numba
+    """``out[q − q0] = (θ mod 2π, distance, x, y, x', y')``: the closest curve point of
+    robots ``q0 ≤ q < q1`` of ``xy (M, 2)``.
+
+    The candidates and tests are the reference's (``shapes.kernels._closest_range``): the
+    best coarse sample, then every coarse local minimum within ``√best + spacing``, each
+    refined in ``θ_j ± h`` from the vertex of its parabola; the nearest wins, ties to the
+    lower sample. ``tasks (≥ m + 2, TASK_COLUMNS)`` is scratch; a few hundred rows let
+    the solve loop run long.
+    """
+    m = padded.shape[0] - 2
+    cap = tasks.shape[0]
+    twopi = 2.0 * math.pi
+    q = q0
+    while q < q1:
+        # queue the refinements of as many robots as surely fit (a robot has at most
+        # m/2 + 1 coarse local minima), then solve them in one pass
+        nt = 0
+        qs = q
+        while q < q1 and nt + m // 2 + 2 <= cap:
+            out[q - q0, 1] = 1e300
+            nt = _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
+                               xy[q, 0], xy[q, 1], q, tasks, nt)
+            q += 1
+        for t in range(nt):  # a robot's tasks are in sample order: ties go to the first
+            row = tasks[t]
+            th, dist, x, y, tx, ty = _solve_task(coef, h, row)
+            o = out[int(row[_T_ROBOT]) - q0]
+            if dist < o[1]:
+                o[0] = th
+                o[1] = dist
+                o[2] = x
+                o[3] = y
+                o[4] = tx
+                o[5] = ty
+        for k in range(qs - q0, q - q0):
+            o = out[k]
+            if o[1] == 1e300:  # pragma: no cover - the best sample always qualifies
+                o[0] = 0.0
+                o[2], o[3], o[4], o[5], _, _ = table_point(coef, h, 0.0)
+            o[0] = o[0] % twopi
 
 
 @numba.njit(cache=True)

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_env._numba_cache import drop_stale_cache
-from formation_env.core.closest import closest_table, table_point
+from formation_env.core.closest import TASK_COLUMNS, closest_block, table_point
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
 from formation_env.shapes.kernels import _block
 
@@ -54,6 +54,8 @@ __all__ = [
 CELL_LIST_MIN_N: int = 64
 #: below this many robots in total the serial kernel runs (thread start-up dominates)
 PARALLEL_MIN_ROBOTS: int = 2048
+#: rows of the closest-point task buffer (refinements solved per pass)
+_TASK_ROWS: int = 1024
 
 drop_stale_cache(__file__, "shapes/kernels.py", "core/closest.py")
 
@@ -128,8 +130,8 @@ def _offer(d2, j, b0, j0, b1, j1):  # pragma: no cover - numba
 
 @numba.njit(cache=True)
 def _build_cells(xy, B, N, sense):  # pragma: no cover - numba
-    """Per-swarm cell lists: (cell of each robot, robots sorted by cell, CSR offsets,
-    per-swarm grid (x0, y0, h, nx, ny, offset))."""
+    """Per-swarm cell lists: (per-swarm grid (x0, y0, h, nx, ny, offset), CSR offsets of
+    the cells, robots sorted by cell, their coordinates in that order)."""
     meta = np.empty((B, 6))
     offs = np.empty(B + 1, dtype=np.int64)
     offs[0] = 0
@@ -183,15 +185,77 @@ def _build_cells(xy, B, N, sense):  # pragma: no cover - numba
         start[c + 1] += start[c]
     fill = start[:-1].copy()
     order = np.empty(B * N, dtype=np.int64)
+    sorted_xy = np.empty((B * N, 2))
     for q in range(B * N):  # increasing q: robots of a cell stay in index order
         c = cell_of[q]
         order[fill[c]] = q
+        sorted_xy[fill[c], 0] = xy[q, 0]
+        sorted_xy[fill[c], 1] = xy[q, 1]
         fill[c] += 1
-    return meta, start, order
+    return meta, start, order, sorted_xy
 
 
 @numba.njit(cache=True, inline="always")
-def _nb_cells(xy, q, b, N, meta, start, order, sense):  # pragma: no cover - numba
+def _scan(sorted_xy, order, t0, t1, q, bN, px, py, b0, j0, b1, j1):  # pragma: no cover
+    """Offer the robots ``sorted_xy[t0:t1]`` (contiguous, cell order) to the pair."""
+    for t in range(t0, t1):
+        r = order[t]
+        if r == q:
+            continue
+        dx = sorted_xy[t, 0] - px
+        dy = sorted_xy[t, 1] - py
+        b0, j0, b1, j1 = _offer(dx * dx + dy * dy, r - bN, b0, j0, b1, j1)
+    return b0, j0, b1, j1
+
+
+@numba.njit(cache=True, fastmath={"nnan", "nsz"}, inline="always")
+def _lowest_min(d2buf, idbuf, n, big):  # pragma: no cover - numba
+    """``(m, j)``: the minimum of ``d2buf[:n]`` and the lowest robot index attaining it
+    (``(inf, -1)`` if all are +inf)."""
+    m = np.inf
+    for t in range(n):
+        m = min(m, d2buf[t])
+    j = big
+    for t in range(n):
+        j = min(j, idbuf[t] if d2buf[t] == m else big)
+    return m, (j if m < np.inf else -1)
+
+
+@numba.njit(cache=True, fastmath={"nnan", "nsz"})
+def _block_pair(sorted_xy, order, ranges, nr, q, px, py, d2buf, idbuf):  # pragma: no cover
+    """The two nearest robots (other than ``q``) among ``sorted_xy[t0:t1]`` for the
+    ``nr`` ranges ``ranges[k] = (t0, t1)``: ``(d0², j0, d1², j1)``, ties to the lower
+    robot index (as the reference), ``(inf, -1)`` for a missing one.
+
+    Why this shape: the candidates go to a buffer and five short passes pick the pair
+    (min, lowest index attaining it, drop it, min, lowest index), each a loop LLVM
+    vectorises. nnan/nsz only license SIMD minima, exact in any order (squared distances
+    are never NaN, and their zero sign is irrelevant). The one-pass insertion it replaces
+    spent ~10 ns per candidate in mispredicted compares.
+    """
+    n = 0
+    for k in range(nr):
+        t0 = ranges[k, 0]
+        t1 = ranges[k, 1]
+        for t in range(t0, t1):
+            dx = sorted_xy[t, 0] - px
+            dy = sorted_xy[t, 1] - py
+            d2buf[n + t - t0] = dx * dx + dy * dy
+            idbuf[n + t - t0] = order[t]
+        n += t1 - t0
+    big = 1 << 62
+    for t in range(n):
+        d2buf[t] = np.inf if idbuf[t] == q else d2buf[t]
+    m0, j0 = _lowest_min(d2buf, idbuf, n, big)
+    for t in range(n):
+        d2buf[t] = np.inf if idbuf[t] == j0 else d2buf[t]
+    m1, j1 = _lowest_min(d2buf, idbuf, n, big)
+    return m0, j0, m1, j1
+
+
+@numba.njit(cache=True, inline="always")
+def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense, d2buf, idbuf, ranges):
+    # pragma: no cover - numba
     px = xy[q, 0]
     py = xy[q, 1]
     x0 = meta[b, 0]
@@ -206,27 +270,44 @@ def _nb_cells(xy, q, b, N, meta, start, order, sense):  # pragma: no cover - num
     b1 = np.inf
     j0 = -1
     j1 = -1
+    bN = b * N
+    # rings 0 and 1 at once: in each of the three rows, the cells cx − 1 … cx + 1 are
+    # consecutive, so their robots are one contiguous range of the cell-sorted arrays.
+    # Their squared distances go to a buffer (self as +inf) and two exact min-reductions
+    # pick the pair: no data-dependent jump per candidate (the insertion's mispredicted
+    # compares were ~10 ns per candidate)
+    xa = max(cx - 1, 0)
+    xb = min(cx + 1, nx - 1)
+    nr = 0
+    for yy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+        row = base + yy * nx
+        ranges[nr, 0] = start[row + xa]
+        ranges[nr, 1] = start[row + xb + 1]
+        nr += 1
+    b0, j0, b1, j1 = _block_pair(sorted_xy, order, ranges, nr, q, px, py, d2buf, idbuf)
+    j0 = j0 - bN if j0 >= 0 else -1
+    j1 = j1 - bN if j1 >= 0 else -1
+    # no unvisited robot is nearer than the block's edge (≥ h away); farther rings only
+    # where the pair is not yet certain (sparse swarms)
+    if b1 < h * h or h > sense:
+        return j0, j1
     kmax = max(nx, ny)
-    for k in range(kmax + 1):
+    for k in range(2, kmax + 1):
         lo_y = max(cy - k, 0)
         hi_y = min(cy + k, ny - 1)
         for yy in range(lo_y, hi_y + 1):
-            edge = yy == cy - k or yy == cy + k
-            step = 1 if edge else 2 * k
-            xx = cx - k
-            while xx <= cx + k:
-                if 0 <= xx < nx:
-                    c = base + yy * nx + xx
-                    for t in range(start[c], start[c + 1]):
-                        r = order[t]
-                        if r == q:
-                            continue
-                        dx = xy[r, 0] - px
-                        dy = xy[r, 1] - py
-                        b0, j0, b1, j1 = _offer(dx * dx + dy * dy, r - b * N, b0, j0, b1, j1)
-                if step == 0:
-                    break
-                xx += step
+            row = base + yy * nx
+            if yy == cy - k or yy == cy + k:  # an edge row of the ring: all its cells
+                c0 = row + max(cx - k, 0)
+                c1 = row + min(cx + k, nx - 1)
+                b0, j0, b1, j1 = _scan(sorted_xy, order, start[c0], start[c1 + 1], q, bN,
+                                       px, py, b0, j0, b1, j1)
+            else:  # an inner row: the ring's two end cells
+                for xx in (cx - k, cx + k):
+                    if 0 <= xx < nx:
+                        b0, j0, b1, j1 = _scan(sorted_xy, order, start[row + xx],
+                                               start[row + xx + 1], q, bN, px, py,
+                                               b0, j0, b1, j1)
         reach = k * h  # no unvisited robot is nearer than this
         if b1 < reach * reach or reach > sense:
             break
@@ -269,7 +350,8 @@ def _argmin2(d2, n, i):  # pragma: no cover - numba
 
 @numba.njit(cache=True)
 def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0, exists1,
-            use_cells, meta, start, order, coef, tab_h, padded, spacing, g_origin, g_cell,
+            use_cells, meta, start, order, sorted_xy, coef, tab_h, padded, spacing, g_origin,
+            g_cell,
             g_n, g_start, g_runs, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
             geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1):
     # pragma: no cover - numba; one contiguous range of robots [q0, q1)
@@ -287,10 +369,15 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
     Fb = np.empty(q1 - q0)
     Gb = np.empty((q1 - q0, 2))
     d2nb = np.empty(N)
+    idnb = np.empty(N, dtype=np.int64)
+    ranges = np.empty((3, 2), dtype=np.int64)
     for s in range(q0, q1, bs):
         mm = min(bs, q1 - s)
         _block(xy[q0:q1], ip_ox, ip_oy, ip_inv, cheb, s - q0, mm, Fb, Gb,
                tu, dtu, tv, dtv, g, gd, f, fu, fv)
+    cl = np.empty((q1 - q0, 6))
+    closest_block(coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, xy,
+                  q0, q1, cl, np.empty((_TASK_ROWS, TASK_COLUMNS)))
     sense = P[_P_SENSE]
     d_des = P[_P_DDES]
     sat = P[_P_SAT]
@@ -312,7 +399,8 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
         # --- neighbours (neighbors.two_nearest)
         if N >= 3:
             if use_cells:
-                k0, k1 = _nb_cells(xy, q, b, N, meta, start, order, sense)
+                k0, k1 = _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense, d2nb,
+                                   idnb, ranges)
             else:
                 _sq_dists(xy, b * N, N, x, y, d2nb)
                 k0, k1 = _argmin2(d2nb, N, i)
@@ -363,8 +451,13 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
         fq = Fb[q - q0]
         gx = Gb[q - q0, 0]
         gy = Gb[q - q0, 1]
-        th_c, cdist, cpx, cpy, tx, ty = closest_table(coef, tab_h, padded, spacing, g_origin,
-                                                 g_cell, g_n, g_start, g_runs, x, y)
+        cq = cl[q - q0]
+        th_c = cq[0]
+        cdist = cq[1]
+        cpx = cq[2]
+        cpy = cq[3]
+        tx = cq[4]
+        ty = cq[5]
         # --- phase-2 target (FormationCore.step / _latch / _targets)
         was = latched_old[q]
         ph = np.mod(phase_old[q] + (rate_dt if was else 0.0), twopi)
@@ -473,13 +566,15 @@ def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, ex
     xy = np.empty((M, 2))
     _dynamics(pose_old, action, P, unicycle, pose, control, xy, 0, M)
     if use_cells:
-        meta, start, order = _build_cells(xy, B, N, P[_P_SENSE])
+        meta, start, order, sorted_xy = _build_cells(xy, B, N, P[_P_SENSE])
     else:
         meta = np.empty((1, 6))
         start = np.empty(1, dtype=np.int64)
         order = np.empty(1, dtype=np.int64)
+        sorted_xy = np.empty((1, 2))
     _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0, exists1,
-            use_cells, meta, start, order, coef, tab_h, padded, spacing, g_origin, g_cell,
+            use_cells, meta, start, order, sorted_xy, coef, tab_h, padded, spacing, g_origin,
+            g_cell,
             g_n, g_start, g_runs, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
             geo, nb_index, nb_f, flags, obs, terms, reward, 0, M)
 
@@ -500,17 +595,18 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
         if q0 < q1:
             _dynamics(pose_old, action, P, unicycle, pose, control, xy, q0, q1)
     if use_cells:
-        meta, start, order = _build_cells(xy, B, N, P[_P_SENSE])
+        meta, start, order, sorted_xy = _build_cells(xy, B, N, P[_P_SENSE])
     else:
         meta = np.empty((1, 6))
         start = np.empty(1, dtype=np.int64)
         order = np.empty(1, dtype=np.int64)
+        sorted_xy = np.empty((1, 2))
     for ch in numba.prange(nchunks):
         q0 = ch * per
         q1 = min(M, q0 + per)
         if q0 < q1:
             _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
-                    exists1, use_cells, meta, start, order, coef, tab_h, padded, spacing,
+                    exists1, use_cells, meta, start, order, sorted_xy, coef, tab_h, padded, spacing,
                     g_origin, g_cell, g_n, g_start, g_runs, ip_ox, ip_oy, ip_inv, cheb, center,
                     fscale, low, high, geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1)
 

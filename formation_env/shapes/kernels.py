@@ -24,6 +24,7 @@ __all__ = [
 ]
 
 _BLOCK = 64
+_EPS = float(np.finfo(np.float64).eps)
 #: below this many points the serial kernel is used (thread start-up would dominate)
 PARALLEL_THRESHOLD = 65536
 
@@ -185,10 +186,12 @@ def _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi):  # pragma: no co
         lo = th
     else:
         hi = th
-    # ½‖r‖² can only drop by |g|·(hi − lo) more within the bracket: once that is at
-    # round-off relative to ‖r‖², the distance is exact even where it is so flat in θ
-    # (points near a centre of curvature) that θ itself converges slowly
-    if abs(g) * (hi - lo) <= 1e-13 * r2 + 1e-26:
+    # ½‖r‖² can only drop by |g|·(hi − lo) more within the bracket: once that is below
+    # one ulp of ‖r‖², the distance is exact even where it is so flat in θ (points near a
+    # centre of curvature) that θ itself converges slowly. The bound is one ulp, not a
+    # looser 1e-13: that let θ stop 2e-8 short of the root for points 7 sizes away
+    # (|g|·bracket ≈ h·Δθ·bracket is small long before Δθ is)
+    if abs(g) * (hi - lo) <= _EPS * r2 + 1e-30:
         return True, th, lo, hi, r2
     # Newton; where the distance is not convex in θ, Gauss-Newton (still descent)
     new = th - g / h if h > 0.0 else th - g / (dx * dx + dy * dy)
