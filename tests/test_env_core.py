@@ -261,3 +261,22 @@ def test_kernel_layout_matches_obs_index():
         "nb1_rel": 17, "nb1_error": 19, "nb_mask": 20, "to_target": 22, "latched": 24,
     }  # fmt: skip
     assert {k: v.start for k, v in OBS_INDEX.items()} == expect
+
+
+def test_swarm_means_equal_numpy_reductions():
+    from formation_env.core.reductions import swarm_means
+
+    rng = np.random.default_rng(5)
+    B, N = 7, 13
+    dist, se, reward = (rng.uniform(0, 2, (B, N)) for _ in range(3))
+    inf = rng.uniform(size=(B, N)) < 0.7
+    inf[2] = True
+    terms = tuple(rng.normal(size=(B, N)) for _ in range(5))
+    geo = rng.normal(size=(B, N, 4))  # a strided column, as the fused step's buffer gives
+    means, all_in = swarm_means(geo[..., 1], se, inf, terms, reward)
+    want = np.stack([*(t.mean(1) for t in terms), geo[..., 1].mean(1), se.mean(1),
+                     inf.mean(1), reward.mean(1)], axis=1)  # fmt: skip
+    np.testing.assert_allclose(means, want, rtol=1e-13, atol=1e-15)
+    np.testing.assert_array_equal(all_in, inf.all(1))
+    with pytest.raises(ValueError, match="at least one robot"):
+        swarm_means(np.empty((2, 0)), np.empty((2, 0)), np.empty((2, 0), bool), (), np.empty((2, 0)))

@@ -32,6 +32,7 @@ from formation_env import metrics, rewards
 from formation_env.config import TaskConfig
 from formation_env.core.kernels import assemble
 from formation_env.core.layout import OBS_DIM, OBS_INDEX, obs_bounds
+from formation_env.core.reductions import swarm_means
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
 from formation_env.neighbors import Neighbors, two_nearest
 
@@ -480,6 +481,14 @@ class FormationCore:
         return out
 
     # ------------------------------------------------------------------ reporting
+    def swarm_means(self) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Per-swarm means of the current step's results: ``(means (B, K + 4), all_in (B,))``
+        (see :func:`formation_env.core.reductions.swarm_means`)."""
+        return swarm_means(
+            self.curve_dist, self.spring_error(), self.in_formation(),
+            tuple(self.terms[k] for k in rewards.TERM_NAMES), self.reward,
+        )  # fmt: skip
+
     def spring_error(self) -> NDArray[np.float64]:
         """Mean ``|d − d_des|`` over sensed neighbours, ``(B, N)`` (0 where none sensed)."""
         if self._se_cache is not None:

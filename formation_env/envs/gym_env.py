@@ -39,13 +39,14 @@ def swarm_infos(core: FormationCore) -> dict[str, NDArray]:
     robots), ``fraction_in_formation``, ``in_formation`` (all robots), and
     ``reward_terms`` (term -> mean over robots).
     """
-    inf = core.in_formation()
+    means, all_in = core.swarm_means()
+    K = len(TERM_NAMES)
     return {
-        "distance_to_curve": core.curve_dist.mean(axis=1),
-        "spring_error": core.spring_error().mean(axis=1),
-        "fraction_in_formation": inf.mean(axis=1),
-        "in_formation": inf.all(axis=1),
-        "reward_terms": {k: core.terms[k].mean(axis=1) for k in TERM_NAMES},
+        "distance_to_curve": means[:, K],
+        "spring_error": means[:, K + 1],
+        "fraction_in_formation": means[:, K + 2],
+        "in_formation": all_in,
+        "reward_terms": {k: means[:, j] for j, k in enumerate(TERM_NAMES)},
     }
 
 

@@ -1,0 +1,84 @@
+"""Per-swarm means of the per-robot step results, in one compiled pass.
+
+Why: the vector env reports ten swarm means per step (distance, spring error, the
+in-formation fraction and flag, five reward terms, the reward). As ten numpy reductions
+over (B, N) arrays, three of them strided views of the fused step's geometry buffer,
+they cost 0.9-1.8 ms per step at (4096, 5), ~10 % of the step. One pass over the robots
+reads each value once.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["SWARM_MEAN_COLUMNS", "swarm_means"]
+
+#: columns of the ``(B, 9)`` array of :func:`swarm_means`, after the terms
+SWARM_MEAN_COLUMNS: tuple[str, ...] = ("distance", "spring_error", "in_formation", "reward")
+
+
+@numba.njit(cache=True)
+def _term_means(term, k, out):  # pragma: no cover - numba
+    B, N = term.shape
+    for b in range(B):
+        acc = 0.0
+        for i in range(N):
+            acc += term[b, i]
+        out[b, k] = acc / N
+
+
+@numba.njit(cache=True)
+def _means(dist, se, inf, reward, K, out, all_in):  # pragma: no cover - numba
+    B, N = dist.shape
+    for b in range(B):
+        acc_d = 0.0
+        acc_s = 0.0
+        acc_i = 0.0
+        acc_r = 0.0
+        every = True
+        for i in range(N):
+            acc_d += dist[b, i]
+            acc_s += se[b, i]
+            acc_i += 1.0 if inf[b, i] else 0.0
+            every = every and inf[b, i]
+            acc_r += reward[b, i]
+        out[b, K] = acc_d / N
+        out[b, K + 1] = acc_s / N
+        out[b, K + 2] = acc_i / N
+        out[b, K + 3] = acc_r / N
+        all_in[b] = every
+
+
+def swarm_means(
+    dist: NDArray[np.float64],
+    spring_error: NDArray[np.float64],
+    in_formation: NDArray[np.bool_],
+    terms: tuple[NDArray[np.float64], ...],
+    reward: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Means over robots of ``(B, N)`` arrays, and whether every robot is in formation.
+
+    Args:
+        dist: distance to the curve ``(B, N)``.
+        spring_error: mean spring error per robot ``(B, N)``.
+        in_formation: per-robot flags ``(B, N)``.
+        terms: the K unweighted reward terms, each ``(B, N)``.
+        reward: the per-robot rewards ``(B, N)``.
+
+    Returns:
+        ``(means (B, K + 4), all_in (B,))``: the K term means, then the columns of
+        :data:`SWARM_MEAN_COLUMNS`. Sums run in robot order (a sequential sum: it differs
+        from numpy's pairwise ``mean`` by round-off only).
+    """
+    B, N = dist.shape
+    if N == 0:
+        raise ValueError("swarm_means needs at least one robot per swarm")
+    K = len(terms)
+    out = np.empty((B, K + 4))
+    all_in = np.empty(B, dtype=np.bool_)
+    for k, term in enumerate(terms):
+        _term_means(term, k, out)
+    _means(dist, spring_error, in_formation, reward, K, out, all_in)
+    return out, all_in
