@@ -279,4 +279,5 @@ def test_swarm_means_equal_numpy_reductions():
     np.testing.assert_allclose(means, want, rtol=1e-13, atol=1e-15)
     np.testing.assert_array_equal(all_in, inf.all(1))
     with pytest.raises(ValueError, match="at least one robot"):
-        swarm_means(np.empty((2, 0)), np.empty((2, 0)), np.empty((2, 0), bool), (), np.empty((2, 0)))
+        empty = np.empty((2, 0))
+        swarm_means(empty, empty, np.empty((2, 0), bool), (), empty)
