@@ -25,13 +25,18 @@ __all__ = [
 
 _BLOCK = 64
 _EPS = float(np.finfo(np.float64).eps)
-#: below this many points the serial kernel is used (thread start-up would dominate)
-PARALLEL_THRESHOLD = 65536
+#: below this many points the serial kernel is used (thread start-up would dominate).
+#: Measured on the 2-core machine when quiet, 2 threads against 1: 1.5x at 1,000 points,
+#: 1.7-2.0x at 10,000 (under load the spinning OpenMP pool can lose; see docs/performance.md)
+PARALLEL_THRESHOLD = 8192
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath={"contract"})
 def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv):
-    # pragma: no cover - numba; scratch arrays are (D+1, _BLOCK) / (_BLOCK,), reused
+    # pragma: no cover - numba; scratch arrays are (D+1, _BLOCK) / (_BLOCK,), reused.
+    # "contract" only fuses a multiply and an add into one FMA (+10 % here); nothing is
+    # reassociated, so the SIMD body and the scalar tail compute a point alike and its
+    # result never depends on its position in the batch
     d = c.shape[0]
     for p in range(m):
         tu[0, p] = 1.0
