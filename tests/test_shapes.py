@@ -381,3 +381,19 @@ def test_bad_query_points(method: str) -> None:
         getattr(shape, method)(np.zeros((4, 3)))
     with pytest.raises(ValueError, match="NaN or inf"):
         shape.efd(np.array([np.inf]))
+
+
+def test_ip_kernel_result_does_not_depend_on_batch_position() -> None:
+    """A point's F and ∇F are bit-identical alone, in a block, in the scalar tail of a
+    block, and on the threaded path (batched equals single)."""
+    shape = get_shape("star")
+    rng = np.random.default_rng(11)
+    xy = rng.uniform(-2.0, 2.0, (20_000, 2))  # above PARALLEL_THRESHOLD: threads
+    f_all, g_all = shape.ip_and_gradient(xy)
+    for idx in (0, 63, 64, 70, 12_345, 19_999):
+        f1, g1 = shape.ip_and_gradient(xy[idx : idx + 1])
+        np.testing.assert_array_equal(f1[0], f_all[idx])
+        np.testing.assert_array_equal(g1[0], g_all[idx])
+    f_mid, g_mid = shape.ip_and_gradient(xy[5:105])  # other block boundaries
+    np.testing.assert_array_equal(f_mid, f_all[5:105])
+    np.testing.assert_array_equal(g_mid, g_all[5:105])
