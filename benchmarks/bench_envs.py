@@ -26,6 +26,7 @@ a note. No peer code is copied here.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import subprocess
 import sys
@@ -52,11 +53,26 @@ def _interleaved(
     times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(rounds):
         for name, fn in fns.items():
-            t0 = time.perf_counter()
-            for _ in range(steps):
-                fn()
-            times[name].append((time.perf_counter() - t0) / steps)
+            times[name].append(_timed(fn, steps))
     return {name: float(np.median(v)) for name, v in times.items()}
+
+
+def _timed(fn: Step, steps: int) -> float:
+    """Seconds per step of ``steps`` calls, after one untimed call, with the garbage
+    collector paused (as ``timeit`` does). Why: rounds alternate between sides, and one
+    side's garbage (a 10,000-agent dict per PettingZoo step) must not be collected, or
+    its caches refilled, on the other side's clock."""
+    fn()
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            fn()
+        return (time.perf_counter() - t0) / steps
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def _set_threads(side: str, n: int) -> None:
@@ -332,10 +348,7 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
         for _ in range(rounds):
             for k, fn in fns.items():
                 _set_threads(k, threads[k])
-                t0 = time.perf_counter()
-                for _ in range(steps):
-                    fn()
-                t[k].append((time.perf_counter() - t0) / steps)
+                t[k].append(_timed(fn, steps))
         del fns
         row = {"B": b, "N": n, **{k: b * n / float(np.median(v)) for k, v in t.items()}}
         row["threads"] = threads
