@@ -166,8 +166,8 @@ def _sq(padded, i, px, py):  # pragma: no cover - numba
 
 
 #: columns of the task buffer of :func:`closest_block` (one row per coarse local minimum)
-_T_ROBOT, _T_LO, _T_HI, _T_START, _T_PX, _T_PY = 0, 1, 2, 3, 4, 5
-TASK_COLUMNS: int = 6
+_T_ROBOT, _T_LO, _T_HI, _T_START, _T_PX, _T_PY, _T_D2 = 0, 1, 2, 3, 4, 5, 6
+TASK_COLUMNS: int = 7
 
 
 @numba.njit(cache=True, inline="always")
@@ -188,14 +188,10 @@ def _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, px, p
     else:  # outside the grid: every sample, as one run
         r0 = 0
         r1 = 1
+    # one pass: the best sample, and every local minimum as a tentative task (with its
+    # squared distance); local minima are few, so the test is rarely true
     best = 1e300
-    for r in range(r0, r1):
-        lo = g_runs[r, 0] if inside else 0
-        hi = g_runs[r, 1] if inside else m - 1
-        for j in range(lo + 1, hi + 2):
-            best = min(best, _sq(padded, j, px, py))
-    margin = math.sqrt(best) + spacing
-    margin2 = margin * margin
+    n0 = nt
     for r in range(r0, r1):
         lo = g_runs[r, 0] if inside else 0
         hi = g_runs[r, 1] if inside else m - 1
@@ -203,7 +199,8 @@ def _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, px, p
         dj = _sq(padded, lo + 1, px, py)
         for j in range(lo, hi + 1):
             dp = _sq(padded, j + 2, px, py)
-            if dj <= margin2 and dj <= dm and dj <= dp:
+            best = min(best, dj)
+            if dj <= dm and dj <= dp:
                 th0 = j * hc
                 row = tasks[nt]
                 row[_T_ROBOT] = q
@@ -212,10 +209,20 @@ def _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, px, p
                 row[_T_START] = _parabola_start(th0, hc, dm, dj, dp)
                 row[_T_PX] = px
                 row[_T_PY] = py
+                row[_T_D2] = dj
                 nt += 1
             dm = dj
             dj = dp
-    return nt
+    # keep, in order, the minima within √best + spacing (the reference's margin)
+    margin = math.sqrt(best) + spacing
+    margin2 = margin * margin
+    kept = n0
+    for t in range(n0, nt):
+        if tasks[t, _T_D2] <= margin2:
+            if kept != t:
+                tasks[kept, :] = tasks[t, :]
+            kept += 1
+    return kept
 
 
 @numba.njit(cache=True, inline="always")
