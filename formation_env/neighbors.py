@@ -77,13 +77,10 @@ def _brute(pos: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.floa
     d2 = np.einsum("bijk,bijk->bij", diff, diff)  # (B, N, N)
     idx = np.arange(N)
     d2[:, idx, idx] = np.inf
-    part = np.argpartition(d2, 1, axis=-1)[..., :2]  # (B, N, 2), unordered pair
-    pd = np.take_along_axis(d2, part, axis=-1)  # (B, N, 2)
-    swap = (pd[..., 1] < pd[..., 0]) | ((pd[..., 1] == pd[..., 0]) & (part[..., 1] < part[..., 0]))
-    order = np.where(swap[..., None], [1, 0], [0, 1])  # (B, N, 2)
-    return np.take_along_axis(part, order, axis=-1).astype(np.int64), np.take_along_axis(
-        pd, order, axis=-1
-    )
+    # a stable sort: among equal distances the lower index comes first. (argpartition
+    # picked an arbitrary two of several tied robots, e.g. on a lattice.)
+    pair = np.argsort(d2, axis=-1, kind="stable")[..., :2]  # (B, N, 2)
+    return pair.astype(np.int64), np.take_along_axis(d2, pair, axis=-1)
 
 
 def _kdtree(pos: NDArray[np.float64]) -> NDArray[np.int64]:
@@ -97,14 +94,23 @@ def _kdtree(pos: NDArray[np.float64]) -> NDArray[np.int64]:
     z = np.broadcast_to((np.arange(B, dtype=np.float64) * sep)[:, None, None], (B, N, 1))
     pts = np.concatenate([local, z], axis=-1).reshape(B * N, 3)
     tree = cKDTree(pts)
-    _, res = tree.query(pts, k=3)  # (B*N, 3)
+    k = min(4, B * N)
+    dist, res = tree.query(pts, k=k)  # (B*N, k), self usually among them
     me = np.arange(B * N)[:, None]
-    is_self = res == me  # (B*N, 3)
-    # if >= 3 robots coincide the tree may not return the robot itself: drop the last slot
-    none_self = ~is_self.any(axis=1)
-    is_self[none_self, 2] = True
-    order = np.argsort(is_self, axis=1, kind="stable")[:, :2]  # non-self first, in order
+    # order (self last, then distance, then index): the tree's own order among equal
+    # distances is arbitrary, and ties must go to the lower index
+    key_self = (res == me).astype(np.float64)
+    order = np.lexsort((res, dist, key_self), axis=1)[:, :2]
     nb = np.take_along_axis(res, order, axis=1)  # (B*N, 2) global indices
+    d_second = np.take_along_axis(dist, order[:, 1:2], axis=1)[:, 0]
+    # rows where more robots may tie at the second distance than the query returned
+    # (its farthest result is that close too): decide exactly from every robot in range
+    unsure = np.nonzero(dist[:, -1] <= d_second)[0] if k == 4 else np.empty(0, np.int64)
+    for row in unsure.tolist():  # rare: exact ties of four or more robots
+        cand = np.array(sorted(tree.query_ball_point(pts[row], d_second[row])), np.int64)
+        cand = cand[cand != row]
+        dc = np.linalg.norm(pts[cand] - pts[row], axis=1)
+        nb[row] = cand[np.lexsort((cand, dc))[:2]]
     return (nb.reshape(B, N, 2) % N).astype(np.int64)
 
 

@@ -149,6 +149,24 @@ def test_two_nearest_brute_and_kdtree_agree(n: int) -> None:
         assert np.all(nb.index != np.arange(n)[None, :, None])
 
 
+@pytest.mark.parametrize("n", [9, 30, 200])
+def test_two_nearest_ties_go_to_the_lower_index(n: int) -> None:
+    """On an exact lattice (binary fractions) interior robots have four neighbours at
+    one distance; every method must return the two lowest indices, as a brute-force
+    lexicographic (distance, index) order does. Coincident robots are ties too."""
+    side = int(np.ceil(np.sqrt(n)))
+    ij = np.stack(np.divmod(np.arange(n), side), axis=-1).astype(float)
+    rng = np.random.default_rng(n)
+    pos = np.stack([0.25 * ij, 0.25 * ij[rng.permutation(n)]])  # (2, n, 2)
+    pos[1, :4] = pos[1, 4]  # five coincident robots
+    d = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
+    d[:, np.arange(n), np.arange(n)] = np.inf
+    want = np.stack([np.lexsort((np.arange(n), row))[:2] for sw in d for row in sw])
+    for method in ("brute", "kdtree"):
+        got = two_nearest(pos, method=method).index.reshape(-1, 2)
+        np.testing.assert_array_equal(got, want, err_msg=method)
+
+
 def test_two_nearest_small_swarms() -> None:
     one = two_nearest(np.zeros((2, 1, 2)))
     assert not one.mask.any()

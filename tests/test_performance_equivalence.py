@@ -98,3 +98,27 @@ def test_fast_step_returns_fresh_arrays() -> None:
     assert not np.shares_memory(r1.obs, r2.obs)
     assert not np.shares_memory(r1.reward, r2.reward)
     assert not np.shares_memory(pose1, fast.pose)
+
+
+@pytest.mark.parametrize("n", [30, 100], ids=["brute", "cells"])
+def test_neighbour_ties_go_to_the_lower_index(n: int) -> None:
+    """Robots on a square lattice: every robot has up to four neighbours at exactly the
+    same distance, and both paths must pick the same two (the lowest indices)."""
+    fast, ref = _pair({"n_robots": n, "dynamics": "point", "robot_radius": 0.01}, 2)
+    side = int(np.ceil(np.sqrt(n)))
+    ij = np.stack(np.divmod(np.arange(n), side), axis=-1).astype(float)  # (n, 2)
+    rng = np.random.default_rng(4)
+    pose = np.zeros((2, n, 3))
+    pose[0, :, :2] = 0.25 * ij - 1.0  # exact binary fractions: the ties are exact
+    pose[1, :, :2] = 0.25 * ij[rng.permutation(n)] - 1.0  # the same lattice, indices shuffled
+    for core in (fast, ref):
+        core.pose = pose.copy()
+    zero = np.zeros((2, n, 2))  # point robots that do not move keep the exact lattice
+    fast.step(zero)
+    ref.step(zero)
+    np.testing.assert_array_equal(fast.pose, ref.pose)
+    np.testing.assert_array_equal(fast.nb.index, ref.nb.index)
+    np.testing.assert_array_equal(fast.nb.mask, ref.nb.mask)
+    # and the reference really has ties to break: a robot with two neighbours at one distance
+    d = ref.nb.dist
+    assert np.any(d[..., 0] == d[..., 1])

@@ -208,53 +208,31 @@ def _scan(sorted_xy, order, t0, t1, q, bN, px, py, b0, j0, b1, j1):  # pragma: n
     return b0, j0, b1, j1
 
 
-@numba.njit(cache=True, fastmath={"nnan", "nsz"}, inline="always")
-def _lowest_min(d2buf, idbuf, n, big):  # pragma: no cover - numba
-    """``(m, j)``: the minimum of ``d2buf[:n]`` and the lowest robot index attaining it
-    (``(inf, -1)`` if all are +inf)."""
-    m = np.inf
-    for t in range(n):
-        m = min(m, d2buf[t])
-    j = big
-    for t in range(n):
-        j = min(j, idbuf[t] if d2buf[t] == m else big)
-    return m, (j if m < np.inf else -1)
-
-
-@numba.njit(cache=True, fastmath={"nnan", "nsz"})
-def _block_pair(sorted_xy, order, ranges, nr, q, px, py, d2buf, idbuf):  # pragma: no cover
-    """The two nearest robots (other than ``q``) among ``sorted_xy[t0:t1]`` for the
-    ``nr`` ranges ``ranges[k] = (t0, t1)``: ``(d0², j0, d1², j1)``, ties to the lower
-    robot index (as the reference), ``(inf, -1)`` for a missing one.
-
-    Why this shape: the candidates go to a buffer and five short passes pick the pair
-    (min, lowest index attaining it, drop it, min, lowest index), each a loop LLVM
-    vectorises. nnan/nsz only license SIMD minima, exact in any order (squared distances
-    are never NaN, and their zero sign is irrelevant). The one-pass insertion it replaces
-    spent ~10 ns per candidate in mispredicted compares.
-    """
-    n = 0
-    for k in range(nr):
-        t0 = ranges[k, 0]
-        t1 = ranges[k, 1]
-        for t in range(t0, t1):
-            dx = sorted_xy[t, 0] - px
-            dy = sorted_xy[t, 1] - py
-            d2buf[n + t - t0] = dx * dx + dy * dy
-            idbuf[n + t - t0] = order[t]
-        n += t1 - t0
-    big = 1 << 62
-    for t in range(n):
-        d2buf[t] = np.inf if idbuf[t] == q else d2buf[t]
-    m0, j0 = _lowest_min(d2buf, idbuf, n, big)
-    for t in range(n):
-        d2buf[t] = np.inf if idbuf[t] == j0 else d2buf[t]
-    m1, j1 = _lowest_min(d2buf, idbuf, n, big)
-    return m0, j0, m1, j1
+@numba.njit(cache=True, inline="always")
+def _scan_select(sorted_xy, order, t0, t1, q, px, py, b0, j0, b1, j1):  # pragma: no cover
+    """Offer robots ``sorted_xy[t0:t1]`` (self excluded) to the nearest pair, ordered by
+    (squared distance, robot index) as the reference. Why selects, not ``_offer``'s
+    early returns: which candidate improves the pair is unpredictable, and the
+    mispredicted jumps cost ~10 ns per candidate; the selects become conditional moves."""
+    for t in range(t0, t1):
+        r = order[t]
+        dx = sorted_xy[t, 0] - px
+        dy = sorted_xy[t, 1] - py
+        d = dx * dx + dy * dy
+        d = np.inf if r == q else d
+        lt0 = d < b0 or (d == b0 and r < j0)
+        lt1 = d < b1 or (d == b1 and r < j1)
+        nb1 = b0 if lt0 else (d if lt1 else b1)
+        nj1 = j0 if lt0 else (r if lt1 else j1)
+        b0 = d if lt0 else b0
+        j0 = r if lt0 else j0
+        b1 = nb1
+        j1 = nj1
+    return b0, j0, b1, j1
 
 
 @numba.njit(cache=True, inline="always")
-def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense, d2buf, idbuf, ranges):
+def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
     # pragma: no cover - numba
     px = xy[q, 0]
     py = xy[q, 1]
@@ -266,25 +244,23 @@ def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense, d2buf, idbuf, r
     base = int(meta[b, 5])
     cx = min(int((px - x0) / h), nx - 1)
     cy = min(int((py - y0) / h), ny - 1)
-    b0 = np.inf
-    b1 = np.inf
-    j0 = -1
-    j1 = -1
     bN = b * N
     # rings 0 and 1 at once: in each of the three rows, the cells cx − 1 … cx + 1 are
-    # consecutive, so their robots are one contiguous range of the cell-sorted arrays.
-    # Their squared distances go to a buffer (self as +inf) and two exact min-reductions
-    # pick the pair: no data-dependent jump per candidate (the insertion's mispredicted
-    # compares were ~10 ns per candidate)
+    # consecutive, so their robots are one contiguous range of the cell-sorted arrays,
+    # scanned with conditional moves (self enters as +inf and is dropped below)
     xa = max(cx - 1, 0)
     xb = min(cx + 1, nx - 1)
-    nr = 0
+    big = 1 << 62
+    b0 = np.inf
+    b1 = np.inf
+    j0 = big
+    j1 = big
     for yy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
         row = base + yy * nx
-        ranges[nr, 0] = start[row + xa]
-        ranges[nr, 1] = start[row + xb + 1]
-        nr += 1
-    b0, j0, b1, j1 = _block_pair(sorted_xy, order, ranges, nr, q, px, py, d2buf, idbuf)
+        b0, j0, b1, j1 = _scan_select(sorted_xy, order, start[row + xa], start[row + xb + 1],
+                                      q, px, py, b0, j0, b1, j1)
+    j0 = j0 if b0 < np.inf else -1
+    j1 = j1 if b1 < np.inf else -1
     j0 = j0 - bN if j0 >= 0 else -1
     j1 = j1 - bN if j1 >= 0 else -1
     # no unvisited robot is nearer than the block's edge (≥ h away); farther rings only
@@ -369,8 +345,6 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
     Fb = np.empty(q1 - q0)
     Gb = np.empty((q1 - q0, 2))
     d2nb = np.empty(N)
-    idnb = np.empty(N, dtype=np.int64)
-    ranges = np.empty((3, 2), dtype=np.int64)
     for s in range(q0, q1, bs):
         mm = min(bs, q1 - s)
         _block(xy[q0:q1], ip_ox, ip_oy, ip_inv, cheb, s - q0, mm, Fb, Gb,
@@ -399,8 +373,7 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
         # --- neighbours (neighbors.two_nearest)
         if N >= 3:
             if use_cells:
-                k0, k1 = _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense, d2nb,
-                                   idnb, ranges)
+                k0, k1 = _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense)
             else:
                 _sq_dists(xy, b * N, N, x, y, d2nb)
                 k0, k1 = _argmin2(d2nb, N, i)
