@@ -42,7 +42,7 @@ def _query(shape, xy, half):
     # a small task buffer, so that the queue is flushed many times
     tasks = np.empty((g.padded.shape[0] + 40, TASK_COLUMNS))
     closest_block(table.coef, table.h, g.padded, g.spacing, g.origin, g.cell, g.n, g.start,
-                  g.runs, xy, 0, xy.shape[0], out, tasks)
+                  g.runs, g.certified, xy, 0, xy.shape[0], out, tasks)
     return out
 
 
@@ -128,3 +128,35 @@ def test_runs_cover_the_reference_candidates() -> None:
         for fx, fy in ((0, 0), (1, 0), (0, 1), (1, 1), (0.5, 0.5)):
             p = np.array([g.origin + (ix + fx) * g.cell, g.origin + (iy + fy) * g.cell])
             assert int(np.argmin(((coarse - p) ** 2).sum(-1))) in members
+
+
+@pytest.mark.parametrize("name", ["star", "heart", "lshape"])
+def test_certified_cells_hold_a_convex_interval_with_the_global_minimum(name: str) -> None:
+    """The certificate, checked independently: for random points of certified cells the
+    reference's global θ lies in the cell's interval and the squared distance is convex
+    (g' > 0) on a dense grid of that interval."""
+    shape = get_shape(name)
+    g = run_grid(shape, 4.0)
+    cert = g.certified
+    ok = np.nonzero(cert[:, 0] > 0)[0]
+    assert 0.3 < ok.size / cert.shape[0] < 1.0  # most cells, but not those near the evolute
+    rng = np.random.default_rng(2)
+    cells = rng.choice(ok, 300)
+    iy, ix = np.divmod(cells, g.n)
+    p = np.stack([g.origin + (ix + rng.uniform(size=300)) * g.cell,
+                  g.origin + (iy + rng.uniform(size=300)) * g.cell], axis=1)  # fmt: skip
+    theta, _ = shape.closest(p)
+    lo, hi = cert[cells, 1], cert[cells, 2]
+    # θ modulo 2π inside [lo, hi] (lo may be below 0)
+    shifted = lo + np.mod(theta - lo, 2 * np.pi)
+    assert np.all(shifted <= hi)
+    s = np.linspace(0.0, 1.0, 64)
+    th = lo[:, None] + (hi - lo)[:, None] * s[None, :]  # (300, 64)
+    x, d1, d2 = (shape.efd(th) if o == 0 else shape.efd_derivative(th, o) for o in (0, 1, 2))
+    r = x - p[:, None, :]
+    gp = (d1**2).sum(-1) + (r * d2).sum(-1)
+    assert gp.min() > 0.0
+    # and the stored start is close to the answer (Newton's basin)
+    centre = np.stack([g.origin + (ix + 0.5) * g.cell, g.origin + (iy + 0.5) * g.cell], axis=1)
+    start = cert[cells, 3] + ((p - centre) * cert[cells, 4:6]).sum(-1)
+    assert np.abs(np.angle(np.exp(1j * (start - theta)))).max() < 0.05

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from formation_env._numba_cache import drop_stale_cache
 from formation_env.shapes.efd import efd_evaluate
-from formation_env.shapes.kernels import _newton_update, _parabola_start
+from formation_env.shapes.kernels import _efd_point, _newton_update, _parabola_start, _refine
 
 __all__ = [
     "CurveTable",
@@ -54,6 +54,8 @@ TABLE_TOLERANCE: float = 1e-13
 GRID_CELLS: int = 256
 _MIN_SEGMENTS = 64
 _INV_TWO_PI = 1.0 / (2.0 * math.pi)
+#: curve samples on which the convexity certificate of a cell is checked
+_CERT_SAMPLES = 8192
 _MAX_SEGMENTS = 1 << 16
 
 drop_stale_cache(__file__, "shapes/kernels.py")
@@ -77,6 +79,8 @@ class RunGrid(NamedTuple):
     runs: NDArray[np.int32]  # (R, 2): first and last sample index of each run
     padded: NDArray[np.float64]  # (m + 2, 2): coarse samples with one wrapped on each side
     spacing: float  # the reference's largest coarse-sample spacing
+    # (n·n, 6) per cell: [certified, lo, hi, θ at the centre, ∂θ/∂x, ∂θ/∂y] (see _certify)
+    certified: NDArray[np.float64]
 
 
 def _remainder_bound(coeffs: NDArray[np.float64], h: float, order: int, degree: int) -> float:
@@ -226,38 +230,33 @@ def _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, px, p
 
 
 @numba.njit(cache=True, inline="always")
-def _solve_task(coef, h, row):  # pragma: no cover - numba
-    """``(θ, distance, x, y, x', y')`` of one refinement.
+def _newton_step(coef, h, th, lo, hi, px, py):  # pragma: no cover - numba
+    """One step of :func:`~formation_env.shapes.kernels._newton_update`'s safeguarded
+    Newton with selects instead of jumps: ``(θ_next, lo, hi)``."""
+    x, y, dx, dy, ddx, ddy = table_point(coef, h, th)
+    rx = x - px
+    ry = y - py
+    g = rx * dx + ry * dy
+    hh = dx * dx + dy * dy + rx * ddx + ry * ddy
+    neg = g < 0.0
+    lo = th if neg else lo
+    hi = hi if neg else th
+    den = hh if hh > 0.0 else dx * dx + dy * dy
+    new = th - g / den
+    # converged (the step may round to θ, a bracket end): stay, as _newton_update does
+    stay = abs(new - th) < 1e-10
+    inside = lo < new < hi
+    return (th if stay else (new if inside else 0.5 * (lo + hi))), lo, hi
 
-    Why not the safeguarded loop directly: its iterations depend on each other and its
-    exit is unpredictable, so it runs at the latency of an evaluation. Here two Newton
-    steps from the parabola's vertex run without a data-dependent jump (the bracket and
-    the Gauss-Newton switch are selects), so consecutive tasks overlap in the CPU. The
-    third evaluation is then checked with the stopping rules of
-    :func:`~formation_env.shapes.kernels._newton_update`; the rare task that fails them
-    (a point near a centre of curvature, where θ converges slowly) is re-solved by the
-    safeguarded loop from the same start.
-    """
+
+@numba.njit(cache=True, inline="always")
+def _finish(coef, h, row, th, lo, hi):  # pragma: no cover - numba
+    """The evaluation at the last iterate, checked with the stopping rules of
+    :func:`~formation_env.shapes.kernels._newton_update`; the rare task that fails them (a
+    point near a centre of curvature, where θ converges slowly) is re-solved by the
+    safeguarded loop from the same start."""
     px = row[_T_PX]
     py = row[_T_PY]
-    lo = row[_T_LO]
-    hi = row[_T_HI]
-    th = row[_T_START]
-    for _ in range(2):
-        x, y, dx, dy, ddx, ddy = table_point(coef, h, th)
-        rx = x - px
-        ry = y - py
-        g = rx * dx + ry * dy
-        hh = dx * dx + dy * dy + rx * ddx + ry * ddy
-        neg = g < 0.0
-        lo = th if neg else lo
-        hi = hi if neg else th
-        den = hh if hh > 0.0 else dx * dx + dy * dy
-        new = th - g / den
-        # converged (the step may round to θ, a bracket end): stay, as _newton_update does
-        stay = abs(new - th) < 1e-10
-        inside = lo < new < hi
-        th = th if stay else (new if inside else 0.5 * (lo + hi))
     x, y, dx, dy, ddx, ddy = table_point(coef, h, th)
     done, _, _, _, r2 = _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi)
     if done:
@@ -265,17 +264,40 @@ def _solve_task(coef, h, row):  # pragma: no cover - numba
     return _refine_table(coef, h, px, py, row[_T_LO], row[_T_HI], row[_T_START], 30)
 
 
+@numba.njit(cache=True, inline="always")
+def _solve_pair(coef, h, ra, rb):  # pragma: no cover - numba
+    """Two refinements, ``(θ, distance, x, y, x', y')`` each.
+
+    Why two at once and no jumps: a refinement is a chain of dependent evaluations, so one
+    alone runs at the latency of an evaluation. Two Newton steps from the start run here
+    for both tasks in the same straight-line code (the bracket and the Gauss-Newton switch
+    are selects), so the CPU overlaps the two chains; each third evaluation is then
+    checked (:func:`_finish`).
+    """
+    ta = ra[_T_START]
+    la = ra[_T_LO]
+    ha = ra[_T_HI]
+    tb = rb[_T_START]
+    lb = rb[_T_LO]
+    hb = rb[_T_HI]
+    for _ in range(2):
+        ta, la, ha = _newton_step(coef, h, ta, la, ha, ra[_T_PX], ra[_T_PY])
+        tb, lb, hb = _newton_step(coef, h, tb, lb, hb, rb[_T_PX], rb[_T_PY])
+    return _finish(coef, h, ra, ta, la, ha), _finish(coef, h, rb, tb, lb, hb)
+
+
 @numba.njit(cache=True, fastmath={"contract"})
-def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, xy, q0,
-                  q1, out, tasks):  # pragma: no cover - numba
+def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
+                  xy, q0, q1, out, tasks):  # pragma: no cover - numba
     """``out[q − q0] = (θ mod 2π, distance, x, y, x', y')``: the closest curve point of
     robots ``q0 ≤ q < q1`` of ``xy (M, 2)``.
 
     The candidates and tests are the reference's (``shapes.kernels._closest_range``): the
     best coarse sample, then every coarse local minimum within ``√best + spacing``, each
     refined in ``θ_j ± h`` from the vertex of its parabola; the nearest wins, ties to the
-    lower sample. ``tasks (≥ m + 2, TASK_COLUMNS)`` is scratch; a few hundred rows let
-    the solve loop run long.
+    lower sample. In a *certified* cell (``g_cert``, see :func:`_certify`) the answer is the
+    unique minimum of one interval, refined directly without the scan. ``tasks (≥ m + 2,
+    TASK_COLUMNS)`` is scratch; a few hundred rows let the solve loop run long.
     """
     m = padded.shape[0] - 2
     cap = tasks.shape[0]
@@ -286,22 +308,53 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
         # m/2 + 1 coarse local minima), then solve them in one pass
         nt = 0
         qs = q
-        while q < q1 and nt + m // 2 + 2 <= cap:
+        while q < q1 and nt + m // 2 + 3 <= cap:
             out[q - q0, 1] = 1e300
-            nt = _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
-                               xy[q, 0], xy[q, 1], q, tasks, nt)
+            px = xy[q, 0]
+            py = xy[q, 1]
+            fx = (px - g_origin) / g_cell
+            fy = (py - g_origin) / g_cell
+            cert = -1
+            if 0.0 <= fx < g_n and 0.0 <= fy < g_n:
+                cert = int(fy) * g_n + int(fx)
+                if g_cert[cert, 0] == 0.0:
+                    cert = -1
+            if cert >= 0:
+                # one interval holds the global minimum and the distance is convex on it
+                # for every point of the cell: one refinement, started from the centre's
+                # θ moved along its gradient
+                cc = g_cert[cert]
+                iy = cert // g_n
+                ix = cert - iy * g_n
+                t0 = (cc[3] + cc[4] * (px - (g_origin + (ix + 0.5) * g_cell))
+                      + cc[5] * (py - (g_origin + (iy + 0.5) * g_cell)))
+                row = tasks[nt]
+                row[_T_ROBOT] = q
+                row[_T_LO] = cc[1]
+                row[_T_HI] = cc[2]
+                row[_T_START] = min(max(t0, cc[1]), cc[2])
+                row[_T_PX] = px
+                row[_T_PY] = py
+                nt += 1
+            else:
+                nt = _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
+                                   px, py, q, tasks, nt)
             q += 1
-        for t in range(nt):  # a robot's tasks are in sample order: ties go to the first
-            row = tasks[t]
-            th, dist, x, y, tx, ty = _solve_task(coef, h, row)
-            o = out[int(row[_T_ROBOT]) - q0]
-            if dist < o[1]:
-                o[0] = th
-                o[1] = dist
-                o[2] = x
-                o[3] = y
-                o[4] = tx
-                o[5] = ty
+        if nt % 2 == 1:  # an even count: a copy of the last task, solved twice
+            tasks[nt, :] = tasks[nt - 1, :]
+        for t in range(0, nt, 2):  # a robot's tasks are in sample order: ties go to the first
+            res_a, res_b = _solve_pair(coef, h, tasks[t], tasks[t + 1])
+            for k in range(2):
+                row = tasks[t + k]
+                th, dist, x, y, tx, ty = res_a if k == 0 else res_b
+                o = out[int(row[_T_ROBOT]) - q0]
+                if dist < o[1]:
+                    o[0] = th
+                    o[1] = dist
+                    o[2] = x
+                    o[3] = y
+                    o[4] = tx
+                    o[5] = ty
         for k in range(qs - q0, q - q0):
             o = out[k]
             if o[1] == 1e300:  # pragma: no cover - the best sample always qualifies
@@ -366,6 +419,94 @@ def _build_runs(coarse, origin, cell, n, spacing):  # pragma: no cover - numba
     return counts, runs
 
 
+@numba.njit(cache=True)
+def _certify(a0, c0, coeffs, dense, d1, d2, start, runs, origin, cell, n, m, bounds):
+    # pragma: no cover - numba
+    """Per cell, whether one refinement suffices, with its interval and start.
+
+    A cell qualifies when its candidate samples form one run [a, b] (not the whole curve):
+    the global minimum of any point of the cell lies within half a sample of a candidate
+    (see :func:`_build_runs`), so in ``[θ_a − h, θ_b + h]``. It is *certified* when the
+    squared distance is strictly convex there for every point of the cell:
+    ``g'(θ) = |x'|² + (x − p)·x'' > 0``. That is affine in p, so its minimum over the cell
+    is at a corner; over θ it is checked on ``dense`` samples (spacing δ) with the
+    Lipschitz margin ``L·δ/2``, ``L = 3·M1·M2 + (R + M1·δ)·M3`` (M_k bounds the k-th
+    derivative of the curve from the harmonics, R the farthest corner-to-curve distance
+    seen). Then g has a single root in the interval, and the safeguarded Newton finds it
+    from any start in it. Also stored: θ of the cell centre's closest point and its
+    gradient ∂θ/∂p = x'(θ)/g'(θ), from which the query starts (error O(cell²)).
+    """
+    nd = dense.shape[0]
+    delta = 2.0 * math.pi / nd
+    hc = 2.0 * math.pi / m
+    m1 = bounds[0]
+    m2 = bounds[1]
+    m3 = bounds[2]
+    out = np.zeros((n * n, 6))
+    for c in range(n * n):
+        if start[c + 1] - start[c] != 1:
+            continue
+        a = runs[start[c], 0]
+        b = runs[start[c], 1]
+        if b - a + 1 >= m - 2:
+            continue
+        lo = a * hc - hc
+        hi = b * hc + hc
+        iy = c // n
+        ix = c - iy * n
+        x0 = origin + ix * cell
+        y0 = origin + iy * cell
+        k0 = int(math.floor(lo / delta))
+        k1 = int(math.ceil(hi / delta))
+        worst = 1e300
+        reach = 0.0
+        for k in range(k0, k1 + 1):
+            kk = k % nd
+            for corner in range(4):
+                px = x0 + (cell if corner & 1 else 0.0)
+                py = y0 + (cell if corner & 2 else 0.0)
+                rx = dense[kk, 0] - px
+                ry = dense[kk, 1] - py
+                gp = d1[kk, 0] ** 2 + d1[kk, 1] ** 2 + rx * d2[kk, 0] + ry * d2[kk, 1]
+                worst = min(worst, gp)
+                reach = max(reach, math.sqrt(rx * rx + ry * ry))
+        lip = 3.0 * m1 * m2 + (reach + m1 * delta) * m3
+        if worst - 0.5 * lip * delta <= 1e-9 * m1 * m1:
+            continue
+        # the centre's closest point in the interval (unique by convexity), refined from
+        # the nearest dense sample
+        cx = x0 + 0.5 * cell
+        cy = y0 + 0.5 * cell
+        best = 1e300
+        th0 = 0.5 * (lo + hi)
+        for k in range(k0, k1 + 1):
+            th = k * delta
+            if th <= lo or th >= hi:
+                continue
+            kk = k % nd
+            dd = (dense[kk, 0] - cx) ** 2 + (dense[kk, 1] - cy) ** 2
+            if dd < best:
+                best = dd
+                th0 = th
+        th, _, x, y, dx, dy = _refine(a0, c0, coeffs, cx, cy, lo, hi, th0, 60)
+        _, _, _, _, ddx, ddy = _efd_point(a0, c0, coeffs, th)
+        gp = dx * dx + dy * dy + (x - cx) * ddx + (y - cy) * ddy
+        out[c, 0] = 1.0
+        out[c, 1] = lo
+        out[c, 2] = hi
+        out[c, 3] = th
+        out[c, 4] = dx / gp
+        out[c, 5] = dy / gp
+    return out
+
+
+def _derivative_bounds(coeffs: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(M1, M2, M3)``: bounds on the curve's first three derivatives (harmonic sums)."""
+    k = np.arange(1, coeffs.shape[0] + 1, dtype=np.float64)
+    amp = np.sqrt((coeffs**2).sum(axis=1))
+    return np.array([float(np.sum(k**p * amp)) for p in (1, 2, 3)])
+
+
 _GRIDS: weakref.WeakKeyDictionary[Any, dict[float, RunGrid]] = weakref.WeakKeyDictionary()
 
 
@@ -382,5 +523,13 @@ def run_grid(shape: Any, half_size: float) -> RunGrid:
         cell = 2.0 * -origin / n
         start, runs = _build_runs(coarse, origin, cell, n, spacing)
         padded = np.concatenate([coarse[-1:], coarse, coarse[:1]])
-        per[key] = RunGrid(origin, cell, n, start, runs, padded, spacing)
+        coeffs = np.ascontiguousarray(shape.coeffs, dtype=np.float64)
+        theta = np.arange(_CERT_SAMPLES) * (2.0 * math.pi / _CERT_SAMPLES)
+        dense, d1, d2 = (
+            np.ascontiguousarray(efd_evaluate(shape.a0, shape.c0, coeffs, theta, o))
+            for o in (0, 1, 2)
+        )
+        certified = _certify(float(shape.a0), float(shape.c0), coeffs, dense, d1, d2, start,
+                             runs, origin, cell, n, coarse.shape[0], _derivative_bounds(coeffs))
+        per[key] = RunGrid(origin, cell, n, start, runs, padded, spacing, certified)
     return per[key]

@@ -328,7 +328,8 @@ def _argmin2(d2, n, i):  # pragma: no cover - numba
 def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0, exists1,
             use_cells, meta, start, order, sorted_xy, coef, tab_h, padded, spacing, g_origin,
             g_cell,
-            g_n, g_start, g_runs, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+            g_n, g_start, g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low,
+            high,
             geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1):
     # pragma: no cover - numba; one contiguous range of robots [q0, q1)
     d = cheb.shape[0]
@@ -350,8 +351,8 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
         _block(xy[q0:q1], ip_ox, ip_oy, ip_inv, cheb, s - q0, mm, Fb, Gb,
                tu, dtu, tv, dtv, g, gd, f, fu, fv)
     cl = np.empty((q1 - q0, 6))
-    closest_block(coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, xy,
-                  q0, q1, cl, np.empty((_TASK_ROWS, TASK_COLUMNS)))
+    closest_block(coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
+                  g_cert, xy, q0, q1, cl, np.empty((_TASK_ROWS, TASK_COLUMNS)))
     sense = P[_P_SENSE]
     d_des = P[_P_DDES]
     sat = P[_P_SAT]
@@ -532,7 +533,7 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
 @numba.njit(cache=True)
 def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
                  exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
-                 g_runs, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+                 g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
                  pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, use_cells):
     # pragma: no cover - numba
     M = B * N
@@ -548,14 +549,15 @@ def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, ex
     _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0, exists1,
             use_cells, meta, start, order, sorted_xy, coef, tab_h, padded, spacing, g_origin,
             g_cell,
-            g_n, g_start, g_runs, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+            g_n, g_start, g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low,
+            high,
             geo, nb_index, nb_f, flags, obs, terms, reward, 0, M)
 
 
 @numba.njit(cache=True, parallel=True)
 def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
                    exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
-                   g_runs, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+                   g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
                    pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, use_cells,
                    nchunks):
     # pragma: no cover - numba
@@ -580,7 +582,8 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
         if q0 < q1:
             _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
                     exists1, use_cells, meta, start, order, sorted_xy, coef, tab_h, padded, spacing,
-                    g_origin, g_cell, g_n, g_start, g_runs, ip_ox, ip_oy, ip_inv, cheb, center,
+                    g_origin, g_cell, g_n, g_start, g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb,
+                    center,
                     fscale, low, high, geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1)
 
 

@@ -326,7 +326,7 @@ class FormationCore:
         self._fast_static = (
             P, self._unicycle, bool(self._exists[0]), bool(self._exists[1]),
             table.coef, table.h, grid.padded, grid.spacing, grid.origin, grid.cell, grid.n,
-            grid.start, grid.runs, float(ip.center[0]), float(ip.center[1]),
+            grid.start, grid.runs, grid.certified, float(ip.center[0]), float(ip.center[1]),
             1.0 / float(ip.scale), _writable(ip.cheb_coeffs),
             _writable(shape.center), float(shape.size),
             _writable(self.obs_low, np.float32), _writable(self.obs_high, np.float32),
