@@ -315,12 +315,16 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
     """Measure every case; returns a dict (the table is :func:`format_table`)."""
     import numba
     import torch
+    from tqdm.auto import tqdm
 
     ncpu = numba.config.NUMBA_NUM_THREADS
     del torch  # imported early so that its thread pool exists before ours is probed
     rounds = 3 if quick else 7
     notes: list[str] = []
     res: dict[str, Any] = {"notes": notes}
+    # one tick per case: PettingZoo, two vector sizes, thread probe, four scaling sizes,
+    # the RSS children, the IP kernel
+    bar = tqdm(total=10, desc="bench", unit="case", leave=False)
 
     # 1. PettingZoo parallel, N = 6
     makers: dict[str, Callable[[], Step]] = {"ours": lambda: _ours_parallel(6)}
@@ -330,6 +334,7 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
         notes.append("mpe2 not installed: case 1 has no peer (pip install mpe2)")
     t = _interleaved(makers, rounds, 100 if quick else 400)
     res["parallel6"] = {k: 1.0 / v for k, v in t.items()}  # env-steps/s
+    bar.update()
 
     # 2. vector env vs VMAS
     have_vmas = _have("vmas")
@@ -353,6 +358,7 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
         row = {"B": b, "N": n, **{k: b * n / float(np.median(v)) for k, v in t.items()}}
         row["threads"] = threads
         res["vector"].append(row)
+        bar.update()
     _set_threads("ours", ncpu)
 
     # 3. scaling, one swarm
@@ -361,6 +367,7 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
     big = _ours_vector(1, sizes[-1], **_large_kwargs(sizes[-1]))
     res["scaling_threads"] = _best_threads("ours", big, 2 if quick else 5)
     del big
+    bar.update()
     for n in sizes:
         # at least 10 (4) steps a round: with 3, one load spike on this shared machine moved
         # t(10,000)/t(1,000) between 10 and 17 from run to run
@@ -375,10 +382,12 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
             steps,
         )
         res["scaling"].append({"N": n, "vector_s": t["vector"], "parallel_s": t["parallel"]})
+        bar.update()
     by_n = {r["N"]: r for r in res["scaling"]}
     res["ratio_10k_1k"] = by_n[10000]["vector_s"] / by_n[1000]["vector_s"]
     res["rss_mb_10k"] = _child_rss_mb(10000, 20 if quick else 100, res["scaling_threads"])
     res["rss_mb_import"] = _child_rss_mb(None)
+    bar.update()
 
     # 4. IP kernel
     try:
@@ -389,6 +398,8 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
     except ImportError:
         notes.append("benchmarks.bench_shapes not importable: no IP figure")
         res["ip"] = {}
+    bar.update()
+    bar.close()
     res["machine"] = _machine()
     return res
 
