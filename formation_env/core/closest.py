@@ -18,6 +18,13 @@ recurrence, ~70 ns) rather than at its throughput. Two exact-to-round-off replac
   run with a sliding window of three squared distances and applies the reference's tests
   to the same candidates, in the same arithmetic, so it refines the same local minima from
   the same start. Points outside the grid scan all samples as one run.
+* Certified cells (:func:`_certify`): where a cell's candidates form one run and the
+  squared distance is provably convex on its interval for every point of the cell, the
+  answer is one refinement from the centre's θ moved along its gradient, and the scan is
+  skipped (three quarters of the arena for the library star).
+
+The refinements of a block of robots are queued and solved two at a time
+(:func:`_solve_pair`), so that their dependent chains of evaluations overlap in the CPU.
 """
 
 from __future__ import annotations

@@ -15,15 +15,15 @@ module against the numpy reference path of the core to 1e-9.
 
 Two algorithmic changes, both exact:
 
-* Closest point: a grid over the arena stores, per cell, the coarse curve samples that can
-  be the best sample or a refined local minimum for *any* point of the cell (a conservative
-  superset, by the triangle inequality). A query then runs the reference's tests and its
-  safeguarded Newton on those few samples instead of all 256: the same candidates, the same
-  refinement, the same answer. Points outside the grid take the full pass.
-* Neighbours: brute force for small swarms; above :data:`CELL_LIST_MIN_N` a cell list with
-  ring search (exact: rings stop once no unvisited robot can be nearer, or once they lie
-  beyond the sensing radius, where a neighbour would not be sensed). Ties are broken by
-  the lower index, as in the brute-force reference.
+* Closest point (:mod:`formation_env.core.closest`): a certified Taylor table of the curve,
+  a grid of candidate sample runs over the arena (the reference's candidates and tests),
+  and *certified* cells where one refinement from a gradient start is provably the global
+  minimum. Points outside the grid take the full pass.
+* Neighbours: brute force for small swarms; above :data:`CELL_LIST_MIN_N` a cell list: the
+  3×3 block of cells first, as three contiguous ranges of cell-sorted coordinates, then a
+  ring search where needed (exact: rings stop once no unvisited robot can be nearer, or
+  once they lie beyond the sensing radius, where a neighbour would not be sensed). Ties
+  are broken by the lower index, as in the reference.
 """
 
 from __future__ import annotations
