@@ -519,7 +519,7 @@ _GRIDS: weakref.WeakKeyDictionary[Any, dict[float, RunGrid]] = weakref.WeakKeyDi
 
 def run_grid(shape: Any, half_size: float) -> RunGrid:
     """The closest-point grid of ``shape`` over ``[−half_size, half_size]²`` (cached per
-    shape object: ~30 ms to build, then every step reuses it)."""
+    shape object: 0.3-0.6 s to build with the certificate, then every step reuses it)."""
     per = _GRIDS.setdefault(shape, {})
     key = float(half_size)
     if key not in per:
