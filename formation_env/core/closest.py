@@ -39,7 +39,13 @@ from numpy.typing import NDArray
 
 from formation_env._numba_cache import drop_stale_cache
 from formation_env.shapes.efd import efd_evaluate
-from formation_env.shapes.kernels import _efd_point, _newton_update, _parabola_start, _refine
+from formation_env.shapes.kernels import (
+    _efd_point,
+    _newton_update,
+    _parabola_start,
+    _refine,
+    mod_2pi,
+)
 
 __all__ = [
     "CurveTable",
@@ -308,7 +314,6 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
     """
     m = padded.shape[0] - 2
     cap = tasks.shape[0]
-    twopi = 2.0 * math.pi
     q = q0
     while q < q1:
         # queue the refinements of as many robots as surely fit (a robot has at most
@@ -367,7 +372,7 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
             if o[1] == 1e300:  # pragma: no cover - the best sample always qualifies
                 o[0] = 0.0
                 o[2], o[3], o[4], o[5], _, _ = table_point(coef, h, 0.0)
-            o[0] = o[0] % twopi
+            o[0] = mod_2pi(o[0])
 
 
 @numba.njit(cache=True)

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from formation_env._numba_cache import drop_stale_cache
 from formation_env.core.closest import TASK_COLUMNS, closest_block, table_point
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
-from formation_env.shapes.kernels import _block
+from formation_env.shapes.kernels import _block, mod_2pi
 
 __all__ = [
     "CELL_LIST_MIN_N",
@@ -73,9 +73,30 @@ _P_DT, _P_VMAX, _P_WMAX, _P_S0, _P_S1, _P_LIM, _P_RATE_DT, _P_CTOL = 0, 1, 2, 3,
 _P_DDES, _P_SAT, _P_RAD, _P_SENSE, _P_STOL, _P_W = 8, 9, 10, 11, 12, 13  # weights 13..17
 
 
+#: |y| up to which :func:`_cos_small` is a polynomial (its truncation error there is
+#: below 1e-20)
+_SMALL_ANGLE = 0.5
+_COS_TAYLOR = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(9))
+
+
+@numba.njit(cache=True, inline="always")
+def _cos_small(y):  # pragma: no cover - numba
+    """cos y: its Taylor polynomial to y¹⁶ for |y| ≤ 0.5, else libm. Why: the half-turn of
+    a step is small, and the observation's heading cosine and sine then follow from the
+    dynamics' own sines by angle addition instead of two more libm calls."""
+    if abs(y) > _SMALL_ANGLE:
+        return math.cos(y)
+    z = y * y
+    acc = _COS_TAYLOR[8]
+    for k in range(7, -1, -1):
+        acc = _COS_TAYLOR[k] + z * acc
+    return acc
+
+
 @numba.njit(cache=True)
-def _dynamics(pose, action, P, unicycle, out_pose, out_control, xy, q0, q1):
-    # pragma: no cover - numba; bit-identical to dynamics.unicycle_step / point_step
+def _dynamics(pose, action, P, unicycle, out_pose, out_control, xy, heading_cs, q0, q1):
+    # pragma: no cover - numba; pose bit-identical to dynamics.unicycle_step / point_step;
+    # heading_cs (M, 2): cos and sin of the new heading, for the observation
     dt = P[_P_DT]
     vmax = P[_P_VMAX]
     wmax = P[_P_WMAX]
@@ -93,11 +114,18 @@ def _dynamics(pose, action, P, unicycle, out_pose, out_control, xy, q0, q1):
             y = math.pi * (half / math.pi)  # np.sinc(half / π), as numpy computes it
             if y == 0.0:
                 y = _EPS
-            chord = v * dt * (math.sin(y) / y)
+            sy = math.sin(y)
+            chord = v * dt * (sy / y)
             mid = th + half
-            x = pose[q, 0] + chord * math.cos(mid)
-            yy = pose[q, 1] + chord * math.sin(mid)
-            out_pose[q, 2] = math.pi - np.mod(math.pi - (th + w * dt), 2.0 * math.pi)
+            cm = math.cos(mid)
+            sm = math.sin(mid)
+            x = pose[q, 0] + chord * cm
+            yy = pose[q, 1] + chord * sm
+            out_pose[q, 2] = math.pi - mod_2pi(math.pi - (th + w * dt))
+            # the new heading is mid + y up to round-off (and a whole turn)
+            cy = _cos_small(y)
+            heading_cs[q, 0] = cm * cy - sm * sy
+            heading_cs[q, 1] = sm * cy + cm * sy
             out_control[q, 0] = a0
             out_control[q, 1] = a1
         else:
@@ -108,6 +136,8 @@ def _dynamics(pose, action, P, unicycle, out_pose, out_control, xy, q0, q1):
             x = pose[q, 0] + dt * vx
             yy = pose[q, 1] + dt * vy
             out_pose[q, 2] = 0.0
+            heading_cs[q, 0] = 1.0
+            heading_cs[q, 1] = 0.0
             out_control[q, 0] = vx / vmax
             out_control[q, 1] = vy / vmax
         x = min(max(x, -lim), lim)
@@ -325,11 +355,10 @@ def _argmin2(d2, n, i):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True)
-def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0, exists1,
-            use_cells, meta, start, order, sorted_xy, coef, tab_h, padded, spacing, g_origin,
-            g_cell,
-            g_n, g_start, g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low,
-            high,
+def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N, P,
+            exists0, exists1, use_cells, meta, start, order, sorted_xy,
+            coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
+            ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
             geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1):
     # pragma: no cover - numba; one contiguous range of robots [q0, q1)
     d = cheb.shape[0]
@@ -365,7 +394,6 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
     s_f = fscale
     n_slots = (1 if exists0 else 0) + (1 if exists1 else 0)
     D = obs.shape[1]
-    twopi = 2.0 * math.pi
     for q in range(q0, q1):
         b = q // N
         i = q - b * N
@@ -434,7 +462,7 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
         ty = cq[5]
         # --- phase-2 target (FormationCore.step / _latch / _targets)
         was = latched_old[q]
-        ph = np.mod(phase_old[q] + (rate_dt if was else 0.0), twopi)
+        ph = mod_2pi(phase_old[q] + (rate_dt if was else 0.0))
         lat = was
         if not was and cdist <= ctol:
             ph = th_c
@@ -461,8 +489,8 @@ def _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
         gq[11] = ph
         gq[12] = se_sum / se_cnt if se_cnt > 0 else 0.0
         # --- observation (core.kernels.assemble)
-        c = math.cos(pose[q, 2])
-        s = math.sin(pose[q, 2])
+        c = heading_cs[q, 0]
+        s = heading_cs[q, 1]
         o = obs[q]
         o[0] = c
         o[1] = s
@@ -538,7 +566,8 @@ def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, ex
     # pragma: no cover - numba
     M = B * N
     xy = np.empty((M, 2))
-    _dynamics(pose_old, action, P, unicycle, pose, control, xy, 0, M)
+    heading_cs = np.empty((M, 2))
+    _dynamics(pose_old, action, P, unicycle, pose, control, xy, heading_cs, 0, M)
     if use_cells:
         meta, start, order, sorted_xy = _build_cells(xy, B, N, P[_P_SENSE])
     else:
@@ -546,11 +575,10 @@ def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, ex
         start = np.empty(1, dtype=np.int64)
         order = np.empty(1, dtype=np.int64)
         sorted_xy = np.empty((1, 2))
-    _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0, exists1,
-            use_cells, meta, start, order, sorted_xy, coef, tab_h, padded, spacing, g_origin,
-            g_cell,
-            g_n, g_start, g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low,
-            high,
+    _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N, P,
+            exists0, exists1, use_cells, meta, start, order, sorted_xy,
+            coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
+            ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
             geo, nb_index, nb_f, flags, obs, terms, reward, 0, M)
 
 
@@ -563,12 +591,13 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
     # pragma: no cover - numba
     M = B * N
     xy = np.empty((M, 2))
+    heading_cs = np.empty((M, 2))
     per = (M + nchunks - 1) // nchunks
     for ch in numba.prange(nchunks):
         q0 = ch * per
         q1 = min(M, q0 + per)
         if q0 < q1:
-            _dynamics(pose_old, action, P, unicycle, pose, control, xy, q0, q1)
+            _dynamics(pose_old, action, P, unicycle, pose, control, xy, heading_cs, q0, q1)
     if use_cells:
         meta, start, order, sorted_xy = _build_cells(xy, B, N, P[_P_SENSE])
     else:
@@ -580,11 +609,11 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
         q0 = ch * per
         q1 = min(M, q0 + per)
         if q0 < q1:
-            _robots(xy, pose, control, latched_old, phase_old, action, B, N, P, exists0,
-                    exists1, use_cells, meta, start, order, sorted_xy, coef, tab_h, padded, spacing,
-                    g_origin, g_cell, g_n, g_start, g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb,
-                    center,
-                    fscale, low, high, geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1)
+            _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N, P,
+                    exists0, exists1, use_cells, meta, start, order, sorted_xy,
+                    coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
+                    g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
+                    geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1)
 
 
 def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:

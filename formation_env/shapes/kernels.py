@@ -21,10 +21,13 @@ __all__ = [
     "closest_on_curve",
     "ip_and_gradient",
     "ip_and_gradient_numpy",
+    "mod_2pi",
 ]
 
 _BLOCK = 64
 _EPS = float(np.finfo(np.float64).eps)
+_TWO_PI = 2.0 * math.pi
+_FOUR_PI = 4.0 * math.pi
 #: below this many points the serial kernel is used (thread start-up would dominate).
 #: Measured on the 2-core machine when quiet, 2 threads against 1: 1.5x at 1,000 points,
 #: 1.7-2.0x at 10,000 (under load the spinning OpenMP pool can lose; see docs/performance.md)
@@ -175,6 +178,21 @@ def _efd_point(a0, c0, coeffs, th):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
+def mod_2pi(x):  # pragma: no cover - numba
+    """``np.mod(x, 2π)`` (and Python's ``x % 2π``) bit for bit, without the libm ``fmod``
+    call where the answer is exact anyway. Why: the wraps of the heading, the phase and
+    the closest θ cost ~15 ns each through ``fmod``, and their arguments almost always
+    lie in (0, 4π). On (0, 2π) the floor-mod is x itself; on [2π, 4π) it is x − 2π, which
+    is exact (Sterbenz: 2π ≤ x ≤ 2·2π), as is ``fmod``'s result there. Zero, negative and
+    larger arguments take ``np.mod`` (−0.0 included, which becomes +0.0)."""
+    if 0.0 < x < _TWO_PI:
+        return x
+    if _TWO_PI <= x < _FOUR_PI:
+        return x - _TWO_PI
+    return np.mod(x, _TWO_PI)
+
+
+@numba.njit(cache=True, inline="always")
 def _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi):  # pragma: no cover - numba
     """One step of the safeguarded Newton of :func:`_refine`, given the curve at θ.
 
@@ -302,7 +320,7 @@ def _closest_range(a0, c0, coeffs, coarse, p, q0, q1, out_theta, out_dist, d2):
             if dist < bd:
                 bd = dist
                 bt = th
-        out_theta[q] = bt % (2.0 * math.pi)
+        out_theta[q] = mod_2pi(bt)
         out_dist[q] = bd
 
 
