@@ -158,5 +158,49 @@ def test_certified_cells_hold_a_convex_interval_with_the_global_minimum(name: st
     assert gp.min() > 0.0
     # and the stored start is close to the answer (Newton's basin)
     centre = np.stack([g.origin + (ix + 0.5) * g.cell, g.origin + (iy + 0.5) * g.cell], axis=1)
-    start = cert[cells, 3] + ((p - centre) * cert[cells, 4:6]).sum(-1)
-    assert np.abs(np.angle(np.exp(1j * (start - theta)))).max() < 0.05
+    u = p - centre
+    linear = cert[cells, 3] + (u * cert[cells, 4:6]).sum(-1)
+    start = linear + (cert[cells, 6] * u[:, 0] ** 2 + cert[cells, 7] * u[:, 0] * u[:, 1]
+                      + cert[cells, 8] * u[:, 1] ** 2)  # fmt: skip
+    err_linear = np.abs(np.angle(np.exp(1j * (linear - theta))))
+    err = np.abs(np.angle(np.exp(1j * (start - theta))))
+    assert err.max() < 0.05
+    # the second-order terms pay: the typical start is far closer than the linear one
+    assert np.median(err) < 0.05 * np.median(err_linear)
+
+
+@pytest.mark.parametrize("name", ["star", "heart"])
+def test_certified_start_terms_are_the_derivatives_of_theta(name: str) -> None:
+    """The stored gradient and Hessian of θ(p) at cell centres against central finite
+    differences of the reference search (an independent computation)."""
+    shape = get_shape(name)
+    g = run_grid(shape, 4.0)
+    cert = g.certified
+    ok = np.nonzero(cert[:, 0] > 0)[0]
+    cells = np.random.default_rng(5).choice(ok, 40, replace=False)
+    iy, ix = np.divmod(cells, g.n)
+    centre = np.stack([g.origin + (ix + 0.5) * g.cell, g.origin + (iy + 0.5) * g.cell], axis=1)
+    # a step large enough that θ's round-off (1e-10) stays far below the differences
+    step = 0.02 * g.cell
+    ex = np.array([step, 0.0])
+    ey = np.array([0.0, step])
+
+    def theta(p):
+        th, _ = shape.closest(p)
+        return cert[cells, 3] + np.angle(np.exp(1j * (th - cert[cells, 3])))  # unwrapped
+
+    def close(estimate, stored, rel):
+        scale = np.abs(stored).max() + 1e-6
+        assert np.abs(estimate - stored).max() <= rel * scale
+
+    t0 = theta(centre)
+    np.testing.assert_allclose(t0, cert[cells, 3], atol=1e-9)
+    tx_p, tx_m = theta(centre + ex), theta(centre - ex)
+    ty_p, ty_m = theta(centre + ey), theta(centre - ey)
+    close((tx_p - tx_m) / (2 * step), cert[cells, 4], 1e-4)
+    close((ty_p - ty_m) / (2 * step), cert[cells, 5], 1e-4)
+    hxy = (theta(centre + ex + ey) - theta(centre + ex - ey) - theta(centre - ex + ey)
+           + theta(centre - ex - ey)) / (4 * step**2)  # fmt: skip
+    close(0.5 * (tx_p - 2 * t0 + tx_m) / step**2, cert[cells, 6], 1e-3)
+    close(hxy, cert[cells, 7], 1e-3)
+    close(0.5 * (ty_p - 2 * t0 + ty_m) / step**2, cert[cells, 8], 1e-3)

@@ -20,11 +20,13 @@ recurrence, ~70 ns) rather than at its throughput. Two exact-to-round-off replac
   the same start. Points outside the grid scan all samples as one run.
 * Certified cells (:func:`_certify`): where a cell's candidates form one run and the
   squared distance is provably convex on its interval for every point of the cell, the
-  answer is one refinement from the centre's θ moved along its gradient, and the scan is
-  skipped (three quarters of the arena for the library star).
+  answer is one refinement from the second-order Taylor expansion of the centre's θ in
+  the point, and the scan is skipped (three quarters of the arena for the library star).
 
 The refinements of a block of robots are queued and solved two at a time
-(:func:`_solve_pair`), so that their dependent chains of evaluations overlap in the CPU.
+(:func:`_solve_pair`), so that their dependent chains of evaluations overlap in the CPU:
+two Newton steps and a checked evaluation from a parabola start, one step and a checked
+evaluation from a certified cell's start.
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ __all__ = [
     "table_point",
     "closest_block",
     "TASK_COLUMNS",
+    "CERT_COLUMNS",
 ]
 
 #: degree of each segment's Taylor polynomial
@@ -92,7 +95,8 @@ class RunGrid(NamedTuple):
     runs: NDArray[np.int32]  # (R, 2): first and last sample index of each run
     padded: NDArray[np.float64]  # (m + 2, 2): coarse samples with one wrapped on each side
     spacing: float  # the reference's largest coarse-sample spacing
-    # (n·n, 6) per cell: [certified, lo, hi, θ at the centre, ∂θ/∂x, ∂θ/∂y] (see _certify)
+    # (n·n, CERT_COLUMNS) per cell: [certified, lo, hi, θ at the centre, ∂θ/∂x, ∂θ/∂y,
+    # ½∂²θ/∂x², ∂²θ/∂x∂y, ½∂²θ/∂y²] (see _certify and _start_hessian)
     certified: NDArray[np.float64]
 
 
@@ -182,6 +186,9 @@ def _sq(padded, i, px, py):  # pragma: no cover - numba
     return dx * dx + dy * dy
 
 
+#: columns of :attr:`RunGrid.certified`
+CERT_COLUMNS: int = 9
+
 #: columns of the task buffer of :func:`closest_block` (one row per coarse local minimum)
 _T_ROBOT, _T_LO, _T_HI, _T_START, _T_PX, _T_PY, _T_D2 = 0, 1, 2, 3, 4, 5, 6
 TASK_COLUMNS: int = 7
@@ -266,26 +273,27 @@ def _newton_step(coef, h, th, lo, hi, px, py):  # pragma: no cover - numba
 def _finish(coef, h, row, th, lo, hi):  # pragma: no cover - numba
     """The evaluation at the last iterate, checked with the stopping rules of
     :func:`~formation_env.shapes.kernels._newton_update`; the rare task that fails them (a
-    point near a centre of curvature, where θ converges slowly) is re-solved by the
-    safeguarded loop from the same start."""
+    start far from the root, or a point near a centre of curvature, where θ converges
+    slowly) goes on in the safeguarded loop from there, in its bracket."""
     px = row[_T_PX]
     py = row[_T_PY]
     x, y, dx, dy, ddx, ddy = table_point(coef, h, th)
-    done, _, _, _, r2 = _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi)
+    done, new, lo, hi, r2 = _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi)
     if done:
         return th, math.sqrt(r2), x, y, dx, dy
-    return _refine_table(coef, h, px, py, row[_T_LO], row[_T_HI], row[_T_START], 30)
+    return _refine_table(coef, h, px, py, lo, hi, new, 30)
 
 
 @numba.njit(cache=True, inline="always")
-def _solve_pair(coef, h, ra, rb):  # pragma: no cover - numba
+def _solve_pair(coef, h, ra, rb, steps):  # pragma: no cover - numba
     """Two refinements, ``(θ, distance, x, y, x', y')`` each.
 
     Why two at once and no jumps: a refinement is a chain of dependent evaluations, so one
-    alone runs at the latency of an evaluation. Two Newton steps from the start run here
-    for both tasks in the same straight-line code (the bracket and the Gauss-Newton switch
-    are selects), so the CPU overlaps the two chains; each third evaluation is then
-    checked (:func:`_finish`).
+    alone runs at the latency of an evaluation. ``steps`` Newton steps from the start run
+    here for both tasks in the same straight-line code (the bracket and the Gauss-Newton
+    switch are selects), so the CPU overlaps the two chains; the next evaluation is then
+    checked (:func:`_finish`). Two steps for a parabola start (error O(h²)), one for a
+    certified cell's quadratic start.
     """
     ta = ra[_T_START]
     la = ra[_T_LO]
@@ -293,10 +301,28 @@ def _solve_pair(coef, h, ra, rb):  # pragma: no cover - numba
     tb = rb[_T_START]
     lb = rb[_T_LO]
     hb = rb[_T_HI]
-    for _ in range(2):
+    for _ in range(steps):
         ta, la, ha = _newton_step(coef, h, ta, la, ha, ra[_T_PX], ra[_T_PY])
         tb, lb, hb = _newton_step(coef, h, tb, lb, hb, rb[_T_PX], rb[_T_PY])
     return _finish(coef, h, ra, ta, la, ha), _finish(coef, h, rb, tb, lb, hb)
+
+
+@numba.njit(cache=True, inline="always")
+def _solve_rows(coef, h, tasks, t0, t1, steps, out, q0):  # pragma: no cover - numba
+    """Solve task rows ``[t0, t1)`` (an even count) in pairs; keep each robot's nearest."""
+    for t in range(t0, t1, 2):
+        res_a, res_b = _solve_pair(coef, h, tasks[t], tasks[t + 1], steps)
+        for k in range(2):
+            row = tasks[t + k]
+            th, dist, x, y, tx, ty = res_a if k == 0 else res_b
+            o = out[int(row[_T_ROBOT]) - q0]
+            if dist < o[1]:
+                o[0] = th
+                o[1] = dist
+                o[2] = x
+                o[3] = y
+                o[4] = tx
+                o[5] = ty
 
 
 @numba.njit(cache=True, fastmath={"contract"})
@@ -318,9 +344,11 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
     while q < q1:
         # queue the refinements of as many robots as surely fit (a robot has at most
         # m/2 + 1 coarse local minima), then solve them in one pass
+        # tasks of uncertified robots fill rows [0, nt), those of certified ones [ct, cap)
         nt = 0
+        ct = cap
         qs = q
-        while q < q1 and nt + m // 2 + 3 <= cap:
+        while q < q1 and nt + m // 2 + 4 <= ct:
             out[q - q0, 1] = 1e300
             px = xy[q, 0]
             py = xy[q, 1]
@@ -334,39 +362,34 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
             if cert >= 0:
                 # one interval holds the global minimum and the distance is convex on it
                 # for every point of the cell: one refinement, started from the centre's
-                # θ moved along its gradient
+                # θ moved along its second-order Taylor expansion in the point
                 cc = g_cert[cert]
                 iy = cert // g_n
                 ix = cert - iy * g_n
-                t0 = (cc[3] + cc[4] * (px - (g_origin + (ix + 0.5) * g_cell))
-                      + cc[5] * (py - (g_origin + (iy + 0.5) * g_cell)))
-                row = tasks[nt]
+                ux = px - (g_origin + (ix + 0.5) * g_cell)
+                uy = py - (g_origin + (iy + 0.5) * g_cell)
+                t0 = cc[3] + ux * (cc[4] + ux * cc[6] + uy * cc[7]) + uy * (cc[5] + uy * cc[8])
+                ct -= 1
+                row = tasks[ct]
                 row[_T_ROBOT] = q
                 row[_T_LO] = cc[1]
                 row[_T_HI] = cc[2]
                 row[_T_START] = min(max(t0, cc[1]), cc[2])
                 row[_T_PX] = px
                 row[_T_PY] = py
-                nt += 1
             else:
                 nt = _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
                                    px, py, q, tasks, nt)
             q += 1
-        if nt % 2 == 1:  # an even count: a copy of the last task, solved twice
+        # even counts: a copy of the last task, solved twice (the gap holds ≥ 2 rows)
+        if nt % 2 == 1:
             tasks[nt, :] = tasks[nt - 1, :]
-        for t in range(0, nt, 2):  # a robot's tasks are in sample order: ties go to the first
-            res_a, res_b = _solve_pair(coef, h, tasks[t], tasks[t + 1])
-            for k in range(2):
-                row = tasks[t + k]
-                th, dist, x, y, tx, ty = res_a if k == 0 else res_b
-                o = out[int(row[_T_ROBOT]) - q0]
-                if dist < o[1]:
-                    o[0] = th
-                    o[1] = dist
-                    o[2] = x
-                    o[3] = y
-                    o[4] = tx
-                    o[5] = ty
+        if (cap - ct) % 2 == 1:
+            ct -= 1
+            tasks[ct, :] = tasks[ct + 1, :]
+        # a robot's tasks are in sample order: ties go to the first
+        _solve_rows(coef, h, tasks, 0, nt + nt % 2, 2, out, q0)
+        _solve_rows(coef, h, tasks, ct, cap, 1, out, q0)
         for k in range(qs - q0, q - q0):
             o = out[k]
             if o[1] == 1e300:  # pragma: no cover - the best sample always qualifies
@@ -446,7 +469,8 @@ def _certify(a0, c0, coeffs, dense, d1, d2, start, runs, origin, cell, n, m, bou
     derivative of the curve from the harmonics, R the farthest corner-to-curve distance
     seen). Then g has a single root in the interval, and the safeguarded Newton finds it
     from any start in it. Also stored: θ of the cell centre's closest point and its
-    gradient ∂θ/∂p = x'(θ)/g'(θ), from which the query starts (error O(cell²)).
+    gradient ∂θ/∂p = x'(θ)/g'(θ); :func:`_add_start_hessian` adds the second derivatives,
+    and the query starts from that quadratic (error O(cell³)).
     """
     nd = dense.shape[0]
     delta = 2.0 * math.pi / nd
@@ -454,7 +478,7 @@ def _certify(a0, c0, coeffs, dense, d1, d2, start, runs, origin, cell, n, m, bou
     m1 = bounds[0]
     m2 = bounds[1]
     m3 = bounds[2]
-    out = np.zeros((n * n, 6))
+    out = np.zeros((n * n, CERT_COLUMNS))
     for c in range(n * n):
         if start[c + 1] - start[c] != 1:
             continue
@@ -512,6 +536,35 @@ def _certify(a0, c0, coeffs, dense, d1, d2, start, runs, origin, cell, n, m, bou
     return out
 
 
+def _add_start_hessian(shape: Any, cert: NDArray[np.float64], origin: float, cell: float,
+                       n: int) -> None:
+    """Fill the certified rows' second-order start terms in place.
+
+    Why: the linear start leaves θ 5e-6 off (median; 3e-4 at the 99th percentile), so
+    the refinement took two Newton steps before the checked one. With the Hessian the
+    start is 4e-8 off (median) and one step suffices nearly everywhere. From the implicit
+    function theorem on G(θ, p) = (x(θ) − p)·x'(θ) = 0, with g' = ∂G/∂θ and θ_j = x'_j/g':
+    ``∂²θ/∂p_i∂p_j = (x''_i θ_j + x''_j θ_i)/g' − x'_i θ_j (3 x'·x'' + (x − p)·x‴)/g'²``.
+    """
+    rows = np.nonzero(cert[:, 0] > 0)[0]
+    if rows.size == 0:
+        return
+    th = cert[rows, 3]
+    iy, ix = np.divmod(rows, n)
+    centre = origin + (np.stack([ix, iy], axis=-1) + 0.5) * cell  # (R, 2)
+    coeffs = np.asarray(shape.coeffs, dtype=np.float64)
+    x0, x1, x2, x3 = (efd_evaluate(shape.a0, shape.c0, coeffs, th, o) for o in range(4))
+    r = x0 - centre
+    gp = np.sum(x1 * x1, axis=-1) + np.sum(r * x2, axis=-1)  # (R,)
+    gpt = 3.0 * np.sum(x1 * x2, axis=-1) + np.sum(r * x3, axis=-1)
+    tj = x1 / gp[:, None]  # (R, 2)
+    hess = (x2[:, :, None] * tj[:, None, :] + tj[:, :, None] * x2[:, None, :]) / gp[:, None, None]
+    hess -= x1[:, :, None] * tj[:, None, :] * (gpt / gp**2)[:, None, None]  # (R, 2, 2)
+    cert[rows, 6] = 0.5 * hess[:, 0, 0]
+    cert[rows, 7] = 0.5 * (hess[:, 0, 1] + hess[:, 1, 0])
+    cert[rows, 8] = 0.5 * hess[:, 1, 1]
+
+
 def _derivative_bounds(coeffs: NDArray[np.float64]) -> NDArray[np.float64]:
     """``(M1, M2, M3)``: bounds on the curve's first three derivatives (harmonic sums)."""
     k = np.arange(1, coeffs.shape[0] + 1, dtype=np.float64)
@@ -543,5 +596,6 @@ def run_grid(shape: Any, half_size: float) -> RunGrid:
         )
         certified = _certify(float(shape.a0), float(shape.c0), coeffs, dense, d1, d2, start,
                              runs, origin, cell, n, coarse.shape[0], _derivative_bounds(coeffs))
+        _add_start_hessian(shape, certified, origin, cell, n)
         per[key] = RunGrid(origin, cell, n, start, runs, padded, spacing, certified)
     return per[key]
