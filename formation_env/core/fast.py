@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 
 from formation_env._numba_cache import drop_stale_cache
 from formation_env.core.closest import TASK_COLUMNS, closest_block, table_point
+from formation_env.core.reductions import swarm_range
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
 from formation_env.shapes.kernels import _block, mod_2pi
 
@@ -57,7 +58,7 @@ PARALLEL_MIN_ROBOTS: int = 2048
 #: rows of the closest-point task buffer (refinements solved per pass)
 _TASK_ROWS: int = 1024
 
-drop_stale_cache(__file__, "shapes/kernels.py", "core/closest.py")
+drop_stale_cache(__file__, "shapes/kernels.py", "core/closest.py", "core/reductions.py")
 
 
 #: columns of the float64 geometry buffer ``geo (M, len)`` the kernel fills
@@ -562,7 +563,8 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
 def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
                  exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
                  g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-                 pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, use_cells):
+                 pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, use_cells,
+                 means, all_in):
     # pragma: no cover - numba
     M = B * N
     xy = np.empty((M, 2))
@@ -580,6 +582,7 @@ def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, ex
             coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
             ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
             geo, nb_index, nb_f, flags, obs, terms, reward, 0, M)
+    swarm_range(geo[:, 4], geo[:, 12], flags[:, 3], terms, reward, N, 0, B, means, all_in)
 
 
 @numba.njit(cache=True, parallel=True)
@@ -587,7 +590,7 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
                    exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
                    g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
                    pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, use_cells,
-                   nchunks):
+                   means, all_in, nchunks):
     # pragma: no cover - numba
     M = B * N
     xy = np.empty((M, 2))
@@ -614,6 +617,13 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
                     coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
                     g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
                     geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1)
+    per_swarm = (B + nchunks - 1) // nchunks
+    for ch in numba.prange(nchunks):
+        b0 = ch * per_swarm
+        b1 = min(B, b0 + per_swarm)
+        if b0 < b1:
+            swarm_range(geo[:, 4], geo[:, 12], flags[:, 3], terms, reward, N, b0, b1, means,
+                        all_in)
 
 
 def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
@@ -632,6 +642,8 @@ def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
     obs = np.empty((B, N, static[-1].shape[0]), dtype=np.float32)
     terms = np.empty((5, B, N))
     reward = np.empty((B, N))
+    means = np.empty((B, terms.shape[0] + 4))
+    all_in = np.empty(B, dtype=np.bool_)
     act = np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2)
     args = (
         np.ascontiguousarray(core.pose).reshape(M, 3), act,
@@ -641,10 +653,11 @@ def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
         pose.reshape(M, 3), control.reshape(M, 2), geo.reshape(M, _NGEO),
         nb_index.reshape(M, 2), nb_f.reshape(M, 2, 3), flags.reshape(M, 4),
         obs.reshape(M, -1), terms.reshape(5, M), reward.reshape(M), N >= CELL_LIST_MIN_N,
+        means, all_in,
     )
     nthreads = numba.get_num_threads()
     if M >= PARALLEL_MIN_ROBOTS and nthreads > 1:
         _step_parallel(*args, max(1, min(4 * nthreads, M // 256)))
     else:
         _step_serial(*args)
-    return pose, control, geo, nb_index, nb_f, flags, obs, terms, reward
+    return pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, (means, all_in)

@@ -13,37 +13,39 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SWARM_MEAN_COLUMNS", "swarm_means"]
+__all__ = ["SWARM_MEAN_COLUMNS", "swarm_means", "swarm_range"]
 
 #: columns of the ``(B, 9)`` array of :func:`swarm_means`, after the terms
 SWARM_MEAN_COLUMNS: tuple[str, ...] = ("distance", "spring_error", "in_formation", "reward")
 
 
 @numba.njit(cache=True)
-def _term_means(term, k, out):  # pragma: no cover - numba
-    B, N = term.shape
-    for b in range(B):
-        acc = 0.0
-        for i in range(N):
-            acc += term[b, i]
-        out[b, k] = acc / N
-
-
-@numba.njit(cache=True)
-def _means(dist, se, inf, reward, K, out, all_in):  # pragma: no cover - numba
-    B, N = dist.shape
-    for b in range(B):
+def swarm_range(dist, spring_error, in_formation, terms, reward, N, b0, b1, out, all_in):
+    # pragma: no cover - numba
+    """Rows ``b0 ≤ b < b1`` of :func:`swarm_means` from per-robot arrays flat over the
+    robots (robot i of swarm b at ``b·N + i``): ``dist``, ``spring_error``, ``reward``
+    and ``in_formation (M,)``, ``terms (K, M)``. The fused step calls it too, on its own
+    output buffers, so the means exist once."""
+    K = terms.shape[0]
+    for b in range(b0, b1):
+        base = b * N
+        for k in range(K):
+            acc = 0.0
+            for i in range(N):
+                acc += terms[k, base + i]
+            out[b, k] = acc / N
         acc_d = 0.0
         acc_s = 0.0
         acc_i = 0.0
         acc_r = 0.0
         every = True
         for i in range(N):
-            acc_d += dist[b, i]
-            acc_s += se[b, i]
-            acc_i += 1.0 if inf[b, i] else 0.0
-            every = every and inf[b, i]
-            acc_r += reward[b, i]
+            q = base + i
+            acc_d += dist[q]
+            acc_s += spring_error[q]
+            acc_i += 1.0 if in_formation[q] else 0.0
+            every = every and in_formation[q]
+            acc_r += reward[q]
         out[b, K] = acc_d / N
         out[b, K + 1] = acc_s / N
         out[b, K + 2] = acc_i / N
@@ -78,7 +80,9 @@ def swarm_means(
     K = len(terms)
     out = np.empty((B, K + 4))
     all_in = np.empty(B, dtype=np.bool_)
+    flat = np.empty((K, B * N))  # (K, M)
     for k, term in enumerate(terms):
-        _term_means(term, k, out)
-    _means(dist, spring_error, in_formation, reward, K, out, all_in)
+        flat[k] = term.reshape(-1)
+    swarm_range(dist.reshape(-1), spring_error.reshape(-1), in_formation.reshape(-1), flat,
+                reward.reshape(-1), N, 0, B, out, all_in)
     return out, all_in

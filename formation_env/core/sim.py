@@ -32,7 +32,7 @@ from formation_env import metrics, rewards
 from formation_env.config import TaskConfig
 from formation_env.core.kernels import assemble
 from formation_env.core.layout import OBS_DIM, OBS_INDEX, obs_bounds
-from formation_env.core.reductions import swarm_means
+from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
 from formation_env.neighbors import Neighbors, two_nearest
 
@@ -168,6 +168,7 @@ class FormationCore:
         self._fast_static: tuple[Any, ...] = ()
         self._se_cache: NDArray[np.float64] | None = None
         self._inf_cache: NDArray[np.bool_] | None = None
+        self._means_cache: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None
 
     # ------------------------------------------------------------------ properties
     @property
@@ -338,9 +339,10 @@ class FormationCore:
         """The fused kernel's step; every exposed array is new (none aliases an earlier one)."""
         from formation_env.core.fast import fused_step
 
-        pose, control, geo, nbi, nbf, flags, obs, terms, reward = fused_step(
+        pose, control, geo, nbi, nbf, flags, obs, terms, reward, means = fused_step(
             self, action, self._static()
         )
+        self._means_cache = means
         self.pose = pose
         self.control = control
         self._last_action = np.clip(action, -1.0, 1.0)
@@ -377,6 +379,7 @@ class FormationCore:
     def _geometry(self) -> None:
         self._se_cache = None
         self._inf_cache = None
+        self._means_cache = None
         pos = np.ascontiguousarray(self.pose[..., :2])  # (B, N, 2)
         self.F, self.G = self._per_shape("ip_and_gradient", pos)
         self.theta_c, self.curve_dist = self._per_shape("closest", pos)
@@ -483,11 +486,20 @@ class FormationCore:
     # ------------------------------------------------------------------ reporting
     def swarm_means(self) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """Per-swarm means of the current step's results: ``(means (B, K + 4), all_in (B,))``
-        (see :func:`formation_env.core.reductions.swarm_means`)."""
+        (see :func:`formation_env.core.reductions.swarm_means`; the fused step computes
+        them in its own pass)."""
+        if self._means_cache is not None:
+            return self._means_cache
         return swarm_means(
             self.curve_dist, self.spring_error(), self.in_formation(),
             tuple(self.terms[k] for k in rewards.TERM_NAMES), self.reward,
         )  # fmt: skip
+
+    def mean_reward(self) -> NDArray[np.float64]:
+        """The reward of each swarm, ``(B,)``: the mean over its robots (the Gymnasium and
+        vector envs' reward; a column of :meth:`swarm_means`)."""
+        means, _ = self.swarm_means()
+        return means[:, len(rewards.TERM_NAMES) + SWARM_MEAN_COLUMNS.index("reward")]
 
     def spring_error(self) -> NDArray[np.float64]:
         """Mean ``|d − d_des|`` over sensed neighbours, ``(B, N)`` (0 where none sensed)."""

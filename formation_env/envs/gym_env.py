@@ -123,7 +123,7 @@ class FormationEnv(gym.Env):
             raise ResetNeededError("step() called before reset()")
         arr = actions_from_flat(action, self._config.n_robots)
         res = self.core.step(arr[None])
-        reward = float(res.reward[0].mean())
+        reward = float(self.core.mean_reward()[0])
         self._render.on_step()
         if self.render_mode == "human":
             self._render.render()

@@ -163,10 +163,10 @@ class FormationVectorEnv(VectorEnv):
         res = self.core.step(arr)
         B = self.num_envs
         obs = res.obs.reshape(B, -1)
-        reward = res.reward.mean(axis=1)
+        infos = self._infos()
+        reward = self.core.mean_reward()
         terminated = np.zeros(B, dtype=bool)
         truncated = res.truncated.copy()
-        infos = self._infos()
         if truncated.any():
             done = np.nonzero(truncated)[0]
             final_obs = np.full(B, None, dtype=object)
