@@ -9,6 +9,7 @@ from gymnasium.utils import seeding
 from formation_env.config import TaskConfig
 from formation_env.core import OBS_DIM, OBS_INDEX, FormationCore, obs_bounds, obs_table_markdown
 from formation_env.dynamics import unicycle_step, wrap_angle
+from formation_env.rewards import TERM_NAMES
 
 
 def _rngs(seed: int, b: int) -> list[np.random.Generator]:
@@ -281,3 +282,30 @@ def test_swarm_means_equal_numpy_reductions():
     with pytest.raises(ValueError, match="at least one robot"):
         empty = np.empty((2, 0))
         swarm_means(empty, empty, np.empty((2, 0), bool), (), empty)
+
+
+@pytest.mark.parametrize("shape_bn", [(3, 6), (700, 5), (2, 70)])
+def test_fused_step_means_equal_swarm_means(shape_bn):
+    """The means the fused step computes in its own pass (serial and threaded) are those of
+    the standalone reduction over the same step's arrays, bit for bit."""
+    from formation_env.core.reductions import swarm_means
+
+    B, N = shape_bn
+    core = FormationCore(TaskConfig(n_robots=N), num_swarms=B)
+    core.reset([np.random.default_rng(s) for s in range(B)])
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        core.step(rng.uniform(-1, 1, (B, N, 2)))
+    got, got_all = core.swarm_means()
+    assert core._means_cache is not None  # the fused step's own
+    want, want_all = swarm_means(
+        core.curve_dist, core.spring_error(), core.in_formation(),
+        tuple(core.terms[k] for k in TERM_NAMES), core.reward,
+    )  # fmt: skip
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_all, want_all)
+    np.testing.assert_allclose(core.mean_reward(), core.reward.mean(axis=1), rtol=1e-13)
+    # a partial reset recomputes them on the reference path
+    core.reset([np.random.default_rng(9 + s) for s in range(B)], np.array([0]))
+    assert core._means_cache is None
+    np.testing.assert_allclose(core.mean_reward(), core.reward.mean(axis=1), rtol=1e-13)
