@@ -182,11 +182,14 @@ def mod_2pi(x):  # pragma: no cover - numba
     """``np.mod(x, 2π)`` (and Python's ``x % 2π``) bit for bit, without the libm ``fmod``
     call where the answer is exact anyway. Why: the wraps of the heading, the phase and
     the closest θ cost ~15 ns each through ``fmod``, and their arguments almost always
-    lie in (0, 4π). On (0, 2π) the floor-mod is x itself; on [2π, 4π) it is x − 2π, which
-    is exact (Sterbenz: 2π ≤ x ≤ 2·2π), as is ``fmod``'s result there. Zero, negative and
-    larger arguments take ``np.mod`` (−0.0 included, which becomes +0.0)."""
+    lie in [0, 4π) (an unlatched robot's phase stays 0). On (0, 2π) the floor-mod is x
+    itself; ±0 give +0; on [2π, 4π) it is x − 2π, which is exact (Sterbenz:
+    2π ≤ x ≤ 2·2π), as is ``fmod``'s result there. Negative and larger arguments take
+    ``np.mod``."""
     if 0.0 < x < _TWO_PI:
         return x
+    if x == 0.0:
+        return 0.0
     if _TWO_PI <= x < _FOUR_PI:
         return x - _TWO_PI
     return np.mod(x, _TWO_PI)
