@@ -63,7 +63,7 @@ __all__ = [
 ]
 
 #: degree of each segment's Taylor polynomial
-TAYLOR_DEGREE: int = 9
+TAYLOR_DEGREE: int = 6
 #: certified bound on |x − table| and |x' − table'|, relative to the shape's size
 TABLE_TOLERANCE: float = 1e-13
 #: cells per side of the closest-point grid over the arena
