@@ -226,14 +226,13 @@ def _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, px, p
             best = min(best, dj)
             if dj <= dm and dj <= dp:
                 th0 = j * hc
-                row = tasks[nt]
-                row[_T_ROBOT] = q
-                row[_T_LO] = th0 - hc
-                row[_T_HI] = th0 + hc
-                row[_T_START] = _parabola_start(th0, hc, dm, dj, dp)
-                row[_T_PX] = px
-                row[_T_PY] = py
-                row[_T_D2] = dj
+                tasks[nt, _T_ROBOT] = q
+                tasks[nt, _T_LO] = th0 - hc
+                tasks[nt, _T_HI] = th0 + hc
+                tasks[nt, _T_START] = _parabola_start(th0, hc, dm, dj, dp)
+                tasks[nt, _T_PX] = px
+                tasks[nt, _T_PY] = py
+                tasks[nt, _T_D2] = dj
                 nt += 1
             dm = dj
             dj = dp
@@ -244,7 +243,8 @@ def _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, px, p
     for t in range(n0, nt):
         if tasks[t, _T_D2] <= margin2:
             if kept != t:
-                tasks[kept, :] = tasks[t, :]
+                for col in range(TASK_COLUMNS):
+                    tasks[kept, col] = tasks[t, col]
             kept += 1
     return kept
 
@@ -270,13 +270,13 @@ def _newton_step(coef, h, th, lo, hi, px, py):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
-def _finish(coef, h, row, th, lo, hi):  # pragma: no cover - numba
+def _finish(coef, h, tasks, t, th, lo, hi):  # pragma: no cover - numba
     """The evaluation at the last iterate, checked with the stopping rules of
     :func:`~formation_env.shapes.kernels._newton_update`; the rare task that fails them (a
     start far from the root, or a point near a centre of curvature, where θ converges
     slowly) goes on in the safeguarded loop from there, in its bracket."""
-    px = row[_T_PX]
-    py = row[_T_PY]
+    px = tasks[t, _T_PX]
+    py = tasks[t, _T_PY]
     x, y, dx, dy, ddx, ddy = table_point(coef, h, th)
     done, new, lo, hi, r2 = _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi)
     if done:
@@ -285,7 +285,7 @@ def _finish(coef, h, row, th, lo, hi):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
-def _solve_pair(coef, h, ra, rb, steps):  # pragma: no cover - numba
+def _solve_pair(coef, h, tasks, a, b, steps):  # pragma: no cover - numba
     """Two refinements, ``(θ, distance, x, y, x', y')`` each.
 
     Why two at once and no jumps: a refinement is a chain of dependent evaluations, so one
@@ -295,34 +295,37 @@ def _solve_pair(coef, h, ra, rb, steps):  # pragma: no cover - numba
     checked (:func:`_finish`). Two steps for a parabola start (error O(h²)), one for a
     certified cell's quadratic start.
     """
-    ta = ra[_T_START]
-    la = ra[_T_LO]
-    ha = ra[_T_HI]
-    tb = rb[_T_START]
-    lb = rb[_T_LO]
-    hb = rb[_T_HI]
+    ta = tasks[a, _T_START]
+    la = tasks[a, _T_LO]
+    ha = tasks[a, _T_HI]
+    tb = tasks[b, _T_START]
+    lb = tasks[b, _T_LO]
+    hb = tasks[b, _T_HI]
+    pxa = tasks[a, _T_PX]
+    pya = tasks[a, _T_PY]
+    pxb = tasks[b, _T_PX]
+    pyb = tasks[b, _T_PY]
     for _ in range(steps):
-        ta, la, ha = _newton_step(coef, h, ta, la, ha, ra[_T_PX], ra[_T_PY])
-        tb, lb, hb = _newton_step(coef, h, tb, lb, hb, rb[_T_PX], rb[_T_PY])
-    return _finish(coef, h, ra, ta, la, ha), _finish(coef, h, rb, tb, lb, hb)
+        ta, la, ha = _newton_step(coef, h, ta, la, ha, pxa, pya)
+        tb, lb, hb = _newton_step(coef, h, tb, lb, hb, pxb, pyb)
+    return _finish(coef, h, tasks, a, ta, la, ha), _finish(coef, h, tasks, b, tb, lb, hb)
 
 
 @numba.njit(cache=True, inline="always")
 def _solve_rows(coef, h, tasks, t0, t1, steps, out, q0):  # pragma: no cover - numba
     """Solve task rows ``[t0, t1)`` (an even count) in pairs; keep each robot's nearest."""
     for t in range(t0, t1, 2):
-        res_a, res_b = _solve_pair(coef, h, tasks[t], tasks[t + 1], steps)
+        res_a, res_b = _solve_pair(coef, h, tasks, t, t + 1, steps)
         for k in range(2):
-            row = tasks[t + k]
             th, dist, x, y, tx, ty = res_a if k == 0 else res_b
-            o = out[int(row[_T_ROBOT]) - q0]
-            if dist < o[1]:
-                o[0] = th
-                o[1] = dist
-                o[2] = x
-                o[3] = y
-                o[4] = tx
-                o[5] = ty
+            r = int(tasks[t + k, _T_ROBOT]) - q0
+            if dist < out[r, 1]:
+                out[r, 0] = th
+                out[r, 1] = dist
+                out[r, 2] = x
+                out[r, 3] = y
+                out[r, 4] = tx
+                out[r, 5] = ty
 
 
 @numba.njit(cache=True, fastmath={"contract"})
@@ -363,39 +366,42 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
                 # one interval holds the global minimum and the distance is convex on it
                 # for every point of the cell: one refinement, started from the centre's
                 # θ moved along its second-order Taylor expansion in the point
-                cc = g_cert[cert]
                 iy = cert // g_n
                 ix = cert - iy * g_n
                 ux = px - (g_origin + (ix + 0.5) * g_cell)
                 uy = py - (g_origin + (iy + 0.5) * g_cell)
-                t0 = cc[3] + ux * (cc[4] + ux * cc[6] + uy * cc[7]) + uy * (cc[5] + uy * cc[8])
+                lo = g_cert[cert, 1]
+                hi = g_cert[cert, 2]
+                t0 = (g_cert[cert, 3] + ux * (g_cert[cert, 4] + ux * g_cert[cert, 6]
+                                              + uy * g_cert[cert, 7])
+                      + uy * (g_cert[cert, 5] + uy * g_cert[cert, 8]))
                 ct -= 1
-                row = tasks[ct]
-                row[_T_ROBOT] = q
-                row[_T_LO] = cc[1]
-                row[_T_HI] = cc[2]
-                row[_T_START] = min(max(t0, cc[1]), cc[2])
-                row[_T_PX] = px
-                row[_T_PY] = py
+                tasks[ct, _T_ROBOT] = q
+                tasks[ct, _T_LO] = lo
+                tasks[ct, _T_HI] = hi
+                tasks[ct, _T_START] = min(max(t0, lo), hi)
+                tasks[ct, _T_PX] = px
+                tasks[ct, _T_PY] = py
             else:
                 nt = _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
                                    px, py, q, tasks, nt)
             q += 1
         # even counts: a copy of the last task, solved twice (the gap holds ≥ 2 rows)
         if nt % 2 == 1:
-            tasks[nt, :] = tasks[nt - 1, :]
+            for col in range(TASK_COLUMNS):
+                tasks[nt, col] = tasks[nt - 1, col]
         if (cap - ct) % 2 == 1:
             ct -= 1
-            tasks[ct, :] = tasks[ct + 1, :]
+            for col in range(TASK_COLUMNS):
+                tasks[ct, col] = tasks[ct + 1, col]
         # a robot's tasks are in sample order: ties go to the first
         _solve_rows(coef, h, tasks, 0, nt + nt % 2, 2, out, q0)
         _solve_rows(coef, h, tasks, ct, cap, 1, out, q0)
         for k in range(qs - q0, q - q0):
-            o = out[k]
-            if o[1] == 1e300:  # pragma: no cover - the best sample always qualifies
-                o[0] = 0.0
-                o[2], o[3], o[4], o[5], _, _ = table_point(coef, h, 0.0)
-            o[0] = mod_2pi(o[0])
+            if out[k, 1] == 1e300:  # pragma: no cover - the best sample always qualifies
+                out[k, 0] = 0.0
+                out[k, 2], out[k, 3], out[k, 4], out[k, 5], _, _ = table_point(coef, h, 0.0)
+            out[k, 0] = mod_2pi(out[k, 0])
 
 
 @numba.njit(cache=True)

@@ -321,7 +321,7 @@ def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
     return j0, j1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _sq_dists(xy, base, n, x, y, d2):  # pragma: no cover - numba
     """``d2[j]``: squared distance from (x, y) to robot ``base + j`` (a loop that
     vectorises; same arithmetic as the scalar search, no fastmath)."""
