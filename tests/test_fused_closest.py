@@ -204,3 +204,43 @@ def test_certified_start_terms_are_the_derivatives_of_theta(name: str) -> None:
     close(0.5 * (tx_p - 2 * t0 + tx_m) / step**2, cert[cells, 6], 1e-3)
     close(hxy, cert[cells, 7], 1e-3)
     close(0.5 * (ty_p - 2 * t0 + ty_m) / step**2, cert[cells, 8], 1e-3)
+
+
+@pytest.mark.parametrize("name", ["star", "heart", "spiky_star"])
+def test_certified_one_step_bound_holds(name: str) -> None:
+    """The bound behind the certified one-evaluation answer, checked against the exact
+    curve: from the stored start θ0, one Newton step lands within κ·(δ·g'(θ0))² of the
+    root (found here to round-off by Newton on the EFD itself)."""
+    shape = get_shape(name)
+    g = run_grid(shape, 4.0)
+    cert = g.certified
+    ok = np.nonzero(cert[:, 0] > 0)[0]
+    rng = np.random.default_rng(11)
+    cells = rng.choice(ok, 2000)
+    iy, ix = np.divmod(cells, g.n)
+    p = np.stack([g.origin + (ix + rng.uniform(size=cells.size)) * g.cell,
+                  g.origin + (iy + rng.uniform(size=cells.size)) * g.cell], axis=1)  # fmt: skip
+    u = p - np.stack([g.origin + (ix + 0.5) * g.cell, g.origin + (iy + 0.5) * g.cell], axis=1)
+    c = cert[cells]
+    th0 = c[:, 3] + u[:, 0] * (c[:, 4] + u[:, 0] * c[:, 6] + u[:, 1] * c[:, 7]) + u[:, 1] * (
+        c[:, 5] + u[:, 1] * c[:, 8]
+    )
+    th0 = np.clip(th0, c[:, 1], c[:, 2])
+
+    def newton(th):
+        x, d1, d2 = (shape.efd(th) if o == 0 else shape.efd_derivative(th, o) for o in (0, 1, 2))
+        r = x - p
+        gv = (r * d1).sum(-1)
+        gp = (d1**2).sum(-1) + (r * d2).sum(-1)
+        return th - gv / gp, gv, gp
+
+    th1, _, gp0 = newton(th0)
+    root = th1.copy()
+    for _ in range(4):
+        root, _, _ = newton(root)
+    delta = th1 - th0
+    bound = c[:, 9] * (delta * gp0) ** 2
+    assert np.all(gp0 > 0.0)
+    assert np.all(np.abs(th1 - root) <= bound + 1e-13)
+    # the bound is not vacuous: most starts pass the acceptance test
+    assert np.mean(bound <= 1e-11) > 0.5

@@ -25,8 +25,10 @@ recurrence, ~70 ns) rather than at its throughput. Two exact-to-round-off replac
 
 The refinements of a block of robots are queued and solved two at a time
 (:func:`_solve_pair`), so that their dependent chains of evaluations overlap in the CPU:
-two Newton steps and a checked evaluation from a parabola start, one step and a checked
-evaluation from a certified cell's start.
+two Newton steps and a checked evaluation from a parabola start. A certified task takes
+one evaluation (:func:`_certified_one`): a Newton step whose error is bounded by the
+cell's κ (accepted for 85 % of the benchmark's certified robots), with the point and
+tangent extrapolated over the step; the rest go on from there, checked.
 """
 
 from __future__ import annotations
@@ -96,7 +98,8 @@ class RunGrid(NamedTuple):
     padded: NDArray[np.float64]  # (m + 2, 2): coarse samples with one wrapped on each side
     spacing: float  # the reference's largest coarse-sample spacing
     # (n·n, CERT_COLUMNS) per cell: [certified, lo, hi, θ at the centre, ∂θ/∂x, ∂θ/∂y,
-    # ½∂²θ/∂x², ∂²θ/∂x∂y, ½∂²θ/∂y²] (see _certify and _start_hessian)
+    # ½∂²θ/∂x², ∂²θ/∂x∂y, ½∂²θ/∂y², κ, largest one-step δ] (see _certify,
+    # _add_start_hessian and _certified_one)
     certified: NDArray[np.float64]
 
 
@@ -165,6 +168,32 @@ def table_point(coef, h, th):  # pragma: no cover - numba
     return x, y, dx, dy, ddx, ddy
 
 
+@numba.njit(cache=True, inline="always", fastmath={"contract"})
+def table_point3(coef, h, th):  # pragma: no cover - numba
+    """:func:`table_point` plus the third derivatives: ``(x, y, x', y', x'', y'', x‴, y‴)``."""
+    kk = math.floor(th * (coef.shape[0] * _INV_TWO_PI))
+    s = th - (kk + 0.5) * h
+    k = int(kk) & (coef.shape[0] - 1)
+    x = coef[k, 0, TAYLOR_DEGREE]
+    y = coef[k, 1, TAYLOR_DEGREE]
+    dx = 0.0
+    dy = 0.0
+    ddx = 0.0
+    ddy = 0.0
+    d3x = 0.0
+    d3y = 0.0
+    for n in range(TAYLOR_DEGREE - 1, -1, -1):
+        d3x = d3x * s + 3.0 * ddx
+        d3y = d3y * s + 3.0 * ddy
+        ddx = ddx * s + 2.0 * dx
+        ddy = ddy * s + 2.0 * dy
+        dx = dx * s + x
+        dy = dy * s + y
+        x = x * s + coef[k, 0, n]
+        y = y * s + coef[k, 1, n]
+    return x, y, dx, dy, ddx, ddy, d3x, d3y
+
+
 @numba.njit(cache=True, fastmath={"contract"})
 def _refine_table(coef, h, px, py, lo, hi, th, max_iter):  # pragma: no cover - numba
     """``shapes.kernels._refine`` (the same safeguarded Newton and stopping rules, through
@@ -187,11 +216,19 @@ def _sq(padded, i, px, py):  # pragma: no cover - numba
 
 
 #: columns of :attr:`RunGrid.certified`
-CERT_COLUMNS: int = 9
+CERT_COLUMNS: int = 11
 
-#: columns of the task buffer of :func:`closest_block` (one row per coarse local minimum)
+#: columns of the task buffer of :func:`closest_block` (one row per coarse local minimum);
+#: a certified task keeps its cell's κ where the others keep their squared distance
 _T_ROBOT, _T_LO, _T_HI, _T_START, _T_PX, _T_PY, _T_D2 = 0, 1, 2, 3, 4, 5, 6
-TASK_COLUMNS: int = 7
+_T_KAPPA = _T_D2
+_T_MAX_STEP = 7
+TASK_COLUMNS: int = 8
+#: the certified one-step answer is accepted when its bound on |θ − root| is at most this
+CERTIFIED_THETA_TOLERANCE: float = 1e-11
+#: … and its step δ so small that extrapolating the point and tangent over it leaves
+#: M4·|δ|³/6 ≤ this times the shape's size (see :func:`_certified_one`)
+_EXTRAPOLATION_TOLERANCE = 1e-13
 
 
 @numba.njit(cache=True, inline="always")
@@ -311,6 +348,65 @@ def _solve_pair(coef, h, tasks, a, b, steps):  # pragma: no cover - numba
     return _finish(coef, h, tasks, a, ta, la, ha), _finish(coef, h, tasks, b, tb, lb, hb)
 
 
+@numba.njit(cache=True, inline="always", fastmath={"contract"})
+def _certified_one(coef, h, tasks, t):  # pragma: no cover - numba
+    """A certified task in one curve evaluation: ``(ok, θ, distance, x, y, x', y')``.
+
+    Why it is exact: in a certified cell g' ≥ m > 0 and |g''| ≤ M on the interval for
+    every point of the cell, so from θ0 the Newton step δ = −g/g' gives θ1 = θ0 + δ with
+    |θ0 − θ*| ≤ |δ|·g'(θ0)/m and |θ1 − θ*| ≤ M/(2 g'(θ0))·|θ0 − θ*|² ≤ κ·(δ·g'(θ0))²,
+    κ = M/(2m³) (stored per cell). When that bound is at most
+    :data:`CERTIFIED_THETA_TOLERANCE`, θ1 is kept, and the curve point and tangent at θ1
+    come from the Taylor expansion at θ0 (x‴ is evaluated too; what is left is at most
+    M4·|δ|³/6, and δ is bounded so that this is :data:`_EXTRAPOLATION_TOLERANCE` times the
+    size). Otherwise (``ok`` false: a start far from the root) the caller refines."""
+    th = tasks[t, _T_START]
+    px = tasks[t, _T_PX]
+    py = tasks[t, _T_PY]
+    x, y, dx, dy, ddx, ddy, d3x, d3y = table_point3(coef, h, th)
+    rx = x - px
+    ry = y - py
+    g = rx * dx + ry * dy
+    gp = dx * dx + dy * dy + rx * ddx + ry * ddy
+    d = -g / gp
+    e = d * gp
+    th1 = th + d
+    ok = ((tasks[t, _T_KAPPA] * (e * e) <= CERTIFIED_THETA_TOLERANCE)
+          & (abs(d) <= tasks[t, _T_MAX_STEP]) & (gp > 0.0))
+    x1 = x + d * (dx + 0.5 * d * (ddx + d * d3x / 3.0))
+    y1 = y + d * (dy + 0.5 * d * (ddy + d * d3y / 3.0))
+    dx1 = dx + d * (ddx + 0.5 * d * d3x)
+    dy1 = dy + d * (ddy + 0.5 * d * d3y)
+    dist = math.sqrt((x1 - px) ** 2 + (y1 - py) ** 2)
+    return ok, th1, dist, x1, y1, dx1, dy1
+
+
+@numba.njit(cache=True, inline="always")
+def _solve_certified(coef, h, tasks, t0, t1, out, q0):  # pragma: no cover - numba
+    """Certified tasks ``[t0, t1)`` (one per robot; an even count), two at a time so that
+    their evaluations overlap; a task whose one-step bound fails goes on from its Newton
+    iterate in the safeguarded loop (usually one more, checked, evaluation)."""
+    for t in range(t0, t1, 2):
+        ra = _certified_one(coef, h, tasks, t)
+        rb = _certified_one(coef, h, tasks, t + 1)
+        for k in range(2):
+            ok, th, dist, x, y, tx, ty = ra if k == 0 else rb
+            tk = t + k
+            if not ok:
+                lo = tasks[tk, _T_LO]
+                hi = tasks[tk, _T_HI]
+                th, dist, x, y, tx, ty = _refine_table(
+                    coef, h, tasks[tk, _T_PX], tasks[tk, _T_PY], lo, hi,
+                    min(max(th, lo), hi), 30)
+            r = int(tasks[tk, _T_ROBOT]) - q0
+            out[r, 0] = th
+            out[r, 1] = dist
+            out[r, 2] = x
+            out[r, 3] = y
+            out[r, 4] = tx
+            out[r, 5] = ty
+
+
 @numba.njit(cache=True, inline="always")
 def _solve_rows(coef, h, tasks, t0, t1, steps, out, q0):  # pragma: no cover - numba
     """Solve task rows ``[t0, t1)`` (an even count) in pairs; keep each robot's nearest."""
@@ -382,6 +478,8 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
                 tasks[ct, _T_START] = min(max(t0, lo), hi)
                 tasks[ct, _T_PX] = px
                 tasks[ct, _T_PY] = py
+                tasks[ct, _T_KAPPA] = g_cert[cert, 9]
+                tasks[ct, _T_MAX_STEP] = g_cert[cert, 10]
             else:
                 nt = _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
                                    px, py, q, tasks, nt)
@@ -396,7 +494,7 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
                 tasks[ct, col] = tasks[ct + 1, col]
         # a robot's tasks are in sample order: ties go to the first
         _solve_rows(coef, h, tasks, 0, nt + nt % 2, 2, out, q0)
-        _solve_rows(coef, h, tasks, ct, cap, 1, out, q0)
+        _solve_certified(coef, h, tasks, ct, cap, out, q0)
         for k in range(qs - q0, q - q0):
             if out[k, 1] == 1e300:  # pragma: no cover - the best sample always qualifies
                 out[k, 0] = 0.0
@@ -461,7 +559,8 @@ def _build_runs(coarse, origin, cell, n, spacing):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True)
-def _certify(a0, c0, coeffs, dense, d1, d2, start, runs, origin, cell, n, m, bounds):
+def _certify(a0, c0, coeffs, dense, d1, d2, d3, start, runs, origin, cell, n, m, bounds,
+             size):
     # pragma: no cover - numba
     """Per cell, whether one refinement suffices, with its interval and start.
 
@@ -484,6 +583,7 @@ def _certify(a0, c0, coeffs, dense, d1, d2, start, runs, origin, cell, n, m, bou
     m1 = bounds[0]
     m2 = bounds[1]
     m3 = bounds[2]
+    m4 = bounds[3]
     out = np.zeros((n * n, CERT_COLUMNS))
     for c in range(n * n):
         if start[c + 1] - start[c] != 1:
@@ -539,6 +639,25 @@ def _certify(a0, c0, coeffs, dense, d1, d2, start, runs, origin, cell, n, m, bou
         out[c, 3] = th
         out[c, 4] = dx / gp
         out[c, 5] = dy / gp
+        # one Newton step from θ0 with step δ lands within κ·(δ·g'(θ0))² of the root, for
+        # every point of the cell (see _certified_one): κ = M/(2m³), m bounds g' below
+        # and M bounds |g''| above. g'' = 3x'·x'' + (x − p)·x‴ is affine in p too: its
+        # largest size is at a corner, checked on the samples with the margin of its
+        # Lipschitz bound 3·M2² + 4·M1·M3 + (R + M1·δ)·M4 (and never above lip)
+        gpp = 0.0
+        for k in range(k0, k1 + 1):
+            kk = k % nd
+            base = 3.0 * (d1[kk, 0] * d2[kk, 0] + d1[kk, 1] * d2[kk, 1])
+            for corner in range(4):
+                px = x0 + (cell if corner & 1 else 0.0)
+                py = y0 + (cell if corner & 2 else 0.0)
+                v = base + (dense[kk, 0] - px) * d3[kk, 0] + (dense[kk, 1] - py) * d3[kk, 1]
+                gpp = max(gpp, abs(v))
+        lip3 = 3.0 * m2 * m2 + 4.0 * m1 * m3 + (reach + m1 * delta) * m4
+        big_m = min(gpp + 0.5 * lip3 * delta, lip)
+        m_low = worst - 0.5 * lip * delta
+        out[c, 9] = big_m / (2.0 * m_low * m_low * m_low)
+        out[c, 10] = (6.0 * _EXTRAPOLATION_TOLERANCE * size / m4) ** (1.0 / 3.0)
     return out
 
 
@@ -572,10 +691,10 @@ def _add_start_hessian(shape: Any, cert: NDArray[np.float64], origin: float, cel
 
 
 def _derivative_bounds(coeffs: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``(M1, M2, M3)``: bounds on the curve's first three derivatives (harmonic sums)."""
+    """``(M1, …, M4)``: bounds on the curve's first four derivatives (harmonic sums)."""
     k = np.arange(1, coeffs.shape[0] + 1, dtype=np.float64)
     amp = np.sqrt((coeffs**2).sum(axis=1))
-    return np.array([float(np.sum(k**p * amp)) for p in (1, 2, 3)])
+    return np.array([float(np.sum(k**p * amp)) for p in (1, 2, 3, 4)])
 
 
 _GRIDS: weakref.WeakKeyDictionary[Any, dict[float, RunGrid]] = weakref.WeakKeyDictionary()
@@ -596,12 +715,13 @@ def run_grid(shape: Any, half_size: float) -> RunGrid:
         padded = np.concatenate([coarse[-1:], coarse, coarse[:1]])
         coeffs = np.ascontiguousarray(shape.coeffs, dtype=np.float64)
         theta = np.arange(_CERT_SAMPLES) * (2.0 * math.pi / _CERT_SAMPLES)
-        dense, d1, d2 = (
+        dense, d1, d2, d3 = (
             np.ascontiguousarray(efd_evaluate(shape.a0, shape.c0, coeffs, theta, o))
-            for o in (0, 1, 2)
+            for o in (0, 1, 2, 3)
         )
-        certified = _certify(float(shape.a0), float(shape.c0), coeffs, dense, d1, d2, start,
-                             runs, origin, cell, n, coarse.shape[0], _derivative_bounds(coeffs))
+        certified = _certify(float(shape.a0), float(shape.c0), coeffs, dense, d1, d2, d3, start,
+                             runs, origin, cell, n, coarse.shape[0], _derivative_bounds(coeffs),
+                             float(shape.size))
         _add_start_hessian(shape, certified, origin, cell, n)
         per[key] = RunGrid(origin, cell, n, start, runs, padded, spacing, certified)
     return per[key]
