@@ -61,12 +61,15 @@ _TASK_ROWS: int = 1024
 drop_stale_cache(__file__, "shapes/kernels.py", "core/closest.py", "core/reductions.py")
 
 
-#: columns of the float64 geometry buffer ``geo (M, len)`` the kernel fills
+#: columns of the float64 geometry buffer ``geo (M, len)`` the kernel fills (the phase
+#: and the latch go to arrays of their own: the next step reads them, contiguous)
 GEO_COLUMNS: dict[str, int] = {
     "F": 0, "Gx": 1, "Gy": 2, "theta": 3, "dist": 4, "cpx": 5, "cpy": 6, "tx": 7, "ty": 8,
-    "tgx": 9, "tgy": 10, "phase": 11, "spring_error": 12,
+    "tgx": 9, "tgy": 10, "spring_error": 11,
 }  # fmt: skip
-_NGEO = 13
+_NGEO = 12
+#: columns of the bool buffer ``flags (M, 3)``: the two neighbour masks, in formation
+_NFLAGS = 3
 _EPS = float(np.finfo(np.float64).eps)
 
 # indices of the float64 parameter vector
@@ -360,7 +363,7 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
             exists0, exists1, use_cells, meta, start, order, sorted_xy,
             coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
             ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-            geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1):
+            geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new, q0, q1):
     # pragma: no cover - numba; one contiguous range of robots [q0, q1)
     d = cheb.shape[0]
     bs = 64
@@ -473,8 +476,8 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
         else:
             tgx = cpx
             tgy = cpy
-        flags[q, 2] = lat
-        flags[q, 3] = (cdist <= ctol) and ok_all
+        latched_new[q] = lat
+        flags[q, 2] = (cdist <= ctol) and ok_all
         gq = geo[q]
         gq[0] = fq
         gq[1] = gx
@@ -487,8 +490,8 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
         gq[8] = ty
         gq[9] = tgx
         gq[10] = tgy
-        gq[11] = ph
-        gq[12] = se_sum / se_cnt if se_cnt > 0 else 0.0
+        phase_new[q] = ph
+        gq[11] = se_sum / se_cnt if se_cnt > 0 else 0.0
         # --- observation (core.kernels.assemble)
         c = heading_cs[q, 0]
         s = heading_cs[q, 1]
@@ -563,8 +566,8 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
 def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
                  exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
                  g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-                 pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, use_cells,
-                 means, all_in):
+                 pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase_new,
+                 latched_new, use_cells, means, all_in):
     # pragma: no cover - numba
     M = B * N
     xy = np.empty((M, 2))
@@ -581,16 +584,16 @@ def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, ex
             exists0, exists1, use_cells, meta, start, order, sorted_xy,
             coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
             ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-            geo, nb_index, nb_f, flags, obs, terms, reward, 0, M)
-    swarm_range(geo[:, 4], geo[:, 12], flags[:, 3], terms, reward, N, 0, B, means, all_in)
+            geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new, 0, M)
+    swarm_range(geo[:, 4], geo[:, 11], flags[:, 2], terms, reward, N, 0, B, means, all_in)
 
 
 @numba.njit(cache=True, parallel=True)
 def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
                    exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
                    g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-                   pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, use_cells,
-                   means, all_in, nchunks):
+                   pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase_new,
+                   latched_new, use_cells, means, all_in, nchunks):
     # pragma: no cover - numba
     M = B * N
     xy = np.empty((M, 2))
@@ -616,13 +619,14 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
                     exists0, exists1, use_cells, meta, start, order, sorted_xy,
                     coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
                     g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-                    geo, nb_index, nb_f, flags, obs, terms, reward, q0, q1)
+                    geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new,
+                    q0, q1)
     per_swarm = (B + nchunks - 1) // nchunks
     for ch in numba.prange(nchunks):
         b0 = ch * per_swarm
         b1 = min(B, b0 + per_swarm)
         if b0 < b1:
-            swarm_range(geo[:, 4], geo[:, 12], flags[:, 3], terms, reward, N, b0, b1, means,
+            swarm_range(geo[:, 4], geo[:, 11], flags[:, 2], terms, reward, N, b0, b1, means,
                         all_in)
 
 
@@ -638,10 +642,12 @@ def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
     geo = np.empty((B, N, _NGEO))
     nb_index = np.empty((B, N, 2), dtype=np.int64)
     nb_f = np.empty((B, N, 2, 3))
-    flags = np.empty((B, N, 4), dtype=np.bool_)
+    flags = np.empty((B, N, _NFLAGS), dtype=np.bool_)
     obs = np.empty((B, N, static[-1].shape[0]), dtype=np.float32)
     terms = np.empty((5, B, N))
     reward = np.empty((B, N))
+    phase = np.empty((B, N))
+    latched = np.empty((B, N), dtype=np.bool_)
     means = np.empty((B, terms.shape[0] + 4))
     all_in = np.empty(B, dtype=np.bool_)
     act = np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2)
@@ -651,13 +657,14 @@ def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
         np.ascontiguousarray(core.phase).reshape(M), B, N,
         *static,
         pose.reshape(M, 3), control.reshape(M, 2), geo.reshape(M, _NGEO),
-        nb_index.reshape(M, 2), nb_f.reshape(M, 2, 3), flags.reshape(M, 4),
-        obs.reshape(M, -1), terms.reshape(5, M), reward.reshape(M), N >= CELL_LIST_MIN_N,
-        means, all_in,
+        nb_index.reshape(M, 2), nb_f.reshape(M, 2, 3), flags.reshape(M, _NFLAGS),
+        obs.reshape(M, -1), terms.reshape(5, M), reward.reshape(M), phase.reshape(M),
+        latched.reshape(M), N >= CELL_LIST_MIN_N, means, all_in,
     )
     nthreads = numba.get_num_threads()
     if M >= PARALLEL_MIN_ROBOTS and nthreads > 1:
         _step_parallel(*args, max(1, min(4 * nthreads, M // 256)))
     else:
         _step_serial(*args)
-    return pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, (means, all_in)
+    return (pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase, latched,
+            (means, all_in))

@@ -339,13 +339,14 @@ class FormationCore:
         """The fused kernel's step; every exposed array is new (none aliases an earlier one)."""
         from formation_env.core.fast import fused_step
 
-        pose, control, geo, nbi, nbf, flags, obs, terms, reward, means = fused_step(
-            self, action, self._static()
+        pose, control, geo, nbi, nbf, flags, obs, terms, reward, phase, latched, means = (
+            fused_step(self, action, self._static())
         )
         self._means_cache = means
         self.pose = pose
         self.control = control
-        self._last_action = np.clip(action, -1.0, 1.0)
+        # a unicycle's control is its clipped action (the reference path shares it too)
+        self._last_action = control if self._unicycle else np.clip(action, -1.0, 1.0)
         self.t += 1
         self.F = geo[..., 0]
         self.G = geo[..., 1:3]
@@ -354,10 +355,10 @@ class FormationCore:
         self.curve_point = geo[..., 5:7]
         self.tangent = geo[..., 7:9]
         self.target = geo[..., 9:11]
-        self.phase = geo[..., 11]
-        self._se_cache = geo[..., 12]
-        self.latched = flags[..., 2]
-        self._inf_cache = flags[..., 3]
+        self.phase = phase
+        self._se_cache = geo[..., 11]
+        self.latched = latched
+        self._inf_cache = flags[..., 2]
         self.nb = Neighbors(index=nbi, rel=nbf[..., :2], dist=nbf[..., 2], mask=flags[..., :2])
         self.obs = obs
         self.terms = dict(zip(rewards.TERM_NAMES, terms))
