@@ -602,8 +602,10 @@ def _certify(a0, c0, coeffs, dense, d1, d2, d3, start, runs, origin, cell, n, m,
         k1 = int(math.ceil(hi / delta))
         worst = 1e300
         reach = 0.0
+        gpp = 0.0  # the largest |g''| seen (for κ below)
         for k in range(k0, k1 + 1):
             kk = k % nd
+            third = 3.0 * (d1[kk, 0] * d2[kk, 0] + d1[kk, 1] * d2[kk, 1])
             for corner in range(4):
                 px = x0 + (cell if corner & 1 else 0.0)
                 py = y0 + (cell if corner & 2 else 0.0)
@@ -612,6 +614,7 @@ def _certify(a0, c0, coeffs, dense, d1, d2, d3, start, runs, origin, cell, n, m,
                 gp = d1[kk, 0] ** 2 + d1[kk, 1] ** 2 + rx * d2[kk, 0] + ry * d2[kk, 1]
                 worst = min(worst, gp)
                 reach = max(reach, math.sqrt(rx * rx + ry * ry))
+                gpp = max(gpp, abs(third + rx * d3[kk, 0] + ry * d3[kk, 1]))
         lip = 3.0 * m1 * m2 + (reach + m1 * delta) * m3
         if worst - 0.5 * lip * delta <= 1e-9 * m1 * m1:
             continue
@@ -644,15 +647,6 @@ def _certify(a0, c0, coeffs, dense, d1, d2, d3, start, runs, origin, cell, n, m,
         # and M bounds |g''| above. g'' = 3x'·x'' + (x − p)·x‴ is affine in p too: its
         # largest size is at a corner, checked on the samples with the margin of its
         # Lipschitz bound 3·M2² + 4·M1·M3 + (R + M1·δ)·M4 (and never above lip)
-        gpp = 0.0
-        for k in range(k0, k1 + 1):
-            kk = k % nd
-            base = 3.0 * (d1[kk, 0] * d2[kk, 0] + d1[kk, 1] * d2[kk, 1])
-            for corner in range(4):
-                px = x0 + (cell if corner & 1 else 0.0)
-                py = y0 + (cell if corner & 2 else 0.0)
-                v = base + (dense[kk, 0] - px) * d3[kk, 0] + (dense[kk, 1] - py) * d3[kk, 1]
-                gpp = max(gpp, abs(v))
         lip3 = 3.0 * m2 * m2 + 4.0 * m1 * m3 + (reach + m1 * delta) * m4
         big_m = min(gpp + 0.5 * lip3 * delta, lip)
         m_low = worst - 0.5 * lip * delta
@@ -702,7 +696,7 @@ _GRIDS: weakref.WeakKeyDictionary[Any, dict[float, RunGrid]] = weakref.WeakKeyDi
 
 def run_grid(shape: Any, half_size: float) -> RunGrid:
     """The closest-point grid of ``shape`` over ``[−half_size, half_size]²`` (cached per
-    shape object: 0.3-0.6 s to build with the certificate, then every step reuses it)."""
+    shape object: 0.5-0.8 s to build with the certificate, then every step reuses it)."""
     per = _GRIDS.setdefault(shape, {})
     key = float(half_size)
     if key not in per:
