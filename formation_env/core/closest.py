@@ -322,15 +322,14 @@ def _finish(coef, h, tasks, t, th, lo, hi):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
-def _solve_pair(coef, h, tasks, a, b, steps):  # pragma: no cover - numba
+def _solve_pair(coef, h, tasks, a, b):  # pragma: no cover - numba
     """Two refinements, ``(θ, distance, x, y, x', y')`` each.
 
     Why two at once and no jumps: a refinement is a chain of dependent evaluations, so one
-    alone runs at the latency of an evaluation. ``steps`` Newton steps from the start run
-    here for both tasks in the same straight-line code (the bracket and the Gauss-Newton
-    switch are selects), so the CPU overlaps the two chains; the next evaluation is then
-    checked (:func:`_finish`). Two steps for a parabola start (error O(h²)), one for a
-    certified cell's quadratic start.
+    alone runs at the latency of an evaluation. Two Newton steps from the parabola start
+    (error O(h²)) run here for both tasks in the same straight-line code (the bracket and
+    the Gauss-Newton switch are selects), so the CPU overlaps the two chains; the next
+    evaluation is then checked (:func:`_finish`).
     """
     ta = tasks[a, _T_START]
     la = tasks[a, _T_LO]
@@ -342,7 +341,7 @@ def _solve_pair(coef, h, tasks, a, b, steps):  # pragma: no cover - numba
     pya = tasks[a, _T_PY]
     pxb = tasks[b, _T_PX]
     pyb = tasks[b, _T_PY]
-    for _ in range(steps):
+    for _ in range(2):
         ta, la, ha = _newton_step(coef, h, ta, la, ha, pxa, pya)
         tb, lb, hb = _newton_step(coef, h, tb, lb, hb, pxb, pyb)
     return _finish(coef, h, tasks, a, ta, la, ha), _finish(coef, h, tasks, b, tb, lb, hb)
@@ -408,10 +407,10 @@ def _solve_certified(coef, h, tasks, t0, t1, out, q0):  # pragma: no cover - num
 
 
 @numba.njit(cache=True, inline="always")
-def _solve_rows(coef, h, tasks, t0, t1, steps, out, q0):  # pragma: no cover - numba
+def _solve_rows(coef, h, tasks, t0, t1, out, q0):  # pragma: no cover - numba
     """Solve task rows ``[t0, t1)`` (an even count) in pairs; keep each robot's nearest."""
     for t in range(t0, t1, 2):
-        res_a, res_b = _solve_pair(coef, h, tasks, t, t + 1, steps)
+        res_a, res_b = _solve_pair(coef, h, tasks, t, t + 1)
         for k in range(2):
             th, dist, x, y, tx, ty = res_a if k == 0 else res_b
             r = int(tasks[t + k, _T_ROBOT]) - q0
@@ -493,7 +492,7 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
             for col in range(TASK_COLUMNS):
                 tasks[ct, col] = tasks[ct + 1, col]
         # a robot's tasks are in sample order: ties go to the first
-        _solve_rows(coef, h, tasks, 0, nt + nt % 2, 2, out, q0)
+        _solve_rows(coef, h, tasks, 0, nt + nt % 2, out, q0)
         _solve_certified(coef, h, tasks, ct, cap, out, q0)
         for k in range(qs - q0, q - q0):
             if out[k, 1] == 1e300:  # pragma: no cover - the best sample always qualifies
