@@ -20,7 +20,7 @@ recurrence, ~70 ns) rather than at its throughput. Two exact-to-round-off replac
   the same start. Points outside the grid scan all samples as one run.
 * Certified cells (:func:`_certify`): where a cell's candidates form one run and the
   squared distance is provably convex on its interval for every point of the cell, the
-  answer is one refinement from the second-order Taylor expansion of the centre's θ in
+  answer is the root refined from the second-order Taylor expansion of the centre's θ in
   the point, and the scan is skipped (three quarters of the arena for the library star).
 
 The refinements of a block of robots are queued and solved two at a time
@@ -459,8 +459,8 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
                     cert = -1
             if cert >= 0:
                 # one interval holds the global minimum and the distance is convex on it
-                # for every point of the cell: one refinement, started from the centre's
-                # θ moved along its second-order Taylor expansion in the point
+                # for every point of the cell: one Newton step (_certified_one), started
+                # from the centre's θ moved along its second-order Taylor expansion
                 iy = cert // g_n
                 ix = cert - iy * g_n
                 ux = px - (g_origin + (ix + 0.5) * g_cell)

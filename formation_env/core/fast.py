@@ -17,8 +17,9 @@ Two algorithmic changes, both exact:
 
 * Closest point (:mod:`formation_env.core.closest`): a certified Taylor table of the curve,
   a grid of candidate sample runs over the arena (the reference's candidates and tests),
-  and *certified* cells where one refinement from a gradient start is provably the global
-  minimum. Points outside the grid take the full pass.
+  and *certified* cells where one Newton step from a second-order start is provably the
+  global minimum, to a bound checked per robot. Points outside the grid take the full
+  pass.
 * Neighbours: brute force for small swarms; above :data:`CELL_LIST_MIN_N` a cell list: the
   3×3 block of cells first, as three contiguous ranges of cell-sorted coordinates, then a
   ring search where needed (exact: rings stop once no unvisited robot can be nearer, or
