@@ -232,25 +232,22 @@ _EXTRAPOLATION_TOLERANCE = 1e-13
 
 
 @numba.njit(cache=True, inline="always")
-def _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, px, py, q, tasks,
-                  nt):  # pragma: no cover - numba
+def _queue_minima(padded, spacing, g_start, g_runs, cell, px, py, q, tasks, nt):
+    # pragma: no cover - numba
     """Append to ``tasks`` every coarse local minimum of (px, py) that the reference would
-    refine (the tests of ``shapes.kernels._closest_range``, on the cell's runs); returns the
-    new task count."""
+    refine (the tests of ``shapes.kernels._closest_range``, on the runs of grid cell
+    ``cell``, or on every sample where ``cell`` is −1); returns the new task count."""
     m = padded.shape[0] - 2
     hc = 2.0 * math.pi / m
-    fx = (px - g_origin) / g_cell
-    fy = (py - g_origin) / g_cell
-    inside = 0.0 <= fx < g_n and 0.0 <= fy < g_n
+    inside = cell >= 0
     if inside:
-        c = int(fy) * g_n + int(fx)
-        r0 = g_start[c]
-        r1 = g_start[c + 1]
+        r0 = g_start[cell]
+        r1 = g_start[cell + 1]
     else:  # outside the grid: every sample, as one run
         r0 = 0
         r1 = 1
-    # one pass: the best sample, and every local minimum as a tentative task (with its
-    # squared distance); local minima are few, so the test is rarely true
+    # one pass: the best sample, and every local minimum as a tentative row holding only
+    # (j, three squared distances); local minima are few, so the test is rarely true
     best = 1e300
     n0 = nt
     for r in range(r0, r1):
@@ -262,26 +259,30 @@ def _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, px, p
             dp = _sq(padded, j + 2, px, py)
             best = min(best, dj)
             if dj <= dm and dj <= dp:
-                th0 = j * hc
-                tasks[nt, _T_ROBOT] = q
-                tasks[nt, _T_LO] = th0 - hc
-                tasks[nt, _T_HI] = th0 + hc
-                tasks[nt, _T_START] = _parabola_start(th0, hc, dm, dj, dp)
-                tasks[nt, _T_PX] = px
-                tasks[nt, _T_PY] = py
+                tasks[nt, _T_LO] = j
+                tasks[nt, _T_HI] = dm
+                tasks[nt, _T_START] = dp
                 tasks[nt, _T_D2] = dj
                 nt += 1
             dm = dj
             dj = dp
-    # keep, in order, the minima within √best + spacing (the reference's margin)
+    # queue, in order, the minima within √best + spacing (the reference's margin); row
+    # ``kept`` ≤ t is written only after row t is read
     margin = math.sqrt(best) + spacing
     margin2 = margin * margin
     kept = n0
     for t in range(n0, nt):
-        if tasks[t, _T_D2] <= margin2:
-            if kept != t:
-                for col in range(TASK_COLUMNS):
-                    tasks[kept, col] = tasks[t, col]
+        dj = tasks[t, _T_D2]
+        if dj <= margin2:
+            th0 = int(tasks[t, _T_LO]) * hc
+            start = _parabola_start(th0, hc, tasks[t, _T_HI], dj, tasks[t, _T_START])
+            tasks[kept, _T_ROBOT] = q
+            tasks[kept, _T_LO] = th0 - hc
+            tasks[kept, _T_HI] = th0 + hc
+            tasks[kept, _T_START] = start
+            tasks[kept, _T_PX] = px
+            tasks[kept, _T_PY] = py
+            tasks[kept, _T_D2] = dj
             kept += 1
     return kept
 
@@ -452,11 +453,10 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
             py = xy[q, 1]
             fx = (px - g_origin) / g_cell
             fy = (py - g_origin) / g_cell
-            cert = -1
+            cell = -1
             if 0.0 <= fx < g_n and 0.0 <= fy < g_n:
-                cert = int(fy) * g_n + int(fx)
-                if g_cert[cert, 0] == 0.0:
-                    cert = -1
+                cell = int(fy) * g_n + int(fx)
+            cert = cell if cell >= 0 and g_cert[cell, 0] != 0.0 else -1
             if cert >= 0:
                 # one interval holds the global minimum and the distance is convex on it
                 # for every point of the cell: one Newton step (_certified_one), started
@@ -480,8 +480,8 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
                 tasks[ct, _T_KAPPA] = g_cert[cert, 9]
                 tasks[ct, _T_MAX_STEP] = g_cert[cert, 10]
             else:
-                nt = _queue_minima(padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
-                                   px, py, q, tasks, nt)
+                nt = _queue_minima(padded, spacing, g_start, g_runs, cell, px, py, q, tasks,
+                                   nt)
             q += 1
         # even counts: a copy of the last task, solved twice (the gap holds ≥ 2 rows)
         if nt % 2 == 1:
