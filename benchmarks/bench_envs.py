@@ -40,6 +40,9 @@ __all__ = ["run_benchmark", "format_table", "plot_scaling", "main"]
 
 Step = Callable[[], None]
 
+#: steps of one timed round of the vector-env cases (see run_benchmark)
+VECTOR_ROUND_STEPS = 30
+
 
 # ---------------------------------------------------------------------- timing helpers
 def _interleaved(
@@ -347,9 +350,12 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
             makers["vmas"] = lambda b=b, n=n: _vmas_vector(b, n)
         fns = {k: m() for k, m in makers.items()}
         threads = {k: _best_threads(k, fn, 2) for k, fn in fns.items()}
-        # each side at its own best thread count, alternating sides round by round
+        # each side at its own best thread count, alternating sides round by round. 30
+        # steps a round: after a switch the other side's idle OpenMP threads keep spinning
+        # for tens of ms (ours took 5.0 ms for the first step after a VMAS round and
+        # 3.4 ms from the eighth on), a transient that 10-step rounds weighed at ~10 %
         t: dict[str, list[float]] = {k: [] for k in fns}
-        steps = 3 if quick else 10
+        steps = 5 if quick else VECTOR_ROUND_STEPS
         for _ in range(rounds):
             for k, fn in fns.items():
                 _set_threads(k, threads[k])
