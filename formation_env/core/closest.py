@@ -395,9 +395,10 @@ def _solve_certified(coef, h, tasks, t0, t1, out, q0):  # pragma: no cover - num
             if not ok:
                 lo = tasks[tk, _T_LO]
                 hi = tasks[tk, _T_HI]
+                # from the iterate if it is in the interval (a NaN is not), else the start
+                th = th if lo <= th <= hi else tasks[tk, _T_START]
                 th, dist, x, y, tx, ty = _refine_table(
-                    coef, h, tasks[tk, _T_PX], tasks[tk, _T_PY], lo, hi,
-                    min(max(th, lo), hi), 30)
+                    coef, h, tasks[tk, _T_PX], tasks[tk, _T_PY], lo, hi, th, 30)
             r = int(tasks[tk, _T_ROBOT]) - q0
             out[r, 0] = th
             out[r, 1] = dist
