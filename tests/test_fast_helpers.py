@@ -12,18 +12,11 @@ from formation_env.shapes.kernels import mod_2pi
 
 
 @numba.njit
-def _mod_all(x):
+def _apply(fn, x):
+    """``fn`` (a jitted scalar function) on every element, compiled as the kernels call it."""
     out = np.empty_like(x)
     for i in range(x.shape[0]):
-        out[i] = mod_2pi(x[i])
-    return out
-
-
-@numba.njit
-def _cos_all(x):
-    out = np.empty_like(x)
-    for i in range(x.shape[0]):
-        out[i] = _cos_small(x[i])
+        out[i] = fn(x[i])
     return out
 
 
@@ -37,7 +30,7 @@ def test_mod_2pi_is_np_mod_bit_for_bit() -> None:
     ])  # fmt: skip
     x = np.concatenate([edges, rng.uniform(-30.0, 30.0, 100_000),
                         rng.uniform(0.0, 4.0 * math.pi, 100_000)])
-    got = _mod_all(x)
+    got = _apply(mod_2pi, x)
     want = np.mod(x, two_pi)
     # bit for bit, the sign of zero included
     np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
@@ -45,4 +38,4 @@ def test_mod_2pi_is_np_mod_bit_for_bit() -> None:
 
 def test_cos_small_matches_libm() -> None:
     y = np.concatenate([np.linspace(-_SMALL_ANGLE, _SMALL_ANGLE, 20_001), [0.0, 1.0, -3.0]])
-    np.testing.assert_allclose(_cos_all(y), np.cos(y), rtol=2e-16, atol=0.0)
+    np.testing.assert_allclose(_apply(_cos_small, y), np.cos(y), rtol=2e-16, atol=0.0)

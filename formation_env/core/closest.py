@@ -146,12 +146,18 @@ def curve_table(shape: Any) -> CurveTable:
     return table
 
 
+@numba.njit(cache=True, inline="always")
+def _segment(coef, h, th):  # pragma: no cover - numba
+    """The table segment of θ and the offset from its centre: ``(k, s)``."""
+    kk = math.floor(th * (coef.shape[0] * _INV_TWO_PI))
+    s = th - (kk + 0.5) * h
+    return int(kk) & (coef.shape[0] - 1), s  # K is a power of two; wraps negative k too
+
+
 @numba.njit(cache=True, inline="always", fastmath={"contract"})
 def table_point(coef, h, th):  # pragma: no cover - numba
     """x(θ), x'(θ), x''(θ) from the table: one Horner pass per coordinate."""
-    kk = math.floor(th * (coef.shape[0] * _INV_TWO_PI))
-    s = th - (kk + 0.5) * h
-    k = int(kk) & (coef.shape[0] - 1)  # K is a power of two; wraps negative k too
+    k, s = _segment(coef, h, th)
     x = coef[k, 0, TAYLOR_DEGREE]
     y = coef[k, 1, TAYLOR_DEGREE]
     dx = 0.0
@@ -171,9 +177,7 @@ def table_point(coef, h, th):  # pragma: no cover - numba
 @numba.njit(cache=True, inline="always", fastmath={"contract"})
 def table_point3(coef, h, th):  # pragma: no cover - numba
     """:func:`table_point` plus the third derivatives: ``(x, y, x', y', x'', y'', x‴, y‴)``."""
-    kk = math.floor(th * (coef.shape[0] * _INV_TWO_PI))
-    s = th - (kk + 0.5) * h
-    k = int(kk) & (coef.shape[0] - 1)
+    k, s = _segment(coef, h, th)
     x = coef[k, 0, TAYLOR_DEGREE]
     y = coef[k, 1, TAYLOR_DEGREE]
     dx = 0.0

@@ -154,6 +154,15 @@ def _dynamics(pose, action, P, unicycle, out_pose, out_control, xy, heading_cs, 
 
 
 @numba.njit(cache=True, inline="always")
+def _unit(x, y):  # pragma: no cover - numba
+    """(x, y) scaled to unit length, or (0, 0) below 1e-12 (as ``core.kernels``)."""
+    n = math.sqrt(x * x + y * y)
+    if n > 1e-12:
+        return x / n, y / n
+    return 0.0, 0.0
+
+
+@numba.njit(cache=True, inline="always")
 def _offer(d2, j, b0, j0, b1, j1):  # pragma: no cover - numba
     """Insert candidate (d2, j) into the sorted pair; ties go to the lower index."""
     if d2 < b0 or (d2 == b0 and j < j0):
@@ -504,26 +513,14 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
         o[4] = x - cx
         o[5] = y - cy
         o[6] = math.tanh(fq / s_f)
-        gn = math.sqrt(gx * gx + gy * gy)
-        if gn > 1e-12:
-            gx /= gn
-            gy /= gn
-        else:
-            gx = 0.0
-            gy = 0.0
+        gx, gy = _unit(gx, gy)
         o[7] = c * gx + s * gy
         o[8] = c * gy - s * gx
         vx = cpx - x
         vy = cpy - y
         o[9] = c * vx + s * vy
         o[10] = c * vy - s * vx
-        tn = math.sqrt(tx * tx + ty * ty)
-        if tn > 1e-12:
-            tx /= tn
-            ty /= tn
-        else:
-            tx = 0.0
-            ty = 0.0
+        tx, ty = _unit(tx, ty)
         o[11] = c * tx + s * ty
         o[12] = c * ty - s * tx
         o[13] = -cdist if fq < 0.0 else cdist
