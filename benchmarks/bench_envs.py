@@ -45,6 +45,18 @@ VECTOR_ROUND_STEPS = 30
 
 
 # ---------------------------------------------------------------------- timing helpers
+def _cycling(step_fn: Callable[[Any], Any], actions: list[Any]) -> Step:
+    """A step function that feeds ``step_fn`` the pre-drawn ``actions`` in turn (drawing
+    them inside the timed loop would time the random generator)."""
+    k = [0]
+
+    def step() -> None:
+        step_fn(actions[k[0] % len(actions)])
+        k[0] += 1
+
+    return step
+
+
 def _interleaved(
     makers: dict[str, Callable[[], Step]], rounds: int, steps: int
 ) -> dict[str, float]:
@@ -132,13 +144,7 @@ def _ours_parallel(n: int, seed: int = 0, **kw: Any) -> Step:
         {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents}
         for _ in range(64)
     ]
-    k = [0]
-
-    def step() -> None:
-        env.step(acts[k[0] % 64])
-        k[0] += 1
-
-    return step
+    return _cycling(env.step, acts)
 
 
 def _large_kwargs(n: int) -> dict[str, Any]:
@@ -155,13 +161,7 @@ def _ours_vector(b: int, n: int, seed: int = 0, **kw: Any) -> Step:
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     acts = [rng.uniform(-1, 1, (b, 2 * n)).astype(np.float32) for _ in range(4)]
-    k = [0]
-
-    def step() -> None:
-        env.step(acts[k[0] % 4])
-        k[0] += 1
-
-    return step
+    return _cycling(env.step, acts)
 
 
 # ---------------------------------------------------------------------- peers
@@ -175,13 +175,7 @@ def _mpe2_parallel(n: int, seed: int = 0) -> Step:
         {a: rng.uniform(0, 1, env.action_space(a).shape).astype(np.float32) for a in env.agents}
         for _ in range(64)
     ]
-    k = [0]
-
-    def step() -> None:
-        env.step(acts[k[0] % 64])
-        k[0] += 1
-
-    return step
+    return _cycling(env.step, acts)
 
 
 def _vmas_scenario() -> Any:
@@ -244,14 +238,11 @@ def _vmas_vector(b: int, n: int, seed: int = 0) -> Step:
     env.reset()
     gen = torch.Generator().manual_seed(seed)
     acts = [[torch.rand((b, 2), generator=gen) * 2 - 1 for _ in range(n)] for _ in range(4)]
-    k = [0]
-
-    def step() -> None:
+    def step_no_grad(actions: Any) -> None:
         with torch.no_grad():
-            env.step(acts[k[0] % 4])
-        k[0] += 1
+            env.step(actions)
 
-    return step
+    return _cycling(step_no_grad, acts)
 
 
 # ---------------------------------------------------------------------- RSS child

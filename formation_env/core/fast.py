@@ -344,6 +344,18 @@ def _sq_dists(xy, base, n, x, y, d2):  # pragma: no cover - numba
         d2[j] = dx * dx + dy * dy
 
 
+@numba.njit(cache=True, inline="always", fastmath={"nnan", "nsz"})
+def _first_min(d2, n):  # pragma: no cover - numba
+    """The first index of the minimum of ``d2[:n]`` (a min-reduction, then a scan)."""
+    m = np.inf
+    for j in range(n):
+        m = min(m, d2[j])
+    j = 0
+    while d2[j] != m:
+        j += 1
+    return j
+
+
 @numba.njit(cache=True, fastmath={"nnan", "nsz"})
 def _argmin2(d2, n, i):  # pragma: no cover - numba
     """The two nearest of ``d2[:n]`` other than ``i`` (ties to the lower index, as the
@@ -352,20 +364,9 @@ def _argmin2(d2, n, i):  # pragma: no cover - numba
     minima; a minimum is exact in any order, and squared distances are never NaN or −0)
     and two short scans find the first index attaining each."""
     d2[i] = np.inf
-    m0 = np.inf
-    for j in range(n):
-        m0 = min(m0, d2[j])
-    j0 = 0
-    while d2[j0] != m0:
-        j0 += 1
+    j0 = _first_min(d2, n)
     d2[j0] = np.inf
-    m1 = np.inf
-    for j in range(n):
-        m1 = min(m1, d2[j])
-    j1 = 0
-    while d2[j1] != m1:
-        j1 += 1
-    return j0, j1
+    return j0, _first_min(d2, n)
 
 
 @numba.njit(cache=True)
