@@ -57,8 +57,12 @@ def _close(a: np.ndarray, b: np.ndarray, what: str) -> None:
         ({"n_robots": 50, "reward_weights": {"collision": 1, "effort": 0.5, "tracking": 2}}, 2),
         ({"n_robots": 300, "robot_radius": 0.01, "sensing_radius": 0.3}, 1),  # cell list
         ({"n_robots": 120, "shape": "ellipse", "dynamics": "point"}, 2),  # cell list, B > 1
+        ({"n_robots": 5}, 70),  # brute force in SIMD over swarms: two lane groups
+        ({"n_robots": 80, "dynamics": "point"}, 16),  # batched brute force above N = 64
+        ({"n_robots": 5}, 500),  # threaded: chunk edges cut swarms
     ],
-    ids=["N6", "N2-point", "N1", "N50-all-terms", "N300-cells", "N120-cells-B2"],
+    ids=["N6", "N2-point", "N1", "N50-all-terms", "N300-cells", "N120-cells-B2", "N5-B70",
+         "N80-B16-brute", "N5-B500-threads"],
 )
 def test_fused_step_equals_reference(kwargs: dict, B: int) -> None:
     fast, ref = _pair(kwargs, B)

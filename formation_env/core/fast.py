@@ -20,7 +20,8 @@ Two algorithmic changes, both exact:
   and *certified* cells where one Newton step from a second-order start is provably the
   global minimum, to a bound checked per robot. Points outside the grid take the full
   pass.
-* Neighbours: brute force for small swarms; above :data:`CELL_LIST_MIN_N` a cell list: the
+* Neighbours: brute force for small swarms, in SIMD over up to 64 swarms at once
+  (:func:`_nb_brute`); for large ones (:func:`uses_cell_list`) a cell list: the
   3×3 block of cells first, as three contiguous ranges of cell-sorted coordinates, then a
   ring search where needed (exact: rings stop once no unvisited robot can be nearer, or
   once they lie beyond the sensing radius, where a neighbour would not be sensed). Ties
@@ -43,17 +44,22 @@ from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
 from formation_env.shapes.kernels import _block, mod_2pi
 
 __all__ = [
+    "BATCHED_BRUTE_MAX_N",
+    "BATCHED_BRUTE_MIN_SWARMS",
     "CELL_LIST_MIN_N",
     "PARALLEL_MIN_ROBOTS",
     "fused_step",
     "GEO_COLUMNS",
+    "uses_cell_list",
 ]
 
-#: swarms of at least this many robots use the cell list for neighbours (brute force
-#: below). Measured on the shared 2-core CPU, whole fused step per robot, one thread,
-#: B·N ≈ 8192 (brute / cells, µs): N = 32 2.53/2.56, N = 64 2.40/2.31, N = 128 2.83/2.61,
-#: N = 256 4.10/2.57, N = 1000 8.97/3.23. The crossover is N ≈ 64.
+#: swarms of at least this many robots use the cell list for neighbours when the batch
+#: has fewer than :data:`BATCHED_BRUTE_MIN_SWARMS` swarms (brute force below)
 CELL_LIST_MIN_N: int = 64
+#: from this many swarms on, the brute force runs in SIMD over swarms (:func:`_nb_brute`)
+BATCHED_BRUTE_MIN_SWARMS: int = 16
+#: ... and it stays faster than the cell list below this many robots per swarm
+BATCHED_BRUTE_MAX_N: int = 320
 #: below this many robots in total the serial kernel runs (thread start-up dominates)
 PARALLEL_MIN_ROBOTS: int = 2048
 #: rows of the closest-point task buffer (refinements solved per pass)
@@ -334,39 +340,62 @@ def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
     return j0, j1
 
 
-@numba.njit(cache=True, inline="always")
-def _sq_dists(xy, base, n, x, y, d2):  # pragma: no cover - numba
-    """``d2[j]``: squared distance from (x, y) to robot ``base + j`` (a loop that
-    vectorises; same arithmetic as the scalar search, no fastmath)."""
-    for j in range(n):
-        dx = xy[base + j, 0] - x
-        dy = xy[base + j, 1] - y
-        d2[j] = dx * dx + dy * dy
+#: swarms whose brute-force neighbour search shares one pass (the SIMD lanes)
+_SWARM_LANES: int = 64
 
 
-@numba.njit(cache=True, inline="always", fastmath={"nnan", "nsz"})
-def _first_min(d2, n):  # pragma: no cover - numba
-    """The first index of the minimum of ``d2[:n]`` (a min-reduction, then a scan)."""
-    m = np.inf
-    for j in range(n):
-        m = min(m, d2[j])
-    j = 0
-    while d2[j] != m:
-        j += 1
-    return j
+@numba.njit(cache=True)
+def _nb_brute(xy, N, q0, q1, nbk):  # pragma: no cover - numba
+    """``nbk[q − q0]``: the two nearest robots of robot q's swarm (local indices, −1 where
+    none), for q in [q0, q1), ties to the lower index as the reference.
 
-
-@numba.njit(cache=True, fastmath={"nnan", "nsz"})
-def _argmin2(d2, n, i):  # pragma: no cover - numba
-    """The two nearest of ``d2[:n]`` other than ``i`` (ties to the lower index, as the
-    reference); ``d2`` is scratch. Why: with 50 robots the branchy one-pass insertion was
-    a third of the step. Two min-reductions vectorise (nnan/nsz only let LLVM use SIMD
-    minima; a minimum is exact in any order, and squared distances are never NaN or −0)
-    and two short scans find the first index attaining each."""
-    d2[i] = np.inf
-    j0 = _first_min(d2, n)
-    d2[j0] = np.inf
-    return j0, _first_min(d2, n)
+    Why this layout: one robot's search is a chain of dependent selects, and a min-reduction
+    plus a scan mispredicts its exit (~34 ns per robot at N = 5, ~190 at N = 50). Here
+    the lanes are up to 64 *swarms*: robot i of every swarm is offered candidate j at once,
+    from coordinates transposed to ``(N, lanes)``, so the select chain runs in SIMD over
+    swarms (~4 ns per robot at N = 5, ~30 at N = 50). Each lane does exactly the scalar
+    arithmetic of the reference, candidates in increasing j with a strict ``<``, so a lane
+    keeps the lower index on ties and no result depends on the other lanes."""
+    L = _SWARM_LANES
+    X = np.empty((N, L))
+    Y = np.empty((N, L))
+    b0 = np.empty(L)
+    b1 = np.empty(L)
+    j0 = np.empty(L, dtype=np.int64)
+    j1 = np.empty(L, dtype=np.int64)
+    s_end = (q1 - 1) // N + 1
+    for s0 in range(q0 // N, s_end, L):
+        g = min(L, s_end - s0)
+        for j in range(N):
+            for s in range(g):
+                X[j, s] = xy[(s0 + s) * N + j, 0]
+                Y[j, s] = xy[(s0 + s) * N + j, 1]
+        for i in range(N):
+            for s in range(g):
+                b0[s] = np.inf
+                b1[s] = np.inf
+                j0[s] = -1
+                j1[s] = -1
+            for j in range(N):
+                if j == i:
+                    continue
+                for s in range(g):
+                    dx = X[j, s] - X[i, s]
+                    dy = Y[j, s] - Y[i, s]
+                    d = dx * dx + dy * dy
+                    lt0 = d < b0[s]
+                    lt1 = d < b1[s]
+                    nb1 = b0[s] if lt0 else (d if lt1 else b1[s])
+                    nj1 = j0[s] if lt0 else (j if lt1 else j1[s])
+                    b0[s] = d if lt0 else b0[s]
+                    j0[s] = j if lt0 else j0[s]
+                    b1[s] = nb1
+                    j1[s] = nj1
+            for s in range(g):
+                q = (s0 + s) * N + i
+                if q0 <= q < q1:
+                    nbk[q - q0, 0] = j0[s]
+                    nbk[q - q0, 1] = j1[s]
 
 
 @numba.njit(cache=True)
@@ -389,7 +418,9 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
     fv = np.empty(bs)
     Fb = np.empty(q1 - q0)
     Gb = np.empty((q1 - q0, 2))
-    d2nb = np.empty(N)
+    nbk = np.empty((q1 - q0, 2), dtype=np.int64)
+    if not use_cells:
+        _nb_brute(xy, N, q0, q1, nbk)
     for s in range(q0, q1, bs):
         mm = min(bs, q1 - s)
         _block(xy[q0:q1], ip_ox, ip_oy, ip_inv, cheb, s - q0, mm, Fb, Gb,
@@ -415,18 +446,11 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
         x = xy[q, 0]
         y = xy[q, 1]
         # --- neighbours (neighbors.two_nearest)
-        if N >= 3:
-            if use_cells:
-                k0, k1 = _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense)
-            else:
-                _sq_dists(xy, b * N, N, x, y, d2nb)
-                k0, k1 = _argmin2(d2nb, N, i)
-        elif N == 2:
-            k0 = 1 - i
-            k1 = -1
+        if use_cells:
+            k0, k1 = _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense)
         else:
-            k0 = -1
-            k1 = -1
+            k0 = nbk[q - q0, 0]
+            k1 = nbk[q - q0, 1]
         se_sum = 0.0
         se_cnt = 0
         ok_all = True
@@ -629,6 +653,20 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
                         all_in)
 
 
+def uses_cell_list(B: int, N: int) -> bool:
+    """Whether the fused step finds neighbours with the cell list (else brute force).
+
+    Measured on the shared 2-core CPU, whole fused step per robot, one thread (brute /
+    cells, ns): one swarm N = 64 874/692, N = 128 924/613; B = 4, N = 64 585/610, N = 128
+    739/559; B·N ≈ 8192, N = 64 324/453, N = 128 409/509, N = 256 442/481, N = 320
+    515/483, N = 384 982/486, N = 512 1167/515. The brute force is SIMD over swarms, so it
+    needs enough of them.
+    """
+    if N < CELL_LIST_MIN_N:
+        return False
+    return B < BATCHED_BRUTE_MIN_SWARMS or N >= BATCHED_BRUTE_MAX_N
+
+
 def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
     """One step of every robot; returns the fresh output arrays (see ``FormationCore``).
 
@@ -658,7 +696,7 @@ def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
         pose.reshape(M, 3), control.reshape(M, 2), geo.reshape(M, _NGEO),
         nb_index.reshape(M, 2), nb_f.reshape(M, 2, 3), flags.reshape(M, _NFLAGS),
         obs.reshape(M, -1), terms.reshape(5, M), reward.reshape(M), phase.reshape(M),
-        latched.reshape(M), N >= CELL_LIST_MIN_N, means, all_in,
+        latched.reshape(M), uses_cell_list(B, N), means, all_in,
     )
     nthreads = numba.get_num_threads()
     if M >= PARALLEL_MIN_ROBOTS and nthreads > 1:
