@@ -397,3 +397,45 @@ def test_ip_kernel_result_does_not_depend_on_batch_position() -> None:
     f_mid, g_mid = shape.ip_and_gradient(xy[5:105])  # other block boundaries
     np.testing.assert_array_equal(f_mid, f_all[5:105])
     np.testing.assert_array_equal(g_mid, g_all[5:105])
+
+
+def test_generated_ip_module_is_up_to_date() -> None:
+    """The committed unrolled kernel is exactly what the generator writes."""
+    from formation_env.shapes.ip_codegen import generate, module_path
+
+    with open(module_path(), encoding="utf-8") as fh:
+        assert fh.read() == generate(), "run python -m formation_env.shapes.ip_codegen"
+
+
+@pytest.mark.parametrize("m", [1, 5, 64])
+def test_unrolled_ip_kernel_equals_the_generic_one_bit_for_bit(m: int) -> None:
+    """Degree 14 takes the unrolled kernel; it must compute the generic kernel's arithmetic
+    exactly (whole blocks, SIMD tails, single points), and both match numpy to round-off."""
+    import numba
+
+    from formation_env.shapes import kernels
+
+    d = kernels.UNROLLED_SIZE
+
+    centre, scale = np.array([0.1, -0.2]), 2.5
+
+    @numba.njit
+    def generic(xy, c, f, g):
+        s = (d, 64)
+        kernels._block_generic(xy, 0.1, -0.2, 1.0 / 2.5, c, 0, xy.shape[0], f, g, np.empty(s),
+                               np.empty(s), np.empty(s), np.empty(s), np.empty(64),
+                               np.empty(64), np.empty(64), np.empty(64), np.empty(64))
+
+    rng = np.random.default_rng(m)
+    for _ in range(3):
+        c = np.triu(rng.normal(size=(d, d)))[:, ::-1]  # total degree ≤ d − 1, as an IP
+        xy = rng.uniform(-3.0, 3.0, (m, 2))
+        f_u, g_u = kernels.ip_and_gradient(xy, centre, scale, c)
+        f_g, g_g = np.empty(m), np.empty((m, 2))
+        generic(xy, c, f_g, g_g)
+        np.testing.assert_array_equal(f_u, f_g)
+        np.testing.assert_array_equal(g_u, g_g)
+        f_n, g_n = ip_and_gradient_numpy(xy, centre, scale, c)
+        size = np.abs(c).sum() * 3.0**d  # |T_k(u)| ≤ (2|u| + 1)^k bounds the terms
+        np.testing.assert_allclose(f_u, f_n, rtol=0, atol=1e-14 * size)
+        np.testing.assert_allclose(g_u, g_n, rtol=0, atol=1e-13 * size * d * d)

@@ -65,7 +65,9 @@ PARALLEL_MIN_ROBOTS: int = 2048
 #: rows of the closest-point task buffer (refinements solved per pass)
 _TASK_ROWS: int = 1024
 
-drop_stale_cache(__file__, "shapes/kernels.py", "core/closest.py", "core/reductions.py")
+drop_stale_cache(
+    __file__, "shapes/kernels.py", "shapes/_ip_unrolled.py", "core/closest.py", "core/reductions.py"
+)
 
 
 #: columns of the float64 geometry buffer ``geo (M, len)`` the kernel fills (the phase

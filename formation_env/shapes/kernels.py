@@ -16,6 +16,10 @@ import math
 import numba
 import numpy as np
 
+from formation_env._numba_cache import drop_stale_cache
+from formation_env.shapes._ip_unrolled import SIZE as UNROLLED_SIZE
+from formation_env.shapes._ip_unrolled import ip_block_unrolled
+
 __all__ = [
     "PARALLEL_THRESHOLD",
     "closest_on_curve",
@@ -34,12 +38,35 @@ _FOUR_PI = 4.0 * math.pi
 PARALLEL_THRESHOLD = 8192
 
 
+drop_stale_cache(__file__, "shapes/_ip_unrolled.py")
+
+
 @numba.njit(cache=True, fastmath={"contract"})
 def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv):
     # pragma: no cover - numba; scratch arrays are (D+1, _BLOCK) / (_BLOCK,), reused.
-    # "contract" only fuses a multiply and an add into one FMA (+10 % here); nothing is
-    # reassociated, so the SIMD body and the scalar tail compute a point alike and its
-    # result never depends on its position in the batch
+    # Degree 14 takes the generated, unrolled kernel (bit-identical to the generic one)
+    if c.shape[0] == UNROLLED_SIZE:
+        for p in range(m):
+            g[p] = (xy[start + p, 0] - ox) * inv
+            gd[p] = (xy[start + p, 1] - oy) * inv
+        ip_block_unrolled(g, gd, c, m, f, fu, fv)
+        for p in range(m):
+            f_out[start + p] = f[p]
+            g_out[start + p, 0] = fu[p] * inv
+            g_out[start + p, 1] = fv[p] * inv
+    else:
+        _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd,
+                       f, fu, fv)
+
+
+@numba.njit(cache=True, fastmath={"contract"})
+def _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f,
+                   fu, fv):
+    # pragma: no cover - numba. "contract" only fuses a multiply and an add into one FMA
+    # (+10 % here), and every sum is written so that only one way to fuse exists
+    # ((t + t) + 2u·t', not 2t + 2u·t'); nothing is reassociated, so the SIMD body and the
+    # scalar tail compute a point alike and its result never depends on its position in
+    # the batch
     d = c.shape[0]
     for p in range(m):
         tu[0, p] = 1.0
@@ -53,12 +80,12 @@ def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, 
             dtv[1, p] = 1.0
     for k in range(2, d):
         for p in range(m):
-            uu = tu[1, p]
-            vv = tv[1, p]
-            tu[k, p] = 2.0 * uu * tu[k - 1, p] - tu[k - 2, p]
-            dtu[k, p] = 2.0 * tu[k - 1, p] + 2.0 * uu * dtu[k - 1, p] - dtu[k - 2, p]
-            tv[k, p] = 2.0 * vv * tv[k - 1, p] - tv[k - 2, p]
-            dtv[k, p] = 2.0 * tv[k - 1, p] + 2.0 * vv * dtv[k - 1, p] - dtv[k - 2, p]
+            u2 = 2.0 * tu[1, p]
+            v2 = 2.0 * tv[1, p]
+            tu[k, p] = u2 * tu[k - 1, p] - tu[k - 2, p]
+            dtu[k, p] = (tu[k - 1, p] + tu[k - 1, p]) + u2 * dtu[k - 1, p] - dtu[k - 2, p]
+            tv[k, p] = v2 * tv[k - 1, p] - tv[k - 2, p]
+            dtv[k, p] = (tv[k - 1, p] + tv[k - 1, p]) + v2 * dtv[k - 1, p] - dtv[k - 2, p]
     for p in range(m):
         f[p] = 0.0
         fu[p] = 0.0
