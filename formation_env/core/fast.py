@@ -494,13 +494,13 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
         fq = Fb[q - q0]
         gx = Gb[q - q0, 0]
         gy = Gb[q - q0, 1]
-        cq = cl[q - q0]
-        th_c = cq[0]
-        cdist = cq[1]
-        cpx = cq[2]
-        cpy = cq[3]
-        tx = cq[4]
-        ty = cq[5]
+        r = q - q0
+        th_c = cl[r, 0]
+        cdist = cl[r, 1]
+        cpx = cl[r, 2]
+        cpy = cl[r, 3]
+        tx = cl[r, 4]
+        ty = cl[r, 5]
         # --- phase-2 target (FormationCore.step / _latch / _targets)
         was = latched_old[q]
         ph = mod_2pi(phase_old[q] + (rate_dt if was else 0.0))
@@ -515,61 +515,59 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
             tgy = cpy
         latched_new[q] = lat
         flags[q, 2] = (cdist <= ctol) and ok_all
-        gq = geo[q]
-        gq[0] = fq
-        gq[1] = gx
-        gq[2] = gy
-        gq[3] = th_c
-        gq[4] = cdist
-        gq[5] = cpx
-        gq[6] = cpy
-        gq[7] = tx
-        gq[8] = ty
-        gq[9] = tgx
-        gq[10] = tgy
+        geo[q, 0] = fq
+        geo[q, 1] = gx
+        geo[q, 2] = gy
+        geo[q, 3] = th_c
+        geo[q, 4] = cdist
+        geo[q, 5] = cpx
+        geo[q, 6] = cpy
+        geo[q, 7] = tx
+        geo[q, 8] = ty
+        geo[q, 9] = tgx
+        geo[q, 10] = tgy
         phase_new[q] = ph
-        gq[11] = se_sum / se_cnt if se_cnt > 0 else 0.0
+        geo[q, 11] = se_sum / se_cnt if se_cnt > 0 else 0.0
         # --- observation (core.kernels.assemble)
         c = heading_cs[q, 0]
         s = heading_cs[q, 1]
-        o = obs[q]
-        o[0] = c
-        o[1] = s
-        o[2] = control[q, 0]
-        o[3] = control[q, 1]
-        o[4] = x - cx
-        o[5] = y - cy
-        o[6] = math.tanh(fq / s_f)
+        obs[q, 0] = c
+        obs[q, 1] = s
+        obs[q, 2] = control[q, 0]
+        obs[q, 3] = control[q, 1]
+        obs[q, 4] = x - cx
+        obs[q, 5] = y - cy
+        obs[q, 6] = math.tanh(fq / s_f)
         gx, gy = _unit(gx, gy)
-        o[7] = c * gx + s * gy
-        o[8] = c * gy - s * gx
+        obs[q, 7] = c * gx + s * gy
+        obs[q, 8] = c * gy - s * gx
         vx = cpx - x
         vy = cpy - y
-        o[9] = c * vx + s * vy
-        o[10] = c * vy - s * vx
+        obs[q, 9] = c * vx + s * vy
+        obs[q, 10] = c * vy - s * vx
         tx, ty = _unit(tx, ty)
-        o[11] = c * tx + s * ty
-        o[12] = c * ty - s * tx
-        o[13] = -cdist if fq < 0.0 else cdist
+        obs[q, 11] = c * tx + s * ty
+        obs[q, 12] = c * ty - s * tx
+        obs[q, 13] = -cdist if fq < 0.0 else cdist
         for slot in range(2):
             m = flags[q, slot]
             rx = nb_f[q, slot, 0]
             ry = nb_f[q, slot, 1]
             base = 14 + 3 * slot
-            o[base] = c * rx + s * ry
-            o[base + 1] = c * ry - s * rx
-            o[base + 2] = (nb_f[q, slot, 2] - d_des) if m else 0.0
-            o[20 + slot] = 1.0 if m else 0.0
+            obs[q, base] = c * rx + s * ry
+            obs[q, base + 1] = c * ry - s * rx
+            obs[q, base + 2] = (nb_f[q, slot, 2] - d_des) if m else 0.0
+            obs[q, 20 + slot] = 1.0 if m else 0.0
         wx = tgx - x
         wy = tgy - y
-        o[22] = c * wx + s * wy
-        o[23] = c * wy - s * wx
-        o[24] = 1.0 if lat else 0.0
+        obs[q, 22] = c * wx + s * wy
+        obs[q, 23] = c * wy - s * wx
+        obs[q, 24] = 1.0 if lat else 0.0
         for j in range(D):
-            if o[j] < low[j]:
-                o[j] = low[j]
-            elif o[j] > high[j]:
-                o[j] = high[j]
+            if obs[q, j] < low[j]:
+                obs[q, j] = low[j]
+            elif obs[q, j] > high[j]:
+                obs[q, j] = high[j]
         # --- reward terms (formation_env.rewards)
         t_dist = -s_f * math.log1p(abs(fq) / s_f)
         t_spring = -spring / n_slots if n_slots > 0 else 0.0
