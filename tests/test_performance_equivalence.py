@@ -104,6 +104,34 @@ def test_fast_step_returns_fresh_arrays() -> None:
     assert not np.shares_memory(pose1, fast.pose)
 
 
+def test_output_buffers_are_reused_only_when_unreferenced() -> None:
+    """The fused step recycles an output set only once nothing refers to it: arrays (and
+    views, and the vector env's info dicts) that a caller keeps never change."""
+    from formation_env.envs.vector_env import FormationVectorEnv
+
+    env = FormationVectorEnv(num_envs=3, n_robots=6, max_cycles=1000)
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+
+    def step():
+        return env.step(rng.uniform(-1, 1, (3, 12)).astype(np.float32))
+
+    kept_obs, _, _, _, kept_info = step()
+    kept_view = env.core.curve_dist[1]  # a view into the geometry buffer
+    snapshot = (kept_obs.copy(), kept_info["distance_to_curve"].copy(), kept_view.copy())
+    addresses = set()
+    for _ in range(6):
+        obs = step()[0]
+        addresses.add(obs.__array_interface__["data"][0])
+        del obs
+    np.testing.assert_array_equal(kept_obs, snapshot[0])
+    np.testing.assert_array_equal(kept_info["distance_to_curve"], snapshot[1])
+    np.testing.assert_array_equal(kept_view, snapshot[2])
+    assert kept_obs.__array_interface__["data"][0] not in addresses
+    # with nothing kept, the steps alternate between the pooled sets (no new memory)
+    assert len(addresses) <= 2
+
+
 @pytest.mark.parametrize("n", [30, 100], ids=["brute", "cells"])
 def test_neighbour_ties_go_to_the_lower_index(n: int) -> None:
     """Robots on a square lattice: every robot has up to four neighbours at exactly the

@@ -31,6 +31,7 @@ Two algorithmic changes, both exact:
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import numba
@@ -50,6 +51,7 @@ __all__ = [
     "PARALLEL_MIN_ROBOTS",
     "fused_step",
     "GEO_COLUMNS",
+    "OUTPUT_POOL_SIZE",
     "uses_cell_list",
 ]
 
@@ -667,26 +669,59 @@ def uses_cell_list(B: int, N: int) -> bool:
     return B < BATCHED_BRUTE_MIN_SWARMS or N >= BATCHED_BRUTE_MAX_N
 
 
+def _new_outputs(B: int, N: int, D: int) -> tuple[NDArray[Any], ...]:
+    """One set of the kernel's output arrays: pose, control, geo, neighbour index and
+    features, flags, observation, reward terms, reward, phase, latch, swarm means, all-in."""
+    return (
+        np.empty((B, N, 3)), np.empty((B, N, 2)), np.empty((B, N, _NGEO)),
+        np.empty((B, N, 2), dtype=np.int64), np.empty((B, N, 2, 3)),
+        np.empty((B, N, _NFLAGS), dtype=np.bool_), np.empty((B, N, D), dtype=np.float32),
+        np.empty((5, B, N)), np.empty((B, N)), np.empty((B, N)),
+        np.empty((B, N), dtype=np.bool_), np.empty((B, 5 + 4)), np.empty(B, dtype=np.bool_),
+    )  # fmt: skip
+
+
+def _refcount_when_unused() -> int:
+    """``sys.getrefcount`` of an array held only by a tuple, as :func:`_outputs` reads it."""
+    held = (np.empty(0),)
+    return max(sys.getrefcount(a) for a in held)
+
+
+_UNUSED = _refcount_when_unused()
+#: output sets a core keeps for reuse (the last step's is always in use)
+OUTPUT_POOL_SIZE: int = 3
+
+
+def _outputs(core: Any, B: int, N: int, D: int) -> tuple[NDArray[Any], ...]:
+    """A set of output arrays that nothing outside the pool references.
+
+    Why a pool: a new set is 7.7 MB at (4096, 5), and fresh memory from the allocator
+    (returned to the system and faulted in again, or cold in the caches) made the kernel
+    up to 25 % slower than with reused buffers. A set is reused only when no array, view
+    or info dict of an earlier step still refers to it (its reference counts are those of
+    the pool alone), so no returned array ever shares memory with one that is still alive.
+    """
+    pool = core._output_pool
+    for outs in pool:
+        if max(sys.getrefcount(a) for a in outs) == _UNUSED:
+            return outs
+    outs = _new_outputs(B, N, D)
+    if len(pool) < OUTPUT_POOL_SIZE:
+        pool.append(outs)
+    return outs
+
+
 def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
-    """One step of every robot; returns the fresh output arrays (see ``FormationCore``).
+    """One step of every robot; returns the output arrays (see ``FormationCore``), none of
+    which shares memory with an array of an earlier step that is still referenced.
 
     ``static`` holds the per-core constants prepared once (:meth:`FormationCore._fast_static`).
     """
     B, N = core.B, core.N
     M = B * N
-    pose = np.empty((B, N, 3))
-    control = np.empty((B, N, 2))
-    geo = np.empty((B, N, _NGEO))
-    nb_index = np.empty((B, N, 2), dtype=np.int64)
-    nb_f = np.empty((B, N, 2, 3))
-    flags = np.empty((B, N, _NFLAGS), dtype=np.bool_)
-    obs = np.empty((B, N, static[-1].shape[0]), dtype=np.float32)
-    terms = np.empty((5, B, N))
-    reward = np.empty((B, N))
-    phase = np.empty((B, N))
-    latched = np.empty((B, N), dtype=np.bool_)
-    means = np.empty((B, terms.shape[0] + 4))
-    all_in = np.empty(B, dtype=np.bool_)
+    outs = _outputs(core, B, N, static[-1].shape[0])
+    pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase, latched = outs[:11]
+    means, all_in = outs[11:]
     act = np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2)
     args = (
         np.ascontiguousarray(core.pose).reshape(M, 3), act,

@@ -166,6 +166,7 @@ class FormationCore:
         self.fast = bool(fast)
         self._fast_key: tuple[Any, Any] | None = None
         self._fast_static: tuple[Any, ...] = ()
+        self._output_pool: list[tuple[NDArray[Any], ...]] = []  # see core.fast._outputs
         self._se_cache: NDArray[np.float64] | None = None
         self._inf_cache: NDArray[np.bool_] | None = None
         self._means_cache: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None
@@ -336,7 +337,8 @@ class FormationCore:
         return self._fast_static
 
     def _step_fast(self, action: NDArray[np.float64]) -> StepResult:
-        """The fused kernel's step; every exposed array is new (none aliases an earlier one)."""
+        """The fused kernel's step. No exposed array shares memory with one of an earlier
+        step that is still referenced (output buffers are reused only once unreferenced)."""
         from formation_env.core.fast import fused_step
 
         pose, control, geo, nbi, nbf, flags, obs, terms, reward, phase, latched, means = (
