@@ -703,6 +703,8 @@ def _outputs(core: Any, B: int, N: int, D: int) -> tuple[NDArray[Any], ...]:
     """
     pool = core._output_pool
     for outs in pool:
+        # a view counts on the array that owns the memory: pooled arrays always own theirs
+        # (unpickled arrays may be views of a buffer, so pickling drops the pool)
         if max(sys.getrefcount(a) for a in outs) == _UNUSED:
             return outs
     outs = _new_outputs(B, N, D)

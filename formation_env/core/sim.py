@@ -171,6 +171,14 @@ class FormationCore:
         self._inf_cache: NDArray[np.bool_] | None = None
         self._means_cache: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle without the fused step's output pool: an unpickled array may be a view
+        of a buffer, and the pool tells a free set by the reference counts of arrays that
+        own their memory (see ``core.fast._outputs``)."""
+        state = self.__dict__.copy()
+        state["_output_pool"] = []
+        return state
+
     # ------------------------------------------------------------------ properties
     @property
     def pos(self) -> NDArray[np.float64]:
