@@ -42,6 +42,8 @@ Step = Callable[[], None]
 
 #: steps of one timed round of the vector-env cases (see run_benchmark)
 VECTOR_ROUND_STEPS = 30
+#: untimed steps before each of those rounds, for both sides (see run_benchmark)
+VECTOR_ROUND_WARMUP = 10
 
 
 # ---------------------------------------------------------------------- timing helpers
@@ -72,12 +74,13 @@ def _interleaved(
     return {name: float(np.median(v)) for name, v in times.items()}
 
 
-def _timed(fn: Step, steps: int) -> float:
-    """Seconds per step of ``steps`` calls, after one untimed call, with the garbage
-    collector paused (as ``timeit`` does). Why: rounds alternate between sides, and one
-    side's garbage (a 10,000-agent dict per PettingZoo step) must not be collected, or
-    its caches refilled, on the other side's clock."""
-    fn()
+def _timed(fn: Step, steps: int, warmup: int = 1) -> float:
+    """Seconds per step of ``steps`` calls, after ``warmup`` untimed calls, with the
+    garbage collector paused (as ``timeit`` does). Why: rounds alternate between sides,
+    and one side's garbage (a 10,000-agent dict per PettingZoo step) must not be
+    collected, or its caches refilled, on the other side's clock."""
+    for _ in range(warmup):
+        fn()
     enabled = gc.isenabled()
     gc.disable()
     try:
@@ -341,16 +344,19 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
             makers["vmas"] = lambda b=b, n=n: _vmas_vector(b, n)
         fns = {k: m() for k, m in makers.items()}
         threads = {k: _best_threads(k, fn, 2) for k, fn in fns.items()}
-        # each side at its own best thread count, alternating sides round by round. 30
-        # steps a round: after a switch the other side's idle OpenMP threads keep spinning
-        # for tens of ms (ours took 5.0 ms for the first step after a VMAS round and
-        # 3.4 ms from the eighth on), a transient that 10-step rounds weighed at ~10 %
+        # each side at its own best thread count, alternating sides round by round, each
+        # round after VECTOR_ROUND_WARMUP untimed steps. Why: after a switch the first
+        # steps are slow for ~10 steps (ours after a one-thread VMAS round: 4.9 ms for
+        # the first, 3.5 for the third, 2.9 from the tenth on; alone, 2.9 throughout):
+        # the other side's OpenMP threads still spin, and an idle core is woken. That
+        # transient belongs to the alternation, not to either simulator
         t: dict[str, list[float]] = {k: [] for k in fns}
         steps = 5 if quick else VECTOR_ROUND_STEPS
+        warmup = 1 if quick else VECTOR_ROUND_WARMUP
         for _ in range(rounds):
             for k, fn in fns.items():
                 _set_threads(k, threads[k])
-                t[k].append(_timed(fn, steps))
+                t[k].append(_timed(fn, steps, warmup))
         del fns
         row = {"B": b, "N": n, **{k: b * n / float(np.median(v)) for k, v in t.items()}}
         row["threads"] = threads
@@ -428,7 +434,7 @@ def _machine() -> dict[str, Any]:
 
 
 def _ratio(a: float | None, b: float | None) -> str:
-    return f"{a / b:7.1f}x" if a and b else "      -"
+    return f"{a / b:7.2f}x" if a and b else "      -"
 
 
 def format_table(res: dict[str, Any]) -> str:

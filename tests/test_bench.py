@@ -49,7 +49,7 @@ def test_table_reports_ratios_and_missing_peers() -> None:
                     "torch": "2", "vmas": None, "mpe2": "1"},  # fmt: skip
     }
     table = format_table(res)
-    assert "20.0x" in table  # PettingZoo ratio
+    assert "20.00x" in table  # PettingZoo ratio
     assert "note: vmas not installed" in table
     assert "t(10,000)/t(1,000) = 5.30" in table
     assert "10,000 pts 33.0 M/s" in table
