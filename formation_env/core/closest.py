@@ -459,15 +459,17 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
             fx = (px - g_origin) / g_cell
             fy = (py - g_origin) / g_cell
             cell = -1
+            ix = 0
+            iy = 0
             if 0.0 <= fx < g_n and 0.0 <= fy < g_n:
-                cell = int(fy) * g_n + int(fx)
+                ix = int(fx)
+                iy = int(fy)
+                cell = iy * g_n + ix
             cert = cell if cell >= 0 and g_cert[cell, 0] != 0.0 else -1
             if cert >= 0:
                 # one interval holds the global minimum and the distance is convex on it
                 # for every point of the cell: one Newton step (_certified_one), started
                 # from the centre's θ moved along its second-order Taylor expansion
-                iy = cert // g_n
-                ix = cert - iy * g_n
                 ux = px - (g_origin + (ix + 0.5) * g_cell)
                 uy = py - (g_origin + (iy + 0.5) * g_cell)
                 lo = g_cert[cert, 1]
