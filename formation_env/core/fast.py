@@ -656,7 +656,8 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
 
 
 def uses_cell_list(B: int, N: int) -> bool:
-    """Whether the fused step finds neighbours with the cell list (else brute force).
+    """Whether the fused step finds neighbours with the cell list (else brute force), for
+    B swarms per thread chunk of N robots each.
 
     Measured on the shared 2-core CPU, whole fused step per robot, one thread (brute /
     cells, ns): one swarm N = 64 874/692, N = 128 924/613; B = 4, N = 64 585/610, N = 128
@@ -725,6 +726,11 @@ def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
     pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase, latched = outs[:11]
     means, all_in = outs[11:]
     act = np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2)
+    nthreads = numba.get_num_threads()
+    parallel = M >= PARALLEL_MIN_ROBOTS and nthreads > 1
+    nchunks = max(1, min(4 * nthreads, M // 256)) if parallel else 1
+    # the brute force's SIMD lanes are the swarms of one chunk
+    use_cells = uses_cell_list(-(-B // nchunks), N)
     args = (
         np.ascontiguousarray(core.pose).reshape(M, 3), act,
         np.ascontiguousarray(core.latched).reshape(M),
@@ -733,11 +739,10 @@ def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
         pose.reshape(M, 3), control.reshape(M, 2), geo.reshape(M, _NGEO),
         nb_index.reshape(M, 2), nb_f.reshape(M, 2, 3), flags.reshape(M, _NFLAGS),
         obs.reshape(M, -1), terms.reshape(5, M), reward.reshape(M), phase.reshape(M),
-        latched.reshape(M), uses_cell_list(B, N), means, all_in,
+        latched.reshape(M), use_cells, means, all_in,
     )
-    nthreads = numba.get_num_threads()
-    if M >= PARALLEL_MIN_ROBOTS and nthreads > 1:
-        _step_parallel(*args, max(1, min(4 * nthreads, M // 256)))
+    if parallel:
+        _step_parallel(*args, nchunks)
     else:
         _step_serial(*args)
     return (pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase, latched,
