@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from formation_env.dynamics import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
+from formation_env.task.spacing import SPACINGS
 
 if TYPE_CHECKING:  # pragma: no cover
     from formation_env.shapes import Shape
@@ -157,6 +158,9 @@ class RewardWeights:
         collision: number of the two nearest neighbours in contact (off).
         effort: mean squared normalised action (off).
         tracking: distance to the phase-2 EFD tracking target (off).
+        spacing: arc-length error of the robot's link to the robot ahead along the curve
+            (:mod:`formation_env.task.spacing`); the same error as the success criterion's.
+            Off on the v0 tasks (which have no spacing), on for the v1 tasks.
     """
 
     distance: float = 1.0
@@ -164,6 +168,7 @@ class RewardWeights:
     collision: float = 0.0
     effort: float = 0.0
     tracking: float = 0.0
+    spacing: float = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -203,6 +208,11 @@ class TaskConfig:
             when set, a new shape is drawn at every reset and ``shape`` is ignored.
         n_robots: swarm size N (≥ 1). Default 6 (section 5.1).
         dynamics: ``"unicycle"`` (eq. (6), default) or ``"point"`` (eq. (16)).
+        spacing: ``"even"`` (the N robots share the whole curve, arc gaps of P/N),
+            ``"fixed"`` (one chain with arc gaps of ``d_des``, the paper's spacing) or
+            ``None`` (the v0 task: reach the curve; spacing is reported, not required).
+            Sets the ring observations, the spacing reward term and the success
+            criterion (:mod:`formation_env.task`).
         max_cycles: episode length in steps; episodes truncate there. Default 800 (40 s).
         dt: control period in seconds (zero-order hold).
         d_des: desired spring length between neighbours (paper: 0.1).
@@ -225,6 +235,7 @@ class TaskConfig:
     shape_sampler: Callable[[np.random.Generator], Shape] | None = None
     n_robots: int = 6
     dynamics: str = "unicycle"
+    spacing: str | None = None
     max_cycles: int = 800
     dt: float = DEFAULT_DT
     d_des: float = 0.1
@@ -255,6 +266,10 @@ class TaskConfig:
         set_(self, "n_robots", int(n))
         if self.dynamics not in DYNAMICS:
             raise ValueError(f"dynamics must be one of {list(DYNAMICS)}, got {self.dynamics!r}")
+        if self.spacing is not None and self.spacing not in SPACINGS:
+            raise ValueError(
+                f"spacing must be one of {list(SPACINGS)} or None, got {self.spacing!r}"
+            )
         mc = self.max_cycles
         if isinstance(mc, bool) or not isinstance(mc, (int, np.integer)) or mc < 1:
             raise ValueError(f"max_cycles must be an integer >= 1, got {mc!r}")
@@ -418,6 +433,7 @@ ENV_KWARGS: tuple[str, ...] = (
     "shape_sampler",
     "n_robots",
     "dynamics",
+    "spacing",
     "max_cycles",
     "dt",
     "control_period",

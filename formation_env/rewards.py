@@ -25,11 +25,16 @@ Terms (units of length unless stated):
 ``tracking``
     ``−‖p − p*‖`` to the phase-2 EFD target p* of eq. (26)–(27) once the robot has
     latched it, else the distance to the closest curve point (continuous at the latch).
+``spacing`` (tasks with a spacing only)
+    ``−|g − g*|``: the arc-length error of the robot's link to the next robot along the
+    curve (:func:`formation_env.task.spacing.gap_error`; 0 for the chain's head), the
+    same error that the success criterion bounds. At most the perimeter.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -43,11 +48,20 @@ __all__ = [
     "collision_term",
     "effort_term",
     "tracking_term",
+    "spacing_term",
+    "term_names",
     "combine",
 ]
 
 #: the reward terms in reporting order; the keys of ``RewardWeights.as_dict()``
 TERM_NAMES: tuple[str, ...] = ("distance", "spring", "collision", "effort", "tracking")
+#: the term added on a task with a spacing
+SPACING_TERM = "spacing"
+
+
+def term_names(config: Any) -> tuple[str, ...]:
+    """The reward terms of a task: :data:`TERM_NAMES`, plus ``spacing`` with a spacing."""
+    return TERM_NAMES + ((SPACING_TERM,) if config.spacing is not None else ())
 
 
 def distance_term(F: ArrayLike, scale: ArrayLike) -> NDArray[np.float64]:
@@ -84,6 +98,11 @@ def tracking_term(pos: ArrayLike, target: ArrayLike) -> NDArray[np.float64]:
     """Minus the distance to the tracking target, ``(B, N)``."""
     diff = np.asarray(target, dtype=np.float64) - np.asarray(pos, dtype=np.float64)
     return -np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+
+
+def spacing_term(gap_error: ArrayLike) -> NDArray[np.float64]:
+    """Minus the link error along the curve, ``(B, N)``."""
+    return 0.0 - np.asarray(gap_error, dtype=np.float64)
 
 
 def combine(terms: Mapping[str, NDArray], weights: Mapping[str, float]) -> NDArray[np.float64]:

@@ -24,7 +24,10 @@ __all__ = [
     "OBS_FIELDS",
     "OBS_INDEX",
     "OBS_DIM",
+    "RING_FIELDS",
     "obs_bounds",
+    "obs_dim",
+    "obs_fields",
     "obs_table_markdown",
 ]
 
@@ -91,19 +94,55 @@ OBS_FIELDS: tuple[ObsField, ...] = (
 )
 
 
-def _index() -> dict[str, slice]:
+#: appended on a task with a spacing (``config.spacing`` set): the robot's ring links
+#: along the curve (:mod:`formation_env.task.spacing`), what it needs for either spacing
+RING_FIELDS: tuple[ObsField, ...] = (
+    ObsField(
+        "ring_ahead_error",
+        1,
+        "arc gap to the next robot counter-clockwise along the curve (ring link) minus the "
+        "desired gap (P/N even, d_des fixed)",
+        "far",
+    ),
+    ObsField(
+        "ring_behind_error", 1, "arc gap from the previous robot to this one minus the desired gap",
+        "far",
+    ),
+    ObsField(
+        "ring_head",
+        1,
+        "1 if this robot's gap ahead is the swarm's largest (the chain's head, fixed spacing)",
+        "flag",
+    ),
+)
+
+
+def obs_fields(config: TaskConfig | None = None) -> tuple[ObsField, ...]:
+    """The observation's fields for a task: :data:`OBS_FIELDS`, plus :data:`RING_FIELDS`
+    when the task has a spacing."""
+    if config is not None and config.spacing is not None:
+        return OBS_FIELDS + RING_FIELDS
+    return OBS_FIELDS
+
+
+def _index(fields: tuple[ObsField, ...]) -> dict[str, slice]:
     out: dict[str, slice] = {}
     i = 0
-    for f in OBS_FIELDS:
+    for f in fields:
         out[f.name] = slice(i, i + f.size)
         i += f.size
     return out
 
 
-#: name -> slice into the per-robot observation vector
-OBS_INDEX: dict[str, slice] = _index()
-#: length of the per-robot observation
+#: name -> slice into the per-robot observation vector (the ring fields come last)
+OBS_INDEX: dict[str, slice] = _index(OBS_FIELDS + RING_FIELDS)
+#: length of the per-robot observation of a task without a spacing (v0)
 OBS_DIM: int = sum(f.size for f in OBS_FIELDS)
+
+
+def obs_dim(config: TaskConfig | None = None) -> int:
+    """Length of one robot's observation on a task."""
+    return sum(f.size for f in obs_fields(config))
 
 
 def _bound_values(bound: str, config: TaskConfig) -> tuple[float, float]:
@@ -125,10 +164,11 @@ def _bound_values(bound: str, config: TaskConfig) -> tuple[float, float]:
 
 
 def obs_bounds(config: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
-    """``(low, high)`` float32 arrays ``(OBS_DIM,)`` of the per-robot observation."""
-    low = np.empty(OBS_DIM, dtype=np.float32)
-    high = np.empty(OBS_DIM, dtype=np.float32)
-    for f in OBS_FIELDS:
+    """``(low, high)`` float32 arrays ``(obs_dim(config),)`` of the per-robot observation."""
+    dim = obs_dim(config)
+    low = np.empty(dim, dtype=np.float32)
+    high = np.empty(dim, dtype=np.float32)
+    for f in obs_fields(config):
         lo, hi = _bound_values(f.bound, config)
         sl = OBS_INDEX[f.name]
         low[sl] = lo
@@ -146,10 +186,11 @@ _BOUND_TEXT = {
 }
 
 
-def obs_table_markdown() -> str:
-    """The observation table (index / name / meaning / min / max) as markdown."""
+def obs_table_markdown(with_ring: bool = True) -> str:
+    """The observation table (index / name / meaning / min / max) as markdown; the ring
+    fields (tasks with a spacing only) last."""
     rows = ["| index | name | meaning | min | max |", "| --- | --- | --- | --- | --- |"]
-    for f in OBS_FIELDS:
+    for f in OBS_FIELDS + (RING_FIELDS if with_ring else ()):
         sl = OBS_INDEX[f.name]
         idx = str(sl.start) if f.size == 1 else f"{sl.start}–{sl.stop - 1}"
         lo, hi = _BOUND_TEXT[f.bound]

@@ -31,10 +31,12 @@ from numpy.typing import NDArray
 from formation_env import metrics, rewards
 from formation_env.config import TaskConfig
 from formation_env.core.kernels import assemble
-from formation_env.core.layout import OBS_DIM, OBS_INDEX, obs_bounds
+from formation_env.core.layout import OBS_INDEX, obs_bounds, obs_dim
 from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
 from formation_env.neighbors import Neighbors, two_nearest
+from formation_env.task.spacing import desired_gap, gap_error, ring
+from formation_env.task.success import formed, success_criterion
 
 __all__ = ["FormationCore", "StepResult", "resolve_shape", "check_shape"]
 
@@ -135,6 +137,10 @@ class FormationCore:
         self.obs_low, self.obs_high = obs_bounds(config)
         self._scale = config.action_scale  # (2,)
         self._weights = config.rewards.as_dict()
+        #: the reward terms of this task: the spacing term only where there is a spacing
+        self.term_names: tuple[str, ...] = rewards.term_names(config)
+        #: the task's success criterion (:mod:`formation_env.task.success`)
+        self.criterion = success_criterion(config)
         self._weight_array = np.array([self._weights[k] for k in rewards.TERM_NAMES])
         self._exists = metrics.neighbor_exists(N)  # (2,)
         self._unicycle = config.dynamics == "unicycle"
@@ -158,10 +164,17 @@ class FormationCore:
         self.tangent = np.zeros((B, N, 2))
         self.target = np.zeros((B, N, 2))
         self.nb = two_nearest(np.zeros((B, N, 2)), config.sensing_radius)
-        self.obs = np.zeros((B, N, OBS_DIM), dtype=np.float32)
-        self.terms: dict[str, NDArray[np.float64]] = {
-            k: np.zeros((B, N)) for k in rewards.TERM_NAMES
-        }
+        self.obs = np.zeros((B, N, obs_dim(config)), dtype=np.float32)
+        self.terms: dict[str, NDArray[np.float64]] = {k: np.zeros((B, N)) for k in self.term_names}
+        # formation bookkeeping (_formation_pass): the ring along the curve and its link
+        # errors (tasks with a spacing), the closest approach of two robots since the
+        # reset and the number of consecutive formed samples, per swarm
+        self._perimeter = np.ones(B)
+        self.ring: Any = None
+        self.gap_error = np.zeros((B, N))
+        self.desired_gap = np.zeros(B)
+        self.min_pair = np.full(B, np.inf)
+        self.formed_run = np.zeros(B, dtype=np.int64)
         self.reward = np.zeros((B, N))
         self.fast = bool(fast)
         self._fast_key: tuple[Any, Any] | None = None
@@ -188,7 +201,7 @@ class FormationCore:
     @property
     def obs_dim(self) -> int:
         """Length of one robot's observation."""
-        return OBS_DIM
+        return self.obs.shape[-1]
 
     # ------------------------------------------------------------------ reset
     def _check_spawn_density(self) -> None:
@@ -257,6 +270,7 @@ class FormationCore:
             shape = self.shapes[b]
             self._center[b, 0] = shape.center
             self._fscale[b, 0] = float(shape.size)
+            self._perimeter[b] = float(shape.perimeter)
         if cfg.shape_sampler is not None:
             first = self.shapes[0]
             self._shared = all(s is first for s in self.shapes)
@@ -272,6 +286,9 @@ class FormationCore:
         self._latch(newly)
         self._targets()
         self._assemble()
+        self.min_pair[idx] = np.inf
+        self.formed_run[idx] = 0
+        self._formation_pass()
 
     # ------------------------------------------------------------------ step
     def step(self, action: NDArray[np.float64]) -> StepResult:
@@ -310,6 +327,7 @@ class FormationCore:
         self._latch(~self.latched & (self.curve_dist <= cfg.curve_tolerance))
         self._targets()
         self._assemble()
+        self._formation_pass()
         return StepResult(self.obs, self.reward, self.terms, self.t >= cfg.max_cycles)
 
     # ------------------------------------------------------------------ fast path
@@ -373,7 +391,8 @@ class FormationCore:
         self.obs = obs
         self.terms = dict(zip(rewards.TERM_NAMES, terms))
         self.reward = reward
-        return StepResult(obs, reward, self.terms, self.t >= self.config.max_cycles)
+        self._formation_pass()
+        return StepResult(obs, self.reward, self.terms, self.t >= self.config.max_cycles)
 
     # ------------------------------------------------------------------ internals
     def _per_shape(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
@@ -409,12 +428,53 @@ class FormationCore:
         else:
             self.target = self.curve_point
 
+    def _formation_pass(self) -> None:
+        """The swarm-level part of a step, after the per-robot kernel: the ring along the
+        curve, its link errors, the ring observations and the spacing reward term (tasks
+        with a spacing), and the closest approach and formed-run counters of the success
+        criterion (:mod:`formation_env.task`). Batch-first over ``(B, N)``."""
+        cfg = self.config
+        crit = self.criterion
+        if self.N > 1:
+            np.minimum(self.min_pair, self.nb.dist[..., 0].min(axis=-1), out=self.min_pair)
+        if cfg.spacing is not None:
+            arc = self._per_shape("arc_length", self.theta_c)  # (B, N)
+            self.ring = r = ring(arc, self._perimeter)
+            self.desired_gap = want = desired_gap(
+                cfg.spacing, cfg.d_des, self._perimeter, self.N
+            )  # (B,)
+            self.gap_error = gap_error(r, cfg.spacing, want)
+            lo, hi = self.obs_low, self.obs_high
+            for name, value in (
+                ("ring_ahead_error", r.ahead - want[:, None]),
+                ("ring_behind_error", r.behind - want[:, None]),
+                ("ring_head", r.head),
+            ):
+                j = OBS_INDEX[name].start
+                self.obs[..., j] = np.clip(value, lo[j], hi[j])
+            term = rewards.spacing_term(self.gap_error)
+            self.terms["spacing"] = term
+            if cfg.rewards.spacing != 0.0:
+                self.reward = self.reward + cfg.rewards.spacing * term
+                self._means_cache = None  # the fused step's means predate the term
+            ok = formed(crit, self.curve_dist, self.gap_error, want)
+        else:
+            ok = formed(crit, self.curve_dist)
+        self.formed_run = np.where(ok, self.formed_run + 1, 0)
+
+    def success(self) -> NDArray[np.bool_]:
+        """Whether each swarm's episode would succeed if it ended now, ``(B,)``
+        (:func:`formation_env.task.success.episode_success`)."""
+        from formation_env.task.success import episode_success
+
+        return episode_success(self.criterion, self.formed_run, self.min_pair)
+
     def _assemble(self) -> None:
         """Observations, reward terms and rewards from the cache (the fused kernel)."""
         B, N = self.B, self.N
         cfg = self.config
         nb = self.nb
-        obs = np.empty((B, N, OBS_DIM), dtype=np.float32)
+        obs = np.empty((B, N, self.obs_dim), dtype=np.float32)
         terms = np.empty((len(rewards.TERM_NAMES), B, N))
         reward = np.empty((B, N))
         assemble(
@@ -472,7 +532,7 @@ class FormationCore:
         nb_err = np.where(mask, nb.dist - self.config.d_des, 0.0)  # (B, N, 2)
         nb_rel = rot(nb.rel)  # (B, N, 2, 2)
 
-        out = np.empty((B, N, OBS_DIM), dtype=np.float32)
+        out = np.zeros((B, N, self.obs_dim), dtype=np.float32)  # ring fields: _formation_pass
         out[..., 0] = c
         out[..., 1] = s
         out[..., ix["control"]] = self.control

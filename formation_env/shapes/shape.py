@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from formation_env.shapes.arclength import ArcTable, arc_length, arc_table
 from formation_env.shapes.efd import DEFAULT_RESAMPLE, efd_evaluate, fit_efd
 from formation_env.shapes.implicit import ImplicitPolynomial, build_implicit
 from formation_env.shapes.kernels import closest_on_curve, ip_and_gradient
@@ -206,6 +207,15 @@ class Shape:
         """Length of the EFD curve (trapezoid rule on 4096 samples, spectrally accurate)."""
         speed = np.linalg.norm(self.efd_derivative(self._theta_samples), axis=-1)
         return float(speed.mean() * 2.0 * np.pi)
+
+    @cached_property
+    def arc_table(self) -> ArcTable:
+        """The arc-length table of the curve (:mod:`formation_env.shapes.arclength`)."""
+        return arc_table(self.a0, self.c0, self.coeffs)
+
+    def arc_length(self, theta: np.ndarray | float) -> np.ndarray:
+        """Arc length ``s(θ)`` from θ = 0 counter-clockwise, in ``[0, perimeter)``, ``(...)``."""
+        return arc_length(self.arc_table, check_finite_array("theta", theta))
 
     @cached_property
     def area(self) -> float:

@@ -1,0 +1,112 @@
+"""Spacing along the curve: the ring of robots in counter-clockwise order and its arc gaps.
+
+A formation is the right shape *and* the right spacing. Spacing is measured **along the
+curve**: every robot is projected onto the curve (its closest point, parameter θ_c), the
+robots are ordered counter-clockwise by the arc length ``s(θ_c)`` of their projections,
+and the gap of robot i is the arc length from it to the next robot ahead (its ring
+successor). For small gaps this is the chord length of the paper's springs; for even
+spacing on a large shape it is what "evenly spread" means.
+
+The two spacings of :class:`formation_env.config.TaskConfig`:
+
+``"even"``
+    the N robots share the whole curve: every gap should be ``perimeter / N``.
+``"fixed"``
+    the paper's spacing: one contiguous chain of N robots with consecutive robots
+    ``d_des`` apart. Its N − 1 links are all gaps but the largest, the one ahead of the
+    chain's *head* (the robot whose gap ahead is the swarm's largest; ties go to the
+    robot that comes first counter-clockwise from θ = 0).
+
+The ring is a communication topology, not a sensing one: the gaps of even spacing
+(1.02 on the ellipse with five robots, 1.33 on the star with six) exceed the sensing
+radius (0.5), so the robot ahead and the robot behind are linked whatever their distance.
+Each robot learns its two gaps from them, and whether it is the head, which is the
+outcome of a max-consensus of the gaps around the ring (the environments give the
+converged value). Everything else a robot observes stays local.
+
+All functions are batch-first on ``(B, N)`` arrays with no Python loop over robots.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["SPACINGS", "Ring", "ring", "desired_gap", "gap_error"]
+
+#: the spacings of a formation task (``None`` in a config is the previous, v0 task:
+#: reaching the curve, spacing reported but not required)
+SPACINGS: tuple[str, ...] = ("even", "fixed")
+
+
+class Ring(NamedTuple):
+    """The robots of each swarm in counter-clockwise order along the curve.
+
+    Attributes:
+        order: ``(B, N)`` int64, robot indices sorted by arc position (stable: equal
+            positions keep the lower index first).
+        arc: ``(B, N)`` arc position ``s(θ_c)`` of each robot's projection, ``[0, P)``.
+        ahead: ``(B, N)`` arc gap from each robot to its successor (counter-clockwise).
+        behind: ``(B, N)`` arc gap from its predecessor to it.
+        head: ``(B, N)`` bool, the robot whose gap ahead is the swarm's largest.
+    """
+
+    order: NDArray[np.int64]
+    arc: NDArray[np.float64]
+    ahead: NDArray[np.float64]
+    behind: NDArray[np.float64]
+    head: NDArray[np.bool_]
+
+
+def ring(arc: ArrayLike, perimeter: ArrayLike) -> Ring:
+    """The ring of every swarm from the arc positions of its robots.
+
+    Args:
+        arc: ``(B, N)`` arc positions in ``[0, P)``.
+        perimeter: ``(B,)`` or scalar, the curve length P of each swarm's shape.
+
+    Returns:
+        A :class:`Ring`. With one robot both gaps are the perimeter and it is the head.
+    """
+    s = np.asarray(arc, dtype=np.float64)
+    B, N = s.shape
+    P = np.broadcast_to(np.asarray(perimeter, dtype=np.float64), (B,))[:, None]  # (B, 1)
+    order = np.argsort(s, axis=1, kind="stable")  # (B, N)
+    s_sorted = np.take_along_axis(s, order, axis=1)
+    gaps = np.roll(s_sorted, -1, axis=1) - s_sorted  # successor minus self, (B, N)
+    gaps[:, -1] += P[:, 0]  # the last robot's successor is the first, one lap on
+    if N == 1:
+        gaps[:, 0] = P[:, 0]
+    ahead = np.empty_like(gaps)
+    behind = np.empty_like(gaps)
+    rows = np.arange(B)[:, None]
+    ahead[rows, order] = gaps
+    behind[rows, order] = np.roll(gaps, 1, axis=1)
+    head = np.zeros((B, N), dtype=bool)
+    head[np.arange(B), order[np.arange(B), np.argmax(gaps, axis=1)]] = True
+    return Ring(order, s, ahead, behind, head)
+
+
+def desired_gap(spacing: str, d_des: float, perimeter: ArrayLike, n_robots: int) -> NDArray:
+    """The gap each link should have, ``(B,)``: ``P / N`` (even) or ``d_des`` (fixed)."""
+    P = np.atleast_1d(np.asarray(perimeter, dtype=np.float64))
+    if spacing == "even":
+        return P / n_robots
+    if spacing == "fixed":
+        return np.full(P.shape, float(d_des))
+    raise ValueError(f"unknown spacing {spacing!r}; use one of {list(SPACINGS)}")
+
+
+def gap_error(r: Ring, spacing: str, desired: ArrayLike) -> NDArray[np.float64]:
+    """``|gap ahead − desired|`` of every robot, ``(B, N)``, in units of length.
+
+    For ``"fixed"`` the head's gap is the break of the chain, not a link, so its error is
+    0; a single robot has no link at all (error 0 for both spacings).
+    """
+    want = np.asarray(desired, dtype=np.float64).reshape(-1, 1)  # (B, 1)
+    err = np.abs(r.ahead - want)
+    if spacing == "fixed" or err.shape[1] == 1:
+        err = np.where(r.head, 0.0, err)
+    return err

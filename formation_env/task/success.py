@@ -1,0 +1,147 @@
+"""The success criterion of a formation task, defined once.
+
+The environments' infos, the evaluation harness and the training callbacks all call these
+functions, so "success" means one thing everywhere.
+
+A swarm is **formed** at a sample when every robot is within the curve tolerance of the
+curve and, on a task with a spacing, every link of the ring (:mod:`formation_env.task.
+spacing`) is within the gap tolerance. An episode **succeeds** when the swarm was formed
+at each of its last ``window`` samples and no two robots were ever closer than
+``min_pair``.
+
+=================  ====================  ====================  =========================
+task               curve tolerance       gap tolerance         window
+=================  ====================  ====================  =========================
+v1, ``even``       0.05 unicycles,       every gap within      the last 5 s
+                   0.02 points           10 % of P/N
+v1, ``fixed``      0.05 / 0.02           the N − 1 links       the last 5 s
+                                         within 0.04 / 0.02
+                                         of d_des
+v0 (no spacing)    0.05                  none                  the last sample
+=================  ====================  ====================  =========================
+
+and, for all, no two robots ever closer than 0.03 (:data:`MIN_PAIR_DISTANCE`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:
+    from formation_env.config import TaskConfig
+
+__all__ = [
+    "MIN_PAIR_DISTANCE",
+    "SUCCESS_WINDOW_SECONDS",
+    "SuccessCriterion",
+    "success_criterion",
+    "formed",
+    "trailing_run",
+    "episode_success",
+]
+
+#: no two robots may ever come closer than this (centre to centre)
+MIN_PAIR_DISTANCE: float = 0.03
+#: a v1 formation must hold for this long at the end of the episode
+SUCCESS_WINDOW_SECONDS: float = 5.0
+#: curve tolerance of a v1 task by dynamics
+_CURVE_TOL = {"unicycle": 0.05, "point": 0.02}
+#: gap tolerance of a fixed-spacing (chain) task by dynamics
+_CHAIN_TOL = {"unicycle": 0.04, "point": 0.02}
+#: gap tolerance of an even-spacing task, relative to P / N
+_EVEN_RELATIVE_TOL = 0.1
+#: curve tolerance of the v0 task (reach the curve), for both dynamics
+_V0_CURVE_TOL = 0.05
+
+
+@dataclass(frozen=True)
+class SuccessCriterion:
+    """The thresholds of one task's success.
+
+    Attributes:
+        curve_tolerance: largest allowed distance of a robot to the curve.
+        spacing: ``"even"``, ``"fixed"`` or ``None`` (no spacing requirement, v0).
+        gap_tolerance: largest allowed link error: absolute for ``"fixed"``, relative to
+            the desired gap ``P / N`` for ``"even"``; unused without a spacing.
+        window: number of consecutive final samples that must all be formed.
+        min_pair: smallest allowed distance between two robots over the episode.
+    """
+
+    curve_tolerance: float
+    spacing: str | None
+    gap_tolerance: float
+    window: int
+    min_pair: float = MIN_PAIR_DISTANCE
+
+    def gap_limit(self, desired_gap: ArrayLike) -> NDArray[np.float64]:
+        """The absolute link tolerance of each swarm, ``(B,)``, from its desired gap."""
+        want = np.atleast_1d(np.asarray(desired_gap, dtype=np.float64))
+        if self.spacing == "even":
+            return self.gap_tolerance * want
+        return np.full(want.shape, self.gap_tolerance)
+
+
+def success_criterion(config: TaskConfig) -> SuccessCriterion:
+    """The success criterion of a task (see the module table)."""
+    if config.spacing is None:
+        return SuccessCriterion(_V0_CURVE_TOL, None, 0.0, 1)
+    window = max(1, math.ceil(SUCCESS_WINDOW_SECONDS / config.dt - 1e-9))
+    tol = _EVEN_RELATIVE_TOL if config.spacing == "even" else _CHAIN_TOL[config.dynamics]
+    return SuccessCriterion(_CURVE_TOL[config.dynamics], config.spacing, tol, window)
+
+
+def formed(
+    criterion: SuccessCriterion,
+    curve_dist: ArrayLike,
+    gap_error: ArrayLike | None = None,
+    desired_gap: ArrayLike | None = None,
+) -> NDArray[np.bool_]:
+    """Whether each swarm is formed, ``(B,)`` from ``(B, N)`` inputs (or ``(B, T)`` from
+    ``(B, T, N)``).
+
+    Args:
+        criterion: the task's criterion.
+        curve_dist: distance of every robot to the curve.
+        gap_error: ``|gap ahead − desired|`` of every robot
+            (:func:`formation_env.task.spacing.gap_error`); needed with a spacing.
+        desired_gap: ``(B,)`` the desired gap of each swarm; needed with a spacing.
+    """
+    d = np.asarray(curve_dist, dtype=np.float64)
+    ok = (d <= criterion.curve_tolerance).all(axis=-1)
+    if criterion.spacing is None:
+        return ok
+    if gap_error is None or desired_gap is None:
+        raise ValueError("a task with a spacing needs gap_error and desired_gap")
+    e = np.asarray(gap_error, dtype=np.float64)
+    limit = criterion.gap_limit(desired_gap).reshape((-1,) + (1,) * (e.ndim - 1))
+    return ok & (e <= limit).all(axis=-1)
+
+
+def trailing_run(formed_trace: ArrayLike) -> NDArray[np.int64]:
+    """Number of consecutive formed samples at the end of each trace, ``(B,)`` from
+    ``(B, T)`` (the environments keep the same count step by step)."""
+    f = np.asarray(formed_trace, dtype=bool)
+    T = f.shape[-1]
+    broken = ~f[..., ::-1]
+    first = np.argmax(broken, axis=-1)  # index of the last unformed sample, from the end
+    return np.where(broken.any(axis=-1), first, T).astype(np.int64)
+
+
+def episode_success(
+    criterion: SuccessCriterion, run: ArrayLike, min_pair: ArrayLike
+) -> NDArray[np.bool_]:
+    """Success of each episode, ``(B,)``.
+
+    Args:
+        criterion: the task's criterion.
+        run: consecutive formed samples at the end (:func:`trailing_run`).
+        min_pair: closest approach of two robots over the episode (``inf`` for N = 1).
+    """
+    return (np.asarray(run) >= criterion.window) & (
+        np.asarray(min_pair, dtype=np.float64) >= criterion.min_pair
+    )
