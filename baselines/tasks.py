@@ -1,93 +1,33 @@
-"""Named evaluation tasks: a small registry of ``formation_env.parallel_env`` keyword arguments.
+"""Named evaluation tasks: the task registry of :mod:`formation_env.task.registry`.
 
 A task name is shorthand for the keyword arguments of the multi-agent env, so that every
-policy is evaluated on exactly the same task. The unicycle tasks are the Gymnasium presets
-of :mod:`formation_env.registration` (``single`` = ``SingleRobot-v0``, ``ellipse5`` =
-``Ellipse5-v0``, ``star6`` = ``Star6-v0``); they are read from ``PRESETS`` rather than
-copied, so the two registries cannot drift apart. The ``*_point`` tasks are the same
-scenarios with the point-particle model of eq. (16) (the paper's section 5.1).
-
-| task | shape | N | dynamics | start |
-| --- | --- | --- | --- | --- |
-| ``single`` | star (7 harmonics, IP degree 14) | 1 | unicycle | (2.5, −2) |
-| ``ellipse5`` | ellipse (1 harmonic, IP degree 2) | 5 | unicycle | random in the spawn box |
-| ``star6`` | star | 6 | unicycle | random in the spawn box |
-| ``single_point``, ``ellipse5_point``, ``star6_point`` | as above | | point | |
-| ``formation`` | the env's defaults (``Formation-v0``) | 6 | unicycle | random |
+policy is evaluated on exactly the same task. The names, the Gymnasium ids and the
+training tasks all come from that one registry (tabulated there); here they are only
+looked up. ``--task`` accepts a name (``star6``, ``star6_v1``), an id (``Star6-v1``) or a
+namespaced id (``formation_env/Star6-v1``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
-from formation_env.registration import PRESETS
+from formation_env.task.registry import TASKS, TaskSpec, list_tasks
+from formation_env.task.registry import get_task as _get_task
 
 __all__ = ["Task", "TASKS", "get_task", "list_tasks", "resolve_task", "make_env"]
 
-
-@dataclass(frozen=True)
-class Task:
-    """One named evaluation task.
-
-    Attributes:
-        name: the registry key (``--task`` on the command line).
-        env_kwargs: keyword arguments of ``formation_env.parallel_env``.
-        description: one line for tables and reports.
-        gym_id: the Gymnasium id with the same task, if any.
-    """
-
-    name: str
-    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
-    description: str = ""
-    gym_id: str | None = None
-
-
-def _preset(gym_id: str, **changes: Any) -> dict[str, Any]:
-    kwargs = dict(PRESETS[gym_id])
-    kwargs.update(changes)
-    return kwargs
-
-
-_SINGLE = "formation_env/SingleRobot-v0"
-_ELLIPSE = "formation_env/Ellipse5-v0"
-_STAR = "formation_env/Star6-v0"
-_DEFAULT = "formation_env/Formation-v0"
-
-#: task name -> :class:`Task`
-TASKS: dict[str, Task] = {
-    "single": Task("single", _preset(_SINGLE), "1 unicycle from (2.5, -2) onto the star", _SINGLE),
-    "ellipse5": Task("ellipse5", _preset(_ELLIPSE), "5 unicycles onto the ellipse", _ELLIPSE),
-    "star6": Task("star6", _preset(_STAR), "6 unicycles onto the 7-harmonic star", _STAR),
-    "single_point": Task(
-        "single_point", _preset(_SINGLE, dynamics="point"), "1 point robot onto the star"
-    ),
-    "ellipse5_point": Task(
-        "ellipse5_point", _preset(_ELLIPSE, dynamics="point"), "5 point robots onto the ellipse"
-    ),
-    "star6_point": Task(
-        "star6_point", _preset(_STAR, dynamics="point"), "6 point robots onto the star"
-    ),
-    "formation": Task("formation", _preset(_DEFAULT), "the env's defaults", _DEFAULT),
-}
-
-
-def list_tasks() -> list[str]:
-    """The registered task names."""
-    return list(TASKS)
+#: one named task (:class:`formation_env.task.registry.TaskSpec`)
+Task = TaskSpec
 
 
 def get_task(name: str) -> Task:
-    """The task called ``name``.
+    """The task called ``name`` (a name or an id, see the module docstring).
 
     Raises:
         ValueError: an unknown name; the message lists the known ones.
     """
-    try:
-        return TASKS[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}") from None
+    return _get_task(name)
 
 
 def resolve_task(

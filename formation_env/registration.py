@@ -1,8 +1,9 @@
 """Registration of the environments with Gymnasium and PettingZoo.
 
-Gymnasium ids (each also has a native vector entry point, so
+Every id comes from the task registry (:mod:`formation_env.task.registry`, where the
+tasks are tabulated). Each Gymnasium id also has a native vector entry point, so
 ``gymnasium.make_vec(id, num_envs=B, vectorization_mode="vector_entry_point")`` runs all
-B swarms in one batched core):
+B swarms in one batched core:
 
 | id | what |
 | --- | --- |
@@ -11,11 +12,18 @@ B swarms in one batched core):
 | ``formation_env/Ellipse5-v0`` | five unicycles on the ellipse (1 harmonic, IP degree 2) |
 | ``formation_env/Star6-v0`` | six unicycles on the 7-harmonic star (IP degree 14) |
 | ``formation_env/RandomShape-v0`` | five unicycles, a new random 7-harmonic shape each episode |
+| ``formation_env/Formation-v1`` | the v1 defaults (even spacing); every task argument passes through |
+| ``formation_env/Ellipse5-v1``, ``Star6-v1`` | evenly spread on the ellipse / the star |
+| ``formation_env/Ellipse5Chain-v1``, ``Star6Chain-v1`` | one chain with gaps of d_des = 0.1 |
+| ``formation_env/RandomShape-v1`` | evenly spread on a new random shape each episode |
+| ``formation_env/Star24-v1`` | 24 unicycles evenly spread on the star |
 
 PettingZoo 1.27 has a registry (``pettingzoo.register`` / ``pettingzoo.make``, separate
-for AEC and parallel envs), so the multi-agent env is registered there too as
-``formation_env/formation-v0`` (PettingZoo normalises ``formation_v0`` to that):
-``pettingzoo.make("parallel", "formation_env/formation_v0", n_robots=8)``.
+for AEC and parallel envs). The multi-agent env is registered there as
+``formation_env/formation-v0`` (PettingZoo normalises ``formation_v0`` to that) and
+``formation_env/formation-v1`` (the v1 defaults), and every Gymnasium id above has a
+PettingZoo counterpart of the same name with the same task:
+``pettingzoo.make("parallel", "formation_env/Star6-v1")``.
 
 :func:`register_envs` is idempotent: calling it again registers nothing twice and
 emits no "overriding" warnings.
@@ -25,41 +33,33 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["GYM_IDS", "PETTINGZOO_ID", "PRESETS", "random_shape_sampler", "register_envs"]
+from formation_env.task.registry import NAMESPACE, TASKS, random_shape_sampler
+
+__all__ = [
+    "GYM_IDS",
+    "PETTINGZOO_ID",
+    "PETTINGZOO_IDS",
+    "PRESETS",
+    "random_shape_sampler",
+    "register_envs",
+]
 
 _ENTRY = "formation_env.envs.gym_env:FormationEnv"
 _VECTOR_ENTRY = "formation_env.envs.vector_env:FormationVectorEnv"
 
-def random_shape_sampler(rng: Any) -> Any:
-    """A new random 7-harmonic shape per episode, drawn from the env's ``np_random``.
-
-    A module-level function (not a lambda) so that envs using it pickle.
-    """
-    from formation_env.shapes import random_shape
-
-    return random_shape(rng, n_harmonics=7)
-
-
 #: preset keyword arguments of each Gymnasium id
 PRESETS: dict[str, dict[str, Any]] = {
-    "formation_env/Formation-v0": {},
-    "formation_env/SingleRobot-v0": {
-        "shape": "star",
-        "n_robots": 1,
-        "dynamics": "unicycle",
-        "spawn_positions": ((2.5, -2.0),),
-    },
-    "formation_env/Ellipse5-v0": {"shape": "ellipse", "n_robots": 5, "dynamics": "unicycle"},
-    "formation_env/Star6-v0": {"shape": "star", "n_robots": 6, "dynamics": "unicycle"},
-    "formation_env/RandomShape-v0": {
-        "n_robots": 5,
-        "dynamics": "unicycle",
-        "shape_sampler": random_shape_sampler,
-    },
+    t.full_id: dict(t.env_kwargs) for t in TASKS.values() if t.full_id is not None
 }
 GYM_IDS: tuple[str, ...] = tuple(PRESETS)
-#: the PettingZoo id (AEC and parallel registries)
-PETTINGZOO_ID = "formation_env/formation-v0"
+#: the PettingZoo id of the v0 module (AEC and parallel registries)
+PETTINGZOO_ID = f"{NAMESPACE}/formation-v0"
+#: every PettingZoo id -> (module, preset keyword arguments)
+PETTINGZOO_IDS: dict[str, tuple[str, dict[str, Any]]] = {
+    PETTINGZOO_ID: ("formation_env.formation_v0", {}),
+    f"{NAMESPACE}/formation-v1": ("formation_env.formation_v1", {}),
+    **{env_id: ("formation_env.formation_v0", kwargs) for env_id, kwargs in PRESETS.items()},
+}
 
 
 def register_envs() -> None:
@@ -77,9 +77,10 @@ def register_envs() -> None:
         )
     try:
         from pettingzoo.env_registry.registration import aec_registry, parallel_registry, register
-    except ImportError:  # pragma: no cover - PettingZoo < 1.27 has no registry
+    except ImportError:  # PettingZoo < 1.27 has no registry
         return
-    if PETTINGZOO_ID not in aec_registry:
-        register("aec", PETTINGZOO_ID, entry_point="formation_env.formation_v0:env")
-    if PETTINGZOO_ID not in parallel_registry:
-        register("parallel", PETTINGZOO_ID, entry_point="formation_env.formation_v0:parallel_env")
+    for env_id, (module, kwargs) in PETTINGZOO_IDS.items():
+        if env_id not in aec_registry:
+            register("aec", env_id, entry_point=f"{module}:env", kwargs=dict(kwargs))
+        if env_id not in parallel_registry:
+            register("parallel", env_id, entry_point=f"{module}:parallel_env", kwargs=dict(kwargs))

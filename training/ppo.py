@@ -201,14 +201,21 @@ class ShapePool:
 
 
 def task_env_kwargs(task: str, pool_seed: int = 0) -> dict[str, Any]:
-    """Env keyword arguments of a task name (baselines' registry, or :data:`TRAIN_TASKS`)."""
+    """Env keyword arguments of a task name (the task registry, or :data:`TRAIN_TASKS`).
+
+    A random-shape task trains on a :class:`ShapePool` of its random shapes instead of a
+    fresh shape per episode (same distribution, cheap resets).
+    """
+    from baselines.tasks import resolve_task
+    from formation_env.task.registry import random_shape_sampler
+
     if task in TRAIN_TASKS:
         kwargs = dict(TRAIN_TASKS[task])
+        kwargs["shape_sampler"] = random_shape_sampler
+    else:
+        _, kwargs = resolve_task(task)
+    if kwargs.get("shape_sampler") is random_shape_sampler:
         kwargs["shape_sampler"] = ShapePool(256, 7, pool_seed)
-        return kwargs
-    from baselines.tasks import resolve_task
-
-    _, kwargs = resolve_task(task)
     return kwargs
 
 

@@ -21,27 +21,20 @@ __all__ = ["add_parser", "run", "TASKS", "task_kwargs", "make_policy", "render_e
 
 
 def _task_names() -> dict[str, str]:
-    from formation_env.registration import PRESETS
+    from formation_env.task.registry import TASKS
 
-    out = {}
-    for env_id in PRESETS:
-        name = env_id.split("/")[-1].rsplit("-v", 1)[0].lower()
-        out[name] = env_id
-    return out
+    return {t.name: t.name for t in TASKS.values()}
 
 
-#: task name (as typed on the command line) -> Gymnasium id whose preset it uses
+#: task name (as typed on the command line) -> its registry name (ids are accepted too)
 TASKS: dict[str, str] = _task_names()
 
 
 def task_kwargs(task: str) -> dict[str, Any]:
-    """The preset keyword arguments of ``task`` (``star6``, ``ellipse5``, ``singlerobot`` …)."""
-    from formation_env.registration import PRESETS
+    """The keyword arguments of ``task`` (``star6``, ``Star6-v1``, ``singlerobot`` …)."""
+    from formation_env.task.registry import get_task
 
-    key = task.lower().replace("-", "").replace("_", "")
-    if key not in TASKS:
-        raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
-    return dict(PRESETS[TASKS[key]])
+    return dict(get_task(task).env_kwargs)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

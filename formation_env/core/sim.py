@@ -462,6 +462,22 @@ class FormationCore:
             ok = formed(crit, self.curve_dist)
         self.formed_run = np.where(ok, self.formed_run + 1, 0)
 
+    def formation_infos(self) -> dict[str, NDArray]:
+        """Swarm-level formation infos, each ``(B,)``: ``formed`` (the success criterion's
+        test at this sample), ``formed_seconds`` (how long it has held), ``success``
+        (:meth:`success`), ``min_pair_distance`` (closest approach since the reset, as
+        sensed: at least the sensing radius where no pair came that close) and, on a task
+        with a spacing, ``spacing_error`` (mean link error along the curve)."""
+        out: dict[str, NDArray] = {
+            "formed": self.formed_run > 0,
+            "formed_seconds": self.formed_run * self.config.dt,
+            "success": self.success(),
+            "min_pair_distance": self.min_pair.copy(),
+        }
+        if self.config.spacing is not None:
+            out["spacing_error"] = self.gap_error.mean(axis=-1)
+        return out
+
     def success(self) -> NDArray[np.bool_]:
         """Whether each swarm's episode would succeed if it ended now, ``(B,)``
         (:func:`formation_env.task.success.episode_success`)."""

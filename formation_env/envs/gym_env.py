@@ -25,28 +25,36 @@ from formation_env.core.api import (
     actions_from_flat,
     check_render_mode,
 )
-from formation_env.core.layout import OBS_DIM, obs_bounds
+from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
 from formation_env.rewards import TERM_NAMES
 
 __all__ = ["FormationEnv", "swarm_infos"]
+
+_FORMATION_KEYS = ("formed", "formed_seconds", "success", "min_pair_distance", "spacing_error")
 
 
 def swarm_infos(core: FormationCore) -> dict[str, NDArray]:
     """Swarm-level info arrays ``(B,)`` shared by the Gymnasium and the vector env.
 
     Keys: ``distance_to_curve`` (mean geometric distance), ``spring_error`` (mean over
-    robots), ``fraction_in_formation``, ``in_formation`` (all robots), and
-    ``reward_terms`` (term -> mean over robots).
+    robots), ``fraction_in_formation``, ``in_formation`` (all robots), ``reward_terms``
+    (term -> mean over robots), and the formation infos of
+    :meth:`~formation_env.core.FormationCore.formation_infos` (``formed``,
+    ``formed_seconds``, ``success``, ``min_pair_distance``, ``spacing_error``).
     """
     means, all_in = core.swarm_means()
     K = len(TERM_NAMES)
+    terms = {k: means[:, j] for j, k in enumerate(TERM_NAMES)}
+    for k in core.term_names[K:]:
+        terms[k] = core.terms[k].mean(axis=-1)
     return {
         "distance_to_curve": means[:, K],
         "spring_error": means[:, K + 1],
         "fraction_in_formation": means[:, K + 2],
         "in_formation": all_in,
-        "reward_terms": {k: means[:, j] for j, k in enumerate(TERM_NAMES)},
+        "reward_terms": terms,
+        **core.formation_infos(),
     }
 
 
@@ -89,7 +97,7 @@ class FormationEnv(gym.Env):
         n = self._config.n_robots
         low, high = obs_bounds(self._config)
         self.observation_space = spaces.Box(
-            np.tile(low, n), np.tile(high, n), (n * OBS_DIM,), np.float32
+            np.tile(low, n), np.tile(high, n), (n * low.shape[0],), np.float32
         )
         self.action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
         self._render = CoreRenderer(self.core, self.render_mode)
@@ -137,6 +145,7 @@ class FormationEnv(gym.Env):
             "fraction_in_formation": float(s["fraction_in_formation"][0]),
             "in_formation": bool(s["in_formation"][0]),
             "reward_terms": {k: float(v[0]) for k, v in s["reward_terms"].items()},
+            **{k: v[0].item() for k, v in s.items() if k in _FORMATION_KEYS},
         }
 
     def render(self) -> NDArray[np.uint8] | None:  # type: ignore[override]

@@ -25,9 +25,8 @@ from formation_env.core.api import (
     actions_from_dict,
     check_render_mode,
 )
-from formation_env.core.layout import OBS_DIM, obs_bounds
+from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
-from formation_env.rewards import TERM_NAMES
 
 __all__ = ["FormationParallelEnv", "parallel_env", "env", "raw_env"]
 
@@ -172,7 +171,7 @@ class FormationParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         low, high = obs_bounds(self._config)
         self._obs_spaces = {
-            a: spaces.Box(low, high, (OBS_DIM,), np.float32) for a in self.possible_agents
+            a: spaces.Box(low, high, low.shape, np.float32) for a in self.possible_agents
         }
         self._act_spaces = {
             a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents
@@ -180,7 +179,7 @@ class FormationParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(
             np.concatenate([np.tile(low, n), [0.0]]).astype(np.float32),
             np.concatenate([np.tile(high, n), [1.0]]).astype(np.float32),
-            (n * OBS_DIM + 1,),
+            (n * low.shape[0] + 1,),
             np.float32,
         )
         self._np_random: np.random.Generator | None = None
@@ -295,18 +294,22 @@ class FormationParallelEnv(ParallelEnv):
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         core = self.core
-        terms = {k: core.terms[k][0].tolist() for k in TERM_NAMES}
-        rt = [dict(zip(TERM_NAMES, vals)) for vals in zip(*terms.values())]
+        names = core.term_names
+        terms = {k: core.terms[k][0].tolist() for k in names}
+        rt = [dict(zip(names, vals)) for vals in zip(*terms.values())]
         dist = core.curve_dist[0].tolist()
         se = core.spring_error()[0].tolist()
         inf = core.in_formation()[0].tolist()
+        swarm = {k: v[0].item() for k, v in core.formation_infos().items()}
+        per_robot: dict[str, list[Any]] = {
+            "distance_to_curve": dist,
+            "spring_error": se,
+            "in_formation": inf,
+        }
+        if self._config.spacing is not None:
+            per_robot["gap_error"] = core.gap_error[0].tolist()
         return {
-            a: {
-                "reward_terms": rt[i],
-                "distance_to_curve": dist[i],
-                "spring_error": se[i],
-                "in_formation": inf[i],
-            }
+            a: {"reward_terms": rt[i], **{k: v[i] for k, v in per_robot.items()}, **swarm}
             for i, a in enumerate(self._keys)
         }
 

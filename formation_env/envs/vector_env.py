@@ -39,7 +39,7 @@ from formation_env.core.api import (
     actions_from_batch,
     check_render_mode,
 )
-from formation_env.core.layout import OBS_DIM, obs_bounds
+from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
 from formation_env.envs.gym_env import swarm_infos
 
@@ -94,7 +94,7 @@ class FormationVectorEnv(VectorEnv):
         n = self._config.n_robots
         low, high = obs_bounds(self._config)
         self.single_observation_space = spaces.Box(
-            np.tile(low, n), np.tile(high, n), (n * OBS_DIM,), np.float32
+            np.tile(low, n), np.tile(high, n), (n * low.shape[0],), np.float32
         )
         self.single_action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

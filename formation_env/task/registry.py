@@ -1,0 +1,202 @@
+"""Every named task, in one registry: the Gymnasium ids, the PettingZoo ids, the evaluation
+and the training task names are all derived from :data:`TASKS`.
+
+A task is a set of keyword arguments of the environments (:class:`formation_env.config.
+TaskConfig`) with a name. Version suffixes follow Gymnasium: an id's version changes when
+the meaning of its task changes. The v0 tasks are the previous benchmark (success = reach
+the curve; spacing reported but not required) and stay as they were; the v1 tasks are
+formations: the right shape *and* the right spacing (:mod:`formation_env.task.success`).
+
+| name | id | shape | N | spacing | dynamics | max_cycles |
+| --- | --- | --- | --- | --- | --- | --- |
+| ``formation`` | ``Formation-v0`` | star | 6 | — | unicycle | 800 |
+| ``single`` | ``SingleRobot-v0`` | star, from (2.5, −2) | 1 | — | unicycle | 800 |
+| ``ellipse5`` | ``Ellipse5-v0`` | ellipse | 5 | — | unicycle | 800 |
+| ``star6`` | ``Star6-v0`` | star | 6 | — | unicycle | 800 |
+| ``random`` | ``RandomShape-v0`` | random 7-harmonic | 5 | — | unicycle | 800 |
+| ``single_point``, ``ellipse5_point``, ``star6_point`` | | as above | | — | point | 800 |
+| ``formation_v1`` | ``Formation-v1`` | star | 6 | even | unicycle | 1200 |
+| ``ellipse5_v1`` | ``Ellipse5-v1`` | ellipse | 5 | even | unicycle | 1200 |
+| ``star6_v1`` | ``Star6-v1`` | star | 6 | even | unicycle | 1200 |
+| ``ellipse5chain_v1`` | ``Ellipse5Chain-v1`` | ellipse | 5 | fixed, d_des = 0.1 | unicycle | 1200 |
+| ``star6chain_v1`` | ``Star6Chain-v1`` | star | 6 | fixed, d_des = 0.1 | unicycle | 1200 |
+| ``randomshape_v1`` | ``RandomShape-v1`` | random 7-harmonic | 5 | even | unicycle | 1200 |
+| ``star24_v1`` | ``Star24-v1`` | star | 24 | even | unicycle | 2400 |
+
+The v1 tasks weight the rewards as distance 1, spacing 1 (the link error along the curve,
+the quantity the success criterion bounds) and spring 0. Their episode lengths give the
+reference policy time to form from the random spawns (measured in ``docs/results.md``).
+
+:func:`get_task` accepts a name, an id (``"Star6-v1"``) or a namespaced id
+(``"formation_env/Star6-v1"``), in any case, with or without ``-``/``_``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+__all__ = [
+    "NAMESPACE",
+    "TaskSpec",
+    "TASKS",
+    "V1_DEFAULTS",
+    "get_task",
+    "list_tasks",
+    "random_shape_sampler",
+]
+
+#: the Gymnasium / PettingZoo namespace of every id
+NAMESPACE = "formation_env"
+
+
+def random_shape_sampler(rng: Any) -> Any:
+    """A new random 7-harmonic shape per episode, drawn from the env's ``np_random``.
+
+    A module-level function (not a lambda) so that envs using it pickle.
+    """
+    from formation_env.shapes import random_shape
+
+    return random_shape(rng, n_harmonics=7)
+
+
+#: what every v1 task sets on top of the environment defaults
+V1_DEFAULTS: Mapping[str, Any] = MappingProxyType(
+    {
+        "spacing": "even",
+        "max_cycles": 1200,
+        "reward_weights": {"distance": 1.0, "spring": 0.0, "spacing": 1.0},
+    }
+)
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One named task.
+
+    Attributes:
+        name: the short name (``--task`` on the command line).
+        env_kwargs: keyword arguments of every environment of this task.
+        description: one line for tables and reports.
+        gym_id: the Gymnasium id without namespace (``"Star6-v1"``), or ``None``.
+    """
+
+    name: str
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    description: str = ""
+    gym_id: str | None = None
+
+    @property
+    def full_id(self) -> str | None:
+        """The namespaced id (``formation_env/Star6-v1``), or ``None``."""
+        return None if self.gym_id is None else f"{NAMESPACE}/{self.gym_id}"
+
+    @property
+    def version(self) -> int:
+        """0 for the reach-the-curve tasks, 1 for the formation tasks (with a spacing)."""
+        return 0 if self.env_kwargs.get("spacing") is None else 1
+
+
+def _v1(**kwargs: Any) -> dict[str, Any]:
+    out = dict(V1_DEFAULTS)
+    out["reward_weights"] = dict(V1_DEFAULTS["reward_weights"])
+    out.update(kwargs)
+    return out
+
+
+_SINGLE = {
+    "shape": "star",
+    "n_robots": 1,
+    "dynamics": "unicycle",
+    "spawn_positions": ((2.5, -2.0),),
+}
+_ELLIPSE = {"shape": "ellipse", "n_robots": 5, "dynamics": "unicycle"}
+_STAR = {"shape": "star", "n_robots": 6, "dynamics": "unicycle"}
+_RANDOM = {"n_robots": 5, "dynamics": "unicycle", "shape_sampler": random_shape_sampler}
+
+_SPECS: tuple[TaskSpec, ...] = (
+    # --- v0: reach the curve (the previous benchmark, unchanged)
+    TaskSpec("formation", {}, "the env's defaults: 6 unicycles onto the star", "Formation-v0"),
+    TaskSpec("single", _SINGLE, "1 unicycle from (2.5, -2) onto the star", "SingleRobot-v0"),
+    TaskSpec("ellipse5", _ELLIPSE, "5 unicycles onto the ellipse", "Ellipse5-v0"),
+    TaskSpec("star6", _STAR, "6 unicycles onto the 7-harmonic star", "Star6-v0"),
+    TaskSpec("random", _RANDOM, "5 unicycles, a new random 7-harmonic shape", "RandomShape-v0"),
+    TaskSpec("single_point", {**_SINGLE, "dynamics": "point"}, "1 point robot onto the star"),
+    TaskSpec(
+        "ellipse5_point", {**_ELLIPSE, "dynamics": "point"}, "5 point robots onto the ellipse"
+    ),
+    TaskSpec("star6_point", {**_STAR, "dynamics": "point"}, "6 point robots onto the star"),
+    # --- v1: formations (shape and spacing)
+    TaskSpec("formation_v1", _v1(), "6 unicycles evenly spread on the star", "Formation-v1"),
+    TaskSpec(
+        "ellipse5_v1", _v1(**_ELLIPSE), "5 unicycles evenly spread on the ellipse", "Ellipse5-v1"
+    ),
+    TaskSpec("star6_v1", _v1(**_STAR), "6 unicycles evenly spread on the star", "Star6-v1"),
+    TaskSpec(
+        "ellipse5chain_v1",
+        _v1(**_ELLIPSE, spacing="fixed"),
+        "5 unicycles in a chain 0.1 apart on the ellipse",
+        "Ellipse5Chain-v1",
+    ),
+    TaskSpec(
+        "star6chain_v1",
+        _v1(**_STAR, spacing="fixed"),
+        "6 unicycles in a chain 0.1 apart on the star",
+        "Star6Chain-v1",
+    ),
+    TaskSpec(
+        "randomshape_v1",
+        _v1(**_RANDOM),
+        "5 unicycles evenly spread on a new random shape",
+        "RandomShape-v1",
+    ),
+    TaskSpec(
+        "star24_v1",
+        _v1(shape="star", n_robots=24, dynamics="unicycle", max_cycles=2400),
+        "24 unicycles evenly spread on the star",
+        "Star24-v1",
+    ),
+)
+
+#: task name -> :class:`TaskSpec`
+TASKS: Mapping[str, TaskSpec] = MappingProxyType({t.name: t for t in _SPECS})
+
+
+def _key(text: str) -> str:
+    return text.lower().replace("-", "").replace("_", "")
+
+
+def _lookup() -> dict[str, TaskSpec]:
+    out: dict[str, TaskSpec] = {}
+    for t in _SPECS:
+        out[_key(t.name)] = t
+        if t.gym_id is not None:
+            out[_key(t.gym_id)] = t
+    return out
+
+
+_LOOKUP = _lookup()
+
+
+def list_tasks(version: int | None = None) -> list[str]:
+    """The task names, all or those of one version (0 or 1)."""
+    return [t.name for t in _SPECS if version is None or t.version == version]
+
+
+def get_task(name: str) -> TaskSpec:
+    """The task called ``name``: a short name or a (namespaced) id, in any case.
+
+    Raises:
+        ValueError: an unknown name; the message lists the known names and ids.
+    """
+    if isinstance(name, str):
+        text = name.strip()
+        if text.startswith(NAMESPACE + "/"):
+            text = text[len(NAMESPACE) + 1 :]
+        spec = _LOOKUP.get(_key(text))
+        if spec is not None:
+            return spec
+    known = ", ".join(f"{t.name} ({t.gym_id})" if t.gym_id else t.name for t in _SPECS)
+    raise ValueError(f"unknown task {name!r}; known tasks: {known}")
