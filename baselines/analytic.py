@@ -53,12 +53,19 @@ from formation_env.config import TaskConfig
 from formation_env.control import (
     ControllerParams,
     ControllerState,
+    RingInputs,
     controller_step,
     init_controller_state,
 )
-from formation_env.core.layout import OBS_DIM, OBS_INDEX
+from formation_env.core.layout import OBS_INDEX, obs_dim
 
-__all__ = ["AnalyticPolicy", "MODES", "controller_params_for", "decode_observations"]
+__all__ = [
+    "AnalyticPolicy",
+    "MODES",
+    "controller_params_for",
+    "decode_observations",
+    "decode_ring",
+]
 
 #: ``paper``: eq. (25) regularised and saturated (errata fixed); ``robust``: the robust
 #: phase-1 variant of :mod:`formation_env.control.formation`
@@ -93,7 +100,11 @@ def controller_params_for(
     factor = base.sensing_factor  # the spring cut-off is factor · d_des ...
     if factor * config.d_des > config.sensing_radius:  # ... and cannot exceed the sensor
         factor = config.sensing_radius / config.d_des
+    ring = {}
+    if config.spacing is not None:  # a formation task: spacing by the ring law
+        ring = {"phase2_coupling": "ring", "ring_spacing": config.spacing}
     derived = base.with_(
+        **ring,
         phase1_law=mode,
         d_des=config.d_des,
         v_max=lim.v_max,
@@ -121,8 +132,11 @@ def decode_observations(
         ``mask`` — ``(B, N, 2)`` sensed neighbours.
     """
     o = np.asarray(obs, dtype=np.float64)
-    if o.ndim != 3 or o.shape[-1] != OBS_DIM:
-        raise ValueError(f"observations must be (B, N, {OBS_DIM}), got {o.shape}")
+    if o.ndim != 3 or o.shape[-1] not in (obs_dim(), len(_RING_OBS)):
+        raise ValueError(
+            f"observations must be (B, N, {obs_dim()}) or (B, N, {len(_RING_OBS)}) with the "
+            f"ring fields, got {o.shape}"
+        )
     c = o[..., OBS_INDEX["cos_heading"].start]  # (B, N)
     s = o[..., OBS_INDEX["sin_heading"].start]
     pos = o[..., OBS_INDEX["position"]] + np.asarray(center, dtype=np.float64)  # (B, N, 2)
@@ -136,6 +150,19 @@ def decode_observations(
     else:
         own = pos
     return own, rel, mask
+
+
+_RING_OBS = range(max(s.stop for s in OBS_INDEX.values()))
+
+
+def decode_ring(obs: NDArray[np.floating]) -> RingInputs:
+    """The ring links from observations ``(B, N, obs_dim)`` of a task with a spacing."""
+    o = np.asarray(obs, dtype=np.float64)
+    return RingInputs(
+        ahead_error=o[..., OBS_INDEX["ring_ahead_error"].start],
+        behind_error=o[..., OBS_INDEX["ring_behind_error"].start],
+        head=o[..., OBS_INDEX["ring_head"].start] > 0.5,
+    )
 
 
 class AnalyticPolicy(ArrayPolicy):
@@ -215,7 +242,8 @@ class AnalyticPolicy(ArrayPolicy):
                 f"the episode started with {self._state.batch_shape[0]} swarm(s) but got "
                 f"{obs.shape[0]}; call reset() first"
             )
+        ring = decode_ring(obs) if self.config.spacing is not None else None
         self._state, cmd = controller_step(
-            self._shape, self.params, self._state, own, rel, mask, self.dt, self.dynamics
+            self._shape, self.params, self._state, own, rel, mask, self.dt, self.dynamics, ring
         )  # cmd: (B, N, 2) physical units
         return np.clip(cmd / self._scale, -1.0, 1.0).astype(np.float32)

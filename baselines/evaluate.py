@@ -26,12 +26,24 @@ poses and the geometric distances to the curve that the env computed with
 Metrics of an episode (:func:`episode_metrics`):
 
 ========================  ==============================================================
-``success``               at the end every robot is within ``success_distance`` (0.05)
-                          of the curve, and no two robots ever came closer than
-                          ``success_min_pair`` (0.03). The spring error is reported
-                          beside it, not folded into it.
-``time_to_formation``     the time from which every robot stays within 0.05 of the
-                          curve until the end (``None`` if not in formation at the end)
+``success``               the task's success criterion
+                          (:mod:`formation_env.task.success`, the one the envs report):
+                          on a v1 task the swarm is formed (on the curve *and* spaced)
+                          over the last 5 s and no two robots ever came closer than
+                          0.03; on a v0 task every robot is within 0.05 of the curve at
+                          the end and no two robots ever came closer than 0.03
+``time_to_formation``     the time from which the swarm stays formed (the criterion's
+                          per-sample test) until the end (``None`` if not formed at the
+                          end)
+``spacing_error``         v1 tasks: mean over time after formation of the robots' link
+                          error along the curve (:func:`formation_env.task.spacing.
+                          gap_error`, the quantity the criterion bounds)
+``final_spacing_error``   the same at the end
+``slot_error``            v1 tasks: MPE2 ``simple_formation``'s metric at the end: the
+                          mean distance of the robots to N slots spaced by the desired
+                          gap along the curve, after a Hungarian assignment, minimised
+                          over the slots' phase (:func:`~baselines.metrics_extra.
+                          slot_error`)
 ``final_mean_distance``,  mean / max geometric distance to the curve at the end
 ``final_max_distance``
 ``spring_error``          mean over time after formation of the robots' spring error:
@@ -74,6 +86,12 @@ from formation_env.config import TaskConfig
 from formation_env.core.api import actions_from_batch
 from formation_env.core.sim import FormationCore
 from formation_env.neighbors import two_nearest
+from formation_env.task.success import (
+    MIN_PAIR_DISTANCE,
+    episode_success,
+    success_criterion,
+    trailing_run,
+)
 
 __all__ = [
     "SUCCESS_DISTANCE",
@@ -88,15 +106,19 @@ __all__ = [
     "resolve_seeds",
 ]
 
-#: success: every robot this close to the curve at the end of the episode
-SUCCESS_DISTANCE: float = 0.05
+#: success on a v0 task: every robot this close to the curve at the end of the episode
+#: (:func:`formation_env.task.success.success_criterion` holds every task's thresholds)
+SUCCESS_DISTANCE: float = success_criterion(TaskConfig()).curve_tolerance
 #: success: no two robots ever closer than this
-SUCCESS_MIN_PAIR: float = 0.03
+SUCCESS_MIN_PAIR: float = MIN_PAIR_DISTANCE
 #: aggregated per-episode metrics (besides ``success``), in table order
 METRICS: tuple[str, ...] = (
     "final_mean_distance",
     "final_max_distance",
     "time_to_formation",
+    "spacing_error",
+    "final_spacing_error",
+    "slot_error",
     "spring_error",
     "final_spring_error",
     "fraction_in_formation",
@@ -112,6 +134,9 @@ _RANGES: dict[str, tuple[float, float]] = {
     "final_mean_distance": (0.0, math.inf),
     "final_max_distance": (0.0, math.inf),
     "time_to_formation": (0.0, math.inf),
+    "spacing_error": (0.0, math.inf),
+    "final_spacing_error": (0.0, math.inf),
+    "slot_error": (0.0, math.inf),
     "spring_error": (0.0, math.inf),
     "final_spring_error": (0.0, math.inf),
     "fraction_in_formation": (0.0, 1.0),
@@ -140,6 +165,10 @@ class Rollout:
         actions: ``(B, T, N, 2)`` normalised actions as applied (clipped to [−1, 1]).
         rewards: ``(B, T, N)`` per-robot rewards.
         shapes: the B episodes' shapes.
+        formed: ``(B, T + 1)`` the success criterion's per-sample test, as the core
+            computed it.
+        gap_error: ``(B, T + 1, N)`` link errors along the curve (tasks with a spacing),
+            else ``None``.
     """
 
     seeds: list[int]
@@ -149,6 +178,8 @@ class Rollout:
     actions: NDArray[np.float64]
     rewards: NDArray[np.float64]
     shapes: list[Any]
+    formed: NDArray[np.bool_]
+    gap_error: NDArray[np.float64] | None = None
 
 
 @dataclass
@@ -204,10 +235,7 @@ class EvaluationResult:
 
 # ---------------------------------------------------------------------- metrics
 def episode_metrics(
-    rollout: Rollout,
-    config: TaskConfig,
-    success_distance: float = SUCCESS_DISTANCE,
-    success_min_pair: float = SUCCESS_MIN_PAIR,
+    rollout: Rollout, config: TaskConfig
 ) -> tuple[dict[str, NDArray], dict[str, NDArray[np.float64]]]:
     """Per-episode metrics of a rollout (see the module docstring), all ``(B,)``.
 
@@ -222,8 +250,16 @@ def episode_metrics(
     step = max(1, _PAIR_BUDGET // (T1 * N * N))
     parts = [_pair_metrics(pos[b : b + step], config) for b in range(0, B, step)]
     se, min_pair, collisions, final_nb = (np.concatenate(p) for p in zip(*parts))
-    k = mx.settle_index((dist <= success_distance).all(axis=-1))  # (B,)
+    criterion = success_criterion(config)
+    k = mx.settle_index(rollout.formed)  # (B,)
     ttf = np.where(k >= 0, rollout.times[np.maximum(k, 0)], np.nan)
+    success = episode_success(criterion, trailing_run(rollout.formed), min_pair)
+    nan = np.full(B, np.nan)
+    link_error, final_link_error, slots = nan, nan, nan
+    if rollout.gap_error is not None:
+        gap_trace = rollout.gap_error.mean(axis=-1)  # (B, T+1)
+        link_error, final_link_error = mx.mean_from(gap_trace, k), gap_trace[:, -1]
+        slots = mx.slot_error(rollout.shapes, pos[:, -1], config)
     final = dist[:, -1]  # (B, N)
     # the env's in-formation test at the end (curve and spring tolerances of the task)
     inf_ = metrics.in_formation(
@@ -243,11 +279,14 @@ def episode_metrics(
             [mx.spacing_cv(s, pos[b : b + 1, -1]) for b, s in enumerate(rollout.shapes)]
         )
     out = {
-        "success": (final.max(axis=1) <= success_distance) & (min_pair >= success_min_pair),
+        "success": success,
         "formed": k >= 0,
         "final_mean_distance": final.mean(axis=1),
         "final_max_distance": final.max(axis=1),
         "time_to_formation": ttf,
+        "spacing_error": link_error,
+        "final_spacing_error": final_link_error,
+        "slot_error": slots,
         "spring_error": mx.mean_from(se, k),
         "final_spring_error": se[:, -1],
         "fraction_in_formation": inf_.mean(axis=1),
@@ -338,6 +377,8 @@ def _rollout_env(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rollo
     dist = np.zeros((E, T + 1, N))
     actions = np.zeros((E, T, N, 2))
     rewards = np.zeros((E, T, N))
+    formed = np.zeros((E, T + 1), dtype=bool)
+    gaps = np.zeros((E, T + 1, N)) if config.spacing is not None else None
     shapes = []
     for e, seed in enumerate(seeds):
         obs, _ = env.reset(seed=int(seed))
@@ -346,6 +387,9 @@ def _rollout_env(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rollo
         core = env.core
         poses[e, 0] = core.pose[0]
         dist[e, 0] = core.curve_dist[0]
+        formed[e, 0] = core.formed_run[0] > 0
+        if gaps is not None:
+            gaps[e, 0] = core.gap_error[0]
         t = 0
         while env.agents:
             act = policy.act(obs)
@@ -354,10 +398,13 @@ def _rollout_env(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rollo
             rewards[e, t] = [rew[k] for k in keys]
             poses[e, t + 1] = core.pose[0]
             dist[e, t + 1] = core.curve_dist[0]
+            formed[e, t + 1] = core.formed_run[0] > 0
+            if gaps is not None:
+                gaps[e, t + 1] = core.gap_error[0]
             t += 1
         bar.update(1)
     times = np.arange(T + 1) * config.dt
-    return Rollout(list(seeds), times, poses, dist, actions, rewards, shapes)
+    return Rollout(list(seeds), times, poses, dist, actions, rewards, shapes, formed, gaps)
 
 
 def _rollout_batch(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rollout:
@@ -375,7 +422,10 @@ def _rollout_batch(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rol
         dist = np.zeros((T + 1, B, N))
         actions = np.zeros((T, B, N, 2))
         rewards = np.zeros((T, B, N))
+        formed = np.zeros((T + 1, B), dtype=bool)
+        gaps = np.zeros((T + 1, B, N))
         poses[0], dist[0] = core.pose, core.curve_dist
+        formed[0], gaps[0] = core.formed_run > 0, core.gap_error
         obs = core.obs
         for t in range(T):
             a = np.asarray(policy.act_batch(obs))  # (B, N, 2)
@@ -385,15 +435,20 @@ def _rollout_batch(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rol
             actions[t] = np.clip(arr, -1.0, 1.0)
             rewards[t] = res.reward
             poses[t + 1], dist[t + 1] = core.pose, core.curve_dist
+            formed[t + 1], gaps[t + 1] = core.formed_run > 0, core.gap_error
         bar.update(B)
-        parts.append((poses, dist, actions, rewards, [core.shapes[b] for b in range(B)]))
+        shapes = [core.shapes[b] for b in range(B)]
+        parts.append((poses, dist, actions, rewards, formed, gaps, shapes))
     cat = [
         np.ascontiguousarray(np.concatenate([p[i] for p in parts], axis=1).swapaxes(0, 1))
-        for i in range(4)
+        for i in range(6)
     ]  # batch-first, C order (reductions then sum in the same order as the env backend)
-    shapes = [s for p in parts for s in p[4]]
+    shapes = [s for p in parts for s in p[6]]
     times = np.arange(T + 1) * config.dt
-    return Rollout([int(s) for s in seeds], times, cat[0], cat[1], cat[2], cat[3], shapes)
+    gap_error = cat[5] if config.spacing is not None else None
+    return Rollout(
+        [int(s) for s in seeds], times, cat[0], cat[1], cat[2], cat[3], shapes, cat[4], gap_error
+    )
 
 
 # ---------------------------------------------------------------------- public API
@@ -461,8 +516,6 @@ def evaluate(
     progress: bool = False,
     label: str | None = None,
     task_label: str | None = None,
-    success_distance: float = SUCCESS_DISTANCE,
-    success_min_pair: float = SUCCESS_MIN_PAIR,
     confidence: float = 0.95,
 ) -> EvaluationResult:
     """Evaluate one policy on one task for a list of seeds.
@@ -481,8 +534,6 @@ def evaluate(
         progress: show a tqdm bar.
         label: display name of the policy (default: from the spec or factory).
         task_label: display name of the task (default: the task name, or ``custom``).
-        success_distance: success threshold on the final distance to the curve.
-        success_min_pair: success threshold on the closest approach of two robots.
         confidence: level of the intervals.
 
     Returns:
@@ -493,10 +544,6 @@ def evaluate(
     """
     if backend not in ("auto", "env", "batch"):
         raise ValueError(f"unknown backend {backend!r}; use 'auto', 'env' or 'batch'")
-    for pname, pval in (("success_distance", success_distance),
-                        ("success_min_pair", success_min_pair)):
-        if not (isinstance(pval, (int, float)) and math.isfinite(pval) and pval > 0):
-            raise ValueError(f"{pname} must be a finite number > 0, got {pval!r}")
     if not (isinstance(confidence, (int, float)) and 0.0 < confidence < 1.0):
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
     make_policy, default_label = _as_factory(policy)
@@ -533,7 +580,7 @@ def evaluate(
     ) as bar:
         run = _rollout_batch if use_batch else _rollout_env
         rollout = run(pol, env, seed_list, bar)
-    m, traces = episode_metrics(rollout, config, success_distance, success_min_pair)
+    m, traces = episode_metrics(rollout, config)
     records = _records(seed_list, m)
     return EvaluationResult(
         policy=name,

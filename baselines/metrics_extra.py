@@ -25,6 +25,7 @@ __all__ = [
     "collision_events",
     "arc_length",
     "spacing_cv",
+    "slot_error",
     "saturated_fraction",
     "control_effort",
     "mean_ci",
@@ -114,6 +115,67 @@ def arc_length(shape: Any, theta: ArrayLike, samples: int = 4096) -> NDArray[np.
     """
     grid, cum = _arc_table(shape, samples)
     return np.interp(np.mod(np.asarray(theta, dtype=np.float64), 2.0 * np.pi), grid, cum)
+
+
+#: grid of slot phases per desired gap before the local refinement of :func:`slot_error`
+_SLOT_PHASES_PER_GAP = 32
+
+
+def slot_error(shapes: Any, pos: ArrayLike, config: Any) -> NDArray[np.float64]:
+    """MPE2 ``simple_formation``'s formation metric on our curves, ``(B,)``.
+
+    N slots lie along the curve at arc positions ``s₀ + k·g*`` (g* the task's desired gap,
+    :func:`formation_env.task.spacing.desired_gap`); the robots are assigned to them by
+    the Hungarian algorithm (``scipy.optimize.linear_sum_assignment``) on the Euclidean
+    distances, and the mean assigned distance is minimised over the phase s₀ (a grid of
+    32 phases per gap, then a bounded scalar refinement around the best). MPE2 anchors its
+    circle's slots at one agent instead; the minimum over the phase is the fairer
+    version of the same number. A loop over episodes: evaluation only.
+
+    Args:
+        shapes: one shape per episode (length B).
+        pos: ``(B, N, 2)`` positions.
+        config: the task (its ``spacing``, ``d_des``).
+    """
+    from scipy.optimize import linear_sum_assignment, minimize_scalar
+
+    from formation_env.task.spacing import desired_gap
+
+    p = np.asarray(pos, dtype=np.float64)
+    B, N, _ = p.shape
+    out = np.empty(B)
+    for b in range(B):
+        shape = shapes[b]
+        table = shape.arc_table
+        P = table.perimeter
+        gap = float(desired_gap(config.spacing, config.d_des, P, N)[0])
+        period = gap if config.spacing == "even" else P
+        grid_theta = np.linspace(0.0, 2.0 * np.pi, len(table.s))
+
+        def cost(
+            s0: float,
+            shape: Any = shape,
+            here: NDArray = p[b],
+            arc: Any = (gap, P, table.s, grid_theta),
+        ) -> float:
+            g, per, s_nodes, theta_nodes = arc
+            s = np.mod(s0 + g * np.arange(N), per)
+            slots = shape.efd(np.interp(s, s_nodes, theta_nodes))  # (N, 2)
+            c = np.linalg.norm(here[:, None, :] - slots[None, :, :], axis=-1)  # (N, N)
+            rows, cols = linear_sum_assignment(c)
+            return float(c[rows, cols].mean())
+
+        n_grid = max(8, int(math.ceil(_SLOT_PHASES_PER_GAP * period / gap)))
+        step = period / n_grid
+        values = [cost(i * step) for i in range(n_grid)]
+        best = int(np.argmin(values))
+        s_best = best * step
+        res = minimize_scalar(
+            cost, bounds=(s_best - step, s_best + step), method="bounded",
+            options={"xatol": 1e-6 * gap},
+        )  # fmt: skip
+        out[b] = min(values[best], float(res.fun))
+    return out
 
 
 def spacing_cv(shape: Any, pos: ArrayLike) -> NDArray[np.float64]:

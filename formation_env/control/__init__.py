@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from formation_env.control.controller import (
     ControllerState,
+    RingInputs,
     controller_step,
     init_controller_state,
     point_law,
@@ -20,6 +21,7 @@ from formation_env.control.params import ControllerParams, desired_spacing
 __all__ = [
     "ControllerParams",
     "ControllerState",
+    "RingInputs",
     "controller_step",
     "desired_spacing",
     "init_controller_state",

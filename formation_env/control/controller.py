@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -62,6 +62,7 @@ from formation_env.control.coordination import (
 from formation_env.control.formation import (
     ip_velocity,
     phase2_velocity,
+    ring_speed,
     robust_phase1,
     tangent_rate,
 )
@@ -77,6 +78,7 @@ from formation_env.dynamics import saturate_speed, saturate_unicycle
 
 __all__ = [
     "ControllerState",
+    "RingInputs",
     "Dynamics",
     "init_controller_state",
     "controller_step",
@@ -84,6 +86,21 @@ __all__ = [
 ]
 
 Dynamics = Literal["point", "unicycle"]
+
+
+class RingInputs(NamedTuple):
+    """What each robot knows of its ring links along the curve (the env's ring
+    observations, :mod:`formation_env.task.spacing`), for ``phase2_coupling="ring"``.
+
+    Attributes:
+        ahead_error: ``(B, N)`` arc gap to the robot ahead minus the desired gap.
+        behind_error: ``(B, N)`` arc gap from the robot behind minus the desired gap.
+        head: ``(B, N)`` bool, this robot's gap ahead is the swarm's largest.
+    """
+
+    ahead_error: NDArray[np.float64]
+    behind_error: NDArray[np.float64]
+    head: NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -192,6 +209,7 @@ def point_law(
     dt: float,
     v_limit: float,
     time_scale: NDArray[np.float64] | None = None,
+    ring: RingInputs | None = None,
 ) -> tuple[NDArray[np.float64], ControllerState]:
     """The point-particle controller, eq. (16)-(31), at positions ``pos``.
 
@@ -207,6 +225,7 @@ def point_law(
         v_limit: speed limit of the resulting velocity.
         time_scale: ``(B, N)`` factor on the phase-2 clock (the unicycle's reference
             governor); None = 1.
+        ring: the ring links, required by ``phase2_coupling="ring"``.
 
     Returns:
         ``(velocity (B, N, 2), state)``: the state with updated phase flags, parameters,
@@ -287,7 +306,35 @@ def point_law(
             rate = rate / np.maximum(speed, 1e-12)
         else:  # θ_i + ωt in the EFD's own parameter
             rate = np.full(ph.shape, params.omega)
-        if params.phase2_coupling == "parameter":
+        if params.phase2_coupling == "ring":
+            if ring is None:
+                raise ValueError("phase2_coupling='ring' needs the ring inputs (RingInputs)")
+            base = params.omega * float(shape.perimeter) / (2.0 * np.pi)  # v0, units/s
+            arc_rate = ring_speed(
+                base,
+                ring.ahead_error[in_p2],
+                ring.behind_error[in_p2],
+                ring.head[in_p2],
+                params.ring_spacing,
+                params.ring_gain,
+                params.ring_max_extra,
+            )  # (M,) units/s along the curve
+            rate = arc_rate / np.maximum(speed, 1e-12)
+            rel2 = neighbor_rel[in_p2]
+            act2 = active[in_p2]
+            dist2 = dist[in_p2]
+            k2 = k[in_p2]
+            # springs only push: the ring law does the spacing along the curve
+            u_t, _ = curve_spring_velocity(
+                rel2, act2, dist2, state.d_des, k2, t_hat,
+                np.zeros(act2.shape, dtype=bool), params.spring_model,
+            )  # fmt: skip
+            rate = rate + tangent_rate(tangent, u_t)
+            v2 = phase2_velocity(shape, ph, rate, p2_pos, lam, dt)
+            v2 = v2 + compressed_normal_velocity(
+                rel2, act2, dist2, state.d_des, k2, t_hat, params.spring_model
+            )
+        elif params.phase2_coupling == "parameter":
             rel2 = neighbor_rel[in_p2]  # (M, 2, 2)
             act2 = active[in_p2]  # (M, 2)
             dist2 = dist[in_p2]  # (M, 2)
@@ -367,6 +414,7 @@ def controller_step(
     neighbor_mask: ArrayLike,
     dt: float,
     dynamics: Dynamics = "point",
+    ring: RingInputs | None = None,
 ) -> tuple[ControllerState, NDArray[np.float64]]:
     """One control step for every robot of every swarm.
 
@@ -379,6 +427,7 @@ def controller_step(
         neighbor_mask: ``(B, N, 2)`` bool, neighbour sensed.
         dt: control period in seconds (also the sampling time T of eq. (11)).
         dynamics: ``"point"`` or ``"unicycle"``.
+        ring: the ring links along the curve (``phase2_coupling="ring"`` only).
 
     Returns:
         ``(new_state, command)`` with ``command (B, N, 2)``: the velocity (vx, vy) for
@@ -417,7 +466,7 @@ def controller_step(
         )
 
     if dynamics == "point":
-        u, st = point_law(shape, params, state, own_arr, rel, mask, dt, params.v_max)
+        u, st = point_law(shape, params, state, own_arr, rel, mask, dt, params.v_max, None, ring)
         st = replace(st, time=state.time + dt, step=state.step + 1, ref_pos=own_arr.copy())
         return st, u
 
@@ -440,7 +489,7 @@ def controller_step(
         e = np.linalg.norm(own_arr[..., :2] - p_r, axis=-1)  # (B, N)
         span = params.governor_max - params.governor_min
         g = np.clip((params.governor_max - e) / span, 0.0, 1.0)
-    v_ref, st = point_law(shape, params, state, p_r, rel, mask, dt, params.ref_v_max, g)
+    v_ref, st = point_law(shape, params, state, p_r, rel, mask, dt, params.ref_v_max, g, ring)
     if g is not None:
         v_ref = v_ref * g[..., None]
     st = replace(

@@ -45,6 +45,7 @@ __all__ = [
     "closest_point_velocity",
     "phase2_velocity",
     "robust_phase1",
+    "ring_speed",
     "tangent_rate",
 ]
 
@@ -99,6 +100,48 @@ def tangent_rate(tangent: NDArray[np.float64], u_coord: NDArray[np.float64]) -> 
     """
     t2 = np.sum(tangent * tangent, axis=-1)
     return np.sum(tangent * u_coord, axis=-1) / np.maximum(t2, 1e-12)
+
+
+def ring_speed(
+    base: float,
+    ahead_error: NDArray[np.float64],
+    behind_error: NDArray[np.float64],
+    head: NDArray[np.bool_],
+    spacing: str,
+    gain: float,
+    max_extra: float,
+) -> NDArray[np.float64]:
+    """The ring law (ours): each robot's speed along the curve from its two arc gaps.
+
+    ``"even"`` is the ring Laplacian of cyclic pursuit (Marshall, Broucke & Francis 2004):
+    ``ṡ_i = v₀ + k·(e_ahead − e_behind)/2`` with ``e = gap − P/N``. The gaps then obey
+    ``ġ = −(k/2)·L g`` with L the ring Laplacian: they converge to P/N keeping the cyclic
+    order, the slowest mode at the rate ``(k/2)·2(1 − cos 2π/N) ≈ k·2π²/N²``.
+    ``"fixed"`` makes one chain: a follower closes its gap ahead to d_des,
+    ``ṡ_i = v₀ + k·e_ahead``, and the head (the robot in front of the largest gap, the
+    chain's break) runs at ``v₀``. Every follower's gap converges to d_des in a cascade
+    from the head back; a robot far behind, isolated, catches up at the top speed.
+
+    The speed is clipped to ``[0, v₀ + max_extra]``: robots never reverse along the curve
+    (a unicycle would have to turn round) and never outrun their tracking.
+
+    Args:
+        base: v₀, the formation's common speed along the curve (ω·L/2π).
+        ahead_error: ``(M,)`` gap ahead minus the desired gap.
+        behind_error: ``(M,)`` gap behind minus the desired gap.
+        head: ``(M,)`` the robot whose gap ahead is the swarm's largest.
+        spacing: ``"even"`` or ``"fixed"``.
+        gain: k (1/s).
+        max_extra: the largest speed above v₀.
+
+    Returns:
+        The arc speed ``ṡ_i`` of each robot's target ``(M,)``.
+    """
+    if spacing == "even":
+        e = 0.5 * (ahead_error - behind_error)
+    else:
+        e = np.where(head, 0.0, ahead_error)
+    return np.clip(base + gain * e, 0.0, base + max_extra)
 
 
 def phase2_velocity(

@@ -26,7 +26,7 @@ __all__ = [
 ]
 
 PHASE1_LAWS = ("paper", "robust")
-PHASE2_COUPLINGS = ("additive", "parameter")
+PHASE2_COUPLINGS = ("additive", "parameter", "ring")
 SPACINGS = ("fixed", "even")
 SPRING_MODELS = ("linear", "barrier")
 
@@ -73,7 +73,11 @@ class ControllerParams:
             of the chain springs (nearest neighbour ahead and behind) advance or retard the
             robot's own parameter θ_i; of the normal component only the push of compressed
             springs is kept. The spacing equilibrium then lies on the curve instead of
-            fighting the target.
+            fighting the target. ``"ring"`` (ours, the reference policy's default on the
+            tasks with a spacing): the parameter advances at the ring law's arc speed
+            (:func:`~formation_env.control.formation.ring_speed`), from the arc gaps to the
+            robots ahead and behind along the curve that the env's ring observations
+            give; springs then only push (compressed springs, collision avoidance).
         phase2_clock: ``"arc_length"`` (default): θ of eq. (26) is the normalised arc length
             of eq. (3), so ``φ̇_i = ω·(L/2π)/‖x*'(φ_i)‖`` and robots travel at ``ω·L/(2π)``
             even where the EFD is not arc-length exact (the library ellipse is the classic
@@ -104,6 +108,11 @@ class ControllerParams:
         rest_speed: below this filtered reference speed θ_r is held (eq. (9) undefined).
             Ours: 1e-3.
         u2r_max: clamp of the feed-forward angular rate u2r from eq. (9). Ours: 2·w_max.
+        ring_spacing: the spacing of the ring law: ``"even"`` or ``"fixed"`` (set from the
+            task by the reference policy).
+        ring_gain: k of the ring law, 1/s. Ours: 2.
+        ring_max_extra: the ring law's largest speed above the common ω·L/2π along the
+            curve. Ours: 0.3 units/s (under ``ref_v_max`` minus the common speed).
         governor: unicycles only (ours): a reference governor slows the virtual particle
             (and its phase-2 clock) while the robot lags it: the particle runs at full speed
             while the tracking error is below ``governor_min`` and stops at
@@ -148,6 +157,9 @@ class ControllerParams:
     k_lat: float = 16.0
     rest_speed: float = 1e-3
     u2r_max: float = 2.0 * DEFAULT_W_MAX
+    ring_spacing: Literal["even", "fixed"] = "even"
+    ring_gain: float = 2.0
+    ring_max_extra: float = 0.3
     governor: bool = True
     governor_min: float = 0.02
     governor_max: float = 0.1
@@ -163,7 +175,7 @@ class ControllerParams:
         positive = (
             "lam", "d_des", "k_far", "k_near", "k_switch_distance", "sensing_factor",
             "grad_eps", "v_max", "w_max", "ref_v_max", "switch_distance", "k1", "k2",
-            "k_lat", "rest_speed", "u2r_max",
+            "k_lat", "rest_speed", "u2r_max", "ring_gain", "ring_max_extra",
         )  # fmt: skip
         for name in positive:
             if getattr(self, name) <= 0:
@@ -175,6 +187,10 @@ class ControllerParams:
             raise ValueError(f"ControllerParams.eta must lie in [0, 1), got {self.eta!r}")
         if self.spacing not in SPACINGS:
             raise ValueError(f"unknown spacing {self.spacing!r}; use one of {SPACINGS}")
+        if self.ring_spacing not in SPACINGS:
+            raise ValueError(
+                f"unknown ring_spacing {self.ring_spacing!r}; use one of {SPACINGS}"
+            )
         if self.phase1_law not in PHASE1_LAWS:
             raise ValueError(f"unknown phase1_law {self.phase1_law!r}; use one of {PHASE1_LAWS}")
         if self.phase2_clock not in ("arc_length", "parameter"):

@@ -174,6 +174,9 @@ def _lookup() -> dict[str, TaskSpec]:
         out[_key(t.name)] = t
         if t.gym_id is not None:
             out[_key(t.gym_id)] = t
+    for t in _SPECS:  # a v0 id without its version (``singlerobot``) names the v0 task
+        if t.gym_id is not None and t.version == 0:
+            out.setdefault(_key(t.gym_id.rsplit("-v", 1)[0]), t)
     return out
 
 
