@@ -152,7 +152,7 @@ def decode_observations(
     return own, rel, mask
 
 
-_RING_OBS = range(max(s.stop for s in OBS_INDEX.values()))
+_RING_OBS = range(max(s.stop for s in OBS_INDEX.values()))  # every field, the ring's too
 
 
 def decode_ring(obs: NDArray[np.floating]) -> RingInputs:
@@ -162,6 +162,7 @@ def decode_ring(obs: NDArray[np.floating]) -> RingInputs:
         ahead_error=o[..., OBS_INDEX["ring_ahead_error"].start],
         behind_error=o[..., OBS_INDEX["ring_behind_error"].start],
         head=o[..., OBS_INDEX["ring_head"].start] > 0.5,
+        tail=o[..., OBS_INDEX["ring_tail"].start] > 0.5,
     )
 
 

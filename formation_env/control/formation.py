@@ -107,6 +107,7 @@ def ring_speed(
     ahead_error: NDArray[np.float64],
     behind_error: NDArray[np.float64],
     head: NDArray[np.bool_],
+    tail: NDArray[np.bool_],
     spacing: str,
     gain: float,
     max_extra: float,
@@ -117,10 +118,12 @@ def ring_speed(
     ``ṡ_i = v₀ + k·(e_ahead − e_behind)/2`` with ``e = gap − P/N``. The gaps then obey
     ``ġ = −(k/2)·L g`` with L the ring Laplacian: they converge to P/N keeping the cyclic
     order, the slowest mode at the rate ``(k/2)·2(1 − cos 2π/N) ≈ k·2π²/N²``.
-    ``"fixed"`` makes one chain: a follower closes its gap ahead to d_des,
-    ``ṡ_i = v₀ + k·e_ahead``, and the head (the robot in front of the largest gap, the
-    chain's break) runs at ``v₀``. Every follower's gap converges to d_des in a cascade
-    from the head back; a robot far behind, isolated, catches up at the top speed.
+    ``"fixed"`` makes one chain, the same law on the path that the largest gap (the
+    chain's break) leaves: the head (the robot in front of the break) drops its gap
+    ahead and the tail (the robot behind it) its gap behind,
+    ``ṡ_i = v₀ + k·(e_ahead·[not head] − e_behind·[not tail])/2``. The N − 1 links
+    converge to d_des (the path Laplacian); from scattered starts the head waits and the
+    tail catches up, both at the speed limits, so the chain closes from both ends.
 
     The speed is clipped to ``[0, v₀ + max_extra]``: robots never reverse along the curve
     (a unicycle would have to turn round) and never outrun their tracking.
@@ -130,6 +133,7 @@ def ring_speed(
         ahead_error: ``(M,)`` gap ahead minus the desired gap.
         behind_error: ``(M,)`` gap behind minus the desired gap.
         head: ``(M,)`` the robot whose gap ahead is the swarm's largest.
+        tail: ``(M,)`` the robot whose gap behind is the swarm's largest.
         spacing: ``"even"`` or ``"fixed"``.
         gain: k (1/s).
         max_extra: the largest speed above v₀.
@@ -140,7 +144,7 @@ def ring_speed(
     if spacing == "even":
         e = 0.5 * (ahead_error - behind_error)
     else:
-        e = np.where(head, 0.0, ahead_error)
+        e = 0.5 * (np.where(head, 0.0, ahead_error) - np.where(tail, 0.0, behind_error))
     return np.clip(base + gain * e, 0.0, base + max_extra)
 
 

@@ -114,6 +114,12 @@ RING_FIELDS: tuple[ObsField, ...] = (
         "1 if this robot's gap ahead is the swarm's largest (the chain's head, fixed spacing)",
         "flag",
     ),
+    ObsField(
+        "ring_tail",
+        1,
+        "1 if this robot's gap behind is the swarm's largest (the chain's tail, fixed spacing)",
+        "flag",
+    ),
 )
 
 

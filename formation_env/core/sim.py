@@ -449,6 +449,7 @@ class FormationCore:
                 ("ring_ahead_error", r.ahead - want[:, None]),
                 ("ring_behind_error", r.behind - want[:, None]),
                 ("ring_head", r.head),
+                ("ring_tail", r.tail),
             ):
                 j = OBS_INDEX[name].start
                 self.obs[..., j] = np.clip(value, lo[j], hi[j])

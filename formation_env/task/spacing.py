@@ -20,9 +20,10 @@ The two spacings of :class:`formation_env.config.TaskConfig`:
 The ring is a communication topology, not a sensing one: the gaps of even spacing
 (1.02 on the ellipse with five robots, 1.33 on the star with six) exceed the sensing
 radius (0.5), so the robot ahead and the robot behind are linked whatever their distance.
-Each robot learns its two gaps from them, and whether it is the head, which is the
-outcome of a max-consensus of the gaps around the ring (the environments give the
-converged value). Everything else a robot observes stays local.
+Each robot learns its two gaps from them, and whether it is the head or the tail of the
+chain (the robots ahead of and behind the largest gap), which is the outcome of a
+max-consensus of the gaps around the ring (the environments give the converged value).
+Everything else a robot observes stays local.
 
 All functions are batch-first on ``(B, N)`` arrays with no Python loop over robots.
 """
@@ -51,6 +52,8 @@ class Ring(NamedTuple):
         ahead: ``(B, N)`` arc gap from each robot to its successor (counter-clockwise).
         behind: ``(B, N)`` arc gap from its predecessor to it.
         head: ``(B, N)`` bool, the robot whose gap ahead is the swarm's largest.
+        tail: ``(B, N)`` bool, the robot whose gap behind is the swarm's largest (the
+            head's successor; the head itself when N = 1).
     """
 
     order: NDArray[np.int64]
@@ -58,6 +61,7 @@ class Ring(NamedTuple):
     ahead: NDArray[np.float64]
     behind: NDArray[np.float64]
     head: NDArray[np.bool_]
+    tail: NDArray[np.bool_]
 
 
 def ring(arc: ArrayLike, perimeter: ArrayLike) -> Ring:
@@ -84,9 +88,12 @@ def ring(arc: ArrayLike, perimeter: ArrayLike) -> Ring:
     rows = np.arange(B)[:, None]
     ahead[rows, order] = gaps
     behind[rows, order] = np.roll(gaps, 1, axis=1)
+    widest = np.argmax(gaps, axis=1)  # (B,) sorted position of the head
     head = np.zeros((B, N), dtype=bool)
-    head[np.arange(B), order[np.arange(B), np.argmax(gaps, axis=1)]] = True
-    return Ring(order, s, ahead, behind, head)
+    tail = np.zeros((B, N), dtype=bool)
+    head[np.arange(B), order[np.arange(B), widest]] = True
+    tail[np.arange(B), order[np.arange(B), (widest + 1) % N]] = True
+    return Ring(order, s, ahead, behind, head, tail)
 
 
 def desired_gap(spacing: str, d_des: float, perimeter: ArrayLike, n_robots: int) -> NDArray:
