@@ -1,0 +1,224 @@
+"""The formation study: the reference and the paper law on every shape, swarm size, spacing
+and robot model, from the env's own random spawns.
+
+Run ``python -m baselines.sweep --out runs/sweep`` (about half an hour on 2 cores; add
+``--quick`` for a smoke run). It writes ``sweep.json`` (every cell's summary) and
+``sweep.md`` (the success tables with 95 % Wilson intervals, and the time to formation
+against N on the star) atomically into ``--out``, and ``time_to_formation.png``.
+
+Shapes: the library (:func:`formation_env.shapes.list_shapes`) and ten random 7-harmonic
+contours (``random_shape(default_rng(i))``, i = 0 … 9). Episode lengths: 1200 steps
+(60 s) up to N = 12, 2400 (120 s) above, as the v1 tasks. Every cell evaluates the same
+episode seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from baselines.analytic import AnalyticPolicy
+from baselines.evaluate import evaluate
+
+__all__ = ["SweepArgs", "run_sweep", "episode_length", "main"]
+
+
+@dataclass(frozen=True)
+class SweepArgs:
+    """What the study covers.
+
+    Attributes:
+        sizes: swarm sizes N.
+        spacings: ``"even"`` and / or ``"fixed"``.
+        dynamics: ``"unicycle"`` and / or ``"point"``.
+        episodes: episodes (seeds 0 … episodes − 1) per cell.
+        n_random: random 7-harmonic contours beside the library.
+        paper_sizes: swarm sizes at which the paper law is run too (library shapes).
+        scaling_sizes: the star's swarm sizes for the time-to-formation curve.
+    """
+
+    sizes: tuple[int, ...] = (3, 6, 12, 24)
+    spacings: tuple[str, ...] = ("even", "fixed")
+    dynamics: tuple[str, ...] = ("unicycle", "point")
+    episodes: int = 50
+    n_random: int = 10
+    paper_sizes: tuple[int, ...] = (6,)
+    scaling_sizes: tuple[int, ...] = (3, 6, 12, 24, 36, 48)
+
+
+def episode_length(n_robots: int) -> int:
+    """Steps per episode: 1200 up to N = 12, 2400 above (the v1 tasks' lengths)."""
+    return 1200 if n_robots <= 12 else 2400
+
+
+def _shapes(n_random: int) -> list[tuple[str, Any]]:
+    from formation_env.shapes import get_shape, list_shapes, random_shape
+
+    out = [(name, get_shape(name)) for name in list_shapes()]
+    for i in range(n_random):
+        out.append((f"random_{i}", random_shape(np.random.default_rng(i), n_harmonics=7)))
+    return out
+
+
+def _cell(shape: Any, n: int, spacing: str, dynamics: str, mode: str, episodes: int,
+          max_cycles: int | None = None) -> dict[str, Any]:  # fmt: skip
+    from formation_env.task.registry import V1_DEFAULTS
+
+    kwargs = {**V1_DEFAULTS, "shape": shape, "n_robots": n, "spacing": spacing}
+    kwargs.update(dynamics=dynamics, max_cycles=max_cycles or episode_length(n))
+    res = evaluate(
+        lambda env: AnalyticPolicy(env, mode), kwargs, episodes=episodes, backend="batch"
+    )
+    s = res.summary
+    keep = ("success_rate", "success_rate_ci_low", "success_rate_ci_high", "time_to_formation",
+            "spacing_error", "slot_error", "min_pair_distance", "final_mean_distance")  # fmt: skip
+    out = {k: s[k] for k in keep}
+    ttf = [e["time_to_formation"] for e in res.episodes]
+    out["ttf_median"] = float(np.median([np.inf if t is None else t for t in ttf]))
+    out["wall_s"] = res.wall_time
+    return out
+
+
+def run_sweep(args: SweepArgs, progress: bool = True) -> dict[str, Any]:
+    """Every cell of the study; ``{"cells": [...], "scaling": [...]}``."""
+    from tqdm import tqdm
+
+    shapes = _shapes(args.n_random)
+    plan = [
+        (name, shape, n, sp, dyn, "robust")
+        for name, shape in shapes
+        for n in args.sizes
+        for sp in args.spacings
+        for dyn in args.dynamics
+    ]
+    plan += [
+        (name, shape, n, sp, "unicycle", "paper")
+        for name, shape in shapes
+        if not name.startswith("random_")
+        for n in args.paper_sizes
+        for sp in args.spacings
+    ]
+    cells = []
+    for name, shape, n, sp, dyn, mode in tqdm(plan, desc="cells", disable=not progress):
+        row = {"shape": name, "n_robots": n, "spacing": sp, "dynamics": dyn, "mode": mode}
+        row.update(_cell(shape, n, sp, dyn, mode, args.episodes))
+        cells.append(row)
+    from formation_env.shapes import get_shape
+
+    star = get_shape("star")
+    scaling = []
+    for n in tqdm(args.scaling_sizes, desc="scaling", disable=not progress):
+        row = {"n_robots": n, "max_cycles": 2400}
+        row.update(_cell(star, n, "even", "unicycle", "robust", args.episodes, 2400))
+        scaling.append(row)
+    return {"args": args.__dict__, "cells": cells, "scaling": scaling}
+
+
+def _ci(row: dict[str, Any]) -> str:
+    return (
+        f"{row['success_rate']:.2f} [{row['success_rate_ci_low']:.2f}, "
+        f"{row['success_rate_ci_high']:.2f}]"
+    )
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """The study's tables: success per shape × N for each spacing, model and law."""
+    cells = result["cells"]
+    lines = []
+    groups = sorted({(c["mode"], c["dynamics"], c["spacing"]) for c in cells})
+    for mode, dyn, sp in groups:
+        rows = [c for c in cells if (c["mode"], c["dynamics"], c["spacing"]) == (mode, dyn, sp)]
+        sizes = sorted({c["n_robots"] for c in rows})
+        names = list(dict.fromkeys(c["shape"] for c in rows))
+        lines += [f"### {mode} law, {dyn}s, {sp} spacing", ""]
+        lines.append("| shape | " + " | ".join(f"N = {n}" for n in sizes) + " |")
+        lines.append("| --- |" + " --- |" * len(sizes))
+        for name in names:
+            by_n = {c["n_robots"]: c for c in rows if c["shape"] == name}
+            lines.append(f"| {name} | " + " | ".join(_ci(by_n[n]) for n in sizes) + " |")
+        worst = min(c["success_rate"] for c in rows)
+        lines += ["", f"Lowest success: {worst:.2f}.", ""]
+    lines += ["### Time to formation on the star, even spacing, unicycles (2400 steps)", ""]
+    lines += ["| N | success | median time to formation (s) | mean | slot error |"]
+    lines += ["| --- | --- | --- | --- | --- |"]
+    for r in result["scaling"]:
+        lines.append(
+            f"| {r['n_robots']} | {_ci(r)} | {r['ttf_median']:.1f} | "
+            f"{r['time_to_formation']:.1f} | {r['slot_error']:.4f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _atomic_write(path: str, text: str) -> None:
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def plot_scaling(result: dict[str, Any], path: str) -> None:
+    """Median time to formation against N, with the ring Laplacian's N² trend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in result["scaling"] if math.isfinite(r["ttf_median"])]
+    n = np.array([r["n_robots"] for r in rows], dtype=float)
+    t = np.array([r["ttf_median"] for r in rows])
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    ax.plot(n, t, "o-", label="median time to formation")
+    if len(n) >= 2:
+        c = float(np.sum(t * n**2) / np.sum(n**4))
+        grid = np.linspace(n.min(), n.max(), 100)
+        ax.plot(grid, c * grid**2, "--", label=f"{c:.3f}·N²")
+    ax.axhline(120.0 - 5.0, color="grey", lw=0.8, label="latest start of the 5 s window")
+    ax.set_xlabel("N (star, even spacing, unicycles)")
+    ax.set_ylabel("seconds")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".png")
+    os.close(fd)
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m baselines.sweep``."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="runs/sweep")
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--quick", action="store_true", help="3 episodes, N = 3 and 6, 1 random")
+    a = p.parse_args(argv)
+    args = SweepArgs(episodes=a.episodes)
+    if a.quick:
+        args = SweepArgs(sizes=(3, 6), episodes=3, n_random=1, scaling_sizes=(3, 6))
+    os.makedirs(a.out, exist_ok=True)
+    t0 = time.perf_counter()
+    result = run_sweep(args)
+    result["wall_s"] = time.perf_counter() - t0
+    _atomic_write(os.path.join(a.out, "sweep.json"), json.dumps(result, indent=1))
+    _atomic_write(os.path.join(a.out, "sweep.md"), markdown(result))
+    plot_scaling(result, os.path.join(a.out, "time_to_formation.png"))
+    print(markdown(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
