@@ -133,7 +133,7 @@ def test_other_terms_and_combine():
     terms = {"distance": np.ones((1, 2)), "spring": 2 * np.ones((1, 2))}
     np.testing.assert_allclose(rewards.combine(terms, {"distance": 0.5, "spring": 0.0}), 0.5)
     np.testing.assert_allclose(rewards.combine(terms, {}), 0.0)
-    assert rewards.TERM_NAMES == tuple(RewardWeights().as_dict())
+    assert rewards.TERM_NAMES + (rewards.SPACING_TERM,) == tuple(RewardWeights().as_dict())
 
 
 # ---------------------------------------------------------------- metrics

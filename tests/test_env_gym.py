@@ -33,7 +33,19 @@ def test_check_env_without_warnings(env_id):
         check_env(env.unwrapped)
         check_env(gym.make(env_id, render_mode="rgb_array").unwrapped)
         env.close()
-    assert [str(w.message) for w in caught] == []
+    assert [str(w.message) for w in caught if _OUT_OF_DATE not in str(w.message)] == []
+
+
+#: Gymnasium's deprecation of an id with a newer version (the v0 tasks beside v1)
+_OUT_OF_DATE = "is out of date. You should consider upgrading to version `v1`"
+
+
+@pytest.mark.parametrize(
+    "env_id", [i for i in GYM_IDS if i.endswith("-v0") and i[:-1] + "1" in GYM_IDS]
+)
+def test_v0_ids_with_a_v1_warn_as_gymnasium_does(env_id):
+    with pytest.warns(DeprecationWarning, match="upgrading to version `v1`"):
+        gym.make(env_id)
 
 
 @pytest.mark.parametrize("env_id", GYM_IDS)
@@ -43,7 +55,7 @@ def test_stable_baselines3_check_env(env_id):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         sb3_check_env(gym.make(env_id), warn=True)
-    assert [str(w.message) for w in caught] == []
+    assert [str(w.message) for w in caught if _OUT_OF_DATE not in str(w.message)] == []
 
 
 def test_presets():
@@ -135,7 +147,7 @@ def test_make_vec_returns_the_native_vector_env():
         venv = gym.make_vec(
             "formation_env/Star6-v0", num_envs=3, vectorization_mode="vector_entry_point"
         )
-    assert [str(w.message) for w in caught] == []
+    assert [str(w.message) for w in caught if _OUT_OF_DATE not in str(w.message)] == []
     assert isinstance(venv.unwrapped, FormationVectorEnv)
     assert venv.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
     assert venv.num_envs == 3 and venv.unwrapped.config.n_robots == 6

@@ -189,9 +189,6 @@ def test_cli_main_validates_before_running(capsys):
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"success_distance": float("nan")}, "success_distance"),
-        ({"success_distance": -1.0}, "success_distance"),
-        ({"success_min_pair": 0.0}, "success_min_pair"),
         ({"confidence": 2.0}, "confidence"),
         ({"seeds": [1.7, 2.2]}, "integers"),
         ({"seeds": ["3"]}, "integers"),

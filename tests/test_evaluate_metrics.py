@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from baselines import metrics_extra as mx
-from baselines.evaluate import Rollout, episode_metrics, summarize
+from baselines.evaluate import SUCCESS_DISTANCE, Rollout, episode_metrics, summarize
 from formation_env import metrics
 from formation_env.config import TaskConfig
 from formation_env.shapes import get_shape
@@ -29,7 +29,8 @@ def _rollout(pos, actions=None, rewards=None, dt=0.05):
     acts = np.zeros((1, T1 - 1, N, 2)) if actions is None else np.asarray(actions)[None]
     rew = np.zeros((1, T1 - 1, N)) if rewards is None else np.asarray(rewards)[None]
     dist = metrics.distance_to_curve(CIRCLE, poses[..., :2])
-    return Rollout([0], np.arange(T1) * dt, poses, dist, acts, rew, [CIRCLE])
+    formed = (dist <= SUCCESS_DISTANCE).all(axis=-1)  # the v0 criterion, as the core tests it
+    return Rollout([0], np.arange(T1) * dt, poses, dist, acts, rew, [CIRCLE], formed)
 
 
 def _config(n, **kw):

@@ -63,7 +63,8 @@ class FormationParallelEnv(ParallelEnv):
 
     ## Observation space
 
-    `Box(low, high, (25,), float32)` per agent, local to the robot as the paper's robots
+    `Box(low, high, (25,), float32)` per agent on a v0 task, `(29,)` on a task with a
+    `spacing` (v1: the four ring fields last), local to the robot as the paper's robots
     sense, plus its pose in the shape frame (the nonholonomic block of section 4.4 uses
     pose feedback). Values are clipped to the bounds; each step returns new arrays.
     Frames: the *shape frame* is the world frame translated to `shape.center`; the *robot
@@ -89,6 +90,10 @@ class FormationParallelEnv(ParallelEnv):
     | 20–21 | `nb_mask` | 1 where neighbour slot 0 / 1 is sensed (within R), else 0 | 0 | 1 |
     | 22–23 | `to_target` | phase-2 EFD tracking target minus own position, robot frame (= to_curve until latched) | −3A | 3A |
     | 24 | `latched` | 1 once the robot has latched its phase-2 target (came on the curve) | 0 | 1 |
+    | 25 | `ring_ahead_error` | arc gap to the next robot counter-clockwise along the curve (ring link) minus the desired gap (P/N even, d_des fixed) | −3A | 3A |
+    | 26 | `ring_behind_error` | arc gap from the previous robot to this one minus the desired gap | −3A | 3A |
+    | 27 | `ring_head` | 1 if this robot's gap ahead is the swarm's largest (the chain's head, fixed spacing) | 0 | 1 |
+    | 28 | `ring_tail` | 1 if this robot's gap behind is the swarm's largest (the chain's tail, fixed spacing) | 0 | 1 |
 
     Index constants: `formation_env.core.OBS_INDEX` (name -> slice).
 
@@ -104,12 +109,23 @@ class FormationParallelEnv(ParallelEnv):
     | `spring` | −mean over existing neighbour slots of min(\\|d − d_des\\|, R − d_des) (eq. (18)) | 1 |
     | `collision` | −(number of the two nearest neighbours closer than 2·robot_radius) | 0 |
     | `effort` | −mean(a²) of the normalised action | 0 |
-    | `tracking` | −‖p − p*‖ to the phase-2 EFD target (eq. (26)–(27)) once latched, else to the closest curve point | 0 |
+    | `tracking` | −‖p − p*‖ to the env's tracking target once latched, else to the closest curve point | 0 |
+    | `spacing` | −\\|g − g*\\|: the link error along the curve (gap to the robot ahead minus P/N or d_des; 0 for the chain's head), tasks with a `spacing` only | 0 (v1: 1) |
+
+    The env's *tracking target* p* is a reference point of the observation and the
+    `tracking` term, not the controller's phase-2 target: it latches the closest curve
+    point within `curve_tolerance` and advances at `tracking_rate` in the EFD parameter.
+    The analytic controller keeps its own target (`ControllerParams.switch_distance`,
+    `omega`, eq. (26)).
 
     `infos[agent]` also holds `distance_to_curve` (geometric), `spring_error` (mean
     \\|d − d_des\\| over sensed neighbours, 0 if none) and `in_formation` (on the curve
     within `curve_tolerance` and every existing neighbour sensed within
-    `spring_tolerance` of d_des). Robots are not physical obstacles to each other.
+    `spring_tolerance` of d_des); on a task with a spacing also `gap_error` (the link
+    error). Every agent's info also holds the swarm's `formed` (the success criterion's
+    test now), `formed_seconds`, `success` (would the episode succeed if it ended now:
+    `formation_env.task.success`) and `min_pair_distance` (closest approach since the
+    reset). Robots are not physical obstacles to each other.
 
     ## Starting state
 
@@ -135,6 +151,7 @@ class FormationParallelEnv(ParallelEnv):
     | `shape_sampler` | `None` | `rng -> Shape`, a new shape every episode |
     | `n_robots` | 6 | N |
     | `dynamics` | `"unicycle"` | `"unicycle"` or `"point"` |
+    | `spacing` | `None` | `"even"` (gaps P/N), `"fixed"` (a chain, gaps d_des) or `None` (v0: reach the curve) |
     | `max_cycles` | 800 | steps per episode |
     | `dt` (alias `control_period`) | 0.05 | control period in s |
     | `d_des` | 0.1 | desired neighbour distance (paper) |
