@@ -25,45 +25,45 @@ poses and the geometric distances to the curve that the env computed with
 
 Metrics of an episode (:func:`episode_metrics`):
 
-========================  ==============================================================
-``success``               the task's success criterion
-                          (:mod:`formation_env.task.success`, the one the envs report):
-                          on a v1 task the swarm is formed (on the curve *and* spaced)
-                          over the last 5 s and no two robots ever came closer than
-                          0.03; on a v0 task every robot is within 0.05 of the curve at
-                          the end and no two robots ever came closer than 0.03
-``time_to_formation``     the time from which the swarm stays formed (the criterion's
-                          per-sample test) until the end (``None`` if not formed at the
-                          end)
-``spacing_error``         v1 tasks: mean over time after formation of the robots' link
-                          error along the curve (:func:`formation_env.task.spacing.
-                          gap_error`, the quantity the criterion bounds)
-``final_spacing_error``   the same at the end
-``slot_error``            v1 tasks: MPE2 ``simple_formation``'s metric at the end: the
-                          mean distance of the robots to N slots spaced by the desired
-                          gap along the curve, after a Hungarian assignment, minimised
-                          over the slots' phase (:func:`~baselines.metrics_extra.
-                          slot_error`)
-``final_mean_distance``,  mean / max geometric distance to the curve at the end
+================================  ==============================================================
+``success``                       the task's success criterion
+                                  (:mod:`formation_env.task.success`, the one the envs report):
+                                  on a v1 task the swarm is formed (on the curve *and* spaced)
+                                  over the last 5 s and no two robots ever came closer than
+                                  0.03; on a v0 task every robot is within 0.05 of the curve at
+                                  the end and no two robots ever came closer than 0.03
+``time_to_formation``             the time from which the swarm stays formed (the criterion's
+                                  per-sample test) until the end (``None`` if not formed at the
+                                  end)
+``spacing_error``                 v1 tasks: mean over time after formation of the robots' link
+                                  error along the curve (:func:`formation_env.task.spacing.
+                                  gap_error`, the quantity the criterion bounds)
+``final_spacing_error``           the same at the end
+``slot_error``                    v1 tasks: MPE2 ``simple_formation``'s metric at the end: the
+                                  mean distance of the robots to N slots spaced by the desired
+                                  gap along the curve, after a Hungarian assignment, minimised
+                                  over the slots' phase (:func:`~baselines.metrics_extra.
+                                  slot_error`)
+``final_mean_distance``,          mean / max geometric distance to the curve at the end
 ``final_max_distance``
-``spring_error``          mean over time after formation of the robots' spring error:
-                          the mean over their (up to two) neighbour slots of
-                          ``min(|d − d_des|, R − d_des)``, so that a neighbour beyond the
-                          sensing radius R counts as R − d_des, not as 0 (as in the env's
-                          spring reward, :func:`formation_env.metrics.
-                          spring_error_saturated`); 0 for a single robot
-``final_spring_error``    the same at the end of the episode
-``fraction_in_formation`` at the end, the env's in-formation test
-                          (:func:`formation_env.metrics.in_formation`)
-``min_pair_distance``     closest approach of two robots over the episode
-``collisions``            contacts of two bodies (distance < 2·radius), counted once
-                          each (:func:`~baselines.metrics_extra.collision_events`)
-``control_effort``        mean squared normalised action (minus the effort reward)
-``saturated_fraction``    share of commands at an actuator limit
-``mean_return``           the per-robot return (sum of rewards), averaged over robots
-``spacing_cv``            coefficient of variation of the arc-length gaps between
-                          consecutive robots around the curve, at the end
-========================  ==============================================================
+``saturated_spring_error``        mean over time after formation of the robots' spring error:
+                                  the mean over their (up to two) neighbour slots of
+                                  ``min(|d − d_des|, R − d_des)``, so that a neighbour beyond the
+                                  sensing radius R counts as R − d_des, not as 0 (as in the env's
+                                  spring reward, :func:`formation_env.metrics.
+                                  spring_error_saturated`); 0 for a single robot
+``final_saturated_spring_error``  the same at the end of the episode
+``fraction_in_formation``         at the end, the env's in-formation test
+                                  (:func:`formation_env.metrics.in_formation`)
+``min_pair_distance``             closest approach of two robots over the episode
+``collisions``                    contacts of two bodies (distance < 2·radius), counted once
+                                  each (:func:`~baselines.metrics_extra.collision_events`)
+``control_effort``                mean squared normalised action (minus the effort reward)
+``saturated_fraction``            share of commands at an actuator limit
+``mean_return``                   the per-robot return (sum of rewards), averaged over robots
+``spacing_cv``                    coefficient of variation of the arc-length gaps between
+                                  consecutive robots around the curve, at the end
+================================  ==============================================================
 """
 
 from __future__ import annotations
@@ -119,8 +119,8 @@ METRICS: tuple[str, ...] = (
     "spacing_error",
     "final_spacing_error",
     "slot_error",
-    "spring_error",
-    "final_spring_error",
+    "saturated_spring_error",
+    "final_saturated_spring_error",
     "fraction_in_formation",
     "min_pair_distance",
     "collisions",
@@ -137,8 +137,8 @@ _RANGES: dict[str, tuple[float, float]] = {
     "spacing_error": (0.0, math.inf),
     "final_spacing_error": (0.0, math.inf),
     "slot_error": (0.0, math.inf),
-    "spring_error": (0.0, math.inf),
-    "final_spring_error": (0.0, math.inf),
+    "saturated_spring_error": (0.0, math.inf),
+    "final_saturated_spring_error": (0.0, math.inf),
     "fraction_in_formation": (0.0, 1.0),
     "min_pair_distance": (0.0, math.inf),
     "collisions": (0.0, math.inf),
@@ -195,9 +195,10 @@ class EvaluationResult:
         summary: aggregates: ``success_rate`` and the mean of every metric of
             :data:`METRICS`, each with ``<key>_ci_low`` / ``<key>_ci_high`` (95 %),
             ``n_episodes``, and ``n_formed`` (episodes with a time to formation, over
-            which ``time_to_formation`` and ``spring_error`` are averaged).
+            which ``time_to_formation``, ``spacing_error`` and ``saturated_spring_error`` are
+            averaged).
         times: ``(T + 1,)`` seconds.
-        traces: ``mean_distance`` and ``spring_error``, each ``(E, T + 1)``: the mean over
+        traces: ``mean_distance`` and ``saturated_spring_error``, each ``(E, T + 1)``: the mean over
             robots at every sample of every episode (for the figures).
         trajectory: ``(T + 1, N, 3)`` poses of the first episode.
         shape: the first episode's shape.
@@ -241,7 +242,7 @@ def episode_metrics(
 
     Returns:
         ``(metrics, traces)``: the metric arrays, and the ``(B, T + 1)`` traces
-        ``mean_distance`` and ``spring_error`` (mean over robots).
+        ``mean_distance`` and ``saturated_spring_error`` (mean over robots).
     """
     pos = rollout.poses[..., :2]  # (B, T+1, N, 2)
     dist = rollout.curve_dist  # (B, T+1, N)
@@ -287,8 +288,8 @@ def episode_metrics(
         "spacing_error": link_error,
         "final_spacing_error": final_link_error,
         "slot_error": slots,
-        "spring_error": mx.mean_from(se, k),
-        "final_spring_error": se[:, -1],
+        "saturated_spring_error": mx.mean_from(se, k),
+        "final_saturated_spring_error": se[:, -1],
         "fraction_in_formation": inf_.mean(axis=1),
         "min_pair_distance": min_pair,
         "collisions": collisions,
@@ -298,7 +299,7 @@ def episode_metrics(
         "spacing_cv": spacing,
         "steps": np.full(B, T1 - 1),
     }
-    traces = {"mean_distance": dist.mean(axis=-1), "spring_error": se}
+    traces = {"mean_distance": dist.mean(axis=-1), "saturated_spring_error": se}
     return out, traces
 
 

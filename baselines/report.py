@@ -39,7 +39,7 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("final_mean_distance", "final mean dist", "{:.4f}"),
     ("final_max_distance", "final max dist", "{:.4f}"),
     ("time_to_formation", "time to formation (s)", "{:.2f}"),
-    ("spring_error", "spring err after formation", "{:.4f}"),
+    ("saturated_spring_error", "spring err after formation", "{:.4f}"),
     ("min_pair_distance", "min pair dist", "{:.3f}"),
     ("collisions", "collisions", "{:.2f}"),
     ("control_effort", "effort", "{:.3f}"),
@@ -200,7 +200,7 @@ def plot_curves(by_policy: Mapping[str, EvaluationResult], path: str, title: str
     colors = plt.cm.tab10(np.arange(len(by_policy)) % 10)
     for c, (pol, res) in zip(colors, by_policy.items()):
         t = res.times
-        for ax, key in zip(axes, ("mean_distance", "spring_error")):
+        for ax, key in zip(axes, ("mean_distance", "saturated_spring_error")):
             x = res.traces[key]  # (E, T+1)
             q25, q50, q75 = np.quantile(x, [0.25, 0.5, 0.75], axis=0)
             ax.plot(t, q50, color=c, lw=1.3, label=f"{pol} (median)")

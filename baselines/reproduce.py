@@ -108,7 +108,7 @@ def compare_with_direct(
         Records with the final mean / max distance of both runs and their relative
         difference, the paper module's acceptance metrics for both (``env_*`` /
         ``direct_*``: ``max_final_distance`` over t ≥ 20 s, ``settle_time``,
-        ``spring_error``, ``min_pair_distance``, ``passed``) and ``within_tolerance``.
+        ``chain_spring_error``, ``min_pair_distance``, ``passed``) and ``within_tolerance``.
     """
     from tqdm import tqdm
 
@@ -164,7 +164,7 @@ def compare_with_direct(
         for key in (
             "max_final_distance",
             "settle_time",
-            "spring_error",
+            "chain_spring_error",
             "min_pair_distance",
             "passed",
         ):

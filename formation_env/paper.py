@@ -29,6 +29,7 @@ from formation_env.control import ControllerParams, controller_step, init_contro
 from formation_env.control.coordination import chain_springs
 from formation_env.dynamics import DEFAULT_DT, point_step, unicycle_step
 from formation_env.neighbors import two_nearest
+from formation_env.task.success import CHAIN_TOLERANCE, CURVE_TOLERANCE, MIN_PAIR_DISTANCE
 
 __all__ = [
     "Scenario",
@@ -83,17 +84,24 @@ class Scenario:
     seed: int = 0
     min_separation: float = 0.08
     heading: str = "random"
-    curve_tol: float = 0.02
-    spring_tol: float = 0.02
+    curve_tol: float = CURVE_TOLERANCE["point"]
+    spring_tol: float = CHAIN_TOLERANCE["point"]
+
+
+#: the unicycle scenarios' acceptance (the v1 tasks' success tolerances, which are these)
+_UNICYCLE_TOL = {
+    "curve_tol": CURVE_TOLERANCE["unicycle"],
+    "spring_tol": CHAIN_TOLERANCE["unicycle"],
+}
 
 
 SCENARIOS: tuple[Scenario, ...] = (
     Scenario(1, "single_point", "star", 1, "point", 5),
     Scenario(2, "ellipse_5_point", "ellipse", 5, "point", 6),
     Scenario(3, "star_6_point", "star", 6, "point", 7),
-    Scenario(4, "single_unicycle", "star", 1, "unicycle", 8, curve_tol=0.05, spring_tol=0.04),
-    Scenario(5, "ellipse_5_unicycle", "ellipse", 5, "unicycle", 9, curve_tol=0.05, spring_tol=0.04),
-    Scenario(6, "star_6_unicycle", "star", 6, "unicycle", 10, curve_tol=0.05, spring_tol=0.04),
+    Scenario(4, "single_unicycle", "star", 1, "unicycle", 8, **_UNICYCLE_TOL),
+    Scenario(5, "ellipse_5_unicycle", "ellipse", 5, "unicycle", 9, **_UNICYCLE_TOL),
+    Scenario(6, "star_6_unicycle", "star", 6, "unicycle", 10, **_UNICYCLE_TOL),
 )
 
 
@@ -259,11 +267,11 @@ def evaluate(
     Metrics:
         ``max_final_distance``: the largest distance of any robot to the curve over
         ``[reach_time, end]`` (acceptance: ≤ ``curve_tol``). ``settle_time``: from when
-        on every robot stays within ``curve_tol``. ``spring_error``: mean ``|d − d_des|``
+        on every robot stays within ``curve_tol``. ``chain_spring_error``: mean ``|d − d_des|``
         over ``[reach_time, end]`` and over the springs that act on the curve: of the two
         nearest neighbours within the cut-off ``sensing_factor · d_des``, the nearest
         ahead and the nearest behind along the tangent
-        (:func:`~formation_env.control.coordination.chain_springs`). ``spring_error_all``:
+        (:func:`~formation_env.control.coordination.chain_springs`). ``neighbour_spring_error``:
         the same over both nearest neighbours, which for an open chain of N robots at
         exactly ``d_des`` is ``d_des / N`` (the two end robots' second neighbours sit at
         ``2 d_des``; docs/paper.md). ``connected``: the acting springs link all robots at
@@ -313,15 +321,15 @@ def evaluate(
         max_final <= curve_tol
         and spring <= spring_tol
         and connected
-        and min_pair >= 0.03
+        and min_pair >= MIN_PAIR_DISTANCE
         and nan_free
         and within
     )
     return {
         "max_final_distance": max_final,
         "settle_time": settle,
-        "spring_error": spring,
-        "spring_error_all": spring_all,
+        "chain_spring_error": spring,
+        "neighbour_spring_error": spring_all,
         "connected": bool(connected),
         "min_pair_distance": min_pair,
         "nan_free": nan_free,
@@ -408,8 +416,8 @@ def results_markdown(records: list[dict[str, Any]]) -> str:
     rows = [
         f"| {r['scenario']} | {r['name']} (Fig. {r['figure']}) | {r['dynamics']} | "
         f"{r['n_robots']} | {f(r['max_final_distance'], '%.4f')} (≤ {r['curve_tol']}) | "
-        f"{f(r['settle_time'], '%.2f')} | {f(r['spring_error'], '%.4f')} "
-        f"(≤ {r['spring_tol']}) | {f(r['spring_error_all'], '%.4f')} | "
+        f"{f(r['settle_time'], '%.2f')} | {f(r['chain_spring_error'], '%.4f')} "
+        f"(≤ {r['spring_tol']}) | {f(r['neighbour_spring_error'], '%.4f')} | "
         f"{f(r['min_pair_distance'], '%.3f')} | {'yes' if r['passed'] else 'NO'} |"
         for r in records
     ]
@@ -553,7 +561,7 @@ def seed_sweep(
 
     Returns:
         One record per scenario: ``passed`` / ``runs`` and the worst ``max_final_distance``,
-        ``spring_error`` and ``min_pair_distance`` over the runs, and whether all runs
+        ``chain_spring_error`` and ``min_pair_distance`` over the runs, and whether all runs
         stayed ``connected``.
     """
     from dataclasses import replace as _replace
@@ -574,7 +582,7 @@ def seed_sweep(
                 "passed": int(sum(r["passed"] for r in recs)),
                 "runs": len(recs),
                 "worst_max_final_distance": max(r["max_final_distance"] for r in recs),
-                "worst_spring_error": max(r["spring_error"] for r in recs),
+                "worst_chain_spring_error": max(r["chain_spring_error"] for r in recs),
                 "worst_min_pair_distance": min(r["min_pair_distance"] for r in recs),
                 "all_connected": all(r["connected"] for r in recs),
             }
@@ -596,7 +604,7 @@ def sweep_markdown(sweeps: dict[str, list[dict[str, Any]]]) -> str:
             split = "" if r["all_connected"] else ", split"
             cells.append(
                 f"{r['passed']}/{r['runs']}: {r['worst_max_final_distance']:.3f} / "
-                f"{r['worst_spring_error']:.3f} / {mp_s}{split}"
+                f"{r['worst_chain_spring_error']:.3f} / {mp_s}{split}"
             )
         rows.append(f"| {name} | " + " | ".join(cells) + " |")
     return head + "\n".join(rows) + "\n"

@@ -40,7 +40,7 @@ def test_result_summary_has_the_promised_keys():
         "success_rate",
         "final_mean_distance",
         "final_max_distance",
-        "spring_error",
+        "saturated_spring_error",
         "min_pair_distance",
         "collisions",
         "time_to_formation",
@@ -58,7 +58,7 @@ def test_factories_instances_and_single_robot():
     res = evaluate(lambda env: ZeroPolicy(env), "single", seeds=[0], **SHORT)
     ep = res.episodes[0]
     assert ep["min_pair_distance"] is None and ep["spacing_cv"] is None  # N = 1: no pair
-    assert ep["collisions"] == 0 and ep["spring_error"] is None  # never on the curve
+    assert ep["collisions"] == 0 and ep["saturated_spring_error"] is None  # never on the curve
     inst = evaluate(ZeroPolicy(make_env(resolve_task("single")[1])), "single", [0], **SHORT)
     assert inst.episodes == res.episodes  # an instance is used as it is
     with pytest.raises(ValueError, match="another task"):

@@ -52,7 +52,7 @@ def test_distances_time_to_formation_and_success():
     assert bool(m["formed"][0]) and bool(m["success"][0])
     assert traces["mean_distance"][0, 0] == pytest.approx(0.5, abs=1e-6)
     # robots 1.73 apart: neither spring is sensed (R = 0.5) -> saturated error R − d_des
-    assert m["spring_error"][0] == pytest.approx(0.4)
+    assert m["saturated_spring_error"][0] == pytest.approx(0.4)
     assert m["collisions"][0] == 0
     assert m["min_pair_distance"][0] == pytest.approx(np.sqrt(3.0), rel=1e-9)
     assert m["spacing_cv"][0] == pytest.approx(0.0, abs=1e-6)
@@ -62,7 +62,7 @@ def test_not_on_the_curve_at_the_end_is_no_formation():
     pos = np.stack([_on_circle([0.0, 2.0]) * r for r in (1.0, 1.0, 1.1)])  # (3, 2, 2)
     m, _ = episode_metrics(_rollout(pos), _config(2))
     assert not m["success"][0] and not m["formed"][0]
-    assert math.isnan(m["time_to_formation"][0]) and math.isnan(m["spring_error"][0])
+    assert math.isnan(m["time_to_formation"][0]) and math.isnan(m["saturated_spring_error"][0])
     assert m["final_max_distance"][0] == pytest.approx(0.1, abs=1e-6)
 
 
@@ -86,8 +86,8 @@ def test_spring_error_is_the_saturated_mean_over_neighbour_slots():
     pts = np.array([[0.0, 1.0], [0.1, 1.0], [0.24, 1.0]])  # on a line: exact distances
     pos = np.stack([pts, pts])  # (2, 3, 2)
     m, traces = episode_metrics(_rollout(pos), _config(3))
-    assert traces["spring_error"][0, -1] == pytest.approx(0.36 / 6)
-    assert m["final_spring_error"][0] == pytest.approx(0.36 / 6)
+    assert traces["saturated_spring_error"][0, -1] == pytest.approx(0.36 / 6)
+    assert m["final_saturated_spring_error"][0] == pytest.approx(0.36 / 6)
 
 
 def test_effort_saturation_and_return():

@@ -16,7 +16,7 @@ REQUIRED_KEYS = {
     "dynamics",
     "n_robots",
     "max_final_distance",
-    "spring_error",
+    "chain_spring_error",
     "min_pair_distance",
     "passed",
 }
@@ -31,7 +31,7 @@ def test_acceptance(scenario) -> None:
     tol = 0.02 if scenario.dynamics == "point" else 0.05
     spring_tol = 0.02 if scenario.dynamics == "point" else 0.04
     assert record["max_final_distance"] <= tol
-    assert record["spring_error"] <= spring_tol
+    assert record["chain_spring_error"] <= spring_tol
     assert record["connected"]
     assert record["min_pair_distance"] >= 0.03
     assert record["nan_free"] and record["within_limits"]

@@ -211,3 +211,16 @@ def test_shipped_checkpoint_loads_and_acts(name: str, task: str) -> None:
     policy = load_policy_spec(f"ppo:training/checkpoints/{name}.zip", env)
     act = policy.act(obs)
     assert all(np.all(np.abs(a) <= 1) for a in act.values())
+
+
+def test_smoke_train_on_a_v1_formation_task(tmp_path: Path) -> None:
+    """PPO trains on a v1 task (ring observations, the spacing reward, its success) and the
+    checkpoint acts in the v1 env."""
+    from baselines.evaluate import evaluate
+
+    args = tiny_args(tmp_path, task="Star6Chain-v1", batch_size=192, eval_freq=320, eval_episodes=2)
+    res = train(args)
+    assert res.final_path.is_file() and res.num_timesteps >= 640
+    out = evaluate(f"ppo:{res.final_path}", "star6chain_v1", episodes=1, max_cycles=20)
+    assert out.episodes[0]["spacing_error"] is None or out.episodes[0]["spacing_error"] >= 0
+    assert out.episodes[0]["final_spacing_error"] >= 0.0

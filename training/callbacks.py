@@ -25,13 +25,7 @@ from numpy.typing import NDArray
 from stable_baselines3.common.callbacks import BaseCallback
 
 from formation_env.config import TaskConfig
-from formation_env.core.layout import OBS_DIM
 from formation_env.core.sim import FormationCore
-
-#: the evaluation harness's success thresholds (baselines.evaluate): final distance to the
-#: curve of every robot, and the closest approach of two robots over the episode
-_SUCCESS_DISTANCE = 0.05
-_SUCCESS_MIN_PAIR = 0.03
 
 __all__ = [
     "batched_evaluate",
@@ -52,14 +46,14 @@ def batched_evaluate(
     """Play one episode per seed, all seeds at once, and summarise the final state.
 
     Args:
-        act: ``(M, OBS_DIM)`` raw observations -> ``(M, 2)`` actions.
+        act: ``(M, obs_dim)`` raw observations -> ``(M, 2)`` actions.
         config: the task.
         seeds: one episode per seed (the PettingZoo env's ``reset(seed=...)`` episodes).
         max_cycles: episode length (default ``config.max_cycles``).
 
     Returns:
-        ``success_rate`` with the evaluation harness's definition (at the end every
-        robot within 0.05 of the curve, and no two robots ever closer than 0.03),
+        ``success_rate``: the task's success criterion (``FormationCore.success``, the
+        one the envs and the evaluation harness use),
         ``final_mean_distance``, ``final_max_distance``, ``spring_error`` (at the end),
         ``fraction_in_formation`` (the env's strict in-formation test, at the end),
         ``min_pair_distance`` and ``mean_reward`` (per robot-step).
@@ -74,12 +68,12 @@ def batched_evaluate(
     total = 0.0
     min_pair = min_pair_distance(core.pos)
     for _ in range(steps):
-        a = np.asarray(act(core.obs.reshape(B * N, OBS_DIM)), dtype=np.float64)
+        a = np.asarray(act(core.obs.reshape(B * N, core.obs_dim)), dtype=np.float64)
         res = core.step(a.reshape(B, N, 2))
         total += float(res.reward.mean())
         min_pair = np.minimum(min_pair, min_pair_distance(core.pos))
     inf = core.in_formation()
-    ok = (core.curve_dist.max(axis=1) <= _SUCCESS_DISTANCE) & (min_pair >= _SUCCESS_MIN_PAIR)
+    ok = core.success()  # the task's success criterion (formation_env.task.success)
     return {
         "success_rate": float(ok.mean()),
         "final_mean_distance": float(core.curve_dist.mean()),

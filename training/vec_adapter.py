@@ -57,7 +57,7 @@ from numpy.typing import NDArray
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from formation_env.config import TaskConfig
-from formation_env.core.layout import OBS_DIM, obs_bounds
+from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
 from formation_env.metrics import pairwise_distances
 from formation_env.rewards import TERM_NAMES
@@ -143,7 +143,7 @@ class FormationSB3VecEnv(VecEnv):
         return [np.random.default_rng(child) for child in ss.spawn(self.num_swarms)]
 
     def reset(self) -> NDArray[np.float32]:
-        """Reset every swarm; returns ``(B·N, OBS_DIM)`` observations."""
+        """Reset every swarm; returns ``(B·N, obs_dim)`` observations."""
         if self._rngs is None:
             self._rngs = self._make_rngs()
         self.core.reset(self._rngs)
@@ -154,7 +154,7 @@ class FormationSB3VecEnv(VecEnv):
         return self._obs()
 
     def _obs(self) -> NDArray[np.float32]:
-        obs = self.core.obs.reshape(self.num_envs, OBS_DIM)
+        obs = self.core.obs.reshape(self.num_envs, self.core.obs_dim)
         return augment_obs(obs) if self.extra_features else obs
 
     def _proximity(self) -> NDArray[np.float64]:

@@ -26,7 +26,9 @@ and, for all, no two robots ever closer than 0.03 (:data:`MIN_PAIR_DISTANCE`).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -36,6 +38,8 @@ if TYPE_CHECKING:
     from formation_env.config import TaskConfig
 
 __all__ = [
+    "CHAIN_TOLERANCE",
+    "CURVE_TOLERANCE",
     "MIN_PAIR_DISTANCE",
     "SUCCESS_WINDOW_SECONDS",
     "SuccessCriterion",
@@ -49,10 +53,11 @@ __all__ = [
 MIN_PAIR_DISTANCE: float = 0.03
 #: a v1 formation must hold for this long at the end of the episode
 SUCCESS_WINDOW_SECONDS: float = 5.0
-#: curve tolerance of a v1 task by dynamics
-_CURVE_TOL = {"unicycle": 0.05, "point": 0.02}
-#: gap tolerance of a fixed-spacing (chain) task by dynamics
-_CHAIN_TOL = {"unicycle": 0.04, "point": 0.02}
+#: curve tolerance of a v1 task by dynamics (the paper's section 5 acceptance too)
+CURVE_TOLERANCE: Mapping[str, float] = MappingProxyType({"unicycle": 0.05, "point": 0.02})
+#: link tolerance of a fixed-spacing (chain) task by dynamics (the paper's spring
+#: acceptance too)
+CHAIN_TOLERANCE: Mapping[str, float] = MappingProxyType({"unicycle": 0.04, "point": 0.02})
 #: gap tolerance of an even-spacing task, relative to P / N
 _EVEN_RELATIVE_TOL = 0.1
 #: curve tolerance of the v0 task (reach the curve), for both dynamics
@@ -91,8 +96,8 @@ def success_criterion(config: TaskConfig) -> SuccessCriterion:
     if config.spacing is None:
         return SuccessCriterion(_V0_CURVE_TOL, None, 0.0, 1)
     window = max(1, math.ceil(SUCCESS_WINDOW_SECONDS / config.dt - 1e-9))
-    tol = _EVEN_RELATIVE_TOL if config.spacing == "even" else _CHAIN_TOL[config.dynamics]
-    return SuccessCriterion(_CURVE_TOL[config.dynamics], config.spacing, tol, window)
+    tol = _EVEN_RELATIVE_TOL if config.spacing == "even" else CHAIN_TOLERANCE[config.dynamics]
+    return SuccessCriterion(CURVE_TOLERANCE[config.dynamics], config.spacing, tol, window)
 
 
 def formed(
