@@ -283,3 +283,37 @@ def test_the_ring_law_is_what_makes_even_spacing():
         "star6_v1", episodes=2, backend="batch",
     )  # fmt: skip
     assert ring_law.summary["success_rate"] == 1.0 and no_ring.summary["success_rate"] == 0.0
+
+
+# ------------------------------------------------------------------ v0 unchanged
+_V0 = __import__("json").loads(
+    (__import__("pathlib").Path(__file__).parent / "data" / "v0_results.json").read_text()
+)
+#: v0 record keys renamed since the snapshot (one name per metric)
+_RENAMED = {"spring_error": "saturated_spring_error",
+            "final_spring_error": "final_saturated_spring_error"}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("task", "policy"), [(t, p) for t, by in sorted(_V0.items()) for p in sorted(by)]
+)
+def test_v0_results_are_reproduced_to_round_off(task, policy):
+    """The first episodes of the v0 results table (snapshot of docs/figures/eval_results.json
+    before the v1 tasks), recomputed now."""
+    from pathlib import Path
+
+    if policy.startswith("ppo:"):
+        pytest.importorskip("stable_baselines3")
+        ckpt = Path(__file__).resolve().parents[1] / "training" / "checkpoints"
+        spec = f"ppo:{ckpt / (policy.split(':')[1] + '.zip')}"
+    else:
+        spec = policy
+    want = _V0[task][policy]["episodes"]
+    got = evaluate(spec, task, [e["seed"] for e in want], backend="batch").episodes
+    for w, g in zip(want, got):
+        for key, value in w.items():
+            new = g[_RENAMED.get(key, key)]
+            if value is None or isinstance(value, (bool, str)):
+                assert new == value, (key, new, value)
+            else:
+                assert new == pytest.approx(value, rel=1e-7, abs=1e-9), key
