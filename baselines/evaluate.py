@@ -300,6 +300,8 @@ def episode_metrics(
         "steps": np.full(B, T1 - 1),
     }
     traces = {"mean_distance": dist.mean(axis=-1), "saturated_spring_error": se}
+    if rollout.gap_error is not None:
+        traces["spacing_error"] = rollout.gap_error.mean(axis=-1)
     return out, traces
 
 

@@ -21,6 +21,7 @@ from baselines.evaluate import METRICS, EvaluationResult, _jsonable
 __all__ = [
     "Results",
     "COLUMNS",
+    "TERMINAL_COLUMNS",
     "format_table",
     "write_json",
     "write_csv",
@@ -39,6 +40,8 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("final_mean_distance", "final mean dist", "{:.4f}"),
     ("final_max_distance", "final max dist", "{:.4f}"),
     ("time_to_formation", "time to formation (s)", "{:.2f}"),
+    ("spacing_error", "spacing err after formation", "{:.4f}"),
+    ("slot_error", "slot err (Hungarian)", "{:.4f}"),
     ("saturated_spring_error", "spring err after formation", "{:.4f}"),
     ("min_pair_distance", "min pair dist", "{:.3f}"),
     ("collisions", "collisions", "{:.2f}"),
@@ -46,6 +49,16 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("saturated_fraction", "saturated", "{:.3f}"),
     ("mean_return", "return", "{:.0f}"),
     ("spacing_cv", "spacing CV", "{:.2f}"),
+)
+
+
+#: the terminal table's columns (the files hold every column of :data:`COLUMNS`)
+TERMINAL_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("success_rate", "success [95% CI]", "{:.2f}"),
+    ("time_to_formation", "formed at (s)", "{:.1f}"),
+    ("spacing_error", "spacing err", "{:.4f}"),
+    ("slot_error", "slot err", "{:.4f}"),
+    ("min_pair_distance", "min pair", "{:.3f}"),
 )
 
 
@@ -68,22 +81,30 @@ def _cell(summary: Mapping[str, float], key: str, fmt: str, ci: bool) -> str:
     return text
 
 
-def format_table(results: Results, markdown: bool = False, ci: bool = True) -> str:
+def format_table(
+    results: Results,
+    markdown: bool = False,
+    ci: bool | Sequence[str] = True,
+    columns: Sequence[tuple[str, str, str]] = COLUMNS,
+) -> str:
     """One row per (task, policy): the aggregates with their 95 % intervals.
 
     Args:
         results: ``{task: {policy: result}}``.
         markdown: a markdown table instead of aligned text.
-        ci: append ``[low, high]`` to every mean.
+        ci: append ``[low, high]`` to every mean (True), to none (False) or to the
+            columns named.
+        columns: ``(summary key, header, format)`` of each column.
     """
-    header = ["task", "policy", "episodes"] + [h for _, h, _ in COLUMNS]
+    header = ["task", "policy", "episodes"] + [h for _, h, _ in columns]
     rows = []
     for task, by_policy in results.items():
         for pol, res in by_policy.items():
             s = res.summary
-            rows.append(
-                [task, pol, str(int(s["n_episodes"]))] + [_cell(s, k, f, ci) for k, _, f in COLUMNS]
-            )
+            cells = [
+                _cell(s, k, f, ci if isinstance(ci, bool) else k in ci) for k, _, f in columns
+            ]
+            rows.append([task, pol, str(int(s["n_episodes"]))] + cells)
     if markdown:
         lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
@@ -190,7 +211,8 @@ def plot_trajectories(
 
 
 def plot_curves(by_policy: Mapping[str, EvaluationResult], path: str, title: str = "") -> None:
-    """Mean distance to the curve and mean spring error over time, per policy.
+    """Mean distance to the curve and mean spacing error (v1 tasks) or spring error (v0)
+    over time, per policy.
 
     Median over episodes with the 25-75 % band (the distribution is skewed: a few
     episodes stuck far away would dominate a mean).
@@ -198,9 +220,12 @@ def plot_curves(by_policy: Mapping[str, EvaluationResult], path: str, title: str
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10.5, 3.8))
     colors = plt.cm.tab10(np.arange(len(by_policy)) % 10)
+    first = next(iter(by_policy.values()))
+    spacing = "spacing_error" in first.traces  # a v1 task: its spacing error
+    second = "spacing_error" if spacing else "saturated_spring_error"
     for c, (pol, res) in zip(colors, by_policy.items()):
         t = res.times
-        for ax, key in zip(axes, ("mean_distance", "saturated_spring_error")):
+        for ax, key in zip(axes, ("mean_distance", second)):
             x = res.traces[key]  # (E, T+1)
             q25, q50, q75 = np.quantile(x, [0.25, 0.5, 0.75], axis=0)
             ax.plot(t, q50, color=c, lw=1.3, label=f"{pol} (median)")
@@ -208,7 +233,11 @@ def plot_curves(by_policy: Mapping[str, EvaluationResult], path: str, title: str
     axes[0].set_yscale("log")
     axes[0].set_ylabel("mean distance to the curve")
     axes[0].axhline(0.05, color="gray", ls=":", lw=1)
-    axes[1].set_ylabel("spring error min(|d − d_des|, R − d_des)")
+    if spacing:
+        axes[1].set_yscale("symlog", linthresh=1e-3)
+        axes[1].set_ylabel("link error along the curve (mean over robots)")
+    else:
+        axes[1].set_ylabel("spring error min(|d − d_des|, R − d_des)")
     for ax in axes:
         ax.set_xlabel("time (s)")
         ax.grid(alpha=0.3)
@@ -349,16 +378,24 @@ def results_markdown(
         )
     lines += [
         "",
-        f"**Success**: at the end every robot is within {success_distance} of the curve "
-        f"(geometric distance, `shape.closest`) and no two robots ever came closer than "
-        f"{success_min_pair}. The spring error is reported beside it, not folded into it. "
+        "**Success** (`formation_env.task.success`, the criterion the envs report): on the "
+        "v1 (formation) tasks, over the last 5 s every robot is within 0.05 of the curve "
+        "(unicycles; 0.02 for points) and every link along the curve within 10 % of P/N "
+        "(even spacing) or within 0.04 of d_des (a chain; 0.02 for points), and no two "
+        f"robots ever came closer than {success_min_pair}; on the v0 tasks every robot is "
+        f"within {success_distance} of the curve at the end, and the same clearance. "
         "Intervals are 95 %: Wilson's for the success rate, Student's t for the means.",
         "",
         "## Table",
         "",
         format_table(results, markdown=True),
-        "Columns: *time to formation* — from when on every robot stays within "
-        f"{success_distance} of the curve (mean over the n episodes that got there); *spring "
+        "Columns: *time to formation* — from when on the swarm stays formed (the success "
+        "criterion's test at each sample; mean over the n episodes that got there); "
+        "*spacing err after formation* — the mean over that time of the robots' link error "
+        "along the curve (arc gap to the robot ahead minus P/N or d_des; 0 for a chain's "
+        "head), the quantity the criterion bounds; *slot err* — MPE2 `simple_formation`'s "
+        "metric: the mean distance to N slots spaced by the desired gap along the curve, "
+        "after a Hungarian assignment, minimised over the slots' phase; *spring "
         "err after formation* — mean over that time of the robots' spring error, the mean "
         "over their two neighbour slots of `min(|d − d_des|, R − d_des)`: a neighbour beyond "
         "the sensing radius R counts R − d_des (0.4 by default), as in the env's spring reward, so "

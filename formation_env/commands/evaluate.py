@@ -50,15 +50,13 @@ def _shipped_ppo(task: str) -> list[str]:
 
 #: what ``--main`` runs
 MAIN_POLICIES: tuple[str, ...] = ("analytic", "robust", "random")
-MAIN_TASKS: tuple[str, ...] = ("ellipse5", "star6")
+MAIN_TASKS: tuple[str, ...] = ("ellipse5_v1", "star6_v1", "ellipse5chain_v1", "star6chain_v1")
 MAIN_EPISODES: int = 50
-#: the shipped PPO checkpoint of each main task, compared too when it loads
-MAIN_PPO: dict[str, str] = {
-    "ellipse5": "ppo:training/checkpoints/ellipse5.zip",
-    "star6": "ppo:training/checkpoints/star6.zip",
-}
+#: the shipped PPO checkpoint of each main task, compared too when it loads (the shipped
+#: checkpoints were trained on the v0 tasks: evaluate them there, ``--task star6``)
+MAIN_PPO: dict[str, str] = {}
 #: the issue's acceptance, checked in the report: success rate of a policy on every task
-MAIN_TARGETS: dict[str, float] = {"robust": 0.95}
+MAIN_TARGETS: dict[str, float] = {"robust": 0.99}
 _MAIN_OUT = os.path.join("docs", "figures")
 _MAIN_RESULTS = os.path.join("docs", "results.md")
 
@@ -199,6 +197,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     from baselines.evaluate import compare
     from baselines.report import (
+        TERMINAL_COLUMNS,
         file_stem,
         format_table,
         plot_curves,
@@ -283,7 +282,9 @@ def run(args: argparse.Namespace) -> int:
         }
         print(json.dumps(summary, indent=2))
     else:
-        print(format_table(results), file=log)
+        print(
+            format_table(results, ci=("success_rate",), columns=TERMINAL_COLUMNS), file=log
+        )
         if reproduction:
             print("env vs direct simulation (paper scenarios):", file=log)
             print(reproduction, file=log)
