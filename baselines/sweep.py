@@ -29,7 +29,20 @@ import numpy as np
 from baselines.analytic import AnalyticPolicy
 from baselines.evaluate import evaluate
 
-__all__ = ["SweepArgs", "run_sweep", "episode_length", "main"]
+__all__ = ["ABLATIONS", "SweepArgs", "run_ablation", "run_sweep", "episode_length", "main"]
+
+#: the reference policy's additions for the v1 tasks, switched one at a time (label ->
+#: ControllerParams overrides); ``default`` is the reference itself
+ABLATIONS: dict[str, dict[str, Any]] = {
+    "default (ring_gain 2, ring_max_extra 0.3)": {},
+    "ring_gain 1": {"ring_gain": 1.0},
+    "ring_gain 4": {"ring_gain": 4.0},
+    "ring_max_extra 0.15": {"ring_max_extra": 0.15},
+    "ring_max_extra 0.45": {"ring_max_extra": 0.45},
+    "no ring law (v0 phase 2: chain springs)": {"phase2_coupling": "parameter"},
+}
+#: the v1 tasks of the ablation
+ABLATION_TASKS: tuple[str, ...] = ("ellipse5_v1", "star6_v1", "ellipse5chain_v1", "star6chain_v1")
 
 
 @dataclass(frozen=True)
@@ -123,6 +136,40 @@ def run_sweep(args: SweepArgs, progress: bool = True) -> dict[str, Any]:
     return {"args": args.__dict__, "cells": cells, "scaling": scaling}
 
 
+def run_ablation(episodes: int = 50, progress: bool = True) -> list[dict[str, Any]]:
+    """Each addition of :data:`ABLATIONS` on each v1 task of :data:`ABLATION_TASKS`."""
+    from tqdm import tqdm
+
+    rows = []
+    plan = [(label, task) for label in ABLATIONS for task in ABLATION_TASKS]
+    for label, task in tqdm(plan, desc="ablation", disable=not progress):
+        overrides = ABLATIONS[label]
+        res = evaluate(
+            lambda env, o=overrides: AnalyticPolicy(env, "robust", **o),
+            task, episodes=episodes, backend="batch",
+        )  # fmt: skip
+        s = res.summary
+        rows.append({"variant": label, "task": task, **{k: s[k] for k in (
+            "success_rate", "success_rate_ci_low", "success_rate_ci_high",
+            "time_to_formation", "spacing_error", "min_pair_distance")}})  # fmt: skip
+    return rows
+
+
+def ablation_markdown(rows: list[dict[str, Any]]) -> str:
+    """The ablation as a markdown table: success [CI] and time to formation per task."""
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    lines = ["| variant | " + " | ".join(tasks) + " |", "| --- |" + " --- |" * len(tasks)]
+    for label in dict.fromkeys(r["variant"] for r in rows):
+        cells = []
+        for t in tasks:
+            r = next(x for x in rows if x["variant"] == label and x["task"] == t)
+            ttf = r["time_to_formation"]
+            when = f", {ttf:.0f} s" if ttf is not None and math.isfinite(ttf) else ""
+            cells.append(f"{_ci(r)}{when}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _ci(row: dict[str, Any]) -> str:
     return (
         f"{row['success_rate']:.2f} [{row['success_rate_ci_low']:.2f}, "
@@ -205,7 +252,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", default="runs/sweep")
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--quick", action="store_true", help="3 episodes, N = 3 and 6, 1 random")
+    p.add_argument("--ablation", action="store_true", help="only the ablation of the ring law")
     a = p.parse_args(argv)
+    if a.ablation:
+        os.makedirs(a.out, exist_ok=True)
+        rows = run_ablation(3 if a.quick else a.episodes)
+        _atomic_write(os.path.join(a.out, "ablation.json"), json.dumps(rows, indent=1))
+        text = ablation_markdown(rows)
+        _atomic_write(os.path.join(a.out, "ablation.md"), text)
+        print(text)
+        return 0
     args = SweepArgs(episodes=a.episodes)
     if a.quick:
         args = SweepArgs(sizes=(3, 6), episodes=3, n_random=1, scaling_sizes=(3, 6))
