@@ -31,11 +31,16 @@ GRID = [
     {"n_robots": 6, "dynamics": "point", "shape": "quadrangle"},
     {"n_robots": 50, "dynamics": "unicycle", "shape": "blob", "spawn": ((-2, -2), (2, 2))},
     {"n_robots": 50, "dynamics": "point", "shape": "rounded_rectangle"},
+    {"n_robots": 1, "dynamics": "unicycle", "shape": "star", "spacing": "even"},
+    {"n_robots": 2, "dynamics": "point", "shape": "ellipse", "spacing": "fixed"},
+    {"n_robots": 6, "dynamics": "unicycle", "shape": "star", "spacing": "even"},
+    {"n_robots": 6, "dynamics": "point", "shape": "heart", "spacing": "fixed"},
+    {"n_robots": 24, "dynamics": "unicycle", "shape": "star", "spacing": "even"},
 ]
 
 
 def _ids(k: dict) -> str:
-    return f"N{k['n_robots']}-{k['dynamics']}-{k['shape']}"
+    return f"N{k['n_robots']}-{k['dynamics']}-{k['shape']}-{k.get('spacing', 'v0')}"
 
 
 def _random_actions(env: FormationParallelEnv, rng: np.random.Generator) -> dict:
