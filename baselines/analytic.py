@@ -116,6 +116,10 @@ def controller_params_for(
     return derived.with_(**overrides) if overrides else derived
 
 
+#: observation length of a task with a spacing (the ring fields come last)
+_WITH_RING_DIM = max(s.stop for s in OBS_INDEX.values())
+
+
 def decode_observations(
     obs: NDArray[np.floating], center: NDArray[np.float64], dynamics: str
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
@@ -132,9 +136,9 @@ def decode_observations(
         ``mask`` — ``(B, N, 2)`` sensed neighbours.
     """
     o = np.asarray(obs, dtype=np.float64)
-    if o.ndim != 3 or o.shape[-1] not in (obs_dim(), len(_RING_OBS)):
+    if o.ndim != 3 or o.shape[-1] not in (obs_dim(), _WITH_RING_DIM):
         raise ValueError(
-            f"observations must be (B, N, {obs_dim()}) or (B, N, {len(_RING_OBS)}) with the "
+            f"observations must be (B, N, {obs_dim()}) or (B, N, {_WITH_RING_DIM}) with the "
             f"ring fields, got {o.shape}"
         )
     c = o[..., OBS_INDEX["cos_heading"].start]  # (B, N)
@@ -150,9 +154,6 @@ def decode_observations(
     else:
         own = pos
     return own, rel, mask
-
-
-_RING_OBS = range(max(s.stop for s in OBS_INDEX.values()))  # every field, the ring's too
 
 
 def decode_ring(obs: NDArray[np.floating]) -> RingInputs:
