@@ -522,13 +522,13 @@ def evaluate(
             "shape; use backend='env'"
         )
     use_batch = batchable and backend != "env"
-    from tqdm import tqdm
+    from formation_env._progress import progress_bar
 
-    with tqdm(
+    with progress_bar(
         total=len(seed_list),
         desc=f"{task_label} {name}",
         unit="ep",
-        disable=not progress,
+        enabled=progress,
         leave=False,
     ) as bar:
         run = _rollout_batch if use_batch else _rollout_env

@@ -253,7 +253,7 @@ def load_policy_spec(spec: str, env: Any) -> Any:
         except ImportError as exc:
             raise ImportError(
                 f"policy {spec!r} needs training.policy.PPOPolicy (the PPO adapter of the "
-                "training package) and stable-baselines3: pip install -e '.[train]' "
+                'training package) and stable-baselines3: pip install "formation-env[train]" '
                 f"({exc})"
             ) from exc
         return PPOPolicy.load(path, env)

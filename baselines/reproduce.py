@@ -110,10 +110,10 @@ def compare_with_direct(
         ``direct_*``: ``max_final_distance`` over t ≥ 20 s, ``settle_time``,
         ``spring_error``, ``min_pair_distance``, ``passed``) and ``within_tolerance``.
     """
-    from tqdm import tqdm
+    from formation_env._progress import progress_bar
 
     out = []
-    for sc in tqdm(scenarios, desc="env vs direct", unit="scenario", disable=not progress):
+    for sc in progress_bar(scenarios, desc="env vs direct", unit="scenario", enabled=progress):
         init = initial_state(sc, np.random.default_rng(sc.seed))  # (1, N, 2|3), as paper.py
         steps = int(round(t_end / DEFAULT_DT))
         kwargs, headings = _scenario_env_kwargs(sc, init, steps)

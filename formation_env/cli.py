@@ -4,14 +4,18 @@ Each subcommand lives in its own module under :mod:`formation_env.commands` and 
 ``add_parser(subparsers)`` and ``run(args) -> int``. The modules import their heavy
 dependencies (matplotlib, torch, stable-baselines3) inside ``run``, so building the parser
 stays fast and an optional extra that is not installed only affects its own command.
+
+Every subcommand fails the same way (:mod:`formation_env.commands._io`): bad input is one
+line on stderr and exit code 2, Ctrl-C one line and exit code 130.
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+
+from formation_env.commands._io import OneLineArgumentParser, run_guarded
 
 __all__ = ["main", "SUBCOMMANDS"]
 
@@ -27,11 +31,18 @@ SUBCOMMANDS: dict[str, str] = {
 }
 
 
-def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+def _version() -> str:
+    import formation_env
+
+    return str(formation_env.__version__)
+
+
+def _build_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(
         prog="formation-env",
         description="Shape formation by swarms of nonholonomic robots (Esin & Unel).",
     )
+    parser.add_argument("--version", action="version", version=f"formation-env {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module_name in SUBCOMMANDS.values():
@@ -41,10 +52,10 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``formation-env`` console script."""
+    """Entry point of the ``formation-env`` console script (and ``python -m formation_env``)."""
     parser = _build_parser()
     args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
+    return run_guarded(args.func, args, prog=f"formation-env {args.command}")
 
 
 if __name__ == "__main__":  # pragma: no cover

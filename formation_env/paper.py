@@ -172,9 +172,9 @@ def simulate(
     fallback = np.zeros((n_steps + 1, B, N), dtype=bool)
     steps = range(n_steps)
     if progress:
-        from tqdm import tqdm
+        from formation_env._progress import progress_bar
 
-        steps = tqdm(steps, desc="simulate", unit="step", leave=False)
+        steps = progress_bar(steps, desc="simulate", unit="step", leave=False)
     cur = x0.copy()
     last = n_steps
     for k in steps:
@@ -500,9 +500,9 @@ def run_paper(
     records = []
     it: Any = scenarios
     if progress:
-        from tqdm import tqdm
+        from formation_env._progress import progress_bar
 
-        it = tqdm(scenarios, desc="paper scenarios", unit="run")
+        it = progress_bar(scenarios, desc="paper scenarios", unit="run")
     for sc in it:
         rec, res, shape = run_scenario(sc, params)
         if figures:
@@ -561,9 +561,9 @@ def seed_sweep(
     out = []
     it: Any = scenarios
     if progress:
-        from tqdm import tqdm
+        from formation_env._progress import progress_bar
 
-        it = tqdm(scenarios, desc="seed sweep", unit="scenario", leave=False)
+        it = progress_bar(scenarios, desc="seed sweep", unit="scenario", leave=False)
     for sc in it:
         seeds = [sc.seed] if sc.n_robots == 1 else list(range(n_seeds))
         recs = [run_scenario(_replace(sc, seed=s), params)[0] for s in seeds]

@@ -7,8 +7,8 @@ Drawing uses pygame's software surfaces, which need no display, so ``rgb_array``
 headless; ``human`` opens a window. matplotlib is not used per frame: 512×512 with 50
 robots renders at several hundred frames per second.
 
-pygame (and pillow for GIFs) are optional dependencies:
-``pip install "formation-env[render]"``.
+pygame, and imageio for the animations (with imageio-ffmpeg for MP4), are optional
+dependencies: ``pip install "formation-env[render]"``.
 """
 
 from __future__ import annotations
@@ -25,13 +25,18 @@ __all__ = [
     "Renderer",
     "require_pygame",
     "save_gif",
+    "save_video",
+    "VIDEO_EXTENSIONS",
+    "require_video_writer",
     "INSTALL_HINT",
 ]
 
 INSTALL_HINT = (
-    "rendering needs pygame (and pillow for GIFs): pip install 'formation-env[render]' "
-    "or pip install pygame pillow"
+    "rendering needs pygame, and imageio (+ imageio-ffmpeg for .mp4) for animations: "
+    'pip install "formation-env[render]"'
 )
+#: animation formats :func:`save_video` writes, by file extension
+VIDEO_EXTENSIONS: tuple[str, ...] = (".gif", ".mp4")
 
 _BG = (250, 250, 247)
 _GRID = (232, 232, 226)
@@ -250,24 +255,61 @@ class Renderer:
             self._clock = None
 
 
+def require_video_writer(path: str | os.PathLike[str]) -> Any:
+    """Import the writer that ``path``'s extension needs, or raise an ImportError with the hint.
+
+    Raises:
+        ValueError: an extension other than those of :data:`VIDEO_EXTENSIONS`.
+        ImportError: imageio (or, for ``.mp4``, imageio-ffmpeg) is not installed.
+    """
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    if ext not in VIDEO_EXTENSIONS:
+        raise ValueError(
+            f"cannot write an animation to {os.fspath(path)!r}: the extension must be one of "
+            f"{', '.join(VIDEO_EXTENSIONS)}"
+        )
+    try:
+        import imageio.v3 as iio
+
+        if ext == ".mp4":
+            import imageio_ffmpeg  # noqa: F401
+    except ImportError as exc:
+        raise ImportError(f"{INSTALL_HINT} ({exc})") from exc
+    return iio
+
+
+def save_video(
+    frames: Sequence[NDArray[np.uint8]], path: str | os.PathLike[str], fps: int = 20
+) -> None:
+    """Write ``frames`` (each ``(H, W, 3)`` uint8) as a looping GIF or an H.264 MP4.
+
+    The format follows the extension (:data:`VIDEO_EXTENSIONS`). imageio does the
+    encoding: Pillow's GIF writer (its own palette per frame) and FFmpeg through
+    imageio-ffmpeg for MP4 (yuv420p, so every player reads it).
+    """
+    iio = require_video_writer(path)
+    if len(frames) == 0:
+        raise ValueError("an animation needs at least one frame")
+    if fps < 1:
+        raise ValueError(f"fps must be >= 1, got {fps}")
+    stack = np.stack([np.asarray(f, dtype=np.uint8) for f in frames])
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    if ext == ".gif":
+        duration = max(int(round(1000 / fps)), 20)  # ms; browsers clamp shorter frames
+        iio.imwrite(path, stack, extension=".gif", plugin="pillow", duration=duration, loop=0)
+    else:
+        import imageio.v2 as iio2
+
+        iio2.mimwrite(
+            os.fspath(path), list(stack), format="FFMPEG", fps=fps, codec="libx264",
+            pixelformat="yuv420p", macro_block_size=2,
+        )
+
+
 def save_gif(
     frames: Sequence[NDArray[np.uint8]], path: str | os.PathLike[str], fps: int = 20
 ) -> None:
-    """Write ``frames`` (each ``(H, W, 3)`` uint8) as a looping GIF (needs pillow)."""
-    try:
-        from PIL import Image
-    except ImportError as exc:  # pragma: no cover - depends on the installation
-        raise ImportError(INSTALL_HINT) from exc
-    if len(frames) == 0:
-        raise ValueError("save_gif needs at least one frame")
-    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    palette_src = images[len(images) // 2].quantize(colors=64, method=Image.Quantize.MEDIANCUT)
-    quant = [im.quantize(palette=palette_src, dither=Image.Dither.NONE) for im in images]
-    quant[0].save(
-        os.fspath(path),
-        save_all=True,
-        append_images=quant[1:],
-        duration=max(int(round(1000 / fps)), 20),
-        loop=0,
-        optimize=True,
-    )
+    """Write ``frames`` (each ``(H, W, 3)`` uint8) as a looping GIF (see :func:`save_video`)."""
+    if os.path.splitext(os.fspath(path))[1].lower() != ".gif":
+        raise ValueError(f"save_gif writes .gif files, got {os.fspath(path)!r}")
+    save_video(frames, path, fps=fps)

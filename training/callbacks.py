@@ -133,16 +133,27 @@ def save_checkpoint(
         meta: JSON-ready task/run description stored beside the statistics.
 
     Adam's state stays in the file: ``--resume`` needs it, and SB3's loader insists on it.
+    The file is written under a temporary name and renamed, so it is complete or absent.
     """
+    import os
+
     from training.policy import write_extras
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    model.save(path)
-    extras = dict(meta or {})
-    extras["vecnormalize"] = _vecnormalize_stats(model.get_env())
-    extras["num_timesteps"] = int(model.num_timesteps)
-    write_extras(path, extras)
+    # written whole under a temporary name, then renamed: an interrupted save never leaves
+    # a truncated checkpoint under the final name (the previous one stays)
+    tmp = path.with_name(f".{path.stem}.part.zip")
+    try:
+        model.save(tmp)
+        extras = dict(meta or {})
+        extras["vecnormalize"] = _vecnormalize_stats(model.get_env())
+        extras["num_timesteps"] = int(model.num_timesteps)
+        write_extras(tmp, extras)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     return path
 
 
@@ -156,10 +167,12 @@ class ProgressBarCallback(BaseCallback):
         self._last = 0
 
     def _on_training_start(self) -> None:
-        from tqdm.auto import tqdm
+        from formation_env._progress import progress_bar
 
         self._last = self.num_timesteps
-        self._bar = tqdm(total=self.total, initial=self.num_timesteps, unit="step", smoothing=0.1)
+        self._bar = progress_bar(
+            total=self.total, initial=self.num_timesteps, unit="step", smoothing=0.1
+        )
 
     def _on_step(self) -> bool:
         if self._bar is not None:

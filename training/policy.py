@@ -31,6 +31,10 @@ __all__ = [
     "ObsNormalizer",
     "PPOPolicy",
     "resolve_checkpoint",
+    "shipped_checkpoint_dir",
+    "is_shipped_name",
+    "is_shipped",
+    "check_checkpoint",
     "write_extras",
     "read_extras",
     "load_ppo",
@@ -64,24 +68,136 @@ def augment_obs(obs: NDArray[Any]) -> NDArray[np.float32]:
     return np.concatenate([x, extra], axis=-1)
 
 
-def resolve_checkpoint(path: str | os.PathLike[str]) -> Path:
-    """Find a checkpoint: as given, with ``.zip`` added, or inside the installed package.
+def shipped_checkpoint_dir() -> Path:
+    """The folder of the checkpoints shipped as package data."""
+    return Path(__file__).resolve().parent / "checkpoints"
 
-    The shipped checkpoints are package data, so ``training/checkpoints/ellipse5.zip``
-    (the path in the docs) also resolves from a fresh install outside the repository.
+
+def is_shipped_name(path: str | os.PathLike[str]) -> bool:
+    """True for a bare name (no folder part) that :func:`resolve_checkpoint` may look up
+    among the shipped checkpoints."""
+    p = Path(path)
+    return p.parent == Path(".") and bool(p.name)
+
+
+def resolve_checkpoint(path: str | os.PathLike[str]) -> Path:
+    """Find a checkpoint: as given, with ``.zip`` added, or, for a bare name, shipped.
+
+    A path with a folder part is taken literally: ``/some/dir/star6.zip`` that does not
+    exist is an error, never silently the shipped ``star6.zip``. A bare name
+    (``star6``, ``star6.zip``) that is not a file in the current directory resolves to
+    the checkpoint shipped as package data, which works from any install; callers report
+    that (:func:`is_shipped`).
+
+    Raises:
+        FileNotFoundError: no such file (the message lists the shipped names for a bare
+            name).
     """
     p = Path(path)
-    candidates = [p, p.with_suffix(".zip")]
-    pkg = Path(__file__).resolve().parent
-    parts = p.parts
-    if "checkpoints" in parts:
-        rel = Path(*parts[parts.index("checkpoints") :])
-        candidates += [pkg / rel, (pkg / rel).with_suffix(".zip")]
-    candidates.append(pkg / "checkpoints" / p.name)
+    candidates = [p] if p.suffix == ".zip" else [p, p.with_suffix(".zip")]
+    if is_shipped_name(p):
+        shipped = shipped_checkpoint_dir() / p.name
+        candidates += [shipped] if p.suffix == ".zip" else [shipped, shipped.with_suffix(".zip")]
     for c in candidates:
         if c.is_file():
             return c
-    raise FileNotFoundError(f"no PPO checkpoint at {os.fspath(path)!r}")
+    hint = ""
+    if is_shipped_name(p):
+        names = sorted(q.stem for q in shipped_checkpoint_dir().glob("*.zip"))
+        hint = f" (shipped checkpoints: {', '.join(names) or 'none'})"
+    raise FileNotFoundError(f"no PPO checkpoint at {os.fspath(path)!r}{hint}")
+
+
+def is_shipped(path: str | os.PathLike[str]) -> bool:
+    """True when ``path`` resolves to a checkpoint shipped with the package."""
+    try:
+        resolved = resolve_checkpoint(path)
+    except FileNotFoundError:
+        return False
+    return resolved.resolve().parent == shipped_checkpoint_dir()
+
+
+#: members that PPO saves and A2C (or another algorithm) does not
+_PPO_ONLY_KEYS: tuple[str, ...] = ("clip_range", "n_epochs")
+#: the robots' action size (forward and turn command)
+_ACTION_DIM = 2
+
+
+def check_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Open a checkpoint and check it is a usable PPO policy, before loading it.
+
+    Why: SB3's loader reports a truncated file as a ``zlib.error`` deep in a traceback,
+    loads an A2C zip as PPO without a word, and a wrong statistics file or action size
+    only surfaces as a broadcast error at the first step.
+
+    Returns:
+        ``{"path", "obs_dim", "action_dim", "extras"}``.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: ``checkpoint PATH: <problem>`` for a file that is not a zip, is
+            corrupt, is not a stable-baselines3 PPO save, has an action size other than 2,
+            or normalisation statistics of another size than its observations.
+    """
+    import zlib
+
+    resolved = resolve_checkpoint(path)
+    where = f"checkpoint {os.fspath(resolved)}"
+    try:
+        with zipfile.ZipFile(resolved, "r") as z:
+            names = z.namelist()
+            if "data" not in names or "policy.pth" not in names:
+                raise ValueError(
+                    f"{where}: not a stable-baselines3 save (no 'data' or 'policy.pth' member)"
+                )
+            bad = z.testzip()
+            if bad is not None:
+                raise ValueError(f"{where}: corrupt zip (member {bad!r} fails its CRC check)")
+            data = json.loads(z.read("data").decode())
+            extras = (
+                json.loads(z.read(NORMALIZATION_MEMBER).decode())
+                if NORMALIZATION_MEMBER in names
+                else {}
+            )
+    except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
+        raise ValueError(f"{where}: not a readable zip (corrupt or truncated: {exc})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{where}: unreadable metadata ({exc})") from None
+    missing = [k for k in _PPO_ONLY_KEYS if k not in data]
+    if missing:
+        raise ValueError(
+            f"{where}: not a PPO checkpoint (no {', '.join(missing)}: saved by another "
+            "algorithm, e.g. A2C)"
+        )
+    act_shape = list(data.get("action_space", {}).get("_shape") or [])
+    obs_shape = list(data.get("observation_space", {}).get("_shape") or [])
+    if act_shape != [_ACTION_DIM]:
+        raise ValueError(
+            f"{where}: actions of shape {tuple(act_shape)}, the robots take "
+            f"({_ACTION_DIM},) (forward and turn command)"
+        )
+    if len(obs_shape) != 1:
+        raise ValueError(f"{where}: observations of shape {tuple(obs_shape)}, expected 1-dim")
+    norm = extras.get("vecnormalize") or {}
+    rms = norm.get("obs_rms") if norm.get("norm_obs", False) else None
+    if rms is not None:
+        sizes = {k: np.asarray(rms.get(k, []), dtype=np.float64).shape for k in ("mean", "var")}
+        bad_stats = {k: v for k, v in sizes.items() if v != (obs_shape[0],)}
+        if bad_stats:
+            got = ", ".join(f"{k} {v}" for k, v in bad_stats.items())
+            raise ValueError(
+                f"{where}: normalisation statistics of the wrong size ({got}) for "
+                f"{obs_shape[0]}-dim observations"
+            )
+        var = np.asarray(rms["var"], dtype=np.float64)
+        if not np.all(np.isfinite(var)) or np.any(var < 0):
+            raise ValueError(f"{where}: normalisation variances are negative or not finite")
+    return {
+        "path": resolved,
+        "obs_dim": int(obs_shape[0]),
+        "action_dim": _ACTION_DIM,
+        "extras": extras,
+    }
 
 
 def write_extras(path: str | os.PathLike[str], extras: Mapping[str, Any]) -> None:
@@ -136,10 +252,21 @@ class ObsNormalizer:
 
 
 def load_ppo(path: str | os.PathLike[str], env: Any = None) -> Any:
-    """``PPO.load`` on CPU (imports SB3 lazily)."""
+    """``PPO.load`` on CPU (imports SB3 lazily), after :func:`check_checkpoint`.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: ``checkpoint PATH: <problem>`` (see :func:`check_checkpoint`, or SB3
+            failing to read the weights).
+    """
     from stable_baselines3 import PPO
 
-    return PPO.load(resolve_checkpoint(path), env=env, device="cpu")
+    resolved = check_checkpoint(path)["path"]
+    try:
+        return PPO.load(resolved, env=env, device="cpu")
+    except (ValueError, RuntimeError, KeyError, EOFError, OSError) as exc:
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"checkpoint {os.fspath(resolved)}: cannot be loaded ({detail})") from exc
 
 
 class PPOPolicy:
@@ -155,6 +282,8 @@ class PPOPolicy:
         self, path: str | os.PathLike[str], env: Any = None, deterministic: bool = True
     ) -> None:
         self.path = resolve_checkpoint(path)
+        #: the checkpoint is one shipped with the package (a bare name was given)
+        self.shipped = is_shipped_name(path) and self.path.parent == shipped_checkpoint_dir()
         self.model = load_ppo(self.path)
         self.extras = read_extras(self.path)
         self.normalizer = ObsNormalizer.from_extras(self.extras)
@@ -169,7 +298,8 @@ class PPOPolicy:
             space = env.observation_space(env.possible_agents[0])
             if int(space.shape[0]) != obs_dim:
                 raise ValueError(
-                    f"checkpoint expects {obs_dim}-dim observations, the env gives {space.shape}"
+                    f"checkpoint {os.fspath(self.path)}: expects {obs_dim}-dim observations, "
+                    f"the env gives {space.shape}"
                 )
 
     @classmethod

@@ -22,6 +22,8 @@ import ast
 import dataclasses
 import inspect
 import json
+import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +41,8 @@ __all__ = [
     "train",
     "TrainResult",
     "field_docs",
+    "validate_args",
+    "run_directory",
     "main",
 ]
 
@@ -154,6 +158,110 @@ def field_docs(cls: type = Args) -> dict[str, str]:
         ):
             docs[node.target.id] = nxt.value.value.strip()
     return docs
+
+
+# ---------------------------------------------------------------------------- checks
+#: fields that must be integers >= 1
+_AT_LEAST_ONE = (
+    "total_timesteps", "num_swarms", "train_max_cycles", "n_steps", "n_epochs",
+    "eval_episodes", "torch_threads",
+)
+#: fields that must be integers >= 0
+_AT_LEAST_ZERO = ("seed", "eval_freq", "eval_seed_start", "checkpoint_freq", "verbose")
+#: float fields that must be finite and > 0
+_POSITIVE = ("learning_rate", "clip_range", "max_grad_norm", "proximity_margin")
+#: float fields that must be finite and >= 0 (weights of reward and shaping terms)
+_NON_NEGATIVE = (
+    "ent_coef", "vf_coef", "w_distance", "w_spring", "w_tracking", "w_effort", "w_collision",
+    "shape_gather", "shape_precision", "shape_formation", "shape_geometric", "shape_proximity",
+)
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def validate_args(args: Args) -> None:
+    """Refuse arguments that cannot train, before anything is created or computed.
+
+    Why here: a bad value otherwise surfaces minutes later inside SB3 or torch as a
+    traceback, or silently trains nothing (``total_timesteps = 0``), and the run folder
+    would already exist.
+
+    Raises:
+        ValueError: naming the flag, the value and the allowed range; an unknown task;
+            a run name that is not a single folder name inside ``out``.
+        FileNotFoundError: ``resume`` names no file.
+    """
+    for name in _AT_LEAST_ONE + _AT_LEAST_ZERO:
+        v = getattr(args, name)
+        low = 1 if name in _AT_LEAST_ONE else 0
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise ValueError(f"{_flag(name)} must be an integer >= {low}, got {v!r}")
+    for name in _POSITIVE + _NON_NEGATIVE:
+        v = getattr(args, name)
+        ok = isinstance(v, (int, float)) and math.isfinite(v)
+        ok = ok and (v > 0 if name in _POSITIVE else v >= 0)
+        if not ok:
+            bound = "> 0" if name in _POSITIVE else ">= 0"
+            raise ValueError(f"{_flag(name)} must be a finite number {bound}, got {v!r}")
+    if not (math.isfinite(args.gamma) and 0.0 < args.gamma <= 1.0):
+        raise ValueError(f"--gamma must be in (0, 1], got {args.gamma!r}")
+    if not (math.isfinite(args.gae_lambda) and 0.0 <= args.gae_lambda <= 1.0):
+        raise ValueError(f"--gae-lambda must be in [0, 1], got {args.gae_lambda!r}")
+    if not math.isfinite(args.log_std_init):
+        raise ValueError(f"--log-std-init must be finite, got {args.log_std_init!r}")
+    if args.target_kl is not None and not (math.isfinite(args.target_kl) and args.target_kl > 0):
+        raise ValueError(f"--target-kl must be a finite number > 0 or None, got {args.target_kl!r}")
+    if isinstance(args.batch_size, bool) or not isinstance(args.batch_size, int) or (
+        args.batch_size < 2
+    ):
+        raise ValueError(
+            f"--batch-size must be an integer >= 2 (advantages are normalised per minibatch), "
+            f"got {args.batch_size!r}"
+        )
+    if not args.net_arch or any(int(h) < 1 for h in args.net_arch):
+        raise ValueError(f"--net-arch needs layer sizes >= 1, got {list(args.net_arch)}")
+    name = args.run_name
+    if name is not None and (
+        name in ("", ".", "..") or os.path.basename(name) != name or os.path.isabs(name)
+        or "/" in name or "\\" in name
+    ):
+        raise ValueError(
+            f"--run-name must be a single folder name inside --out, got {name!r}"
+        )
+    task_env_kwargs(args.task)  # an unknown task fails here, listing the known ones
+    if args.resume:
+        from training.policy import check_checkpoint
+
+        check_checkpoint(args.resume)
+
+
+def run_directory(args: Args) -> Path:
+    """Where the run's files go: ``OUT/RUN_NAME``, or the resumed run's own folder.
+
+    Resuming ``RUN/checkpoints/last.zip`` continues in ``RUN``; a checkpoint anywhere else
+    (a shipped one included) starts a new run folder under ``out``.
+    """
+    from training.policy import resolve_checkpoint, shipped_checkpoint_dir
+
+    if args.resume:
+        resume_path = resolve_checkpoint(args.resume)
+        parent = resume_path.parent
+        if parent.name == "checkpoints" and parent.resolve() != shipped_checkpoint_dir():
+            return parent.parent
+    name = args.run_name or f"{args.task}__ppo__s{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
+    return Path(args.out) / name
+
+
+def _write_json_atomic(path: Path, doc: Any) -> None:
+    tmp = path.with_name(f".{path.name}.part")
+    try:
+        tmp.write_text(json.dumps(doc, indent=1))
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 # ---------------------------------------------------------------------------- tasks
@@ -362,6 +470,7 @@ def train(args: Args) -> TrainResult:
     )
     from training.policy import read_extras, resolve_checkpoint
 
+    validate_args(args)
     # ------------------------------------------------------------ seeding block
     # torch, numpy's legacy global state (used inside SB3) and python's random, then the
     # per-swarm env Generators (SeedSequence(seed) children, via PPO(seed=...) -> env.seed)
@@ -371,13 +480,9 @@ def train(args: Args) -> TrainResult:
 
     # ------------------------------------------------------------ run directory
     resume_path = resolve_checkpoint(args.resume) if args.resume else None
-    if resume_path is not None and resume_path.parent.name == "checkpoints":
-        run_dir = resume_path.parent.parent
-    else:
-        name = args.run_name or f"{args.task}__ppo__s{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
-        run_dir = Path(args.out) / name
+    run_dir = run_directory(args)
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=1))
+    _write_json_atomic(run_dir / "args.json", dataclasses.asdict(args))
     meta = {
         "task": args.task,
         "env_kwargs": _jsonable(task_env_kwargs(args.task)),

@@ -4,11 +4,24 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from typing import Any
 
-__all__ = ["add_parser", "run"]
+from formation_env.commands._io import (
+    CommandError,
+    ResultSet,
+    check_writable,
+    default_out,
+    require_positive,
+)
+
+__all__ = ["add_parser", "run", "memory_estimate"]
+
+#: bytes per start and per time step that the batched simulation records (poses 3,
+#: references 2, commands 2 float64, and two boolean flags)
+_BYTES_PER_START_STEP = (3 + 2 + 2) * 8 + 2
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -34,7 +47,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--seed", type=int, default=0, help="seed of the starts (and random shape)")
     p.add_argument("--t-max", type=float, default=20.0, help="time budget in seconds")
     p.add_argument("--tol", type=float, default=0.02, help="success distance to the curve")
-    p.add_argument("--out", default=os.path.join("docs", "figures"), help="folder of the map")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="folder of the map (default: runs/basin-<time>; in the project's source "
+        "checkout: its docs/figures)",
+    )
     p.add_argument("--no-figure", action="store_true", help="skip the map")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
@@ -56,14 +74,50 @@ def _load(name: str, seed: int) -> Any:
     return shapes.get_shape(name)
 
 
+def _physical_memory() -> int | None:
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def memory_estimate(starts: int, t_max: float, dt: float) -> int:
+    """Bytes the study records for ``starts`` robots over ``t_max`` seconds (upper bound)."""
+    steps = int(round(t_max / dt)) + 1
+    return steps * int(starts) * _BYTES_PER_START_STEP
+
+
+def _validate(args: argparse.Namespace) -> None:
+    """Refuse bad numbers before any work, naming the option and the value."""
+    from formation_env.dynamics import DEFAULT_DT
+
+    require_positive("--starts", args.starts, integer=True)
+    require_positive("--t-max", args.t_max)
+    require_positive("--tol", args.tol)
+    if args.seed < 0:
+        raise CommandError(f"--seed must be >= 0, got {args.seed}")
+    need = memory_estimate(args.starts, args.t_max, DEFAULT_DT)
+    have = _physical_memory()
+    budget = have // 2 if have else 8 * 2**30
+    if need > budget:
+        raise CommandError(
+            f"--starts {args.starts} over --t-max {args.t_max:g} s would record "
+            f"{need / 2**30:.3g} GiB ({math.ceil(args.t_max / DEFAULT_DT)} steps x "
+            f"{args.starts} starts x {_BYTES_PER_START_STEP} B), more than half of this "
+            f"machine's {budget * 2 / 2**30:.3g} GiB: use fewer starts or a shorter --t-max"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the study; print a line (or JSON); 0 on success, 2 on bad input."""
     import numpy as np
 
     from formation_env.basin import basin_study, plot_basin
 
-    if args.starts < 1:
-        raise ValueError(f"--starts must be >= 1, got {args.starts}")
+    _validate(args)
+    out = None
+    if not args.no_figure:
+        out = check_writable(args.out or default_out("basin")[0])
     shape = _load(args.shape, args.seed)
     rng = np.random.default_rng(args.seed)
     result = basin_study(
@@ -79,11 +133,12 @@ def run(args: argparse.Namespace) -> int:
     summary = result.summary()
     if args.shape == "random" or os.path.isfile(args.shape):
         summary["shape"] = args.shape if args.shape == "random" else os.path.basename(args.shape)
-    if not args.no_figure:
+    if out is not None:
         tag = str(summary["shape"]).replace(os.sep, "_").replace(".", "_")
-        path = os.path.join(args.out, f"basin_{tag}_{args.law}.png")
-        plot_basin(result, shape, path)
-        summary["figure"] = path
+        name = f"basin_{tag}_{args.law}.png"
+        with ResultSet(out) as results:
+            plot_basin(result, shape, results.path(name))
+            summary["figure"] = results.commit()[0]
     if args.json:
         json.dump(summary, sys.stdout, indent=2)
         sys.stdout.write("\n")

@@ -5,12 +5,16 @@ Examples::
     formation-env evaluate --policy analytic,robust,random --task ellipse5 --episodes 20
     formation-env evaluate --policy robust --task star6 --n-robots 8 --seed 100 --json
     formation-env evaluate --policy ppo:runs/ppo/model.zip --policy analytic --task star6
-    formation-env evaluate --main      # the README's main job: writes docs/results.md
+    formation-env evaluate --main      # the README's main job (results.md and figures)
 
-Writes into ``--out``: ``eval_results.json`` (summaries and every episode record),
-``eval_episodes.csv``, ``eval_summary.csv``, and per task ``eval_<task>_trajectories.png``
-(one episode per policy) and ``eval_<task>_curves.png`` (distance and spring error over
-time); ``--video`` adds ``eval_<task>_<policy>.gif``.
+Writes into ``--out`` (default ``runs/evaluate-<time>``; ``--main`` inside the project's
+source checkout: the checkout's ``docs/figures`` and ``docs/results.md``, the repository's
+own results page; ``--main`` elsewhere: ``results.md`` in the output folder):
+``eval_results.json`` (summaries and every episode record), ``eval_episodes.csv``,
+``eval_summary.csv``, and per task ``eval_<task>_trajectories.png`` (one episode per
+policy) and ``eval_<task>_curves.png`` (distance and spring error over time);
+``--video`` adds ``eval_<task>_<policy>.gif``. The files of one run are staged and moved
+in together, so an interrupted rerun leaves the previous set as it was.
 """
 
 from __future__ import annotations
@@ -20,7 +24,17 @@ import json
 import os
 import sys
 import time
+from pathlib import Path
 from typing import Any
+
+from formation_env.commands._io import (
+    TRAIN_HINT,
+    CommandError,
+    ResultSet,
+    check_writable,
+    default_out,
+    preflight_policies,
+)
 
 __all__ = [
     "add_parser",
@@ -43,8 +57,7 @@ def _shipped_ppo(task: str) -> list[str]:
 
         from training.policy import PPOPolicy  # noqa: F401
     except ImportError:
-        print(f"note: {spec} skipped (install the 'train' extra to compare PPO)",
-              file=sys.stderr)
+        print(f"note: {spec} skipped (to compare PPO: {TRAIN_HINT})", file=sys.stderr)
         return []
     return [spec]
 
@@ -54,13 +67,14 @@ MAIN_TASKS: tuple[str, ...] = ("ellipse5", "star6")
 MAIN_EPISODES: int = 50
 #: the shipped PPO checkpoint of each main task, compared too when it loads
 MAIN_PPO: dict[str, str] = {
-    "ellipse5": "ppo:training/checkpoints/ellipse5.zip",
-    "star6": "ppo:training/checkpoints/star6.zip",
+    "ellipse5": "ppo:ellipse5.zip",
+    "star6": "ppo:star6.zip",
 }
 #: the issue's acceptance, checked in the report: success rate of a policy on every task
 MAIN_TARGETS: dict[str, float] = {"robust": 0.95}
-_MAIN_OUT = os.path.join("docs", "figures")
-_MAIN_RESULTS = os.path.join("docs", "results.md")
+#: the results page of ``--main``: in the checkout's docs/ (figures in docs/figures), or
+#: elsewhere in the output folder beside the figures
+_MAIN_RESULTS = "results.md"
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -72,7 +86,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="compare policies on the same seeds: table, JSON/CSV, figures",
         description="Run every policy on the same tasks and episode seeds (S, S+1, ...) and "
         "report success rate, distances, spring error, clearance, effort and return with "
-        "95%% confidence intervals.",
+        "95 % confidence intervals.",
     )
     p.add_argument(
         "--policy",
@@ -99,7 +113,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="first episode seed S (default 0)")
     p.add_argument(
-        "--out", default=None, help=f"output folder (default runs/evaluate; --main: {_MAIN_OUT})"
+        "--out",
+        default=None,
+        help="output folder of every file (default runs/evaluate-<time>; --main inside the "
+        "project's source checkout: its docs/figures, with docs/results.md)",
     )
     p.add_argument("--json", action="store_true", help="print the summaries as JSON to stdout")
     p.add_argument("--video", action="store_true", help="also write a GIF of the first episode")
@@ -121,7 +138,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--main",
         action="store_true",
         help=f"the main job: {', '.join(MAIN_POLICIES)} on {', '.join(MAIN_TASKS)}, "
-        f"{MAIN_EPISODES} seeds each; writes {_MAIN_RESULTS} and figures in {_MAIN_OUT}",
+        f"{MAIN_EPISODES} seeds each; writes {_MAIN_RESULTS} and the figures",
     )
     p.set_defaults(func=run)
 
@@ -136,8 +153,16 @@ def _split(values: list[str] | None) -> list[str]:
     return out
 
 
-def _plan(args: argparse.Namespace) -> tuple[list[str], list[tuple[str, dict[str, Any]]], int, str]:
-    """Validate the options: ``(policy specs, [(task label, env kwargs)], episodes, out)``."""
+def _plan(
+    args: argparse.Namespace,
+) -> tuple[list[str], list[tuple[str, dict[str, Any]]], int, Path, bool]:
+    """Validate the options before any rollout.
+
+    Returns:
+        ``(policy specs, [(task label, env kwargs)], episodes, out, docs)``: ``docs`` when
+        ``--main`` regenerates the checkout's docs (``out`` is then ``docs/``, figures
+        going to ``docs/figures``).
+    """
     from baselines.policies import policy_factory, split_policy_specs
     from baselines.tasks import resolve_task
 
@@ -162,14 +187,20 @@ def _plan(args: argparse.Namespace) -> tuple[list[str], list[tuple[str, dict[str
         specs = list(MAIN_POLICIES)
         task_names = list(MAIN_TASKS)
         episodes = MAIN_EPISODES if args.episodes is None else args.episodes
-        out = args.out or _MAIN_OUT
     else:
         specs = split_policy_specs(args.policy) or ["analytic"]
         task_names = _split(args.task) or ["star6"]
         episodes = 20 if args.episodes is None else args.episodes
-        out = args.out or os.path.join("runs", "evaluate")
+    docs = False
+    if args.out is not None:
+        out = Path(args.out)
+    else:
+        out, docs = default_out("evaluate", "figures" if args.main else None)
+        if docs:
+            out = out.parent  # docs/: results.md here, the figures in docs/figures
+    check_writable(out)
     if episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+        raise CommandError(f"--episodes must be >= 1, got {episodes}")
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     if args.n_robots is not None and args.n_robots < 1:
@@ -187,16 +218,18 @@ def _plan(args: argparse.Namespace) -> tuple[list[str], list[tuple[str, dict[str
         from formation_env.shapes import load_shape
 
         load_shape(args.shape)  # a bad name or file fails before any rollout
-    return specs, tasks, episodes, out
+    preflight_policies(specs, "formation-env evaluate")
+    return specs, tasks, episodes, out, docs
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the evaluation; 0 on success, 2 on bad options (message on stderr)."""
-    try:
-        specs, tasks, episodes, out = _plan(args)
-    except ValueError as exc:
-        print(f"formation-env evaluate: error: {exc}", file=sys.stderr)
-        return 2
+    """Run the evaluation; 0 on success, 2 on bad options (one line on stderr)."""
+    specs, tasks, episodes, out, docs = _plan(args)
+    if args.main:
+        preflight_policies(
+            [MAIN_PPO[label] for label, _ in tasks if label in MAIN_PPO and _has_training()],
+            "formation-env evaluate",
+        )
     from baselines.evaluate import compare
     from baselines.report import (
         file_stem,
@@ -213,16 +246,11 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     seeds = list(range(args.seed, args.seed + episodes))
     results: dict[str, dict[str, Any]] = {}
-    try:
-        for label, kwargs in tasks:
-            task_specs = specs + (_shipped_ppo(label) if args.main else [])
-            results[label] = compare(
-                task_specs, kwargs, seeds, backend=args.backend, progress=True,
-                task_label=label,
-            )
-    except ValueError as exc:
-        print(f"formation-env evaluate: error: {exc}", file=sys.stderr)
-        return 2
+    for label, kwargs in tasks:
+        task_specs = specs + (_shipped_ppo(label) if args.main else [])
+        results[label] = compare(
+            task_specs, kwargs, seeds, backend=args.backend, progress=True, task_label=label,
+        )
     reproduction = None
     repro_records = None
     if args.main or args.reproduce:
@@ -232,50 +260,50 @@ def run(args: argparse.Namespace) -> int:
         reproduction = reproduction_markdown(repro_records)
     wall = time.perf_counter() - t0
 
-    os.makedirs(out, exist_ok=True)
-    written = []
-    path = os.path.join(out, "eval_results.json")
-    write_json(results, path, {"reproduction": repro_records} if repro_records else None)
-    written.append(path)
-    ep_path, sum_path = (
-        os.path.join(out, "eval_episodes.csv"),
-        os.path.join(out, "eval_summary.csv"),
-    )
-    write_csv(results, ep_path, sum_path)
-    written += [ep_path, sum_path]
-    figures: dict[str, list[str]] = {}
-    if not args.no_figures:
-        for label, by_policy in results.items():
-            stem = file_stem(label)
-            traj = os.path.join(out, f"eval_{stem}_trajectories.png")
-            curves = os.path.join(out, f"eval_{stem}_curves.png")
-            plot_trajectories(by_policy, traj, f"{label}: seed {seeds[0]}, every policy")
-            plot_curves(
-                by_policy, curves, f"{label}: median and 25-75 % band over {episodes} episodes"
-            )
-            figures[label] = [traj, curves]
-            written += [traj, curves]
-    if args.video:
-        for (label, kwargs), by_policy in zip(tasks, results.values()):
-            for spec, pol in zip(specs, by_policy):
-                gif = os.path.join(out, f"eval_{file_stem(label)}_{file_stem(pol)}.gif")
-                save_episode_gif(spec, kwargs, seeds[0], gif)
-                written.append(gif)
-    if args.main:
-        md_dir = os.path.dirname(_MAIN_RESULTS)
-        rel = {t: [os.path.relpath(p, md_dir) for p in ps] for t, ps in figures.items()}
-        command = "formation-env evaluate --main"
-        if args.episodes is not None:
-            command += f" --episodes {episodes}"
-        if args.seed:
-            command += f" --seed {args.seed}"
-        text = results_markdown(
-            results, rel, command, reproduction, wall_time=wall, targets=MAIN_TARGETS
+    fig_dir = "figures" if docs else ""  # folder of the data and figures, relative to out
+    with ResultSet(out) as rs:
+        write_json(
+            results,
+            rs.path(os.path.join(fig_dir, "eval_results.json")),
+            {"reproduction": repro_records} if repro_records else None,
         )
-        os.makedirs(md_dir, exist_ok=True)
-        with open(_MAIN_RESULTS, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        written.append(_MAIN_RESULTS)
+        write_csv(
+            results,
+            rs.path(os.path.join(fig_dir, "eval_episodes.csv")),
+            rs.path(os.path.join(fig_dir, "eval_summary.csv")),
+        )
+        figures: dict[str, list[str]] = {}
+        if not args.no_figures:
+            for label, by_policy in results.items():
+                stem = file_stem(label)
+                traj = os.path.join(fig_dir, f"eval_{stem}_trajectories.png")
+                curves = os.path.join(fig_dir, f"eval_{stem}_curves.png")
+                plot_trajectories(
+                    by_policy, rs.path(traj), f"{label}: seed {seeds[0]}, every policy"
+                )
+                plot_curves(
+                    by_policy,
+                    rs.path(curves),
+                    f"{label}: median and 25-75 % band over {episodes} episodes",
+                )
+                figures[label] = [traj, curves]
+        if args.video:
+            for (label, kwargs), by_policy in zip(tasks, results.values()):
+                for spec, pol in zip(specs, by_policy):
+                    gif = os.path.join(fig_dir, f"eval_{file_stem(label)}_{file_stem(pol)}.gif")
+                    save_episode_gif(spec, kwargs, seeds[0], rs.path(gif))
+        if args.main:
+            command = "formation-env evaluate --main"
+            if args.episodes is not None:
+                command += f" --episodes {episodes}"
+            if args.seed:
+                command += f" --seed {args.seed}"
+            text = results_markdown(
+                results, figures, command, reproduction, wall_time=wall, targets=MAIN_TARGETS
+            )
+            with open(rs.path(_MAIN_RESULTS), "w", encoding="utf-8") as fh:
+                fh.write(text)
+        written = rs.commit()
 
     if args.json:
         summary = {
@@ -290,3 +318,13 @@ def run(args: argparse.Namespace) -> int:
     print("wrote: " + ", ".join(written), file=sys.stderr if args.json else log)
     print(f"wall time: {wall:.1f} s", file=sys.stderr if args.json else log)
     return 0
+
+
+def _has_training() -> bool:
+    try:
+        import stable_baselines3  # noqa: F401
+
+        from training.policy import PPOPolicy  # noqa: F401
+    except ImportError:
+        return False
+    return True

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
+
+from formation_env.commands._io import CommandError, ResultSet, check_writable, default_out
 
 __all__ = ["add_parser", "run"]
 
@@ -23,8 +24,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--out",
-        default=os.path.join("docs", "figures"),
-        help="output folder for paper_*.png and paper_results.{md,json} (default: docs/figures)",
+        default=None,
+        help="output folder for paper_*.png and paper_results.{md,json} (default: "
+        "runs/paper-<time>; in the project's source checkout: its docs/figures)",
     )
     p.add_argument("--json", action="store_true", help="print the records as JSON to stdout")
     p.add_argument("--law", choices=("paper", "robust"), default="paper", help="phase-1 law")
@@ -56,19 +58,29 @@ def run(args: argparse.Namespace) -> int:
     from formation_env.control import ControllerParams
     from formation_env.paper import results_markdown, run_paper
 
+    if args.seeds < 0:
+        raise CommandError(f"--seeds must be >= 0, got {args.seeds}")
+    if args.ablation and args.seeds == 0:
+        raise CommandError("--ablation sweeps seeds: give --seeds N (N >= 1) with it")
     params = ControllerParams.printed() if args.printed else ControllerParams()
     params = params.with_(phase1_law=args.law)
-    if args.seeds < 0:
-        raise ValueError(f"--seeds must be >= 0, got {args.seeds}")
     if args.seeds > 0:
+        if args.out is not None:
+            raise CommandError("--seeds prints a table and writes no files: drop --out")
         return _sweep(args, params)
-    records = run_paper(args.out, params, figures=not args.no_figures, progress=not args.json)
+    out = check_writable(args.out or default_out("paper")[0])
+    with ResultSet(out) as results:
+        records = run_paper(
+            str(results.stage), params, figures=not args.no_figures, progress=not args.json
+        )
+        results.adopt_folder()
+        results.commit()
     if args.json:
         json.dump(records, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
         print(results_markdown(records))
-        print(f"figures and tables written to {args.out}")
+        print(f"figures and tables written to {out}")
     return 0 if all(r["passed"] for r in records) else 1
 
 

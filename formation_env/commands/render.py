@@ -1,21 +1,31 @@
-"""``formation-env render``: animate one episode of a task into a GIF (for the README).
+"""``formation-env render``: animate one episode of a task into a GIF or an MP4.
 
-The robots are driven by the analytic reference policy
-(``baselines.AnalyticPolicy(env, mode="robust")``) when it is importable, else by random
-actions (``--policy random``), or by zero actions (``--policy zero``).
+Any policy that ``formation-env evaluate`` takes drives the robots (``robust``, the
+default, ``analytic``, ``random``, ``zero``, ``ppo:PATH``); imageio writes the file (GIF
+through Pillow, MP4 through imageio-ffmpeg), chosen by the extension of ``--out``.
 
 Example::
 
     formation-env render --task star6 --out docs/figures/star6.gif
+    formation-env render --task star6 --policy ppo:star6 --out star6_ppo.mp4
 """
 
 from __future__ import annotations
 
 import argparse
-import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from formation_env.commands._io import (
+    CommandError,
+    atomic_path,
+    check_writable,
+    default_out,
+    preflight_policies,
+    require_positive,
+)
 
 __all__ = ["add_parser", "run", "TASKS", "task_kwargs", "make_policy", "render_episode"]
 
@@ -32,6 +42,8 @@ def _task_names() -> dict[str, str]:
 
 #: task name (as typed on the command line) -> Gymnasium id whose preset it uses
 TASKS: dict[str, str] = _task_names()
+#: ``auto``, the former default, is kept as a name of the robust law
+_POLICY_ALIASES = {"auto": "robust"}
 
 
 def task_kwargs(task: str) -> dict[str, Any]:
@@ -46,51 +58,35 @@ def task_kwargs(task: str) -> dict[str, Any]:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``render`` subcommand."""
-    p = subparsers.add_parser("render", help="animate an episode of a task into a GIF")
+    p = subparsers.add_parser("render", help="animate an episode of a task into a GIF or MP4")
     p.add_argument("--task", default="star6", help=f"one of {sorted(TASKS)} (default star6)")
-    p.add_argument("--out", default="docs/figures/star6.gif", help="output GIF path")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="output file, .gif or .mp4 (default: runs/render-<time>/TASK.gif; in the "
+        "project's source checkout: its docs/figures/TASK.gif)",
+    )
     p.add_argument("--steps", type=int, default=400, help="environment steps (default 400 = 20 s)")
     p.add_argument("--frame-skip", type=int, default=4, help="keep every k-th frame (default 4)")
-    p.add_argument("--fps", type=int, default=12, help="GIF frame rate (default 12)")
+    p.add_argument("--fps", type=int, default=12, help="frame rate (default 12)")
     p.add_argument("--size", type=int, default=384, help="frame width = height in pixels")
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument(
         "--policy",
-        choices=("auto", "analytic", "random", "zero"),
-        default="auto",
-        help="auto: the analytic policy when importable, else random actions",
+        default="robust",
+        metavar="SPEC",
+        help="analytic (the paper's law), robust (default), random, zero or ppo:PATH, as "
+        "for evaluate",
     )
     p.set_defaults(func=run)
 
 
-def _analytic_policy_class() -> Any:
-    """``baselines.AnalyticPolicy`` or ``None`` when the baselines are not importable."""
-    try:
-        from baselines import AnalyticPolicy  # type: ignore[import-not-found]
-    except ImportError:
-        try:
-            from baselines.analytic import AnalyticPolicy  # type: ignore[import-not-found]
-        except ImportError:
-            return None
-    return AnalyticPolicy
-
-
 def make_policy(name: str, env: Any) -> tuple[Any, str]:
-    """Return ``(policy, label)``; a policy maps the obs dict to an action dict."""
-    if name in ("auto", "analytic"):
-        cls = _analytic_policy_class()
-        if cls is not None:
-            return cls(env, mode="robust"), "analytic"
-        if name == "analytic":
-            raise ImportError("--policy analytic needs baselines.AnalyticPolicy (not importable)")
-    if name == "zero":
-        return (lambda obs: {a: np.zeros(2, np.float32) for a in obs}), "zero"
-    rng = np.random.default_rng(0)
+    """Return ``(policy, label)`` for a policy spec of ``evaluate`` (see ``--policy``)."""
+    from baselines.policies import load_policy_spec, policy_label
 
-    def random_policy(obs: dict[str, Any]) -> dict[str, Any]:
-        return {a: rng.uniform(-1.0, 1.0, 2).astype(np.float32) for a in obs}
-
-    return random_policy, "random"
+    spec = _POLICY_ALIASES.get(name, name)
+    return load_policy_spec(spec, env), policy_label(spec)
 
 
 def _act(policy: Any, obs: dict[str, Any], agents: list[str]) -> dict[str, Any]:
@@ -112,10 +108,10 @@ def render_episode(
     kwargs["max_cycles"] = max(int(steps), 1)
     env = FormationParallelEnv(render_mode="rgb_array", **kwargs)
     env._render = CoreRenderer(env.core, "rgb_array", width=size, height=size)
-    pol, label = make_policy(policy, env)
     obs, _ = env.reset(seed=seed)
+    pol, label = make_policy(policy, env)
     if hasattr(pol, "reset"):
-        pol.reset()
+        pol.reset(seed=seed)
     frames = [env.render()]
     k = 0
     while env.agents:
@@ -127,17 +123,48 @@ def render_episode(
     return frames, label
 
 
+def _validate(args: argparse.Namespace) -> Path:
+    """Check every option before the episode; returns the output file."""
+    from baselines.policies import policy_factory
+    from formation_env.rendering import require_pygame, require_video_writer
+
+    task_kwargs(args.task)
+    require_positive("--steps", args.steps, integer=True)
+    require_positive("--frame-skip", args.frame_skip, integer=True)
+    require_positive("--fps", args.fps, integer=True)
+    if args.size < 16:
+        raise CommandError(f"--size must be >= 16 pixels, got {args.size}")
+    if args.seed < 0:
+        raise CommandError(f"--seed must be >= 0, got {args.seed}")
+    if args.out is None:
+        folder, _ = default_out("render")
+        out = folder / f"{args.task.lower()}.gif"
+    else:
+        out = Path(args.out)
+        if not out.suffix:
+            raise CommandError(
+                f"--out {args.out!r} has no extension: give a file name ending in .gif or .mp4"
+            )
+        if out.is_dir():
+            raise CommandError(f"--out {args.out!r} is a folder: give a .gif or .mp4 file name")
+    require_video_writer(out)
+    require_pygame()
+    spec = _POLICY_ALIASES.get(args.policy, args.policy)
+    policy_factory(spec)  # an unknown name fails now, listing the known ones
+    preflight_policies([spec], "formation-env render")
+    check_writable(out.parent)
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     """Write the animation; returns the exit code."""
-    from formation_env.rendering import save_gif
+    from formation_env.rendering import save_video
 
-    if args.steps < 1 or args.frame_skip < 1 or args.fps < 1 or args.size < 16:
-        raise SystemExit("--steps, --frame-skip, --fps must be >= 1 and --size >= 16")
+    out = _validate(args)
     frames, label = render_episode(
         args.task, args.steps, args.seed, args.policy, args.size, args.frame_skip
     )
-    out_dir = os.path.dirname(os.path.abspath(args.out))
-    os.makedirs(out_dir, exist_ok=True)
-    save_gif(frames, args.out, fps=args.fps)
-    print(f"wrote {args.out}: {len(frames)} frames, task {args.task}, policy {label}")
+    with atomic_path(out) as tmp:
+        save_video(frames, tmp, fps=args.fps)
+    print(f"wrote {out}: {len(frames)} frames, task {args.task}, policy {label}")
     return 0

@@ -6,38 +6,54 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
+from typing import Any
 
 import numpy as np
+
+from formation_env.commands._io import ResultSet, check_writable, default_out
 
 __all__ = ["add_parser", "run", "draw_shapes"]
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register the ``shapes`` subcommand."""
     p = subparsers.add_parser("shapes", help="draw the shape library (EFD and IP) and report")
-    p.add_argument("--out", default="docs/figures", help="output folder for the figures")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="output folder of shapes.png (default: runs/shapes-<time>; in the project's "
+        "source checkout: its docs/figures)",
+    )
     p.add_argument("--shape", action="append", default=None,
                    help="library name or contour file (repeatable; default: the whole library)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
 
 
-def draw_shapes(names: list[str], out_dir: str) -> list[dict]:
-    """Draw each shape and its IP zero set; returns one report row per shape."""
+def draw_shapes(names: list[str] | list[Any], out_dir: str) -> list[dict]:
+    """Draw each shape and its IP zero set; returns one report row per shape.
+
+    Args:
+        names: library names or contour files, or loaded shapes.
+        out_dir: folder of ``shapes.png``.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from tqdm import tqdm
 
+    from formation_env._progress import progress_bar
     from formation_env.shapes import load_shape
 
     os.makedirs(out_dir, exist_ok=True)
-    shapes = [load_shape(n) for n in names]
+    shapes = [load_shape(n) if isinstance(n, str) else n for n in names]
     cols = min(4, len(shapes))
     rows = int(np.ceil(len(shapes) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.2 * rows), squeeze=False)
     report = []
-    for ax, shape in zip(axes.ravel(), tqdm(shapes, desc="shapes", unit="shape"), strict=False):
+    bar = progress_bar(shapes, desc="shapes", unit="shape")
+    for ax, shape in zip(axes.ravel(), bar, strict=False):
         half = 1.6 * shape.size
         xs = np.linspace(-half, half, 400) + shape.center[0]
         ys = np.linspace(-half, half, 400) + shape.center[1]
@@ -66,12 +82,18 @@ def draw_shapes(names: list[str], out_dir: str) -> list[dict]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from formation_env.shapes import list_shapes
+    """Draw the shapes and print their health; 0 on success, 2 on bad input."""
+    from formation_env.shapes import list_shapes, load_shape
 
-    names = args.shape or list_shapes()
-    report = draw_shapes(names, args.out)
+    out = check_writable(args.out or default_out("shapes")[0])
+    shapes = [load_shape(n) for n in (args.shape or list_shapes())]  # bad input fails now
+    with ResultSet(out) as results:
+        report = draw_shapes(shapes, str(results.stage))
+        results.path("shapes.png")
+        figure = results.commit()[0]
     if args.json:
         print(json.dumps(report, indent=2))
+        print(f"figure: {figure}", file=sys.stderr)
         return 0
     header = f"{'shape':18s} {'n':>2s} {'deg':>3s} {'max|F|/|∇F|':>12s} {'min|∇F|':>9s} "
     header += f"{'traps':>5s} {'extra zeros':>11s} {'sign errs':>9s}"
@@ -81,5 +103,5 @@ def run(args: argparse.Namespace) -> int:
         print(f"{r['name']:18s} {r['n_harmonics']:2d} {r['degree']:3d} "
               f"{r['residual_max']:12.1e} {r['grad_min_over_mean']:9.1e} {r['n_traps']:5d} "
               f"{str(r['extra_zero_set']):>11s} {r['sign_errors']:9d}")
-    print(f"figure: {os.path.join(args.out, 'shapes.png')}")
+    print(f"figure: {figure}")
     return 0

@@ -5,6 +5,12 @@ with the field's docstring as help; ``--timesteps`` is short for ``--total-times
 stable-baselines3 is imported only when the command runs, so ``formation-env --help``
 works without the training extras.
 
+The flags are built here from the dataclass (types, defaults, field docstrings) rather
+than by tyro: the documented commands use ``--flag true/false`` and ``--net-arch 64 64``
+and the ``--timesteps`` alias, which tyro spells differently (``--flag/--no-flag``), and
+tyro builds its own parser rather than a subparser of ``formation-env``; the 60 lines
+here cost no dependency.
+
 Example::
 
     formation-env train --task ellipse5 --timesteps 3000000 --seed 0 --out runs/
@@ -91,12 +97,18 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Train, print where the checkpoints went and the wall time."""
+    from formation_env.commands._io import TRAIN_HINT, check_writable
+
     try:
-        from training.ppo import train
-    except ImportError as exc:  # pragma: no cover - depends on the install
-        print(f"formation-env train needs the training extras: pip install -e '.[train]' ({exc})")
-        return 2
-    res = train(args_from_namespace(args))
+        from training.ppo import train, validate_args
+    except ImportError as exc:  # the training extras are not installed
+        raise ImportError(
+            f"formation-env train needs the training extra: {TRAIN_HINT} ({exc})"
+        ) from exc
+    train_args = args_from_namespace(args)
+    validate_args(train_args)  # before the run folder exists
+    check_writable(train_args.out)
+    res = train(train_args)
     print(f"run directory: {res.run_dir}")
     print(f"final checkpoint: {res.final_path}")
     if res.best_path is not None:

@@ -1,0 +1,384 @@
+"""Plumbing shared by every ``formation-env`` subcommand: errors, output folders, atomic results.
+
+Why one module: each subcommand must fail the same way (one line on stderr, exit code 2,
+no traceback; Ctrl-C one line and exit code 130), refuse an unwritable ``--out`` before any
+work, and leave a result set either complete or absent. Written once here, the rules
+cannot drift apart between subcommands.
+
+Output folders: ``--out`` governs every file a subcommand writes. Without it, a subcommand
+writes into ``runs/<command>-<time>/`` under the current directory, except inside the
+project's own source checkout, where the documentation figures live in ``docs/``: then
+the default is that checkout's ``docs/figures`` (see :func:`source_checkout`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import os
+import re
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, NoReturn
+
+__all__ = [
+    "EXIT_BAD_INPUT",
+    "EXIT_INTERRUPTED",
+    "CommandError",
+    "OneLineArgumentParser",
+    "run_guarded",
+    "error_line",
+    "check_writable",
+    "source_checkout",
+    "default_out",
+    "ResultSet",
+    "atomic_path",
+    "deferred_interrupt",
+    "require_positive",
+    "require_finite",
+    "preflight_policies",
+    "TRAIN_HINT",
+    "RENDER_HINT",
+]
+
+#: exit code of bad input (argparse's own convention)
+EXIT_BAD_INPUT = 2
+#: exit code after Ctrl-C (128 + SIGINT, the shell's convention)
+EXIT_INTERRUPTED = 130
+#: what to install when stable-baselines3 / torch are missing
+TRAIN_HINT = 'pip install "formation-env[train]"'
+#: what to install when the render extra is missing
+RENDER_HINT = 'pip install "formation-env[render]"'
+
+
+class CommandError(ValueError):
+    """Bad input of a subcommand, reported as one line on stderr with exit code 2."""
+
+
+class OneLineArgumentParser(argparse.ArgumentParser):
+    """An argparse parser whose usage errors are one line (``prog: error: msg``), exit 2.
+
+    argparse prints the whole usage block before the message; the project's rule is one
+    line per error, so the usage is left to ``--help``.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``prog: error: message (see --help)`` and exit with code 2."""
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def error_line(prog: str, exc: BaseException) -> str:
+    """One line for ``exc``: ``prog: error: message``, without a doubled "Error:" prefix.
+
+    A multi-line message is joined with "; " (the rule is one line per error).
+    """
+    text = str(exc).strip()
+    if isinstance(exc, KeyError) and text.startswith(("'", '"')):
+        text = text[1:-1]
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        text = f"{exc.filename}: {exc.strerror}"
+    text = re.sub(r"^(error|Error|ERROR)\s*:\s*", "", text)
+    text = "; ".join(part.strip() for part in text.splitlines() if part.strip())
+    return f"{prog}: error: {text or type(exc).__name__}"
+
+
+def run_guarded(
+    func: Callable[[argparse.Namespace], int | None], args: argparse.Namespace, prog: str
+) -> int:
+    """Run a subcommand: bad input -> one line, exit 2; Ctrl-C -> one line, exit 130.
+
+    Bad input is what the project's code signals with ``ValueError`` (the library's rule),
+    a missing file or folder (``OSError``), or a missing optional extra (``ImportError``,
+    whose message carries the install hint). Anything else is a defect and keeps its
+    traceback.
+    """
+    try:
+        return int(func(args) or 0)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted (completed result files are intact)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (ValueError, OSError, ImportError, MemoryError) as exc:
+        print(error_line(prog, exc), file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+# ----------------------------------------------------------------------- validation
+def require_positive(
+    option: str, value: float, *, integer: bool = False, allow_zero: bool = False
+) -> None:
+    """Refuse a value that is not a finite number > 0 (or >= 0 with ``allow_zero``)."""
+    bound = ">= 0" if allow_zero else "> 0"
+    ok = value is not None and math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    if integer and ok:
+        ok = float(value).is_integer()
+    if not ok:
+        kind = "an integer" if integer else "a finite number"
+        raise CommandError(f"{option} must be {kind} {bound}, got {value!r}")
+
+
+def require_finite(option: str, value: float) -> None:
+    """Refuse NaN and infinities."""
+    if value is None or not math.isfinite(value):
+        raise CommandError(f"{option} must be a finite number, got {value!r}")
+
+
+# ----------------------------------------------------------------------- output folders
+def check_writable(path: str | os.PathLike[str], option: str = "--out") -> Path:
+    """Refuse, before any work, an output folder that cannot be created or written.
+
+    The folder itself is not created (a run that then fails its validation leaves nothing
+    behind): the nearest existing ancestor must be a folder in which a file can be
+    created. A real probe file is used rather than ``os.access``, which says yes to root
+    on a read-only mount.
+
+    Returns:
+        The path as a :class:`~pathlib.Path`.
+
+    Raises:
+        CommandError: the path is a file, lies under a file, or its folder is not writable.
+    """
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise CommandError(f"{option} {os.fspath(p)!r} is a file, not a folder")
+    probe = p
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise CommandError(
+            f"{option} {os.fspath(p)!r} cannot be created: {os.fspath(probe)!r} is a file"
+        )
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise CommandError(
+            f"{option} {os.fspath(p)!r} is not writable ({os.fspath(probe)!r}: {reason})"
+        ) from None
+    return p
+
+
+def _project_name(pyproject: Path) -> str | None:
+    try:
+        text = pyproject.read_text(encoding="utf-8")
+    except OSError:
+        return None
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10: the one line that matters, by pattern
+        m = re.search(r'^\s*name\s*=\s*"([^"]+)"', text, flags=re.MULTILINE)
+        return m.group(1) if m else None
+    try:
+        return tomllib.loads(text).get("project", {}).get("name")
+    except tomllib.TOMLDecodeError:
+        return None
+
+
+def source_checkout(cwd: str | os.PathLike[str] | None = None) -> Path | None:
+    """The project's source checkout, when the command runs inside it; else ``None``.
+
+    A checkout is the nearest ancestor of ``cwd`` (itself included) with a
+    ``pyproject.toml`` whose ``project.name`` is ``formation-env`` beside a
+    ``formation_env/`` folder, and only when the running ``formation_env`` package is
+    that folder (an editable install or ``PYTHONPATH``). A wheel installed elsewhere never
+    counts, so a user standing in a clone with a different installed version does not
+    overwrite the clone's docs.
+    """
+    import formation_env
+
+    running = Path(formation_env.__file__).resolve().parent
+    here = Path.cwd() if cwd is None else Path(cwd)
+    for folder in (here.resolve(), *here.resolve().parents):
+        pyproject = folder / "pyproject.toml"
+        if pyproject.is_file() and (folder / "formation_env").is_dir():
+            if _project_name(pyproject) != "formation-env":
+                return None
+            return folder if (folder / "formation_env").resolve() == running else None
+    return None
+
+
+def default_out(command: str, docs_subdir: str | None = "figures") -> tuple[Path, bool]:
+    """The default output folder of ``command`` and whether it is the checkout's docs.
+
+    Args:
+        command: the subcommand name (``runs/<command>-<time>``).
+        docs_subdir: the folder under the checkout's ``docs/`` that the command
+            regenerates, or ``None`` for a command that never writes docs.
+
+    Returns:
+        ``(folder, is_docs)``.
+    """
+    root = source_checkout() if docs_subdir is not None else None
+    if root is not None:
+        return root / "docs" / docs_subdir, True
+    return Path("runs") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}", False
+
+
+# ----------------------------------------------------------------------- atomic results
+@contextlib.contextmanager
+def deferred_interrupt() -> Iterator[None]:
+    """Hold Ctrl-C back for the block (a few renames), then raise it.
+
+    Only the main thread can install signal handlers; elsewhere the block runs as is.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[Any] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
+
+
+def _temp_sibling(path: Path) -> Path:
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.", suffix=".part" + path.suffix, dir=path.parent
+    )
+    os.close(fd)
+    return Path(tmp)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success rename it to ``path``.
+
+    The writer writes the temporary file; it becomes ``path`` in one ``os.replace`` (same
+    folder, so same file system), so ``path`` is never seen half written. On an error or
+    Ctrl-C the temporary file is removed and ``path`` keeps its previous content.
+    The temporary name keeps the final extension (writers that choose a format by it).
+    """
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _temp_sibling(final)
+    try:
+        yield tmp
+        with deferred_interrupt():
+            os.replace(tmp, final)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+class ResultSet:
+    """The files of one run, staged in a hidden folder inside ``out`` and moved in together.
+
+    Why: a run writes several files (JSON, CSV, figures). Written in place, an interrupted
+    rerun leaves new files beside the previous run's. Staged, the previous set stays
+    untouched until :meth:`commit`, which renames every file with Ctrl-C held back, so
+    ``out`` holds one complete set: the old or the new.
+
+    Use::
+
+        with ResultSet(out) as rs:
+            write_json(..., rs.path("eval_results.json"))
+            rs.commit()
+
+    Leaving the block without :meth:`commit` (an error, Ctrl-C) drops the staged files.
+    """
+
+    def __init__(self, out: str | os.PathLike[str]) -> None:
+        self.out = Path(out)
+        self._stage: Path | None = None
+        self._names: list[str] = []
+        self._created = False
+        self._committed = False
+
+    def __enter__(self) -> ResultSet:
+        self._created = not self.out.exists()
+        self.out.mkdir(parents=True, exist_ok=True)
+        self._stage = Path(tempfile.mkdtemp(prefix=".staging-", dir=self.out))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._stage is not None:
+            shutil.rmtree(self._stage, ignore_errors=True)
+            self._stage = None
+        if self._created and not self._committed:
+            with contextlib.suppress(OSError):  # only when empty: nothing else was there
+                self.out.rmdir()
+
+    @property
+    def stage(self) -> Path:
+        """The staging folder (exists inside the ``with`` block)."""
+        if self._stage is None:
+            raise RuntimeError("ResultSet is used outside its with block")
+        return self._stage
+
+    def path(self, name: str) -> str:
+        """The staged path of result file ``name`` (relative to ``out``)."""
+        self._names.append(name)
+        staged = self.stage / name
+        staged.parent.mkdir(parents=True, exist_ok=True)
+        return os.fspath(staged)
+
+    def final(self, name: str) -> str:
+        """Where ``name`` will lie after :meth:`commit`."""
+        return os.fspath(self.out / name)
+
+    def adopt_folder(self) -> list[str]:
+        """Register every file found in the staging folder (for writers that choose names)."""
+        found = sorted(
+            os.fspath(p.relative_to(self.stage)) for p in self.stage.rglob("*") if p.is_file()
+        )
+        for name in found:
+            if name not in self._names:
+                self._names.append(name)
+        return found
+
+    def commit(self) -> list[str]:
+        """Move every staged file to its final name; returns the final paths."""
+        written = []
+        with deferred_interrupt():
+            for name in self._names:
+                src = self.stage / name
+                if not src.is_file():
+                    continue
+                dst = self.out / name
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(src, dst)
+                written.append(os.fspath(dst))
+            self._committed = True
+        return written
+
+
+# ----------------------------------------------------------------------- policies
+def preflight_policies(specs: list[str], prog: str) -> None:
+    """Check every ``ppo:PATH`` spec before any rollout; say when a shipped one is used.
+
+    A path with a folder part must exist; a bare name may resolve to a checkpoint shipped
+    with the package, and a note on stderr then says which file is used.
+
+    Raises:
+        ImportError: the training extra is missing (with the install hint).
+        FileNotFoundError, ValueError: the checkpoint is missing or unusable (one line
+            naming the file and the problem).
+    """
+    for spec in specs:
+        if not spec.startswith("ppo:") or not spec[4:]:
+            continue
+        try:
+            import stable_baselines3  # noqa: F401
+
+            from training.policy import check_checkpoint, is_shipped_name, shipped_checkpoint_dir
+        except ImportError as exc:
+            raise ImportError(f"{spec} needs the training extra: {TRAIN_HINT} ({exc})") from None
+        info = check_checkpoint(spec[4:])
+        path = Path(info["path"])
+        if is_shipped_name(spec[4:]) and path.parent == shipped_checkpoint_dir():
+            print(
+                f"{prog}: note: {spec} is the checkpoint shipped with the package ({path})",
+                file=sys.stderr,
+            )
