@@ -54,7 +54,10 @@ def _build_parser() -> OneLineArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``formation-env`` console script (and ``python -m formation_env``)."""
     parser = _build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version (0) or a usage error (2, one line)
+        return exc.code if isinstance(exc.code, int) else 2
     return run_guarded(args.func, args, prog=f"formation-env {args.command}")
 
 

@@ -107,5 +107,4 @@ def test_render_cli_writes_a_gif(tmp_path):
     with Image.open(out) as im:
         assert im.size == (96, 96)
         assert getattr(im, "n_frames", 1) == 5
-    with pytest.raises(ValueError, match="unknown task"):
-        main(["render", "--task", "nope", "--out", str(out)])
+    assert main(["render", "--task", "nope", "--out", str(out)]) == 2  # one line (test_cli)

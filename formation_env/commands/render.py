@@ -147,12 +147,12 @@ def _validate(args: argparse.Namespace) -> Path:
             )
         if out.is_dir():
             raise CommandError(f"--out {args.out!r} is a folder: give a .gif or .mp4 file name")
+    check_writable(out.parent)
     require_video_writer(out)
     require_pygame()
     spec = _POLICY_ALIASES.get(args.policy, args.policy)
     policy_factory(spec)  # an unknown name fails now, listing the known ones
     preflight_policies([spec], "formation-env render")
-    check_writable(out.parent)
     return out
 
 
