@@ -301,8 +301,13 @@ def save_video(
         import imageio.v2 as iio2
 
         iio2.mimwrite(
-            os.fspath(path), list(stack), format="FFMPEG", fps=fps, codec="libx264",
-            pixelformat="yuv420p", macro_block_size=2,
+            os.fspath(path),
+            list(stack),
+            format="FFMPEG",
+            fps=fps,
+            codec="libx264",
+            pixelformat="yuv420p",
+            macro_block_size=2,
         )
 
 

@@ -301,19 +301,35 @@ class PeriodicEvalCallback(BaseCallback):
             self.best_key = key
             save_checkpoint(self.model, self.best_path, {**self.meta, "eval": res})
         if self.csv_path is not None:
-            new = not self.csv_path.exists()
-            self.csv_path.parent.mkdir(parents=True, exist_ok=True)
-            with self.csv_path.open("a", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=list(res))
-                if new:
-                    w.writeheader()
-                w.writerow(res)
+            self._append_row(res)
         if self.verbose:
             print(
                 f"[eval {self.num_timesteps}] success {res['success_rate']:.2f} "
                 f"dist {res['final_mean_distance']:.4f} spring {res['spring_error']:.4f}"
             )
         return res
+
+    def _append_row(self, res: dict[str, float]) -> None:
+        """Add a row to the learning curve, rewriting the small file whole (then renaming),
+        so that an interrupted run never leaves a half-written row."""
+        import io
+        import os
+
+        assert self.csv_path is not None
+        self.csv_path.parent.mkdir(parents=True, exist_ok=True)
+        old = self.csv_path.read_text() if self.csv_path.exists() else ""
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=list(res))
+        if not old:
+            w.writeheader()
+        w.writerow(res)
+        tmp = self.csv_path.with_name(f".{self.csv_path.name}.part")
+        try:
+            tmp.write_text(old + buf.getvalue(), newline="")
+            os.replace(tmp, self.csv_path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:

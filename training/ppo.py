@@ -163,8 +163,13 @@ def field_docs(cls: type = Args) -> dict[str, str]:
 # ---------------------------------------------------------------------------- checks
 #: fields that must be integers >= 1
 _AT_LEAST_ONE = (
-    "total_timesteps", "num_swarms", "train_max_cycles", "n_steps", "n_epochs",
-    "eval_episodes", "torch_threads",
+    "total_timesteps",
+    "num_swarms",
+    "train_max_cycles",
+    "n_steps",
+    "n_epochs",
+    "eval_episodes",
+    "torch_threads",
 )
 #: fields that must be integers >= 0
 _AT_LEAST_ZERO = ("seed", "eval_freq", "eval_seed_start", "checkpoint_freq", "verbose")
@@ -172,8 +177,18 @@ _AT_LEAST_ZERO = ("seed", "eval_freq", "eval_seed_start", "checkpoint_freq", "ve
 _POSITIVE = ("learning_rate", "clip_range", "max_grad_norm", "proximity_margin")
 #: float fields that must be finite and >= 0 (weights of reward and shaping terms)
 _NON_NEGATIVE = (
-    "ent_coef", "vf_coef", "w_distance", "w_spring", "w_tracking", "w_effort", "w_collision",
-    "shape_gather", "shape_precision", "shape_formation", "shape_geometric", "shape_proximity",
+    "ent_coef",
+    "vf_coef",
+    "w_distance",
+    "w_spring",
+    "w_tracking",
+    "w_effort",
+    "w_collision",
+    "shape_gather",
+    "shape_precision",
+    "shape_formation",
+    "shape_geometric",
+    "shape_proximity",
 )
 
 
@@ -213,8 +228,10 @@ def validate_args(args: Args) -> None:
         raise ValueError(f"--log-std-init must be finite, got {args.log_std_init!r}")
     if args.target_kl is not None and not (math.isfinite(args.target_kl) and args.target_kl > 0):
         raise ValueError(f"--target-kl must be a finite number > 0 or None, got {args.target_kl!r}")
-    if isinstance(args.batch_size, bool) or not isinstance(args.batch_size, int) or (
-        args.batch_size < 2
+    if (
+        isinstance(args.batch_size, bool)
+        or not isinstance(args.batch_size, int)
+        or (args.batch_size < 2)
     ):
         raise ValueError(
             f"--batch-size must be an integer >= 2 (advantages are normalised per minibatch), "
@@ -224,12 +241,13 @@ def validate_args(args: Args) -> None:
         raise ValueError(f"--net-arch needs layer sizes >= 1, got {list(args.net_arch)}")
     name = args.run_name
     if name is not None and (
-        name in ("", ".", "..") or os.path.basename(name) != name or os.path.isabs(name)
-        or "/" in name or "\\" in name
+        name in ("", ".", "..")
+        or os.path.basename(name) != name
+        or os.path.isabs(name)
+        or "/" in name
+        or "\\" in name
     ):
-        raise ValueError(
-            f"--run-name must be a single folder name inside --out, got {name!r}"
-        )
+        raise ValueError(f"--run-name must be a single folder name inside --out, got {name!r}")
     task_env_kwargs(args.task)  # an unknown task fails here, listing the known ones
     if args.resume:
         from training.policy import check_checkpoint

@@ -61,6 +61,7 @@ def _shipped_ppo(task: str) -> list[str]:
         return []
     return [spec]
 
+
 #: what ``--main`` runs
 MAIN_POLICIES: tuple[str, ...] = ("analytic", "robust", "random")
 MAIN_TASKS: tuple[str, ...] = ("ellipse5", "star6")
@@ -249,7 +250,12 @@ def run(args: argparse.Namespace) -> int:
     for label, kwargs in tasks:
         task_specs = specs + (_shipped_ppo(label) if args.main else [])
         results[label] = compare(
-            task_specs, kwargs, seeds, backend=args.backend, progress=True, task_label=label,
+            task_specs,
+            kwargs,
+            seeds,
+            backend=args.backend,
+            progress=True,
+            task_label=label,
         )
     reproduction = None
     repro_records = None

@@ -25,8 +25,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="output folder of shapes.png (default: runs/shapes-<time>; in the project's "
         "source checkout: its docs/figures)",
     )
-    p.add_argument("--shape", action="append", default=None,
-                   help="library name or contour file (repeatable; default: the whole library)")
+    p.add_argument(
+        "--shape",
+        action="append",
+        default=None,
+        help="library name or contour file (repeatable; default: the whole library)",
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
 
@@ -60,8 +64,7 @@ def draw_shapes(names: list[str] | list[Any], out_dir: str) -> list[dict]:
         gx, gy = np.meshgrid(xs, ys)
         f = shape.ip(np.stack([gx, gy], axis=-1))
         ax.contourf(gx, gy, np.sign(f), levels=[-2, 0, 2], colors=["#dbe9f6", "white"])
-        ax.contour(gx, gy, f, levels=[0.0], colors="tab:red", linestyles="dotted",
-                   linewidths=2.0)
+        ax.contour(gx, gy, f, levels=[0.0], colors="tab:red", linestyles="dotted", linewidths=2.0)
         curve = shape.sample(600)
         ax.plot(*np.vstack([curve, curve[:1]]).T, color="black", lw=1.0)
         ax.set_title(f"{shape.name}: n={shape.n_harmonics}, deg {shape.degree}", fontsize=9)
@@ -69,10 +72,22 @@ def draw_shapes(names: list[str] | list[Any], out_dir: str) -> list[dict]:
         ax.set_xticks([])
         ax.set_yticks([])
         d = shape.diagnostics(grid=121)
-        report.append({k: d[k] for k in ("name", "n_harmonics", "degree", "residual_max",
-                                          "grad_min_over_mean", "n_traps", "extra_zero_set",
-                                          "sign_errors")})
-    for ax in axes.ravel()[len(shapes):]:
+        report.append(
+            {
+                k: d[k]
+                for k in (
+                    "name",
+                    "n_harmonics",
+                    "degree",
+                    "residual_max",
+                    "grad_min_over_mean",
+                    "n_traps",
+                    "extra_zero_set",
+                    "sign_errors",
+                )
+            }
+        )
+    for ax in axes.ravel()[len(shapes) :]:
         ax.axis("off")
     fig.suptitle("EFD curve (solid) and implicit polynomial zero set (dotted); F < 0 shaded")
     fig.tight_layout()
@@ -100,8 +115,10 @@ def run(args: argparse.Namespace) -> int:
     print(header)
     print("-" * len(header))
     for r in report:
-        print(f"{r['name']:18s} {r['n_harmonics']:2d} {r['degree']:3d} "
-              f"{r['residual_max']:12.1e} {r['grad_min_over_mean']:9.1e} {r['n_traps']:5d} "
-              f"{str(r['extra_zero_set']):>11s} {r['sign_errors']:9d}")
+        print(
+            f"{r['name']:18s} {r['n_harmonics']:2d} {r['degree']:3d} "
+            f"{r['residual_max']:12.1e} {r['grad_min_over_mean']:9.1e} {r['n_traps']:5d} "
+            f"{str(r['extra_zero_set']):>11s} {r['sign_errors']:9d}"
+        )
     print(f"figure: {figure}")
     return 0

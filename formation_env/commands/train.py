@@ -58,11 +58,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         origin = typing.get_origin(hint)
         args_ = typing.get_args(hint)
         if hint is bool:
-            parser.add_argument(*names, dest=f.name, type=_bool, default=default, metavar="BOOL",
-                                help=help_text)
+            parser.add_argument(
+                *names, dest=f.name, type=_bool, default=default, metavar="BOOL", help=help_text
+            )
         elif origin is tuple:
-            parser.add_argument(*names, dest=f.name, type=int, nargs="+", default=default,
-                                help=help_text)
+            parser.add_argument(
+                *names, dest=f.name, type=int, nargs="+", default=default, help=help_text
+            )
         else:
             base = next((a for a in args_ if a is not type(None)), hint) if args_ else hint
             conv = _optional(base) if type(None) in args_ else base
@@ -97,7 +99,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Train, print where the checkpoints went and the wall time."""
-    from formation_env.commands._io import TRAIN_HINT, check_writable
+    from formation_env.commands._io import TRAIN_HINT, check_writable, preflight_policies
 
     try:
         from training.ppo import train, validate_args
@@ -108,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
     train_args = args_from_namespace(args)
     validate_args(train_args)  # before the run folder exists
     check_writable(train_args.out)
+    if train_args.resume:
+        preflight_policies([f"ppo:{train_args.resume}"], "formation-env train")
     res = train(train_args)
     print(f"run directory: {res.run_dir}")
     print(f"final checkpoint: {res.final_path}")
