@@ -575,13 +575,18 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m training.ppo``: the same flags as ``formation-env train``."""
     import argparse
 
+    from formation_env.commands._io import OneLineArgumentParser, run_guarded
     from formation_env.commands.train import add_arguments, args_from_namespace
 
-    parser = argparse.ArgumentParser(prog="python -m training.ppo", description=__doc__)
+    parser = OneLineArgumentParser(prog="python -m training.ppo", description=__doc__)
     add_arguments(parser)
-    res = train(args_from_namespace(parser.parse_args(argv)))
-    print(f"saved {res.final_path} ({res.num_timesteps} steps, {res.wall_s:.0f} s)")
-    return 0
+
+    def run(ns: argparse.Namespace) -> int:
+        res = train(args_from_namespace(ns))
+        print(f"saved {res.final_path} ({res.num_timesteps} steps, {res.wall_s:.0f} s)")
+        return 0
+
+    return run_guarded(run, parser.parse_args(argv), "python -m training.ppo")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -45,7 +45,6 @@ __all__ = [
     "require_finite",
     "preflight_policies",
     "TRAIN_HINT",
-    "RENDER_HINT",
 ]
 
 #: exit code of bad input (argparse's own convention)
@@ -54,8 +53,6 @@ EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 #: what to install when stable-baselines3 / torch are missing
 TRAIN_HINT = 'pip install "formation-env[train]"'
-#: what to install when the render extra is missing
-RENDER_HINT = 'pip install "formation-env[render]"'
 
 
 class CommandError(ValueError):
