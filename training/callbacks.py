@@ -127,16 +127,27 @@ def save_checkpoint(
         meta: JSON-ready task/run description stored beside the statistics.
 
     Adam's state stays in the file: ``--resume`` needs it, and SB3's loader insists on it.
+    The file is written under a temporary name and renamed, so it is complete or absent.
     """
+    import os
+
     from training.policy import write_extras
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    model.save(path)
-    extras = dict(meta or {})
-    extras["vecnormalize"] = _vecnormalize_stats(model.get_env())
-    extras["num_timesteps"] = int(model.num_timesteps)
-    write_extras(path, extras)
+    # written whole under a temporary name, then renamed: an interrupted save never leaves
+    # a truncated checkpoint under the final name (the previous one stays)
+    tmp = path.with_name(f".{path.stem}.part.zip")
+    try:
+        model.save(tmp)
+        extras = dict(meta or {})
+        extras["vecnormalize"] = _vecnormalize_stats(model.get_env())
+        extras["num_timesteps"] = int(model.num_timesteps)
+        write_extras(tmp, extras)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     return path
 
 
@@ -150,10 +161,12 @@ class ProgressBarCallback(BaseCallback):
         self._last = 0
 
     def _on_training_start(self) -> None:
-        from tqdm.auto import tqdm
+        from formation_env._progress import progress_bar
 
         self._last = self.num_timesteps
-        self._bar = tqdm(total=self.total, initial=self.num_timesteps, unit="step", smoothing=0.1)
+        self._bar = progress_bar(
+            total=self.total, initial=self.num_timesteps, unit="step", smoothing=0.1
+        )
 
     def _on_step(self) -> bool:
         if self._bar is not None:
@@ -282,19 +295,35 @@ class PeriodicEvalCallback(BaseCallback):
             self.best_key = key
             save_checkpoint(self.model, self.best_path, {**self.meta, "eval": res})
         if self.csv_path is not None:
-            new = not self.csv_path.exists()
-            self.csv_path.parent.mkdir(parents=True, exist_ok=True)
-            with self.csv_path.open("a", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=list(res))
-                if new:
-                    w.writeheader()
-                w.writerow(res)
+            self._append_row(res)
         if self.verbose:
             print(
                 f"[eval {self.num_timesteps}] success {res['success_rate']:.2f} "
                 f"dist {res['final_mean_distance']:.4f} spring {res['spring_error']:.4f}"
             )
         return res
+
+    def _append_row(self, res: dict[str, float]) -> None:
+        """Add a row to the learning curve, rewriting the small file whole (then renaming),
+        so that an interrupted run never leaves a half-written row."""
+        import io
+        import os
+
+        assert self.csv_path is not None
+        self.csv_path.parent.mkdir(parents=True, exist_ok=True)
+        old = self.csv_path.read_text() if self.csv_path.exists() else ""
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=list(res))
+        if not old:
+            w.writeheader()
+        w.writerow(res)
+        tmp = self.csv_path.with_name(f".{self.csv_path.name}.part")
+        try:
+            tmp.write_text(old + buf.getvalue(), newline="")
+            os.replace(tmp, self.csv_path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:

@@ -5,6 +5,12 @@ with the field's docstring as help; ``--timesteps`` is short for ``--total-times
 stable-baselines3 is imported only when the command runs, so ``formation-env --help``
 works without the training extras.
 
+The flags are built here from the dataclass (types, defaults, field docstrings) rather
+than by tyro: the documented commands use ``--flag true/false`` and ``--net-arch 64 64``
+and the ``--timesteps`` alias, which tyro spells differently (``--flag/--no-flag``), and
+tyro builds its own parser rather than a subparser of ``formation-env``; the 60 lines
+here cost no dependency.
+
 Example::
 
     formation-env train --task ellipse5 --timesteps 3000000 --seed 0 --out runs/
@@ -52,11 +58,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         origin = typing.get_origin(hint)
         args_ = typing.get_args(hint)
         if hint is bool:
-            parser.add_argument(*names, dest=f.name, type=_bool, default=default, metavar="BOOL",
-                                help=help_text)
+            parser.add_argument(
+                *names, dest=f.name, type=_bool, default=default, metavar="BOOL", help=help_text
+            )
         elif origin is tuple:
-            parser.add_argument(*names, dest=f.name, type=int, nargs="+", default=default,
-                                help=help_text)
+            parser.add_argument(
+                *names, dest=f.name, type=int, nargs="+", default=default, help=help_text
+            )
         else:
             base = next((a for a in args_ if a is not type(None)), hint) if args_ else hint
             conv = _optional(base) if type(None) in args_ else base
@@ -91,12 +99,20 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Train, print where the checkpoints went and the wall time."""
+    from formation_env.commands._io import TRAIN_HINT, check_writable, preflight_policies
+
     try:
-        from training.ppo import train
-    except ImportError as exc:  # pragma: no cover - depends on the install
-        print(f"formation-env train needs the training extras: pip install -e '.[train]' ({exc})")
-        return 2
-    res = train(args_from_namespace(args))
+        from training.ppo import train, validate_args
+    except ImportError as exc:  # the training extras are not installed
+        raise ImportError(
+            f"formation-env train needs the training extra: {TRAIN_HINT} ({exc})"
+        ) from exc
+    train_args = args_from_namespace(args)
+    validate_args(train_args)  # before the run folder exists
+    check_writable(train_args.out)
+    if train_args.resume:
+        preflight_policies([f"ppo:{train_args.resume}"], "formation-env train")
+    res = train(train_args)
     print(f"run directory: {res.run_dir}")
     print(f"final checkpoint: {res.final_path}")
     if res.best_path is not None:
