@@ -35,6 +35,7 @@ __all__ = [
     "RewardWeights",
     "TaskConfig",
     "ENV_KWARGS",
+    "UnknownArgumentError",
 ]
 
 #: the two robot models of the paper: eq. (6) unicycle and eq. (16) point particle
@@ -176,6 +177,15 @@ class RewardWeights:
     def as_dict(self) -> dict[str, float]:
         """The weights keyed by term name (the keys of ``reward_terms``)."""
         return {f.name: float(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+
+class UnknownArgumentError(TypeError, ValueError):
+    """An unknown keyword argument of an environment.
+
+    A ``TypeError`` because that is Python's convention for an unexpected keyword (libraries
+    such as TorchRL probe optional arguments and catch it), and a ``ValueError`` because the
+    environments refuse every invalid input with one, so callers catching either keep working.
+    """
 
 
 def _coerce(cls: type, name: str, value: Any) -> Any:
@@ -351,12 +361,16 @@ class TaskConfig:
         group. ``config=TaskConfig(...)`` starts from an existing config.
 
         Raises:
-            ValueError: on an unknown key (listing the valid ones) or an invalid value.
+            UnknownArgumentError: on an unknown key, listing the valid ones (a ``TypeError``
+                and a ``ValueError``).
+            ValueError: on an invalid value.
         """
         unknown = sorted(set(kwargs) - set(ENV_KWARGS))
         if unknown:
-            raise ValueError(
-                f"unknown keyword argument(s) {unknown}; valid arguments: {sorted(ENV_KWARGS)}"
+            # the parenthesis is Python's own wording, which callers that probe arguments match
+            raise UnknownArgumentError(
+                f"unknown keyword argument(s) {unknown} (got an unexpected keyword argument "
+                f"{unknown[0]!r}); valid arguments: {sorted(ENV_KWARGS)}"
             )
         base = kwargs.pop("config", None)
         if base is None:

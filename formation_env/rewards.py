@@ -1,8 +1,10 @@
 """Per-robot reward terms: pure, batch-first functions returning ``(B, N)`` arrays.
 
 Every term is ≤ 0 and bounded, so a weighted sum (:func:`combine`) stays well scaled for
-any weights. The environments compute all terms every step and report them unweighted in
-``infos[agent]["reward_terms"]``; ``reward = Σ_k weight_k · term_k``
+any weights. The environments compute all terms every step and report them unweighted: the
+PettingZoo env as flat numbers ``infos[agent]["reward_<term>"]`` (:data:`TERM_INFO_KEYS`;
+:func:`terms_from_info` gives them back as a dict), the Gymnasium envs as the dict
+``info["reward_terms"]``; ``reward = Σ_k weight_k · term_k``
 (:class:`formation_env.config.RewardWeights`), so a weight of 0 switches a term off.
 
 Terms (units of length unless stated):
@@ -38,6 +40,9 @@ from formation_env.metrics import spring_error_saturated
 
 __all__ = [
     "TERM_NAMES",
+    "TERM_INFO_KEYS",
+    "info_key",
+    "terms_from_info",
     "distance_term",
     "spring_term",
     "collision_term",
@@ -48,6 +53,24 @@ __all__ = [
 
 #: the reward terms in reporting order; the keys of ``RewardWeights.as_dict()``
 TERM_NAMES: tuple[str, ...] = ("distance", "spring", "collision", "effort", "tracking")
+
+
+def info_key(term: str) -> str:
+    """The flat info key of a reward term: ``"reward_" + term``.
+
+    Flat numeric infos (no nested dicts) are what multi-agent libraries that turn infos into
+    tensors (TorchRL's ``PettingZooWrapper``, BenchMARL) can read.
+    """
+    return f"reward_{term}"
+
+
+#: the flat info keys of :data:`TERM_NAMES`, in the same order
+TERM_INFO_KEYS: tuple[str, ...] = tuple(info_key(k) for k in TERM_NAMES)
+
+
+def terms_from_info(info: Mapping[str, object]) -> dict[str, float]:
+    """The unweighted reward terms of one agent's flat info, keyed by term name."""
+    return {k: float(info[key]) for k, key in zip(TERM_NAMES, TERM_INFO_KEYS)}  # type: ignore[arg-type]
 
 
 def distance_term(F: ArrayLike, scale: ArrayLike) -> NDArray[np.float64]:

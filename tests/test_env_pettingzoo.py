@@ -20,7 +20,7 @@ import formation_env.formation_v0 as formation_v0
 from formation_env.config import RewardWeights, TaskConfig
 from formation_env.core import OBS_DIM
 from formation_env.envs.pettingzoo_env import FormationParallelEnv, env, parallel_env
-from formation_env.rewards import TERM_NAMES
+from formation_env.rewards import TERM_INFO_KEYS, TERM_NAMES, terms_from_info
 
 GRID = [
     {"n_robots": 1, "dynamics": "unicycle", "shape": "star"},
@@ -32,6 +32,9 @@ GRID = [
     {"n_robots": 50, "dynamics": "unicycle", "shape": "blob", "spawn": ((-2, -2), (2, 2))},
     {"n_robots": 50, "dynamics": "point", "shape": "rounded_rectangle"},
 ]
+
+#: the infos besides the reward terms
+INFO_EXTRA = ("distance_to_curve", "spring_error", "in_formation")
 
 
 def _ids(k: dict) -> str:
@@ -142,18 +145,35 @@ def test_returns_have_the_promised_types_and_fresh_arrays():
         assert type(term[a]) is bool and type(trunc[a]) is bool
         assert not np.shares_memory(obs[a], obs0[a])
         info = infos[a]
-        assert set(info["reward_terms"]) == set(TERM_NAMES)
-        assert all(type(v) is float for v in info["reward_terms"].values())
+        assert set(info) == {*(f"reward_{k}" for k in TERM_NAMES), *INFO_EXTRA}
+        assert all(type(info[f"reward_{k}"]) is float for k in TERM_NAMES)
         assert type(info["distance_to_curve"]) is float
         assert type(info["spring_error"]) is float
         assert type(info["in_formation"]) is bool
         w = e.config.rewards.as_dict()
-        assert rew[a] == pytest.approx(sum(w[k] * info["reward_terms"][k] for k in TERM_NAMES))
+        terms = terms_from_info(info)
+        assert rew[a] == pytest.approx(sum(w[k] * terms[k] for k in TERM_NAMES))
     for a in e.possible_agents:  # the earlier observation was not modified in place
         np.testing.assert_array_equal(obs0[a], keep[a])
     e.step(_random_actions(e, rng))
     *_, trunc, _ = e.step(_random_actions(e, rng))
     assert all(trunc.values()) and e.agents == []
+
+
+def test_infos_are_flat_numbers_one_key_per_reward_term():
+    """Every info value is a plain number (TorchRL and BenchMARL refuse nested dicts)."""
+    e = parallel_env(n_robots=3, max_cycles=4)
+    _, reset_infos = e.reset(seed=1)
+    *_, step_infos = e.step({a: np.array([0.5, -0.2]) for a in e.agents})
+    assert TERM_INFO_KEYS == tuple(f"reward_{k}" for k in TERM_NAMES)
+    for infos in (reset_infos, step_infos):
+        for info in infos.values():
+            assert all(type(v) in (float, bool) for v in info.values()), info
+            assert list(terms_from_info(info)) == list(TERM_NAMES)
+    core = e.core  # the flat values are the core's per-robot terms
+    for i, a in enumerate(e.possible_agents):
+        for k in TERM_NAMES:
+            assert step_infos[a][f"reward_{k}"] == core.terms[k][0, i]
 
 
 def test_public_spec_state_and_spaces():
@@ -201,7 +221,7 @@ def test_reward_weights_switch_terms():
     _, rew, _, _, infos = e.step({a: np.array([1.0, 0.0]) for a in e.agents})
     for a in e.agents:
         assert rew[a] == pytest.approx(-0.5)
-        assert infos[a]["reward_terms"]["distance"] < 0  # still reported
+        assert infos[a]["reward_distance"] < 0  # still reported
 
 
 # ---------------------------------------------------------------- bad input

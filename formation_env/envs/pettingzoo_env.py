@@ -27,7 +27,7 @@ from formation_env.core.api import (
 )
 from formation_env.core.layout import OBS_DIM, obs_bounds
 from formation_env.core.sim import FormationCore
-from formation_env.rewards import TERM_NAMES
+from formation_env.rewards import TERM_INFO_KEYS, TERM_NAMES
 
 __all__ = ["FormationParallelEnv", "parallel_env", "env", "raw_env"]
 
@@ -96,8 +96,8 @@ class FormationParallelEnv(ParallelEnv):
     ## Rewards
 
     Per robot, `reward = Σ w_k · term_k` with the weights of `reward_weights`
-    (`RewardWeights`); every term is ≤ 0 and reported unweighted in
-    `infos[agent]["reward_terms"]`. A weight of 0 switches a term off.
+    (`RewardWeights`); every term is ≤ 0 and reported unweighted in the agent's info
+    as `reward_<term>` (see Infos). A weight of 0 switches a term off.
 
     | term | value | default weight |
     | --- | --- | --- |
@@ -107,10 +107,20 @@ class FormationParallelEnv(ParallelEnv):
     | `effort` | −mean(a²) of the normalised action | 0 |
     | `tracking` | −‖p − p*‖ to the phase-2 EFD target (eq. (26)–(27)) once latched, else to the closest curve point | 0 |
 
-    `infos[agent]` also holds `distance_to_curve` (geometric), `spring_error` (mean
-    \\|d − d_des\\| over sensed neighbours, 0 if none) and `in_formation` (on the curve
-    within `curve_tolerance` and every existing neighbour sensed within
-    `spring_tolerance` of d_des). Robots are not physical obstacles to each other.
+    Robots are not physical obstacles to each other.
+
+    ## Infos
+
+    `infos[agent]` is a flat dict of numbers (no nested dicts, so TorchRL's
+    `PettingZooWrapper` and BenchMARL turn it into tensors as it is), after `reset()` and
+    every `step()`:
+
+    | key | type | meaning |
+    | --- | --- | --- |
+    | `reward_distance`, `reward_spring`, `reward_collision`, `reward_effort`, `reward_tracking` | float | the unweighted reward terms, one key per name in `formation_env.rewards.TERM_NAMES` (keys: `TERM_INFO_KEYS`; `terms_from_info(info)` gives the dict term -> value) |
+    | `distance_to_curve` | float | geometric distance to the curve |
+    | `spring_error` | float | mean \\|d − d_des\\| over sensed neighbours, 0 if none |
+    | `in_formation` | bool | on the curve within `curve_tolerance` and every existing neighbour sensed within `spring_tolerance` of d_des |
 
     ## Starting state
 
@@ -151,7 +161,8 @@ class FormationParallelEnv(ParallelEnv):
     | `config` | `None` | a whole `TaskConfig` to start from |
     | `render_mode` | `None` | `"human"` (pygame window) or `"rgb_array"` |
 
-    Unknown arguments raise `ValueError` listing the valid ones.
+    Unknown arguments raise `formation_env.config.UnknownArgumentError` (a `TypeError` and a
+    `ValueError`) listing the valid ones.
     """  # noqa: E501 - markdown tables
 
     metadata: dict[str, Any] = {
@@ -293,22 +304,15 @@ class FormationParallelEnv(ParallelEnv):
             self._render.render()
         return obs, rew, terminations, truncations, infos
 
-    def _infos(self) -> dict[str, dict[str, Any]]:
+    def _infos(self) -> dict[str, dict[str, float | bool]]:
+        # flat numbers only: libraries that stack infos into tensors refuse nested dicts
         core = self.core
-        terms = {k: core.terms[k][0].tolist() for k in TERM_NAMES}
-        rt = [dict(zip(TERM_NAMES, vals)) for vals in zip(*terms.values())]
-        dist = core.curve_dist[0].tolist()
-        se = core.spring_error()[0].tolist()
-        inf = core.in_formation()[0].tolist()
-        return {
-            a: {
-                "reward_terms": rt[i],
-                "distance_to_curve": dist[i],
-                "spring_error": se[i],
-                "in_formation": inf[i],
-            }
-            for i, a in enumerate(self._keys)
-        }
+        columns = {key: core.terms[k][0].tolist() for k, key in zip(TERM_NAMES, TERM_INFO_KEYS)}
+        columns["distance_to_curve"] = core.curve_dist[0].tolist()
+        columns["spring_error"] = core.spring_error()[0].tolist()
+        columns["in_formation"] = core.in_formation()[0].tolist()
+        names = tuple(columns)
+        return {a: dict(zip(names, row)) for a, row in zip(self._keys, zip(*columns.values()))}
 
     def state(self) -> NDArray[np.float32]:
         """Global state ``(N·25 + 1,)``: every robot's observation and ``t / max_cycles``."""
