@@ -4,11 +4,19 @@ from __future__ import annotations
 
 import dataclasses
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 from formation_env import metrics, rewards
-from formation_env.config import ENV_KWARGS, RewardWeights, RobotLimits, SpawnRegion, TaskConfig
+from formation_env.config import (
+    ENV_KWARGS,
+    RewardWeights,
+    RobotLimits,
+    SpawnRegion,
+    TaskConfig,
+    UnknownArgumentError,
+)
 from formation_env.dynamics import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
 
@@ -40,6 +48,16 @@ def test_unknown_kwarg_lists_valid_ones():
         ValueError, match="unknown keyword argument.*n_robot.*valid arguments.*n_robots"
     ):
         TaskConfig.from_kwargs(n_robot=3)
+
+
+def test_unknown_kwarg_is_both_a_type_error_and_a_value_error():
+    """Python's convention (TypeError, with its wording) for callers probing arguments."""
+    assert issubclass(UnknownArgumentError, TypeError)
+    assert issubclass(UnknownArgumentError, ValueError)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'frameskip'"):
+        TaskConfig.from_kwargs(frameskip=1)
+    with pytest.raises(UnknownArgumentError):
+        gym.make("formation_env/Ellipse5-v0", frameskip=1)
 
 
 def test_from_kwargs_flat_and_grouped():
