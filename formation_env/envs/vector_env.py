@@ -7,15 +7,33 @@ sub-environment is one swarm seen centrally, exactly like ``Formation-v0``: obse
 sub-environments in ``step`` (only in ``reset``, to draw from each sub-env's own
 Generator, which makes sub-env i equal to a single env seeded with ``seed + i``).
 
-Autoreset mode: ``AutoresetMode.SAME_STEP`` (``metadata["autoreset_mode"]``). When a
-sub-env truncates, the same ``step`` call resets it and returns the *new* episode's first
-observation; the last observation of the finished episode is in
-``infos["final_obs"][i]`` (object array, ``infos["_final_obs"]`` is the mask) and its
-info in ``infos["final_info"]``. We chose SAME_STEP because no step is wasted on a reset
-(every swarm truncates at the same step, so NEXT_STEP would waste a whole batched step per
-episode) and because it is what stable-baselines3's VecEnv expects
-(``terminal_observation``). Gymnasium's vector *observation* wrappers accept only
-NEXT_STEP/DISABLED; apply observation transforms in the policy instead.
+Autoreset mode (``autoreset_mode=``, as Gymnasium's own vector envs take it; it is
+``metadata["autoreset_mode"]``), with the semantics of ``SyncVectorEnv``:
+
+``AutoresetMode.SAME_STEP`` (the default)
+    When a sub-env truncates, the same ``step`` call resets it and returns the *new*
+    episode's first observation; the last observation of the finished episode is in
+    ``infos["final_obs"][i]`` (object array, ``infos["_final_obs"]`` is the mask) and its
+    info in ``infos["final_info"]``. The default because no step is wasted on a reset
+    (every swarm truncates at the same step, so NEXT_STEP spends one whole batched step
+    per episode on resets) and because it is what stable-baselines3's VecEnv expects
+    (``terminal_observation``; the project's SB3 adapters use the batched core directly).
+``AutoresetMode.NEXT_STEP``
+    A truncating step returns the last observation of the episode; the *next* ``step``
+    resets the sub-envs that ended (their actions are ignored) and returns the first
+    observation of the new episode with reward 0 and ``truncated`` False. Gymnasium's
+    vector observation wrappers (``NormalizeObservation``, ``FlattenObservation`` …)
+    need this mode.
+``AutoresetMode.DISABLED``
+    Nothing resets by itself: after a truncation, ``step`` refuses (``ResetNeeded``)
+    until ``reset(options={"reset_mask": truncated})`` (or a full ``reset()``) has
+    restarted the sub-envs that ended.
+
+``gymnasium.make_vec`` passes ``autoreset_mode=`` through to this class. Gymnasium itself
+refuses ``make_vec(..., wrappers=[...])`` with ``vectorization_mode="vector_entry_point"``
+(its wrappers wrap one env, and here no single env exists): apply Gymnasium's *vector*
+wrappers (``gymnasium.wrappers.vector``) to this env instead, or use
+``vectorization_mode="sync"`` for per-env wrappers.
 
 ``reset(options={"reset_mask": mask})`` resets only the masked sub-envs.
 """
@@ -63,6 +81,8 @@ class FormationVectorEnv(VectorEnv):
         render_mode: ``None`` or ``"rgb_array"`` (renders sub-env 0; ``render()``
             returns a one-frame tuple).
         max_episode_steps: accepted for ``gymnasium.make_vec``; overrides ``max_cycles``.
+        autoreset_mode: an ``AutoresetMode`` or its value (``"SameStep"``, ``"NextStep"``,
+            ``"Disabled"``); see the module doc.
         **kwargs: the task arguments of the multi-agent env.
     """
 
@@ -77,6 +97,7 @@ class FormationVectorEnv(VectorEnv):
         num_envs: int = 1,
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.SAME_STEP,
         **kwargs: Any,
     ) -> None:
         if (
@@ -86,6 +107,8 @@ class FormationVectorEnv(VectorEnv):
         ):
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.render_mode = check_render_mode(render_mode, ("rgb_array",))
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         if max_episode_steps is not None:
             kwargs["max_cycles"] = max_episode_steps
         self._config = TaskConfig.from_kwargs(**kwargs)
@@ -100,6 +123,8 @@ class FormationVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._rngs: list[np.random.Generator] | None = None
+        #: sub-envs whose episode ended at the last step (NEXT_STEP resets them next step)
+        self._ended = np.zeros(self.num_envs, dtype=bool)
         self._render = CoreRenderer(self.core, self.render_mode)
 
     @property
@@ -143,6 +168,7 @@ class FormationVectorEnv(VectorEnv):
                 raise ResetNeededError("the first reset must reset every sub-env")
             index = np.nonzero(mask)[0]
         self.core.reset(self._rngs, index)
+        self._ended[slice(None) if index is None else index] = False
         if index is None or 0 in index:
             self._render.on_reset()
         return self.core.obs.reshape(self.num_envs, -1), self._infos()
@@ -156,10 +182,20 @@ class FormationVectorEnv(VectorEnv):
         NDArray[np.bool_],
         dict[str, Any],
     ]:
-        """Step every sub-env; truncated ones are reset in the same call (SAME_STEP)."""
+        """Step every sub-env; ended ones are reset as ``autoreset_mode`` says (module doc)."""
         if not self.core.ready.all():
             raise ResetNeededError("step() called before reset()")
         arr = actions_from_batch(actions, self.num_envs, self._config.n_robots)
+        ended = self._ended
+        if ended.any():
+            if self.autoreset_mode is AutoresetMode.DISABLED:
+                mask = ended.tolist()
+                raise ResetNeededError(
+                    f"sub-env(s) {np.nonzero(ended)[0].tolist()} ended and autoreset_mode is "
+                    f"DISABLED; call reset(options={{'reset_mask': np.array({mask})}}) first"
+                )
+            if self.autoreset_mode is AutoresetMode.NEXT_STEP:
+                return self._step_next(arr, ended.copy())
         res = self.core.step(arr)
         B = self.num_envs
         obs = res.obs.reshape(B, -1)
@@ -167,6 +203,10 @@ class FormationVectorEnv(VectorEnv):
         reward = self.core.mean_reward()
         terminated = np.zeros(B, dtype=bool)
         truncated = res.truncated.copy()
+        if self.autoreset_mode is not AutoresetMode.SAME_STEP:
+            self._ended = truncated.copy()
+            self._render.on_step()
+            return obs, reward, terminated, truncated, infos
         if truncated.any():
             done = np.nonzero(truncated)[0]
             final_obs = np.full(B, None, dtype=object)
@@ -187,6 +227,36 @@ class FormationVectorEnv(VectorEnv):
             self._render.on_step()
         return obs, reward, terminated, truncated, infos
 
+    def _step_next(
+        self, arr: NDArray[np.float64], ended: NDArray[np.bool_]
+    ) -> tuple[
+        NDArray[np.float32],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        dict[str, Any],
+    ]:
+        """NEXT_STEP: reset the sub-envs that ended, step the others."""
+        B = self.num_envs
+        assert self._rngs is not None
+        if ended.all():  # the usual case (one max_cycles for all): no step is computed
+            truncated = np.zeros(B, dtype=bool)
+            reward = np.zeros(B)
+        else:
+            # the batched core steps every swarm; the ended ones are then reset over it
+            # (stepping draws no randomness, so the others see exactly a per-env step)
+            res = self.core.step(arr)
+            truncated = res.truncated & ~ended
+            reward = np.where(ended, 0.0, self.core.mean_reward())
+        self.core.reset(self._rngs, np.nonzero(ended)[0])
+        self._ended = truncated.copy()
+        if ended[0]:
+            self._render.on_reset()
+        else:
+            self._render.on_step()
+        obs = self.core.obs.reshape(B, -1)
+        return obs, reward, np.zeros(B, dtype=bool), truncated, self._infos()
+
     def _infos(self) -> dict[str, Any]:
         return _with_masks(swarm_infos(self.core), self.num_envs)
 
@@ -196,5 +266,21 @@ class FormationVectorEnv(VectorEnv):
         return None if frame is None else (frame,)
 
     def close_extras(self, **kwargs: Any) -> None:
-        """Release the renderer."""
-        self._render.close()
+        """Release the renderer (if the constructor got as far as making one)."""
+        # gymnasium 1.1/1.2 call close() from __del__, also after a constructor error
+        render = getattr(self, "_render", None)
+        if render is not None:
+            render.close()
+
+
+def _autoreset_mode(value: str | AutoresetMode) -> AutoresetMode:
+    """``value`` as an ``AutoresetMode`` (the enum or its string value), else ValueError."""
+    if isinstance(value, AutoresetMode):
+        return value
+    try:
+        return AutoresetMode(value)
+    except ValueError:
+        valid = [m.value for m in AutoresetMode]
+        raise ValueError(
+            f"autoreset_mode must be an AutoresetMode or one of {valid}, got {value!r}"
+        ) from None
