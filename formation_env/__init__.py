@@ -11,25 +11,37 @@ registers the Gymnasium ids (``formation_env/Formation-v0``, ``SingleRobot-v0``,
 
 from __future__ import annotations
 
+from importlib import metadata
 from typing import Any
 
 from formation_env.registration import register_envs
 
 __all__ = ["env", "parallel_env", "raw_env", "formation_v0", "shapes", "__version__"]
 
-__version__ = "0.1.0"
+try:  # the one place the version is written is pyproject.toml
+    __version__: str = metadata.version("formation-env")
+except metadata.PackageNotFoundError:  # pragma: no cover - a source tree that is not installed
+    __version__ = "0+unknown"
 
 register_envs()
 
+#: names loaded on first use: the environment modules pull in gymnasium/pettingzoo wrappers
+_LAZY_ENV_FUNCTIONS = ("env", "parallel_env", "raw_env")
+_LAZY_MODULES = ("formation_v0", "shapes")
+
 
 def __getattr__(name: str) -> Any:
-    # the environment modules pull in gymnasium/pettingzoo wrappers: import on first use
-    if name in ("env", "parallel_env", "raw_env"):
+    if name in _LAZY_ENV_FUNCTIONS:
         from formation_env import formation_v0
 
         return getattr(formation_v0, name)
-    if name in ("formation_v0", "shapes"):
+    if name in _LAZY_MODULES:
         import importlib
 
         return importlib.import_module(f"formation_env.{name}")
     raise AttributeError(f"module 'formation_env' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    # without this, dir() and tab completion would hide the lazily loaded names
+    return sorted({*globals(), *_LAZY_ENV_FUNCTIONS, *_LAZY_MODULES})
