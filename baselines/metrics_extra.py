@@ -176,11 +176,11 @@ def control_effort(actions: ArrayLike) -> NDArray[np.float64]:
 
 
 def mean_ci(values: ArrayLike, confidence: float = 0.95) -> tuple[float, float, float, int]:
-    """Mean and Student-t confidence interval of the finite values.
+    """Mean and Student-t confidence interval of the finite values (``scipy.stats.t``).
 
     Returns:
         ``(mean, low, high, n)``; NaNs when no value is finite; the interval collapses to
-        the mean for n = 1 or zero spread.
+        the mean for n = 1 or zero spread (where scipy's interval would be NaN).
     """
     from scipy import stats
 
@@ -190,15 +190,17 @@ def mean_ci(values: ArrayLike, confidence: float = 0.95) -> tuple[float, float, 
     if n == 0:
         return math.nan, math.nan, math.nan, 0
     m = float(x.mean())
-    if n == 1:
-        return m, m, m, 1
-    sem = float(x.std(ddof=1)) / math.sqrt(n)
-    half = float(stats.t.ppf(0.5 + confidence / 2.0, n - 1)) * sem
-    return m, m - half, m + half, n
+    sem = float(stats.sem(x)) if n > 1 else 0.0
+    if sem == 0.0:
+        return m, m, m, n
+    lo, hi = stats.t.interval(confidence, n - 1, loc=m, scale=sem)
+    return m, float(lo), float(hi), n
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
     """Wilson score interval of a proportion (well behaved at 0 % and 100 %).
+
+    ``scipy.stats.binomtest(successes, n).proportion_ci(method="wilson")``; NaNs for n = 0.
 
     Raises:
         ValueError: ``n < 0`` or ``successes`` outside ``[0, n]``.
@@ -209,11 +211,5 @@ def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[f
         raise ValueError(f"need 0 <= successes <= n, got {successes} of {n}")
     if n == 0:
         return math.nan, math.nan
-    z = float(stats.norm.ppf(0.5 + confidence / 2.0))
-    p = successes / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    lo = 0.0 if successes == 0 else max(0.0, centre - half)  # exact at the ends
-    hi = 1.0 if successes == n else min(1.0, centre + half)
-    return lo, hi
+    ci = stats.binomtest(successes, n).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)

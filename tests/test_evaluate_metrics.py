@@ -132,6 +132,42 @@ def test_confidence_intervals():
     assert hi == 1.0 and lo == pytest.approx(1 - 0.07135, abs=1e-4)
     with pytest.raises(ValueError, match="successes"):
         mx.wilson_interval(3, 2)
+    assert mx.mean_ci([2.0, 2.0, 2.0])[:3] == (2.0, 2.0, 2.0)  # zero spread
+
+
+# the values of the earlier closed-form implementation (Wilson's formula; mean ± t·sem)
+WILSON_CASES = [
+    (3, 10, 0.95, (0.10779126740630099, 0.6032218525388546)),
+    (17, 20, 0.95, (0.6395811352592431, 0.9476312541037835)),
+    (1, 1, 0.95, (0.20654931437723745, 1.0)),
+    (7, 64, 0.9, (0.06039568338625667, 0.19004142557143622)),
+    (0, 50, 0.9, (0.0, 0.051333185786270115)),
+]
+
+
+@pytest.mark.parametrize(("k", "n", "confidence", "expected"), WILSON_CASES)
+def test_wilson_interval_is_scipys_and_the_closed_form(k, n, confidence, expected):
+    from scipy import stats
+
+    ci = stats.binomtest(k, n).proportion_ci(confidence_level=confidence, method="wilson")
+    assert mx.wilson_interval(k, n, confidence) == (ci.low, ci.high)
+    np.testing.assert_allclose(mx.wilson_interval(k, n, confidence), expected, rtol=1e-14)
+
+
+@pytest.mark.parametrize(
+    ("values", "confidence", "expected"),
+    [
+        ([1.0, 2.0, 3.0, np.nan], 0.95, (2.0, -0.48413771175033027, 4.48413771175033, 3)),
+        ([0.3, 0.1, 0.7, 0.2, 0.9], 0.95, (0.44, 0.01347440972038716, 0.866525590279613, 5)),
+    ],
+)
+def test_mean_ci_is_scipys_t_interval_and_the_closed_form(values, confidence, expected):
+    from scipy import stats
+
+    m, lo, hi, n = mx.mean_ci(values, confidence)
+    x = np.asarray(values)[np.isfinite(values)]
+    assert (lo, hi) == stats.t.interval(confidence, n - 1, loc=x.mean(), scale=stats.sem(x))
+    np.testing.assert_allclose((m, lo, hi, n), expected, rtol=1e-14)
 
 
 def test_summarize_skips_undefined_values():
