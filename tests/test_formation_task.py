@@ -18,6 +18,7 @@ from baselines.evaluate import evaluate
 from formation_env.config import TaskConfig
 from formation_env.core import FormationCore
 from formation_env.core.layout import OBS_DIM, OBS_INDEX, obs_dim
+from formation_env.rewards import terms_from_info
 from formation_env.shapes import get_shape
 from formation_env.task import registry
 from formation_env.task.spacing import desired_gap, gap_error, ring
@@ -228,8 +229,8 @@ def test_formation_v1_module_and_ring_observations():
     _, rew, _, _, infos = env.step({a: np.zeros(2, np.float32) for a in env.agents})
     info = infos["robot_0"]
     assert {"formed", "success", "formed_seconds", "min_pair_distance", "gap_error"} <= set(info)
-    assert info["reward_terms"]["spacing"] == pytest.approx(-info["gap_error"])
-    r = info["reward_terms"]
+    assert info["reward_spacing"] == pytest.approx(-info["gap_error"])
+    r = terms_from_info(info)
     assert rew["robot_0"] == pytest.approx(r["distance"] + r["spacing"])
 
 
@@ -238,7 +239,7 @@ def test_v0_observation_and_rewards_are_unchanged():
     assert env.config.spacing is None and env.observation_space("robot_0").shape == (25,)
     env.reset(seed=0)
     _, _, _, _, infos = env.step({a: np.zeros(2, np.float32) for a in env.agents})
-    assert "spacing" not in infos["robot_0"]["reward_terms"]
+    assert "reward_spacing" not in infos["robot_0"]
 
 
 # ------------------------------------------------------------------ the reference policy

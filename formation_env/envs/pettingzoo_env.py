@@ -27,6 +27,7 @@ from formation_env.core.api import (
 )
 from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
+from formation_env.rewards import info_key
 
 __all__ = ["FormationParallelEnv", "parallel_env", "env", "raw_env"]
 
@@ -100,8 +101,8 @@ class FormationParallelEnv(ParallelEnv):
     ## Rewards
 
     Per robot, `reward = Σ w_k · term_k` with the weights of `reward_weights`
-    (`RewardWeights`); every term is ≤ 0 and reported unweighted in
-    `infos[agent]["reward_terms"]`. A weight of 0 switches a term off.
+    (`RewardWeights`); every term is ≤ 0 and reported unweighted in the agent's info
+    as `reward_<term>` (see Infos). A weight of 0 switches a term off.
 
     | term | value | default weight |
     | --- | --- | --- |
@@ -118,14 +119,25 @@ class FormationParallelEnv(ParallelEnv):
     The analytic controller keeps its own target (`ControllerParams.switch_distance`,
     `omega`, eq. (26)).
 
-    `infos[agent]` also holds `distance_to_curve` (geometric), `spring_error` (mean
-    \\|d − d_des\\| over sensed neighbours, 0 if none) and `in_formation` (on the curve
-    within `curve_tolerance` and every existing neighbour sensed within
-    `spring_tolerance` of d_des); on a task with a spacing also `gap_error` (the link
-    error). Every agent's info also holds the swarm's `formed` (the success criterion's
-    test now), `formed_seconds`, `success` (would the episode succeed if it ended now:
-    `formation_env.task.success`) and `min_pair_distance` (closest approach since the
-    reset). Robots are not physical obstacles to each other.
+    Robots are not physical obstacles to each other.
+
+    ## Infos
+
+    `infos[agent]` is a flat dict of numbers (no nested dicts, so TorchRL's
+    `PettingZooWrapper` and BenchMARL turn it into tensors as it is), after `reset()` and
+    every `step()`:
+
+    | key | type | meaning |
+    | --- | --- | --- |
+    | `reward_distance`, `reward_spring`, `reward_collision`, `reward_effort`, `reward_tracking` (and `reward_spacing` on a task with a spacing) | float | the unweighted reward terms, one key per term of the task (`formation_env.rewards.term_names(config)`; `terms_from_info(info)` gives the dict term -> value) |
+    | `distance_to_curve` | float | geometric distance to the curve |
+    | `spring_error` | float | mean \\|d − d_des\\| over sensed neighbours, 0 if none |
+    | `in_formation` | bool | on the curve within `curve_tolerance` and every existing neighbour sensed within `spring_tolerance` of d_des |
+    | `gap_error` | float | tasks with a spacing: the link error along the curve |
+    | `formed` | bool | the swarm passes the success criterion's test now (`formation_env.task.success`) |
+    | `formed_seconds` | float | for how long it has |
+    | `success` | bool | whether the episode would succeed if it ended now |
+    | `min_pair_distance` | float | the swarm's closest approach of two robots since the reset (as sensed) |
 
     ## Starting state
 
@@ -167,7 +179,8 @@ class FormationParallelEnv(ParallelEnv):
     | `config` | `None` | a whole `TaskConfig` to start from |
     | `render_mode` | `None` | `"human"` (pygame window) or `"rgb_array"` |
 
-    Unknown arguments raise `ValueError` listing the valid ones.
+    Unknown arguments raise `formation_env.config.UnknownArgumentError` (a `TypeError` and a
+    `ValueError`) listing the valid ones.
     """  # noqa: E501 - markdown tables
 
     metadata: dict[str, Any] = {
@@ -309,26 +322,20 @@ class FormationParallelEnv(ParallelEnv):
             self._render.render()
         return obs, rew, terminations, truncations, infos
 
-    def _infos(self) -> dict[str, dict[str, Any]]:
+    def _infos(self) -> dict[str, dict[str, float | bool]]:
+        # flat numbers only: libraries that stack infos into tensors refuse nested dicts
         core = self.core
-        names = core.term_names
-        terms = {k: core.terms[k][0].tolist() for k in names}
-        rt = [dict(zip(names, vals)) for vals in zip(*terms.values())]
-        dist = core.curve_dist[0].tolist()
-        se = core.spring_error()[0].tolist()
-        inf = core.in_formation()[0].tolist()
-        swarm = {k: v[0].item() for k, v in core.formation_infos().items()}
-        per_robot: dict[str, list[Any]] = {
-            "distance_to_curve": dist,
-            "spring_error": se,
-            "in_formation": inf,
-        }
+        columns = {info_key(k): core.terms[k][0].tolist() for k in core.term_names}
+        columns["distance_to_curve"] = core.curve_dist[0].tolist()
+        columns["spring_error"] = core.spring_error()[0].tolist()
+        columns["in_formation"] = core.in_formation()[0].tolist()
         if self._config.spacing is not None:
-            per_robot["gap_error"] = core.gap_error[0].tolist()
-        return {
-            a: {"reward_terms": rt[i], **{k: v[i] for k, v in per_robot.items()}, **swarm}
-            for i, a in enumerate(self._keys)
-        }
+            columns["gap_error"] = core.gap_error[0].tolist()
+        n = len(self._keys)
+        for k, v in core.formation_infos().items():  # swarm-level: the same for every agent
+            columns[k] = [v[0].item()] * n
+        names = tuple(columns)
+        return {a: dict(zip(names, row)) for a, row in zip(self._keys, zip(*columns.values()))}
 
     def state(self) -> NDArray[np.float32]:
         """Global state ``(N·25 + 1,)``: every robot's observation and ``t / max_cycles``."""
