@@ -39,7 +39,8 @@ GRID = [
 ]
 
 #: the infos besides the reward terms
-INFO_EXTRA = ("distance_to_curve", "spring_error", "in_formation")
+INFO_EXTRA = ("distance_to_curve", "spring_error", "in_formation", "formed", "formed_seconds",
+              "success", "min_pair_distance")  # fmt: skip
 
 
 def _ids(k: dict) -> str:

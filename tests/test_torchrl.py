@@ -28,13 +28,22 @@ def _wrapped(**kwargs) -> PettingZooWrapper:
     return PettingZooWrapper(env=env, use_mask=False, categorical_actions=False, seed=0)
 
 
-def test_pettingzoo_wrapper_passes_check_env_specs():
-    env = _wrapped()
+_FORMATION_INFO = {"formed", "formed_seconds", "success", "min_pair_distance"}
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "extra"),
+    [({}, set()), ({"spacing": "even"}, {"reward_spacing", "gap_error", "spacing_error"})],
+    ids=["v0", "v1"],
+)
+def test_pettingzoo_wrapper_passes_check_env_specs(kwargs, extra):
+    env = _wrapped(**kwargs)
     # TorchRL groups agents by name prefix: robot_0 … robot_2 form the group "robot"
     assert env.group_map == {"robot": [f"robot_{i}" for i in range(N_ROBOTS)]}
     check_env_specs(env, seed=0)
     info_keys = set(env.observation_spec["robot", "info"].keys())
-    assert info_keys == {*TERM_INFO_KEYS, "distance_to_curve", "spring_error", "in_formation"}
+    base = {*TERM_INFO_KEYS, "distance_to_curve", "spring_error", "in_formation"}
+    assert info_keys == base | _FORMATION_INFO | extra
 
 
 def test_pettingzoo_wrapper_rollout_crosses_an_episode_end():
