@@ -30,6 +30,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "DYNAMICS",
+    "MAX_LENGTH",
+    "MAX_REWARD_WEIGHT",
+    "MIN_SENSING_FACTOR",
     "RobotLimits",
     "SpawnRegion",
     "RewardWeights",
@@ -39,6 +42,23 @@ __all__ = [
 
 #: the two robot models of the paper: eq. (6) unicycle and eq. (16) point particle
 DYNAMICS: tuple[str, ...] = ("unicycle", "point")
+#: the sensing radius must be at least this multiple of d_des (the controller's cut-off)
+MIN_SENSING_FACTOR: float = 1.5
+#: largest observation bound accepted (float32 overflows at 3.4e38; keep far below)
+MAX_LENGTH: float = 1e30
+#: largest reward weight accepted (a larger one can overflow the float64 reward)
+MAX_REWARD_WEIGHT: float = 1e30
+
+
+def _check_distinct(points: np.ndarray) -> None:
+    """Refuse two robots given the same start position (their bearing is undefined)."""
+    uniq, inverse, counts = np.unique(points, axis=0, return_inverse=True, return_counts=True)
+    if len(uniq) < len(points):
+        dup = int(np.nonzero(counts > 1)[0][0])
+        which = np.nonzero(inverse.reshape(-1) == dup)[0].tolist()
+        raise ValueError(
+            f"spawn positions of robots {which} are identical: {tuple(uniq[dup].tolist())}"
+        )
 
 
 def _finite(name: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
@@ -130,6 +150,7 @@ class SpawnRegion:
                     f"spawn positions must be a non-empty sequence of finite (x, y) pairs, "
                     f"got {self.positions!r}"
                 )
+            _check_distinct(pts)
             object.__setattr__(self, "positions", tuple((float(x), float(y)) for x, y in pts))
         if self.heading is not None:
             object.__setattr__(self, "heading", _finite("spawn heading", self.heading))
@@ -167,11 +188,13 @@ class RewardWeights:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            object.__setattr__(
-                self,
-                f.name,
-                _finite(f"reward weight {f.name!r}", getattr(self, f.name), nonneg=True),
-            )
+            w = _finite(f"reward weight {f.name!r}", getattr(self, f.name), nonneg=True)
+            if w > MAX_REWARD_WEIGHT:
+                raise ValueError(
+                    f"reward weight {f.name!r} = {w:g} exceeds {MAX_REWARD_WEIGHT:g}: the "
+                    "weighted terms could overflow to an infinite reward"
+                )
+            object.__setattr__(self, f.name, w)
 
     def as_dict(self) -> dict[str, float]:
         """The weights keyed by term name (the keys of ``reward_terms``)."""
@@ -207,7 +230,8 @@ class TaskConfig:
         dt: control period in seconds (zero-order hold).
         d_des: desired spring length between neighbours (paper: 0.1).
         sensing_radius: neighbours farther than this are not sensed (the spring cut-off of
-            section 4.1; the paper gives no value). Default 0.5 = 5·d_des.
+            section 4.1; the paper gives no value). Default 0.5 = 5·d_des; at least
+            1.5·d_des, the controller's spring cut-off.
         arena_half_size: robots are confined to ``[−A, A]²`` around the world origin (a
             wall: positions are clamped), which keeps every observation bounded.
         curve_tolerance: a robot closer than this to the curve is "on the curve"; it then
@@ -253,7 +277,7 @@ class TaskConfig:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n_robots must be an integer >= 1, got {n!r}")
         set_(self, "n_robots", int(n))
-        if self.dynamics not in DYNAMICS:
+        if not isinstance(self.dynamics, str) or self.dynamics not in DYNAMICS:
             raise ValueError(f"dynamics must be one of {list(DYNAMICS)}, got {self.dynamics!r}")
         mc = self.max_cycles
         if isinstance(mc, bool) or not isinstance(mc, (int, np.integer)) or mc < 1:
@@ -277,10 +301,19 @@ class TaskConfig:
         set_(self, "limits", _coerce(RobotLimits, "limits", self.limits))
         set_(self, "spawn", _coerce(SpawnRegion, "spawn", self.spawn))
         set_(self, "rewards", _coerce(RewardWeights, "rewards", self.rewards))
-        if self.sensing_radius <= self.d_des:
+        if self.sensing_radius < MIN_SENSING_FACTOR * self.d_des * (1.0 - 1e-12):
             raise ValueError(
-                f"sensing_radius ({self.sensing_radius}) must exceed d_des ({self.d_des}), "
-                "otherwise a spring at rest length is never sensed"
+                f"sensing_radius ({self.sensing_radius:g}) must be at least "
+                f"{MIN_SENSING_FACTOR}·d_des = {MIN_SENSING_FACTOR * self.d_des:g}: the "
+                "controller's spring cut-off is 1.5·d_des, and a robot must sense a neighbour "
+                "that its spring pulls"
+            )
+        biggest = max(3.0 * self.arena_half_size, self.sensing_radius)
+        if biggest > MAX_LENGTH:
+            raise ValueError(
+                f"arena_half_size ({self.arena_half_size:g}) and sensing_radius "
+                f"({self.sensing_radius:g}) must keep the observation bounds (3·arena, "
+                f"sensing_radius) below {MAX_LENGTH:g}, or the float32 bounds become infinite"
             )
         if 2.0 * self.limits.radius > self.d_des:
             raise ValueError(

@@ -24,6 +24,8 @@ __all__ = [
     "actions_from_dict",
     "actions_from_flat",
     "actions_from_batch",
+    "check_seed",
+    "check_reset_options",
     "CoreRenderer",
 ]
 
@@ -41,6 +43,56 @@ def check_render_mode(render_mode: str | None, allowed: Sequence[str] = RENDER_M
     if render_mode is not None and render_mode not in allowed:
         raise ValueError(f"render_mode must be None or one of {list(allowed)}, got {render_mode!r}")
     return render_mode
+
+
+def check_seed(seed: Any) -> int | None:
+    """``seed`` as a Python int (or ``None``), the same rule for every env.
+
+    Why: Gymnasium's seeding takes only a Python ``int``, so ``np.int64(3)`` (what
+    ``rng.integers`` returns) would be refused by one env and accepted by another.
+
+    Raises:
+        ValueError: a bool, a non-integer or a negative seed.
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+    if seed < 0:
+        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+    return int(seed)
+
+
+def check_reset_options(options: Any, allowed: Sequence[str] = ()) -> dict[str, Any]:
+    """``options`` as a dict, refusing keys the env does not know (they would be ignored).
+
+    Raises:
+        ValueError: ``options`` is not a mapping or holds an unknown key.
+    """
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
+    unknown = sorted(str(k) for k in options if k not in allowed)
+    if unknown:
+        valid = f"valid options: {sorted(allowed)}" if allowed else "this env takes no options"
+        raise ValueError(f"unknown reset option(s) {unknown}; {valid}")
+    return dict(options)
+
+
+def _numeric(value: Any, what: str) -> NDArray[np.float64]:
+    """``value`` as float64, refusing what is not made of real numbers.
+
+    Why: numpy converts the strings ``"1"`` and drops the imaginary part of complex
+    numbers without a word, and ``None`` becomes NaN; none of these is an action.
+    """
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} is not numeric: {value!r}") from None
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"{what} must hold real numbers, got dtype {raw.dtype} ({value!r:.80})")
+    return np.asarray(raw, dtype=np.float64)
 
 
 def _finite_or_raise(arr: NDArray[np.float64], where: str) -> None:
@@ -67,18 +119,16 @@ def actions_from_dict(
         unknown = sorted(str(k) for k in actions if k not in key_set)
         raise ValueError(f"actions hold unknown agent(s) {unknown}; agents are {list(keys)}")
     try:
-        arr = np.array(rows, dtype=np.float64)
+        raw = np.array(rows)
     except (TypeError, ValueError):
-        arr = None
-    if arr is None or arr.shape != (len(keys), 2):
+        raw = None
+    if raw is None or raw.shape != (len(keys), 2) or raw.dtype.kind not in "iuf":
         for k, r in zip(keys, rows):
-            try:
-                a = np.asarray(r, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ValueError(f"action of {k} is not numeric: {r!r}") from None
+            a = _numeric(r, f"action of {k}")
             if a.shape != (2,):
                 raise ValueError(f"action of {k} must have shape (2,), got {a.shape}")
         raise ValueError("actions could not be stacked to (N, 2)")  # pragma: no cover
+    arr = raw.astype(np.float64)
     if not np.isfinite(arr).all():
         bad = [k for k, ok in zip(keys, np.isfinite(arr).all(axis=1)) if not ok]
         raise ValueError(f"action of agent(s) {bad} contains NaN or inf")
@@ -87,10 +137,7 @@ def actions_from_dict(
 
 def actions_from_flat(action: Any, n_robots: int) -> NDArray[np.float64]:
     """A centralised action ``(2N,)`` -> ``(N, 2)``, validated."""
-    try:
-        arr = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"action is not numeric: {action!r}") from None
+    arr = _numeric(action, "action")
     if arr.shape != (2 * n_robots,):
         raise ValueError(f"action must have shape ({2 * n_robots},), got {arr.shape}")
     _finite_or_raise(arr, "")
@@ -99,10 +146,7 @@ def actions_from_flat(action: Any, n_robots: int) -> NDArray[np.float64]:
 
 def actions_from_batch(actions: Any, num_envs: int, n_robots: int) -> NDArray[np.float64]:
     """Batched centralised actions ``(B, 2N)`` -> ``(B, N, 2)``, validated."""
-    try:
-        arr = np.asarray(actions, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError("actions are not numeric") from None
+    arr = _numeric(actions, "actions")
     if arr.shape != (num_envs, 2 * n_robots):
         raise ValueError(f"actions must have shape ({num_envs}, {2 * n_robots}), got {arr.shape}")
     if not np.isfinite(arr).all():

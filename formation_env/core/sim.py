@@ -22,6 +22,7 @@ headings), so swarm b of a batch equals a single env seeded like it.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -36,7 +37,14 @@ from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
 from formation_env.neighbors import Neighbors, two_nearest
 
-__all__ = ["FormationCore", "StepResult", "resolve_shape", "check_shape"]
+__all__ = [
+    "FormationCore",
+    "StepResult",
+    "check_memory",
+    "check_shape",
+    "check_shape_fits",
+    "resolve_shape",
+]
 
 _TINY = 1e-12
 _MAX_SPAWN_TRIES = 200
@@ -78,6 +86,74 @@ def check_shape(obj: Any) -> Any:
     if not isinstance(obj, Shape):
         raise ValueError(f"expected a formation_env.shapes.Shape, got {type(obj).__name__}")
     return obj
+
+
+#: bytes a core holds per robot: its state (~0.4 kB) and the fused step's pooled output
+#: sets (~0.38 kB each, up to four alive), rounded up
+BYTES_PER_ROBOT = 2048
+#: the curve must keep this many d_des from the arena's wall (room to arrive and space out)
+ARENA_MARGIN_D_DES = 1.0
+
+
+def _physical_memory() -> int | None:
+    """Total physical memory in bytes, or None where the platform does not say."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - non-POSIX
+        return None
+
+
+def check_memory(num_swarms: int, n_robots: int) -> None:
+    """Refuse a batch whose arrays cannot fit in this machine's memory, before allocating.
+
+    Why: numpy would otherwise fail with a MemoryError only after seconds of work (or
+    the machine would swap); an estimate up front names the numbers.
+    """
+    need = int(num_swarms) * int(n_robots) * BYTES_PER_ROBOT
+    have = _physical_memory()
+    if have is not None and need > have:
+        raise ValueError(
+            f"{num_swarms} swarm(s) × {n_robots} robots need about {need / 2**30:.3g} GiB "
+            f"(≈{BYTES_PER_ROBOT} bytes per robot), more than this machine's "
+            f"{have / 2**30:.3g} GiB of memory"
+        )
+
+
+def check_shape_fits(shape: Any, config: TaskConfig) -> Any:
+    """Refuse a shape the task cannot form: outside the arena, or too small for the swarm.
+
+    Why: positions are clamped to the arena, so a curve outside it (or one larger than
+    the arena) is unreachable and the observations are clipped silently; a curve much
+    smaller than the spacing d_des or the curve tolerance cannot hold a formation. Both
+    would only show up as a success rate of 0.
+
+    Returns:
+        ``shape``, for chaining.
+    """
+    a = config.arena_half_size
+    margin = ARENA_MARGIN_D_DES * config.d_des
+    curve = shape.sample(512)
+    lo, hi = curve.min(axis=0), curve.max(axis=0)
+    if float(np.max(hi - lo)) > 2.0 * (a - margin):
+        raise ValueError(
+            f"shape {shape.name!r} spans {float(np.max(hi - lo)):.4g} but the arena is only "
+            f"{2 * a:.4g} wide (arena_half_size={a:g}, and the curve must keep {margin:g} "
+            "from the wall): enlarge the arena or shrink the shape"
+        )
+    reach = float(np.max(np.abs(np.concatenate([lo, hi]))))
+    if reach > a - margin:
+        raise ValueError(
+            f"shape {shape.name!r} reaches {reach:.4g} from the origin (bounding box "
+            f"x {lo[0]:.4g}..{hi[0]:.4g}, y {lo[1]:.4g}..{hi[1]:.4g}), outside the arena "
+            f"[-{a:g}, {a:g}]² less a margin of {margin:g}: move it inside"
+        )
+    least = max(config.d_des, config.curve_tolerance)
+    if float(shape.size) < least:
+        raise ValueError(
+            f"shape {shape.name!r} has size {float(shape.size):.4g}, below max(d_des, "
+            f"curve_tolerance) = {least:g}: robots spaced d_des apart cannot form it"
+        )
+    return shape
 
 
 def resolve_shape(spec: Any) -> Any:
@@ -127,9 +203,12 @@ class FormationCore:
         self.B = int(num_swarms)
         self.N = config.n_robots
         B, N = self.B, self.N
+        check_memory(B, N)
         self._check_spawn_density()
         self._fixed_shape = (
-            None if config.shape_sampler is not None else resolve_shape(config.shape)
+            None
+            if config.shape_sampler is not None
+            else check_shape_fits(resolve_shape(config.shape), config)
         )
         self.shapes: list[Any] = [self._fixed_shape] * B
         self.obs_low, self.obs_high = obs_bounds(config)
@@ -246,7 +325,7 @@ class FormationCore:
         for b in idx.tolist():
             rng = rngs[b]
             if cfg.shape_sampler is not None:
-                self.shapes[b] = check_shape(cfg.shape_sampler(rng))
+                self.shapes[b] = check_shape_fits(check_shape(cfg.shape_sampler(rng)), cfg)
             self.pose[b, :, :2] = self._sample_positions(rng)
             if not self._unicycle:
                 self.pose[b, :, 2] = 0.0

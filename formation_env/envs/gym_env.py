@@ -24,6 +24,8 @@ from formation_env.core.api import (
     ResetNeededError,
     actions_from_flat,
     check_render_mode,
+    check_reset_options,
+    check_seed,
 )
 from formation_env.core.layout import OBS_DIM, obs_bounds
 from formation_env.core.sim import FormationCore
@@ -110,7 +112,8 @@ class FormationEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         """Start an episode; the same seed gives the same episode."""
-        super().reset(seed=seed)
+        check_reset_options(options)
+        super().reset(seed=check_seed(seed))
         self.core.reset([self.np_random])
         self._render.on_reset()
         if self.render_mode == "human":

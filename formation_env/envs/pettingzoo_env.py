@@ -24,6 +24,8 @@ from formation_env.core.api import (
     ResetNeededError,
     actions_from_dict,
     check_render_mode,
+    check_reset_options,
+    check_seed,
 )
 from formation_env.core.layout import OBS_DIM, obs_bounds
 from formation_env.core.sim import FormationCore
@@ -254,6 +256,8 @@ class FormationParallelEnv(ParallelEnv):
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, dict[str, Any]]]:
         """Start an episode; ``seed`` reseeds ``np_random`` (same seed, same episode)."""
+        seed = check_seed(seed)
+        check_reset_options(options)
         if seed is not None:
             self._np_random, self._np_random_seed = seeding.np_random(seed)
         self.core.reset([self.np_random])

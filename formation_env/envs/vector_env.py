@@ -38,6 +38,8 @@ from formation_env.core.api import (
     ResetNeededError,
     actions_from_batch,
     check_render_mode,
+    check_reset_options,
+    check_seed,
 )
 from formation_env.core.layout import OBS_DIM, obs_bounds
 from formation_env.core.sim import FormationCore
@@ -112,18 +114,34 @@ class FormationVectorEnv(VectorEnv):
         """The current target shape of every sub-env (one shared object without a sampler)."""
         return list(self.core.shapes)
 
-    def _seed(self, seed: int | list[int | None] | None) -> None:
+    def _seed(self, seed: Any, mask: NDArray[np.bool_] | None = None) -> None:
+        """Seed the sub-envs: all of them, or only those in ``mask``.
+
+        Why the mask: a masked reset must not reseed the sub-envs it leaves running, or
+        their next episode would replay their first.
+        """
         if seed is None:
             if self._rngs is None:
                 self._rngs = [seeding.np_random()[0] for _ in range(self.num_envs)]
             return
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            seeds: list[int | None] = [int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = list(seed)
+            base = check_seed(seed)
+            assert base is not None
+            seeds: list[int | None] = [base + i for i in range(self.num_envs)]
+        elif isinstance(seed, (list, tuple, np.ndarray)):
+            seeds = [check_seed(s) for s in seed]
             if len(seeds) != self.num_envs:
-                raise ValueError(f"need {self.num_envs} seeds, got {len(seeds)}")
-        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+                raise ValueError(f"need {self.num_envs} seeds (one per sub-env), got {len(seeds)}")
+        else:
+            raise ValueError(
+                f"seed must be None, a non-negative integer or a list of {self.num_envs} "
+                f"seeds, got {seed!r}"
+            )
+        if mask is None or self._rngs is None:
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+            return
+        for i in np.nonzero(mask)[0].tolist():
+            self._rngs[i] = seeding.np_random(seeds[i])[0]
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
@@ -131,17 +149,20 @@ class FormationVectorEnv(VectorEnv):
         """Reset all sub-envs (or those in ``options["reset_mask"]``).
 
         ``seed``: an int gives sub-env i the seed ``seed + i``; a list gives one seed each.
+        With a ``reset_mask``, only the masked sub-envs take their seed.
         """
-        self._seed(seed)
-        assert self._rngs is not None
+        opts = check_reset_options(options, ("reset_mask",))
         index = None
-        if options and "reset_mask" in options:
-            mask = np.asarray(options["reset_mask"])
+        mask = None
+        if "reset_mask" in opts:
+            mask = np.asarray(opts["reset_mask"])
             if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
                 raise ValueError(f"reset_mask must be a bool array of shape ({self.num_envs},)")
             if not self.core.ready.all() and not mask.all():
                 raise ResetNeededError("the first reset must reset every sub-env")
             index = np.nonzero(mask)[0]
+        self._seed(seed, mask)
+        assert self._rngs is not None
         self.core.reset(self._rngs, index)
         if index is None or 0 in index:
             self._render.on_reset()

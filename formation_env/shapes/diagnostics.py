@@ -15,7 +15,106 @@ import numpy as np
 if TYPE_CHECKING:
     from formation_env.shapes.shape import Shape
 
-__all__ = ["diagnose", "critical_points"]
+__all__ = [
+    "RESIDUAL_BAR",
+    "SIGN_CHECK_ARENA",
+    "SIGN_CHECK_GRID",
+    "check_bars",
+    "critical_points",
+    "curve_residual",
+    "diagnose",
+    "grid_sign_errors",
+]
+
+#: largest on-curve residual ``|F|/‖∇F‖`` accepted, in units of the shape's size
+RESIDUAL_BAR = 1e-6
+#: grid points closer than this fraction of the size to the curve are not sign-checked
+SIGN_MARGIN = 0.02
+#: the square ``center ± arena·size`` and the grid of the sign check at construction: the
+#: defaults of :func:`diagnose`, so that every constructed shape passes its health report
+#: (121 and 81 point grids are subsets of this one)
+SIGN_CHECK_ARENA = 3.0
+SIGN_CHECK_GRID = 241
+_RESIDUAL_SAMPLES = 8192
+
+
+def curve_residual(shape: Shape) -> np.ndarray:
+    """``|F|/‖∇F‖ / size`` at 8192 equally spaced curve parameters: the first-order
+    distance from the curve to the IP's zero set, relative to the shape's size."""
+    theta = np.linspace(0.0, 2.0 * np.pi, _RESIDUAL_SAMPLES, endpoint=False)
+    f_c, g_c = shape.ip_and_gradient(shape.efd(theta))
+    gn = np.linalg.norm(g_c, axis=-1)
+    return np.abs(f_c) / np.maximum(gn, 1e-300) / shape.size
+
+
+def _grid_inside(curve: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Point in polygon for every ``(xs[i], ys[j])`` of a grid, ``(len(xs), len(ys))``.
+
+    Even-odd crossing count along each grid row: O(rows · edges) instead of the
+    O(points · edges) of a per-point test, so that a 241² grid against a 4096-gon takes
+    milliseconds (this check runs at every shape construction).
+    """
+    p = curve
+    q = np.roll(curve, -1, axis=0)
+    py, qy = p[:, 1][None, :], q[:, 1][None, :]
+    y = ys[:, None]
+    crosses = (py > y) != (qy > y)  # (G, K): edge k straddles row j
+    dy = np.where(crosses, qy - py, 1.0)
+    xint = p[:, 0][None, :] + (y - py) * (q[:, 0] - p[:, 0])[None, :] / dy
+    inside = np.zeros((len(xs), len(ys)), dtype=bool)
+    for j in range(len(ys)):
+        cx = np.sort(xint[j][crosses[j]])
+        right = len(cx) - np.searchsorted(cx, xs, side="right")  # crossings right of x
+        inside[:, j] = right % 2 == 1
+    return inside
+
+
+def grid_sign_errors(
+    shape: Shape, arena: float = SIGN_CHECK_ARENA, grid: int = SIGN_CHECK_GRID
+) -> int:
+    """Grid points of ``center ± arena·size`` farther than ``0.02·size`` from the curve
+    where the sign of F disagrees with the curve's inside (``F < 0`` inside)."""
+    half = arena * shape.size
+    xs = np.linspace(-half, half, grid) + shape.center[0]
+    ys = np.linspace(-half, half, grid) + shape.center[1]
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    pts = np.stack([gx, gy], axis=-1)
+    f = shape.ip(pts)
+    dist, _ = shape._tree.query(pts.reshape(-1, 2))
+    far = dist.reshape(grid, grid) > SIGN_MARGIN * shape.size
+    inside = _grid_inside(shape._curve, xs, ys)
+    return int(np.sum(far & ((f < 0) != inside)))
+
+
+def check_bars(shape: Shape) -> None:
+    """Refuse an IP that does not represent its curve: the on-curve residual must be at
+    most :data:`RESIDUAL_BAR` and F's sign must match the inside on the check grid.
+
+    Why: a polynomial failing these bars gives robots on the curve a non-zero distance
+    reward and sends the potential-field law elsewhere. This happens for elongated
+    contours (aspect beyond ~5:1 with many harmonics): a degree-2n polynomial on a square
+    frame then needs more than float64's dynamic range near the thin curve.
+
+    Raises:
+        ValueError: with the measured residual and the number of sign errors.
+    """
+    resid = float(curve_residual(shape).max())
+    errors = grid_sign_errors(shape) if resid <= RESIDUAL_BAR else -1
+    if resid <= RESIDUAL_BAR and errors == 0:
+        return
+    extent = np.ptp(shape._curve, axis=0)
+    aspect = float(extent.max() / max(extent.min(), 1e-300))
+    signs = (
+        f"F has the wrong sign at {errors} of {SIGN_CHECK_GRID}² grid points"
+        if errors > 0
+        else "the sign of F was not checked"
+    )
+    raise ValueError(
+        f"the implicit polynomial of shape {shape.name!r} (degree {shape.degree}, "
+        f"bounding-box aspect {aspect:.3g}:1) misses its bars: on-curve residual "
+        f"{resid:.3g}·size (bar {RESIDUAL_BAR:g}), {signs}; float64 cannot resolve this "
+        "polynomial near the curve. Use fewer harmonics or a less elongated contour"
+    )
 
 
 def critical_points(shape: Shape, arena: float = 3.0, grid: int = 241) -> list[dict[str, Any]]:
@@ -110,12 +209,14 @@ def diagnose(shape: Shape, arena: float = 3.0, grid: int = 241) -> dict[str, Any
         ``extra_zero_set``: whether F changes sign, or has a near-zero critical value,
         farther than ``0.05·size`` from the curve (a real zero set beyond the curve);
         ``sign_errors``: arena grid points farther than ``0.02·size`` from the curve whose
-        sign of F disagrees with :meth:`Shape.contains`.
+        sign of F disagrees with the curve's inside (:func:`grid_sign_errors`);
+        ``meets_bars``: residual at most :data:`RESIDUAL_BAR` and no sign error (what
+        every constructed shape satisfies at the default ``arena`` and ``grid``).
     """
-    theta = np.linspace(0.0, 2.0 * np.pi, 8192, endpoint=False)
-    f_c, g_c = shape.ip_and_gradient(shape.efd(theta))
+    theta = np.linspace(0.0, 2.0 * np.pi, _RESIDUAL_SAMPLES, endpoint=False)
+    _, g_c = shape.ip_and_gradient(shape.efd(theta))
     gn = np.linalg.norm(g_c, axis=-1)
-    resid = np.abs(f_c) / np.maximum(gn, 1e-300) / shape.size
+    resid = curve_residual(shape)
     half = arena * shape.size
     xs = np.linspace(-half, half, grid) + shape.center[0]
     ys = np.linspace(-half, half, grid) + shape.center[1]
@@ -123,8 +224,7 @@ def diagnose(shape: Shape, arena: float = 3.0, grid: int = 241) -> dict[str, Any
     pts = np.stack([gx, gy], axis=-1)
     f = shape.ip(pts)
     _, dist = shape.closest(pts)
-    far = dist > 0.02 * shape.size
-    sign_errors = int(np.sum(far & ((f < 0) != shape.contains(pts))))
+    sign_errors = grid_sign_errors(shape, arena=arena, grid=grid)
     away = dist > 0.05 * shape.size
     flips_x = (np.sign(f[1:, :]) != np.sign(f[:-1, :])) & away[1:, :] & away[:-1, :]
     flips_y = (np.sign(f[:, 1:]) != np.sign(f[:, :-1])) & away[:, 1:] & away[:, :-1]
@@ -144,4 +244,5 @@ def diagnose(shape: Shape, arena: float = 3.0, grid: int = 241) -> dict[str, Any
         "n_traps": int(sum(c["trap"] for c in crit)),
         "extra_zero_set": bool(flips_x.any() or flips_y.any() or phantom),
         "sign_errors": sign_errors,
+        "meets_bars": bool(float(resid.max()) <= RESIDUAL_BAR and sign_errors == 0),
     }

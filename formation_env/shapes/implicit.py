@@ -89,6 +89,13 @@ class ImplicitPolynomial:
     cheb_coeffs: np.ndarray
     degree: int
 
+    def __post_init__(self) -> None:
+        # read-only copies: a library shape is cached and shared by every env
+        for name in ("center", "cheb_coeffs"):
+            arr = np.array(getattr(self, name), dtype=np.float64)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
     def scaled(self, factor: float) -> ImplicitPolynomial:
         """The same zero set with F multiplied by ``factor``."""
         return ImplicitPolynomial(self.center, self.scale, self.cheb_coeffs * factor, self.degree)

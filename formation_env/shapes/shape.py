@@ -40,7 +40,8 @@ class Shape:
 
     Build one with :meth:`from_points`, :meth:`from_efd`, :meth:`from_file` or
     :func:`formation_env.shapes.get_shape`. Every method vectorises over any leading
-    shape of its input.
+    shape of its input. A shape is immutable (its arrays are read-only), so one cached
+    library shape can be shared by every env.
 
     Conventions:
         * the parametrisation runs counter-clockwise, whatever the input orientation;
@@ -91,6 +92,20 @@ class Shape:
             np.arange(_COARSE_SAMPLES) * (2.0 * np.pi / _COARSE_SAMPLES),
         )
         self._ip = self._build_ip()
+        if not _checked:
+            from formation_env.shapes.diagnostics import check_bars
+
+            check_bars(self)
+        for arr in (self._theta_samples, self._curve, self._coarse):
+            arr.setflags(write=False)
+        self._frozen = True
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        # shapes are shared (the library caches them): rebinding an attribute of one
+        # would change every env that uses it
+        if getattr(self, "_frozen", False):
+            raise AttributeError(f"a Shape is immutable; cannot set {name!r}")
+        object.__setattr__(self, name, value)
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -193,8 +208,10 @@ class Shape:
 
     @cached_property
     def center(self) -> np.ndarray:
-        """Centre of the curve's bounding box, (2,)."""
-        return 0.5 * (self._curve.min(axis=0) + self._curve.max(axis=0))
+        """Centre of the curve's bounding box, (2,) (read-only: shapes are shared)."""
+        out = 0.5 * (self._curve.min(axis=0) + self._curve.max(axis=0))
+        out.setflags(write=False)
+        return out
 
     @cached_property
     def size(self) -> float:

@@ -8,6 +8,8 @@ writing a closed polygon and carry no geometric information.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -43,32 +45,72 @@ def polygon_signed_area(points: np.ndarray) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
-def polygon_self_intersects(points: np.ndarray, chunk: int = 512) -> bool:
+def _orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
+        c[..., 0] - a[..., 0]
+    )
+
+
+def _candidate_pairs(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Edge pairs ``(i, j)``, ``i < j``, whose edges share a cell of a uniform grid.
+
+    Each edge is entered in every cell its bounding box touches; only edges sharing a cell
+    can cross. The cell is at least the median edge length and about ``extent/√M``, so a
+    contour traced from an image (even spacing) puts O(1) edges in a cell: O(M log M) in
+    all (the sort), against the O(M²) of testing every pair.
+    """
+    m = len(p)
+    lo = np.minimum(p, q)
+    hi = np.maximum(p, q)
+    origin = lo.min(axis=0)
+    extent = float(np.max(hi.max(axis=0) - origin))
+    edge = np.linalg.norm(q - p, axis=1)
+    h = max(extent / math.sqrt(m), float(np.median(edge)), 1e-300)
+    c0 = np.floor((lo - origin) / h).astype(np.int64)  # (M, 2) first cell per axis
+    c1 = np.floor((hi - origin) / h).astype(np.int64)
+    nx = c1[:, 0] - c0[:, 0] + 1
+    ny = c1[:, 1] - c0[:, 1] + 1
+    counts = nx * ny
+    owner = np.repeat(np.arange(m), counts)
+    offset = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+    cx = c0[owner, 0] + offset % nx[owner]
+    cy = c0[owner, 1] + offset // nx[owner]
+    cell = cx * (int(c1[:, 1].max()) + 1) + cy
+    order = np.lexsort((owner, cell))
+    cell, owner = cell[order], owner[order]
+    # group boundaries; pair each entry with the later entries of its group
+    starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+    ends = np.r_[starts[1:], len(cell)]
+    group_end = np.repeat(ends, ends - starts)
+    later = group_end - np.arange(len(cell)) - 1
+    a = np.repeat(np.arange(len(cell)), later)
+    b = a + 1 + (np.arange(len(a)) - np.repeat(np.cumsum(later) - later, later))
+    return owner[a], owner[b]
+
+
+def polygon_self_intersects(points: np.ndarray, chunk: int = 1 << 20) -> bool:
     """Whether two non-adjacent edges of the closed polygon ``points: (M, 2)`` cross.
 
-    Vectorised O(M²) segment test in chunks; contours of a few thousand points take
-    milliseconds. Touching at a shared vertex of adjacent edges is not a crossing.
+    Only edges that share a cell of a uniform grid are tested (:func:`_candidate_pairs`):
+    10⁵ points take well under a second. Touching at a shared vertex of adjacent edges is
+    not a crossing; a crossing is a proper one (each edge's ends strictly on both sides
+    of the other).
     """
-    p = points
-    q = np.roll(points, -1, axis=0)
+    p = np.asarray(points, dtype=np.float64)
+    q = np.roll(p, -1, axis=0)
     m = len(p)
-    idx = np.arange(m)
-
-    def orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-        return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
-            c[..., 0] - a[..., 0]
-        )
-
-    for start in range(0, m, chunk):
-        i = idx[start : start + chunk]
-        a, b = p[i][:, None, :], q[i][:, None, :]  # (c, 1, 2)
-        c, d = p[None, :, :], q[None, :, :]  # (1, M, 2)
-        o1, o2 = orient(a, b, c), orient(a, b, d)
-        o3, o4 = orient(c, d, a), orient(c, d, b)
-        cross = (o1 * o2 < 0) & (o3 * o4 < 0)
-        gap = np.abs(i[:, None] - idx[None, :])
-        adjacent = (gap <= 1) | (gap == m - 1)
-        if np.any(cross & ~adjacent):
+    if m < 4:
+        return False
+    ia, ib = _candidate_pairs(p, q)
+    gap = np.abs(ia - ib)
+    keep = (gap > 1) & (gap != m - 1)
+    ia, ib = ia[keep], ib[keep]
+    for start in range(0, len(ia), chunk):
+        i, j = ia[start : start + chunk], ib[start : start + chunk]
+        a, b, c, d = p[i], q[i], p[j], q[j]
+        o1, o2 = _orient(a, b, c), _orient(a, b, d)
+        o3, o4 = _orient(c, d, a), _orient(c, d, b)
+        if np.any((o1 * o2 < 0) & (o3 * o4 < 0)):
             return True
     return False
 
@@ -95,9 +137,10 @@ def as_contour(points: object) -> np.ndarray:
             f"a contour needs at least {MIN_POINTS} distinct points, got {distinct}"
         )
     extent = float(np.max(np.ptp(arr, axis=0)))
+    # crossing first: a figure-eight's lobes cancel, so its signed area is about zero too
+    if polygon_self_intersects(arr):
+        raise ValueError("the contour intersects itself; a formation shape must be a simple curve")
     area = polygon_signed_area(arr)
     if extent == 0.0 or abs(area) <= 1e-9 * extent * extent:
         raise ValueError("the contour has zero area (duplicate or collinear points)")
-    if polygon_self_intersects(arr):
-        raise ValueError("the contour intersects itself; a formation shape must be a simple curve")
     return arr
