@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_env._numba_cache import drop_stale_cache
+from formation_env._parallel_guard import parallel_section
 from formation_env.core.closest import TASK_COLUMNS, closest_block, table_point
 from formation_env.core.reductions import swarm_range
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
@@ -742,7 +743,8 @@ def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
         latched.reshape(M), use_cells, means, all_in,
     )
     if parallel:
-        _step_parallel(*args, nchunks)
+        with parallel_section():  # workqueue layer: one launch at a time
+            _step_parallel(*args, nchunks)
     else:
         _step_serial(*args)
     return (pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase, latched,

@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from formation_env.shapes.kernels import PARALLEL_THRESHOLD
+
 if TYPE_CHECKING:
     from formation_env.shapes.shape import Shape
 
@@ -79,8 +81,12 @@ def grid_sign_errors(
     ys = np.linspace(-half, half, grid) + shape.center[1]
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
     pts = np.stack([gx, gy], axis=-1)
-    f = shape.ip(pts)
-    dist, _ = shape._tree.query(pts.reshape(-1, 2))
+    flat = pts.reshape(-1, 2)
+    # below the parallel kernel's threshold: construction then needs only the serial one
+    step = PARALLEL_THRESHOLD - 1
+    f = np.concatenate([shape.ip(flat[i : i + step]) for i in range(0, len(flat), step)])
+    f = f.reshape(grid, grid)
+    dist, _ = shape._tree.query(flat)
     far = dist.reshape(grid, grid) > SIGN_MARGIN * shape.size
     inside = _grid_inside(shape._curve, xs, ys)
     return int(np.sum(far & ((f < 0) != inside)))

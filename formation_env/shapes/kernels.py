@@ -17,6 +17,7 @@ import numba
 import numpy as np
 
 from formation_env._numba_cache import drop_stale_cache
+from formation_env._parallel_guard import parallel_section
 from formation_env.shapes._ip_unrolled import SIZE as UNROLLED_SIZE
 from formation_env.shapes._ip_unrolled import ip_block_unrolled
 
@@ -155,7 +156,8 @@ def ip_and_gradient(
     ox, oy = float(center[0]), float(center[1])
     inv = 1.0 / float(scale)
     if n >= PARALLEL_THRESHOLD:
-        _parallel(flat, ox, oy, inv, cheb_coeffs, f, grad, numba.get_num_threads())
+        with parallel_section():
+            _parallel(flat, ox, oy, inv, cheb_coeffs, f, grad, numba.get_num_threads())
     else:
         _serial(flat, ox, oy, inv, cheb_coeffs, f, grad)
     return f.reshape(lead), grad.reshape(lead + (2,))
@@ -389,8 +391,9 @@ def closest_on_curve(
     dist = np.empty(n)
     co = np.ascontiguousarray(coeffs, dtype=np.float64)
     if n >= PARALLEL_THRESHOLD // 8:
-        _closest_parallel(float(a0), float(c0), co, coarse, p, theta, dist,
-                          numba.get_num_threads())
+        with parallel_section():
+            _closest_parallel(float(a0), float(c0), co, coarse, p, theta, dist,
+                              numba.get_num_threads())
     else:
         _closest_serial(float(a0), float(c0), co, coarse, p, theta, dist)
     return theta, dist
