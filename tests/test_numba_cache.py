@@ -43,9 +43,7 @@ def _copy_package(tmp_path: Path) -> Path:
 def _run(
     root: Path, code: str, env_extra: dict[str, str], prefix: tuple[str, ...] = ()
 ) -> subprocess.CompletedProcess[str]:
-    env = {
-        k: v for k, v in os.environ.items() if not k.startswith("NUMBA_") and k != "PYTHONPATH"
-    }
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_") and k != "PYTHONPATH"}
     env.update({"PYTHONPATH": str(root), **env_extra})
     return subprocess.run(
         [*prefix, sys.executable, "-c", code],
