@@ -30,7 +30,7 @@ def check_finite_array(name: str, value: object, shape_tail: tuple[int, ...] = (
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be a numeric array, got {type(value).__name__}") from exc
-    if shape_tail and (arr.ndim < len(shape_tail) or arr.shape[-len(shape_tail):] != shape_tail):
+    if shape_tail and (arr.ndim < len(shape_tail) or arr.shape[-len(shape_tail) :] != shape_tail):
         raise ValueError(
             f"{name} must have shape (..., {', '.join(map(str, shape_tail))}), got {arr.shape}"
         )
@@ -92,9 +92,9 @@ def polygon_self_intersects(points: np.ndarray, chunk: int = 1 << 20) -> bool:
     """Whether two non-adjacent edges of the closed polygon ``points: (M, 2)`` cross.
 
     Only edges that share a cell of a uniform grid are tested (:func:`_candidate_pairs`):
-    10⁵ points take well under a second. Touching at a shared vertex of adjacent edges is
-    not a crossing; a crossing is a proper one (each edge's ends strictly on both sides
-    of the other).
+    10⁵ points take about a second. Non-adjacent edges that touch (a vertex on another
+    edge, as where a figure-eight's lobes meet) count as well: the curve is then not
+    simple. Adjacent edges share their common vertex only.
     """
     p = np.asarray(points, dtype=np.float64)
     q = np.roll(p, -1, axis=0)
@@ -110,9 +110,26 @@ def polygon_self_intersects(points: np.ndarray, chunk: int = 1 << 20) -> bool:
         a, b, c, d = p[i], q[i], p[j], q[j]
         o1, o2 = _orient(a, b, c), _orient(a, b, d)
         o3, o4 = _orient(c, d, a), _orient(c, d, b)
-        if np.any((o1 * o2 < 0) & (o3 * o4 < 0)):
+        cross = (o1 * o2 < 0) & (o3 * o4 < 0)
+        touch = (
+            ((o1 == 0) & _on_box(a, b, c))
+            | ((o2 == 0) & _on_box(a, b, d))
+            | ((o3 == 0) & _on_box(c, d, a))
+            | ((o4 == 0) & _on_box(c, d, b))
+        )
+        if np.any(cross | touch):
             return True
     return False
+
+
+def _on_box(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Whether ``c`` (collinear with segment ab) lies on it: inside its bounding box."""
+    return (
+        (np.minimum(a[:, 0], b[:, 0]) <= c[:, 0])
+        & (c[:, 0] <= np.maximum(a[:, 0], b[:, 0]))
+        & (np.minimum(a[:, 1], b[:, 1]) <= c[:, 1])
+        & (c[:, 1] <= np.maximum(a[:, 1], b[:, 1]))
+    )
 
 
 def as_contour(points: object) -> np.ndarray:
@@ -133,14 +150,17 @@ def as_contour(points: object) -> np.ndarray:
         arr = arr[keep]
     distinct = len(np.unique(arr, axis=0)) if len(arr) else 0
     if distinct < MIN_POINTS:
-        raise ValueError(
-            f"a contour needs at least {MIN_POINTS} distinct points, got {distinct}"
-        )
+        raise ValueError(f"a contour needs at least {MIN_POINTS} distinct points, got {distinct}")
     extent = float(np.max(np.ptp(arr, axis=0)))
-    # crossing first: a figure-eight's lobes cancel, so its signed area is about zero too
-    if polygon_self_intersects(arr):
-        raise ValueError("the contour intersects itself; a formation shape must be a simple curve")
     area = polygon_signed_area(arr)
+    crossing = "the contour intersects itself; a formation shape must be a simple curve"
     if extent == 0.0 or abs(area) <= 1e-9 * extent * extent:
+        # a figure-eight's lobes cancel too: zero area, but it is two-dimensional
+        centred = arr - arr.mean(axis=0)
+        sv = np.linalg.svd(centred, compute_uv=False)
+        if sv[1] > 1e-9 * sv[0] and polygon_self_intersects(arr):
+            raise ValueError(crossing)
         raise ValueError("the contour has zero area (duplicate or collinear points)")
+    if polygon_self_intersects(arr):
+        raise ValueError(crossing)
     return arr
