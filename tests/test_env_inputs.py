@@ -48,12 +48,21 @@ def test_vector_env_names_the_seed_problem() -> None:
 
 
 def test_unknown_reset_options_are_refused() -> None:
-    for env in _envs():
+    for env in _envs()[1:]:
         env.reset(seed=0, options={})
         with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['bogus'\]"):
             env.reset(seed=0, options={"bogus": 1})
         with pytest.raises(ValueError, match="options must be a dict"):
             env.reset(seed=0, options=["reset_mask"])
+
+
+def test_unknown_reset_options_warn_in_pettingzoo() -> None:
+    # PettingZoo's conformance tests reset with an arbitrary key: a warning, not an error
+    env = FormationParallelEnv(**SMALL)
+    with pytest.warns(UserWarning, match=r"unknown reset option\(s\) \['bogus'\]"):
+        env.reset(seed=0, options={"bogus": 1})
+    with pytest.raises(ValueError, match="options must be a dict"):
+        env.reset(seed=0, options=["reset_mask"])
 
 
 def test_masked_reset_seeds_only_the_masked_sub_envs() -> None:

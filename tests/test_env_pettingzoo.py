@@ -46,6 +46,8 @@ def _random_actions(env: FormationParallelEnv, rng: np.random.Generator) -> dict
 def test_parallel_api(kwargs):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        # the checker resets with options={"options": 1} on purpose; the env warns of it
+        warnings.filterwarnings("ignore", message=r"unknown reset option")
         parallel_api_test(parallel_env(**kwargs), num_cycles=40)
 
 
@@ -53,6 +55,8 @@ def test_parallel_api(kwargs):
 def test_aec_api(kwargs):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        # the checker resets with options={"options": 1} on purpose; the env warns of it
+        warnings.filterwarnings("ignore", message=r"unknown reset option")
         api_test(parallel_to_aec(parallel_env(**kwargs)), num_cycles=20)
 
 

@@ -7,6 +7,7 @@ raise :class:`ValueError`; out-of-range values are clipped by the core.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -63,11 +64,20 @@ def check_seed(seed: Any) -> int | None:
     return int(seed)
 
 
-def check_reset_options(options: Any, allowed: Sequence[str] = ()) -> dict[str, Any]:
-    """``options`` as a dict, refusing keys the env does not know (they would be ignored).
+def check_reset_options(
+    options: Any, allowed: Sequence[str] = (), *, strict: bool = True
+) -> dict[str, Any]:
+    """``options`` as a dict; a key the env does not know is refused, never ignored.
+
+    Args:
+        options: what ``reset`` was given.
+        allowed: the keys the env understands.
+        strict: raise on an unknown key. The PettingZoo envs pass ``False`` and warn
+            instead: PettingZoo's own conformance tests (``api_test``, ``parallel_api_test``)
+            reset with an arbitrary key and expect it to be accepted.
 
     Raises:
-        ValueError: ``options`` is not a mapping or holds an unknown key.
+        ValueError: ``options`` is not a mapping, or (``strict``) holds an unknown key.
     """
     if options is None:
         return {}
@@ -76,7 +86,10 @@ def check_reset_options(options: Any, allowed: Sequence[str] = ()) -> dict[str, 
     unknown = sorted(str(k) for k in options if k not in allowed)
     if unknown:
         valid = f"valid options: {sorted(allowed)}" if allowed else "this env takes no options"
-        raise ValueError(f"unknown reset option(s) {unknown}; {valid}")
+        message = f"unknown reset option(s) {unknown}; {valid}"
+        if strict:
+            raise ValueError(message)
+        warnings.warn(message + " (ignored)", UserWarning, stacklevel=3)
     return dict(options)
 
 
@@ -91,7 +104,9 @@ def _numeric(value: Any, what: str) -> NDArray[np.float64]:
     except (TypeError, ValueError):
         raise ValueError(f"{what} is not numeric: {value!r}") from None
     if raw.dtype.kind not in "iuf":
-        raise ValueError(f"{what} must hold real numbers, got dtype {raw.dtype} ({value!r:.80})")
+        raise ValueError(
+            f"{what} is not numeric (real numbers only): got dtype {raw.dtype} ({value!r:.80})"
+        )
     return np.asarray(raw, dtype=np.float64)
 
 

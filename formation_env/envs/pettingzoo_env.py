@@ -257,7 +257,7 @@ class FormationParallelEnv(ParallelEnv):
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, dict[str, Any]]]:
         """Start an episode; ``seed`` reseeds ``np_random`` (same seed, same episode)."""
         seed = check_seed(seed)
-        check_reset_options(options)
+        check_reset_options(options, strict=False)
         if seed is not None:
             self._np_random, self._np_random_seed = seeding.np_random(seed)
         self.core.reset([self.np_random])
