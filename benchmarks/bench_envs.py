@@ -10,7 +10,8 @@ the table reports medians over rounds and the *ratio*, which is what the targets
 
 Cases
     1. PettingZoo Parallel API, one swarm of N = 6 unicycles on the degree-14 star, random
-       actions, vs ``mpe2.simple_spread_v3`` (continuous actions, N = 6).
+       actions, vs ``mpe2.simple_spread_v3`` (``simple_spread_v4`` on mpe2 1.2;
+       continuous actions, N = 6).
     2. The native vector env, agent-steps/s at (B, N) = (4096, 5) and (1024, 50), vs a
        VMAS swarm of ``DiffDrive`` agents observing their two nearest neighbours (a small
        scenario written here on VMAS's public API; no collisions, CPU).
@@ -168,10 +169,18 @@ def _ours_vector(b: int, n: int, seed: int = 0, **kw: Any) -> Step:
 
 
 # ---------------------------------------------------------------------- peers
-def _mpe2_parallel(n: int, seed: int = 0) -> Step:
-    from mpe2 import simple_spread_v3
+def _mpe2_spread() -> Any:
+    """mpe2's simple-spread module: ``simple_spread_v3`` (mpe2 <= 1.1, the documented
+    figures) or ``simple_spread_v4`` (mpe2 1.2 ships only that one, same arguments)."""
+    try:
+        from mpe2 import simple_spread_v3 as spread
+    except ImportError:
+        from mpe2 import simple_spread_v4 as spread
+    return spread
 
-    env = simple_spread_v3.parallel_env(N=n, continuous_actions=True, max_cycles=10**9)
+
+def _mpe2_parallel(n: int, seed: int = 0) -> Step:
+    env = _mpe2_spread().parallel_env(N=n, continuous_actions=True, max_cycles=10**9)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     acts = [
