@@ -17,7 +17,7 @@ from typing import Any
 from formation_env import _numba_cache  # noqa: F401
 from formation_env.registration import register_envs
 
-__all__ = ["env", "parallel_env", "raw_env", "formation_v0", "shapes", "__version__"]
+__all__ = ["env", "parallel_env", "raw_env", "formation_v0", "shapes", "warmup", "__version__"]
 
 __version__ = "0.1.0"
 
@@ -30,6 +30,10 @@ def __getattr__(name: str) -> Any:
         from formation_env import formation_v0
 
         return getattr(formation_v0, name)
+    if name == "warmup":
+        from formation_env.precompile import warmup
+
+        return warmup
     if name in ("formation_v0", "shapes"):
         import importlib
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 import functools
 import glob
 import hashlib
+import logging
 import os
 import re
 import warnings
@@ -33,7 +34,15 @@ from typing import Any
 
 from numba.core import caching
 
-__all__ = ["CACHE_FALLBACK_WARNING", "dependency_hash", "drop_stale_cache", "install"]
+__all__ = [
+    "CACHE_FALLBACK_WARNING",
+    "COLD_START_SECONDS",
+    "announce_if_cold",
+    "dependency_hash",
+    "drop_stale_cache",
+    "install",
+    "is_cached",
+]
 
 _PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
 _PACKAGE = os.path.basename(_PACKAGE_DIR)
@@ -48,6 +57,10 @@ CACHE_FALLBACK_WARNING = (
     "and the user cache are read-only); kernels are compiled in every process, uncached"
 )
 _warned: set[str] = set()
+#: import to first step with an empty cache, measured on the reference 2-core machine
+#: (``python -m benchmarks.bench_coldstart``; docs/performance.md)
+COLD_START_SECONDS = 30
+_announced = False
 #: numba's locator registry (named ``_CacheImpl`` before numba 0.62)
 _IMPL: Any = getattr(caching, "CacheImpl", None) or caching._CacheImpl
 
@@ -236,6 +249,42 @@ def install() -> None:
         classes.insert(0, PackageCacheLocator)
     caching.Cache.load_overload = _load_overload
     caching.Cache.save_overload = _save_overload
+
+
+def is_cached(dispatcher: Any) -> bool:
+    """Whether ``dispatcher`` (a ``numba.njit(cache=True)`` function) has a fresh cache
+    entry, i.e. will load instead of compiling. Errs on the side of True."""
+    try:
+        cache = dispatcher._cache
+        loc = _ours(cache)
+        if loc is not None and loc.uncached:
+            return False
+        return bool(cache._cache_file._load_index())
+    except Exception:
+        return True
+
+
+def announce_if_cold(dispatcher: Any) -> None:
+    """Tell the user, once per process, that the kernels are about to compile.
+
+    Why: a cold first step takes half a minute with no output otherwise. The message goes
+    to the ``formation_env`` logger (shown on stderr by default, silenced like any log).
+    """
+    global _announced
+    if _announced:
+        return
+    _announced = True
+    if is_cached(dispatcher):
+        return
+    loc = _ours(getattr(dispatcher, "_cache", None))
+    uncached = loc is not None and loc.uncached
+    where = "in every process: no writable cache" if uncached else "first run only"
+    logging.getLogger("formation_env").warning(
+        "formation_env: compiling kernels, about %d s (%s; formation_env.warmup() does it "
+        "ahead of time)",
+        COLD_START_SECONDS,
+        where,
+    )
 
 
 def drop_stale_cache(module_file: str, *dependencies: str) -> None:

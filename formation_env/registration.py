@@ -31,13 +31,15 @@ _ENTRY = "formation_env.envs.gym_env:FormationEnv"
 _VECTOR_ENTRY = "formation_env.envs.vector_env:FormationVectorEnv"
 
 def random_shape_sampler(rng: Any) -> Any:
-    """A new random 7-harmonic shape per episode, drawn from the env's ``np_random``.
+    """A random 7-harmonic shape per episode, drawn from the env's ``np_random``: one of
+    the prebuilt pool :func:`formation_env.shapes.pool.default_pool` (each shape and its
+    closest-point grid are built once per process, not at every episode).
 
     A module-level function (not a lambda) so that envs using it pickle.
     """
-    from formation_env.shapes import random_shape
+    from formation_env.shapes.pool import sample_from_default_pool
 
-    return random_shape(rng, n_harmonics=7)
+    return sample_from_default_pool(rng)
 
 
 #: preset keyword arguments of each Gymnasium id

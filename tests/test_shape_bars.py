@@ -51,7 +51,7 @@ def test_library_shapes_are_immutable() -> None:
     star = get_shape("star")
     before = star.ip(np.array([[0.3, 0.2]]))
     for arr in (star.coeffs, star.center, star.implicit.cheb_coeffs, star.implicit.center,
-                star.ip_coefficients, star._curve, star._coarse):  # fmt: skip
+                star.ip_coefficients):  # fmt: skip
         with pytest.raises(ValueError, match="read-only"):
             arr[...] = 0.0
     for attr in ("a0", "c0", "coeffs", "name", "_ip"):

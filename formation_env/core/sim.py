@@ -156,6 +156,14 @@ def check_shape_fits(shape: Any, config: TaskConfig) -> Any:
     return shape
 
 
+def _announce_compilation() -> None:
+    """Tell the user once if the fused step (the longest compilation) is not cached."""
+    from formation_env._numba_cache import announce_if_cold
+    from formation_env.core.fast import _step_serial
+
+    announce_if_cold(_step_serial)
+
+
 def resolve_shape(spec: Any) -> Any:
     """A ``Shape`` from a library name, a file path or a ``Shape``."""
     from formation_env.shapes import Shape, load_shape
@@ -204,6 +212,8 @@ class FormationCore:
         self.N = config.n_robots
         B, N = self.B, self.N
         check_memory(B, N)
+        if fast:
+            _announce_compilation()
         self._check_spawn_density()
         self._fixed_shape = (
             None

@@ -9,11 +9,13 @@ from formation_env.shapes.library import (
     random_shape,
     shape_builders,
 )
+from formation_env.shapes.pool import ShapePool
 from formation_env.shapes.shape import MAX_HARMONICS, Shape
 
 __all__ = [
     "MAX_HARMONICS",
     "Shape",
+    "ShapePool",
     "get_shape",
     "list_shapes",
     "load_shape",

@@ -44,9 +44,20 @@ def curve_residual(shape: Shape) -> np.ndarray:
     """``|F|/‖∇F‖ / size`` at 8192 equally spaced curve parameters: the first-order
     distance from the curve to the IP's zero set, relative to the shape's size."""
     theta = np.linspace(0.0, 2.0 * np.pi, _RESIDUAL_SAMPLES, endpoint=False)
-    f_c, g_c = shape.ip_and_gradient(shape.efd(theta))
+    f_c, g_c = _serial_ip(shape, shape.efd(theta))
     gn = np.linalg.norm(g_c, axis=-1)
     return np.abs(f_c) / np.maximum(gn, 1e-300) / shape.size
+
+
+def _serial_ip(shape: Shape, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """F and ∇F at ``pts (K, 2)`` in chunks below the parallel kernel's threshold.
+
+    Why: these checks run at every shape construction; staying on the serial kernel (which
+    construction compiles anyway) spares a cold start the parallel kernel's compilation.
+    """
+    step = PARALLEL_THRESHOLD - 1
+    parts = [shape.ip_and_gradient(pts[i : i + step]) for i in range(0, len(pts), step)]
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
 def _grid_inside(curve: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
@@ -82,10 +93,7 @@ def grid_sign_errors(
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
     pts = np.stack([gx, gy], axis=-1)
     flat = pts.reshape(-1, 2)
-    # below the parallel kernel's threshold: construction then needs only the serial one
-    step = PARALLEL_THRESHOLD - 1
-    f = np.concatenate([shape.ip(flat[i : i + step]) for i in range(0, len(flat), step)])
-    f = f.reshape(grid, grid)
+    f = _serial_ip(shape, flat)[0].reshape(grid, grid)
     dist, _ = shape._tree.query(flat)
     far = dist.reshape(grid, grid) > SIGN_MARGIN * shape.size
     inside = _grid_inside(shape._curve, xs, ys)

@@ -6,8 +6,10 @@ simulations (whose single robot starts at (2.5, -2)).
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import os
+from collections import OrderedDict
 from collections.abc import Callable
 from functools import lru_cache
 from typing import Any
@@ -195,7 +197,8 @@ def get_shape(name: str, **params: Any) -> Shape:
 def load_shape(name_or_path: str | os.PathLike[str] | Shape, **params: Any) -> Shape:
     """A :class:`Shape` from a library name, a contour file's path, or a Shape itself.
 
-    This is what every ``--shape`` option of the CLI accepts.
+    This is what every ``--shape`` option of the CLI accepts. Files are cached by their
+    content (an unchanged file gives the same Shape object, so its grids are reused).
     """
     if isinstance(name_or_path, Shape):
         return name_or_path
@@ -203,10 +206,40 @@ def load_shape(name_or_path: str | os.PathLike[str] | Shape, **params: Any) -> S
     if text in _BUILDERS:
         return get_shape(text, **params)
     if os.path.isfile(text):
-        return Shape.from_file(text, **params)
+        return _load_file(text, params)
     raise ValueError(
         f"{text!r} is neither a library shape ({', '.join(list_shapes())}) nor a contour file"
     )
+
+
+#: contour files fitted so far, by content: (sha256, file name, params) -> Shape
+_FILE_SHAPES: OrderedDict[tuple[str, str, tuple[tuple[str, Any], ...]], Shape] = OrderedDict()
+_FILE_CACHE_SIZE = 32
+
+
+def _load_file(path: str, params: dict[str, Any]) -> Shape:
+    """``Shape.from_file``, cached by the file's content hash.
+
+    Why: an env built from a contour file would otherwise refit the EFD and the IP and
+    rebuild the closest-point grid (cached per Shape object) at every construction,
+    ~0.7 s each; an edited file has another hash and is fitted anew.
+    """
+    with open(path, "rb") as f:
+        digest = hashlib.sha256(f.read()).hexdigest()
+    try:
+        key = (digest, os.path.basename(path), tuple(sorted(params.items())))
+        hash(key)
+    except TypeError as exc:
+        raise ValueError(f"shape parameters must be plain numbers: {exc}") from exc
+    shape = _FILE_SHAPES.get(key)
+    if shape is None:
+        shape = Shape.from_file(path, **params)
+        _FILE_SHAPES[key] = shape
+        while len(_FILE_SHAPES) > _FILE_CACHE_SIZE:
+            _FILE_SHAPES.popitem(last=False)
+    else:
+        _FILE_SHAPES.move_to_end(key)
+    return shape
 
 
 def random_shape(

@@ -92,12 +92,14 @@ class Shape:
             np.arange(_COARSE_SAMPLES) * (2.0 * np.pi / _COARSE_SAMPLES),
         )
         self._ip = self._build_ip()
+        # private writeable copies for the kernels: numba compiles one specialisation per
+        # array type, and the fused step passes writeable arrays too (one compilation)
+        self._kernel_center = np.array(self._ip.center)
+        self._kernel_cheb = np.array(self._ip.cheb_coeffs)
         if not _checked:
             from formation_env.shapes.diagnostics import check_bars
 
             check_bars(self)
-        for arr in (self._theta_samples, self._curve, self._coarse):
-            arr.setflags(write=False)
         self._frozen = True
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -248,8 +250,7 @@ class Shape:
     # ------------------------------------------------------------------ IP
     def ip_and_gradient(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """F ``(...,)`` and its analytic gradient ``(..., 2)`` in one pass (the fast kernel)."""
-        ip = self._ip
-        return ip_and_gradient(_points(xy), ip.center, ip.scale, ip.cheb_coeffs)
+        return ip_and_gradient(_points(xy), self._kernel_center, self._ip.scale, self._kernel_cheb)
 
     def ip(self, xy: np.ndarray) -> np.ndarray:
         """F at ``xy: (..., 2)``, shaped ``(...,)``."""
@@ -312,7 +313,9 @@ class Shape:
         top = int(np.nonzero(amp > 1e-14 * amp.max())[0].max()) + 1
         raw = build_implicit(self.a0, self.c0, self.coeffs[:top], self._curve)
         # normalise: arc-length mean of ‖∇F‖ over the curve = 1, and F < 0 inside
-        f, g = ip_and_gradient(self._curve, raw.center, raw.scale, raw.cheb_coeffs)
+        f, g = ip_and_gradient(
+            self._curve, np.array(raw.center), raw.scale, np.array(raw.cheb_coeffs)
+        )
         speed = np.linalg.norm(self.efd_derivative(self._theta_samples), axis=-1)
         mean_grad = float(np.sum(np.linalg.norm(g, axis=-1) * speed) / np.sum(speed))
         ip = raw.scaled(1.0 / mean_grad)

@@ -1,0 +1,38 @@
+"""Compile (or load from the cache) every kernel a typical run needs, ahead of time.
+
+Why: with a cold numba cache the first env step compiles the fused kernel, about half a
+minute on a small machine. ``formation_env.warmup()`` does it once, up front (e.g. after
+installing, or in a container image build), so that later runs start in about a second.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+__all__ = ["warmup"]
+
+
+def warmup(*, parallel: bool = False) -> float:
+    """Build and step small envs of both robot models; returns the seconds it took.
+
+    Args:
+        parallel: also compile the multi-threaded step used from 2,048 robots per batch
+            on (about 20 s more when cold).
+
+    The compiled code goes to numba's cache (see :mod:`formation_env._numba_cache`),
+    so a second call, in this or a later process, takes about a second.
+    """
+    from formation_env.config import TaskConfig
+    from formation_env.core.sim import FormationCore
+
+    t0 = time.perf_counter()
+    cases = [("unicycle", 1, 6), ("point", 1, 6)]
+    if parallel:
+        cases.append(("unicycle", 512, 5))
+    for dynamics, swarms, n in cases:
+        core = FormationCore(TaskConfig(dynamics=dynamics, n_robots=n), swarms)
+        core.reset([np.random.default_rng(i) for i in range(swarms)])
+        core.step(np.zeros((swarms, n, 2)))
+    return time.perf_counter() - t0
