@@ -154,3 +154,36 @@ def test_workqueue_layer_serialises_parallel_kernels_across_threads(tmp_path: Pa
     out = _run(root, code, {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "2"})
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["workqueue", "0"]
+
+
+@pytest.mark.slow
+def test_workqueue_layer_two_threads_stepping_two_vector_envs() -> None:
+    code = textwrap.dedent(
+        """
+        import threading
+        import numpy as np
+        from formation_env.envs.vector_env import FormationVectorEnv
+        envs = [FormationVectorEnv(num_envs=512, n_robots=5) for _ in range(2)]
+        for e in envs:
+            e.reset(seed=0)
+        ref = [e.step(np.zeros((512, 10)))[0] for e in envs]
+        errors = []
+        def work(e):
+            try:
+                for _ in range(20):
+                    e.step(np.zeros((512, 10)))
+            except Exception as exc:
+                errors.append(exc)
+        threads = [threading.Thread(target=work, args=(e,)) for e in envs]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        import numba
+        print(numba.threading_layer(), len(errors))
+        """
+    )
+    root = Path(formation_env.__file__).parent.parent
+    out = _run(root, code, {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "2"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["workqueue", "0"]
