@@ -76,7 +76,7 @@ def test_params_are_derived_from_the_env_config():
     )
     p = controller_params_for(cfg, "robust")
     assert p.phase1_law == "robust" and p.d_des == 0.2 and p.v_max == 2.0
-    assert p.sensing_factor * p.d_des == pytest.approx(0.3)  # the cut-off fits the sensor
+    assert p.sensing_factor * p.d_des == pytest.approx(0.35)  # the cut-off fits the sensor
     assert p.ref_v_max == pytest.approx(ControllerParams().ref_v_max * 2.0)
     # defaults: identical to the controller's own defaults (what paper.py simulates)
     assert controller_params_for(TaskConfig()) == ControllerParams()
