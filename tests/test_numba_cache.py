@@ -57,6 +57,7 @@ def _run(
 
 def _edit_mod_2pi(root: Path) -> None:
     path = root / "formation_env" / "shapes" / "kernels.py"
+    path.chmod(path.stat().st_mode | stat.S_IWUSR)
     text = path.read_text()
     old = "    if 0.0 < x < _TWO_PI:\n        return x\n"
     assert old in text
@@ -75,6 +76,34 @@ def test_edit_of_an_inlined_function_invalidates_numba_cache_dir(tmp_path: Path)
     second = _run(root, RUN_PROBE, env)
     assert second.returncode == 0, second.stderr
     assert second.stdout.strip() == "11.0"  # recompiled, not the old machine code
+
+
+def _without_dac_override() -> tuple[str, ...]:
+    """A command prefix under which root obeys file permissions (empty for other users)."""
+    if os.geteuid() != 0:
+        return ()
+    setpriv = shutil.which("setpriv")
+    if setpriv is None:  # pragma: no cover
+        pytest.skip("running as root without setpriv: cannot make a directory read-only")
+    caps = "-dac_override,-dac_read_search,-fowner"
+    return (setpriv, f"--inh-caps={caps}", f"--bounding-set={caps}")
+
+
+def test_edit_of_an_inlined_function_invalidates_the_user_wide_cache(tmp_path: Path) -> None:
+    root = _copy_package(tmp_path)
+    _read_only(root)  # no __pycache__ next to the sources: numba's user-wide fallback
+    home = tmp_path / "home"
+    env = {"HOME": str(home), "XDG_CACHE_HOME": str(home / ".cache")}
+    prefix = _without_dac_override()
+    first = _run(root, RUN_PROBE, env, prefix)
+    assert first.returncode == 0, first.stderr
+    assert first.stdout.strip() == "1.0"
+    assert list((home / ".cache").rglob("*probe*.nbi")), "not cached in the user-wide cache"
+    assert not list(root.rglob("*.nbi"))
+    _edit_mod_2pi(root)  # this process may write (the subprocess may not)
+    second = _run(root, RUN_PROBE, env, prefix)
+    assert second.returncode == 0, second.stderr
+    assert second.stdout.strip() == "11.0"
 
 
 def test_corrupted_cache_entries_are_dropped_and_recompiled(tmp_path: Path) -> None:
@@ -109,13 +138,7 @@ def test_read_only_install_and_home_compile_uncached_with_one_warning(tmp_path: 
     home.mkdir()
     _read_only(root)
     _read_only(home)
-    prefix: tuple[str, ...] = ()
-    if os.geteuid() == 0:  # root writes through permissions unless it drops the capability
-        setpriv = shutil.which("setpriv")
-        if setpriv is None:  # pragma: no cover
-            pytest.skip("running as root without setpriv: cannot make a directory read-only")
-        caps = "-dac_override,-dac_read_search,-fowner"
-        prefix = (setpriv, f"--inh-caps={caps}", f"--bounding-set={caps}")
+    prefix = _without_dac_override()
     code = "import formation_env, warnings; " + RUN_PROBE
     env = {"HOME": str(home), "XDG_CACHE_HOME": str(home / ".cache")}
     out = _run(root, code, env, prefix)
