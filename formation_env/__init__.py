@@ -13,8 +13,6 @@ from __future__ import annotations
 
 from typing import Any
 
-# first: installs the cache locator before any kernel is decorated (see its docstring)
-from formation_env import _numba_cache  # noqa: F401
 from formation_env.registration import register_envs
 
 __all__ = ["env", "parallel_env", "raw_env", "formation_v0", "shapes", "warmup", "__version__"]

@@ -6,8 +6,8 @@ the function only. A kernel that compiles in functions or constants from another
 would keep serving old machine code after an edit there, whether the cache sits in
 ``__pycache__``, in ``NUMBA_CACHE_DIR`` or in the user-wide fallback directory.
 
-:func:`install` (run when this module is first imported, which the package's
-``__init__`` does before any kernel is decorated) puts
+:func:`install` (run when this module is first imported, which the ``core`` and
+``shapes`` packages, home of every kernel, do before anything else) puts
 a cache locator in front of numba's own for the functions of this package. It delegates
 the choice of directory to numba's locators and changes three things:
 
@@ -92,14 +92,14 @@ def _imports(path: str) -> list[str]:
     found: list[str] = []
     for m in _IMPORT_RE.finditer(text):
         dotted = m.group(1) or m.group(3)
+        names = re.findall(r"\w+", re.sub(r"#[^\n]*", "", m.group(2))) if m.group(2) else []
+        subs = [_module_file(f"{dotted}.{name}") for name in names]
+        found.extend(sub for sub in subs if sub)
+        # the module itself, unless every imported name is a submodule of it (then only
+        # those are compiled in: ``from formation_env import _numba_cache``)
         target = _module_file(dotted)
-        if target:
+        if target and (not names or not all(subs)):
             found.append(target)
-        if m.group(2):
-            for name in re.findall(r"\w+", m.group(2).split("#")[0]):
-                sub = _module_file(f"{dotted}.{name}")
-                if sub:
-                    found.append(sub)
     return found
 
 

@@ -210,3 +210,30 @@ def test_workqueue_layer_two_threads_stepping_two_vector_envs() -> None:
     out = _run(root, code, {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "2"})
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["workqueue", "0"]
+
+
+def test_every_cached_kernel_uses_the_package_locator() -> None:
+    """The locator is installed before any kernel is decorated, whatever is imported first."""
+    code = textwrap.dedent(
+        """
+        import importlib, pkgutil
+        import formation_env
+        assert "numba" not in __import__("sys").modules  # a bare import stays light
+        bad, seen = [], 0
+        for mod in ("core.kernels", "core.reductions", "core.closest", "core.fast",
+                    "shapes.kernels", "shapes._ip_unrolled"):
+            m = importlib.import_module("formation_env." + mod)
+            for name in dir(m):
+                impl = getattr(getattr(getattr(m, name), "_cache", None), "_impl", None)
+                if impl is not None:
+                    seen += 1
+                    if type(impl.locator).__name__ != "PackageCacheLocator":
+                        bad.append(mod + "." + name)
+        print(seen, bad)
+        """
+    )
+    root = Path(formation_env.__file__).parent.parent
+    out = _run(root, code, {})
+    assert out.returncode == 0, out.stderr[-2000:]
+    seen, bad = out.stdout.split(" ", 1)
+    assert int(seen) > 10 and bad.strip() == "[]"
