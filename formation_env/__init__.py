@@ -16,7 +16,7 @@ from typing import Any
 
 from formation_env.registration import register_envs
 
-__all__ = ["env", "parallel_env", "raw_env", "formation_v0", "shapes", "__version__"]
+__all__ = ["env", "parallel_env", "raw_env", "formation_v0", "shapes", "warmup", "__version__"]
 
 try:  # the one place the version is written is pyproject.toml
     __version__: str = metadata.version("formation-env")
@@ -35,6 +35,10 @@ def __getattr__(name: str) -> Any:
         from formation_env import formation_v0
 
         return getattr(formation_v0, name)
+    if name == "warmup":
+        from formation_env.precompile import warmup
+
+        return warmup
     if name in _LAZY_MODULES:
         import importlib
 
@@ -44,4 +48,4 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     # without this, dir() and tab completion would hide the lazily loaded names
-    return sorted({*globals(), *_LAZY_ENV_FUNCTIONS, *_LAZY_MODULES})
+    return sorted({*globals(), *_LAZY_ENV_FUNCTIONS, *_LAZY_MODULES, "warmup"})

@@ -41,7 +41,8 @@ class Shape:
 
     Build one with :meth:`from_points`, :meth:`from_efd`, :meth:`from_file` or
     :func:`formation_env.shapes.get_shape`. Every method vectorises over any leading
-    shape of its input.
+    shape of its input. A shape is immutable (its arrays are read-only), so one cached
+    library shape can be shared by every env.
 
     Conventions:
         * the parametrisation runs counter-clockwise, whatever the input orientation;
@@ -92,6 +93,22 @@ class Shape:
             np.arange(_COARSE_SAMPLES) * (2.0 * np.pi / _COARSE_SAMPLES),
         )
         self._ip = self._build_ip()
+        # private writeable copies for the kernels: numba compiles one specialisation per
+        # array type, and the fused step passes writeable arrays too (one compilation)
+        self._kernel_center = np.array(self._ip.center)
+        self._kernel_cheb = np.array(self._ip.cheb_coeffs)
+        if not _checked:
+            from formation_env.shapes.diagnostics import check_bars
+
+            check_bars(self)
+        self._frozen = True
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        # shapes are shared (the library caches them): rebinding an attribute of one
+        # would change every env that uses it
+        if getattr(self, "_frozen", False):
+            raise AttributeError(f"a Shape is immutable; cannot set {name!r}")
+        object.__setattr__(self, name, value)
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -194,8 +211,10 @@ class Shape:
 
     @cached_property
     def center(self) -> np.ndarray:
-        """Centre of the curve's bounding box, (2,)."""
-        return 0.5 * (self._curve.min(axis=0) + self._curve.max(axis=0))
+        """Centre of the curve's bounding box, (2,) (read-only: shapes are shared)."""
+        out = 0.5 * (self._curve.min(axis=0) + self._curve.max(axis=0))
+        out.setflags(write=False)
+        return out
 
     @cached_property
     def size(self) -> float:
@@ -241,8 +260,7 @@ class Shape:
     # ------------------------------------------------------------------ IP
     def ip_and_gradient(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """F ``(...,)`` and its analytic gradient ``(..., 2)`` in one pass (the fast kernel)."""
-        ip = self._ip
-        return ip_and_gradient(_points(xy), ip.center, ip.scale, ip.cheb_coeffs)
+        return ip_and_gradient(_points(xy), self._kernel_center, self._ip.scale, self._kernel_cheb)
 
     def ip(self, xy: np.ndarray) -> np.ndarray:
         """F at ``xy: (..., 2)``, shaped ``(...,)``."""
@@ -305,7 +323,9 @@ class Shape:
         top = int(np.nonzero(amp > 1e-14 * amp.max())[0].max()) + 1
         raw = build_implicit(self.a0, self.c0, self.coeffs[:top], self._curve)
         # normalise: arc-length mean of ‖∇F‖ over the curve = 1, and F < 0 inside
-        f, g = ip_and_gradient(self._curve, raw.center, raw.scale, raw.cheb_coeffs)
+        f, g = ip_and_gradient(
+            self._curve, np.array(raw.center), raw.scale, np.array(raw.cheb_coeffs)
+        )
         speed = np.linalg.norm(self.efd_derivative(self._theta_samples), axis=-1)
         mean_grad = float(np.sum(np.linalg.norm(g, axis=-1) * speed) / np.sum(speed))
         ip = raw.scaled(1.0 / mean_grad)

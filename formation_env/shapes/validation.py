@@ -8,6 +8,8 @@ writing a closed polygon and carry no geometric information.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -28,7 +30,7 @@ def check_finite_array(name: str, value: object, shape_tail: tuple[int, ...] = (
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be a numeric array, got {type(value).__name__}") from exc
-    if shape_tail and (arr.ndim < len(shape_tail) or arr.shape[-len(shape_tail):] != shape_tail):
+    if shape_tail and (arr.ndim < len(shape_tail) or arr.shape[-len(shape_tail) :] != shape_tail):
         raise ValueError(
             f"{name} must have shape (..., {', '.join(map(str, shape_tail))}), got {arr.shape}"
         )
@@ -43,34 +45,91 @@ def polygon_signed_area(points: np.ndarray) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
-def polygon_self_intersects(points: np.ndarray, chunk: int = 512) -> bool:
+def _orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
+        c[..., 0] - a[..., 0]
+    )
+
+
+def _candidate_pairs(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Edge pairs ``(i, j)``, ``i < j``, whose edges share a cell of a uniform grid.
+
+    Each edge is entered in every cell its bounding box touches; only edges sharing a cell
+    can cross. The cell is at least the median edge length and about ``extent/√M``, so a
+    contour traced from an image (even spacing) puts O(1) edges in a cell: O(M log M) in
+    all (the sort), against the O(M²) of testing every pair.
+    """
+    m = len(p)
+    lo = np.minimum(p, q)
+    hi = np.maximum(p, q)
+    origin = lo.min(axis=0)
+    extent = float(np.max(hi.max(axis=0) - origin))
+    edge = np.linalg.norm(q - p, axis=1)
+    h = max(extent / math.sqrt(m), float(np.median(edge)), 1e-300)
+    c0 = np.floor((lo - origin) / h).astype(np.int64)  # (M, 2) first cell per axis
+    c1 = np.floor((hi - origin) / h).astype(np.int64)
+    nx = c1[:, 0] - c0[:, 0] + 1
+    ny = c1[:, 1] - c0[:, 1] + 1
+    counts = nx * ny
+    owner = np.repeat(np.arange(m), counts)
+    offset = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+    cx = c0[owner, 0] + offset % nx[owner]
+    cy = c0[owner, 1] + offset // nx[owner]
+    cell = cx * (int(c1[:, 1].max()) + 1) + cy
+    order = np.lexsort((owner, cell))
+    cell, owner = cell[order], owner[order]
+    # group boundaries; pair each entry with the later entries of its group
+    starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+    ends = np.r_[starts[1:], len(cell)]
+    group_end = np.repeat(ends, ends - starts)
+    later = group_end - np.arange(len(cell)) - 1
+    a = np.repeat(np.arange(len(cell)), later)
+    b = a + 1 + (np.arange(len(a)) - np.repeat(np.cumsum(later) - later, later))
+    return owner[a], owner[b]
+
+
+def polygon_self_intersects(points: np.ndarray, chunk: int = 1 << 20) -> bool:
     """Whether two non-adjacent edges of the closed polygon ``points: (M, 2)`` cross.
 
-    Vectorised O(M²) segment test in chunks; contours of a few thousand points take
-    milliseconds. Touching at a shared vertex of adjacent edges is not a crossing.
+    Only edges that share a cell of a uniform grid are tested (:func:`_candidate_pairs`):
+    10⁵ points take about a second. Non-adjacent edges that touch (a vertex on another
+    edge, as where a figure-eight's lobes meet) count as well: the curve is then not
+    simple. Adjacent edges share their common vertex only.
     """
-    p = points
-    q = np.roll(points, -1, axis=0)
+    p = np.asarray(points, dtype=np.float64)
+    q = np.roll(p, -1, axis=0)
     m = len(p)
-    idx = np.arange(m)
-
-    def orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-        return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
-            c[..., 0] - a[..., 0]
-        )
-
-    for start in range(0, m, chunk):
-        i = idx[start : start + chunk]
-        a, b = p[i][:, None, :], q[i][:, None, :]  # (c, 1, 2)
-        c, d = p[None, :, :], q[None, :, :]  # (1, M, 2)
-        o1, o2 = orient(a, b, c), orient(a, b, d)
-        o3, o4 = orient(c, d, a), orient(c, d, b)
+    if m < 4:
+        return False
+    ia, ib = _candidate_pairs(p, q)
+    gap = np.abs(ia - ib)
+    keep = (gap > 1) & (gap != m - 1)
+    ia, ib = ia[keep], ib[keep]
+    for start in range(0, len(ia), chunk):
+        i, j = ia[start : start + chunk], ib[start : start + chunk]
+        a, b, c, d = p[i], q[i], p[j], q[j]
+        o1, o2 = _orient(a, b, c), _orient(a, b, d)
+        o3, o4 = _orient(c, d, a), _orient(c, d, b)
         cross = (o1 * o2 < 0) & (o3 * o4 < 0)
-        gap = np.abs(i[:, None] - idx[None, :])
-        adjacent = (gap <= 1) | (gap == m - 1)
-        if np.any(cross & ~adjacent):
+        touch = (
+            ((o1 == 0) & _on_box(a, b, c))
+            | ((o2 == 0) & _on_box(a, b, d))
+            | ((o3 == 0) & _on_box(c, d, a))
+            | ((o4 == 0) & _on_box(c, d, b))
+        )
+        if np.any(cross | touch):
             return True
     return False
+
+
+def _on_box(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Whether ``c`` (collinear with segment ab) lies on it: inside its bounding box."""
+    return (
+        (np.minimum(a[:, 0], b[:, 0]) <= c[:, 0])
+        & (c[:, 0] <= np.maximum(a[:, 0], b[:, 0]))
+        & (np.minimum(a[:, 1], b[:, 1]) <= c[:, 1])
+        & (c[:, 1] <= np.maximum(a[:, 1], b[:, 1]))
+    )
 
 
 def as_contour(points: object) -> np.ndarray:
@@ -91,13 +150,17 @@ def as_contour(points: object) -> np.ndarray:
         arr = arr[keep]
     distinct = len(np.unique(arr, axis=0)) if len(arr) else 0
     if distinct < MIN_POINTS:
-        raise ValueError(
-            f"a contour needs at least {MIN_POINTS} distinct points, got {distinct}"
-        )
+        raise ValueError(f"a contour needs at least {MIN_POINTS} distinct points, got {distinct}")
     extent = float(np.max(np.ptp(arr, axis=0)))
     area = polygon_signed_area(arr)
+    crossing = "the contour intersects itself; a formation shape must be a simple curve"
     if extent == 0.0 or abs(area) <= 1e-9 * extent * extent:
+        # a figure-eight's lobes cancel too: zero area, but it is two-dimensional
+        centred = arr - arr.mean(axis=0)
+        sv = np.linalg.svd(centred, compute_uv=False)
+        if sv[1] > 1e-9 * sv[0] and polygon_self_intersects(arr):
+            raise ValueError(crossing)
         raise ValueError("the contour has zero area (duplicate or collinear points)")
     if polygon_self_intersects(arr):
-        raise ValueError("the contour intersects itself; a formation shape must be a simple curve")
+        raise ValueError(crossing)
     return arr
