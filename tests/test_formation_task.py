@@ -211,6 +211,8 @@ def test_v1_ids_have_vector_and_pettingzoo_counterparts(env_id):
     if spec.env_kwargs.get("n_robots", 6) <= 6:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
+            # PettingZoo's checker resets with options={"options": 1}: a warning by design
+            warnings.filterwarnings("ignore", message="unknown reset option")
             parallel_api_test(p, num_cycles=20)
 
 
