@@ -6,14 +6,18 @@
 * :class:`Policy` — the protocol every evaluated policy satisfies (PPO checkpoints too);
   :class:`BatchPolicy` — the optional batched form.
 * :func:`evaluate`, :func:`compare` — every policy on the same seeds, with the metrics of
-  :mod:`baselines.evaluate` and 95 % confidence intervals.
+  :mod:`formation_env.baselines.evaluate` and 95 % confidence intervals.
 * :data:`TASKS` — named tasks (``ellipse5``, ``star6``, ``single``, ``*_point``).
 """
 
 from __future__ import annotations
 
-from baselines.analytic import AnalyticPolicy, controller_params_for, decode_observations
-from baselines.evaluate import (
+from formation_env.baselines.analytic import (
+    AnalyticPolicy,
+    controller_params_for,
+    decode_observations,
+)
+from formation_env.baselines.evaluate import (
     METRICS,
     SUCCESS_DISTANCE,
     SUCCESS_MIN_PAIR,
@@ -21,7 +25,7 @@ from baselines.evaluate import (
     compare,
     evaluate,
 )
-from baselines.policies import (
+from formation_env.baselines.policies import (
     POLICY_NAMES,
     ArrayPolicy,
     BatchPolicy,
@@ -30,7 +34,7 @@ from baselines.policies import (
     ZeroPolicy,
     load_policy_spec,
 )
-from baselines.tasks import TASKS, Task, get_task, list_tasks, make_env, resolve_task
+from formation_env.baselines.tasks import TASKS, Task, get_task, list_tasks, make_env, resolve_task
 
 __all__ = [
     "AnalyticPolicy",

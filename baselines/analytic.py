@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.policies import ArrayPolicy
+from formation_env.baselines.policies import ArrayPolicy
 from formation_env.config import TaskConfig
 from formation_env.control import (
     ControllerParams,

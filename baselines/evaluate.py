@@ -10,11 +10,11 @@ identical records, and two policies evaluated on the same seeds start from the s
 states.
 
 Two backends, one simulator. ``"env"`` steps a PettingZoo ParallelEnv episode after
-episode and exchanges per-agent dicts with :class:`~baselines.policies.Policy.act`; it
+episode and exchanges per-agent dicts with :class:`~formation_env.baselines.policies.Policy.act`; it
 works for every policy (PPO checkpoints included). ``"batch"`` runs all seeds at once in
 the batched core that the env wraps (:class:`formation_env.core.FormationCore`, seeded
 with the same per-episode Generators as ``env.reset(seed)``) and calls
-:meth:`~baselines.policies.BatchPolicy.act_batch` once per step for all episodes; it
+:meth:`~formation_env.baselines.policies.BatchPolicy.act_batch` once per step for all episodes; it
 gives the same records (tested), 6× faster at 10 seeds on 2 cores and more with more
 seeds, and is chosen automatically
 (``backend="auto"``) for policies that implement it when the task has a fixed shape.
@@ -42,8 +42,8 @@ Metrics of an episode (:func:`episode_metrics`):
 ``slot_error``                    v1 tasks: MPE2 ``simple_formation``'s metric at the end: the
                                   mean distance of the robots to N slots spaced by the desired
                                   gap along the curve, after a Hungarian assignment, minimised
-                                  over the slots' phase (:func:`~baselines.metrics_extra.
-                                  slot_error`)
+                                  over the slots' phase
+                                  (:func:`~formation_env.baselines.metrics_extra.slot_error`)
 ``final_mean_distance``,          mean / max geometric distance to the curve at the end
 ``final_max_distance``
 ``saturated_spring_error``        mean over time after formation of the robots' spring error:
@@ -57,7 +57,8 @@ Metrics of an episode (:func:`episode_metrics`):
                                   (:func:`formation_env.metrics.in_formation`)
 ``min_pair_distance``             closest approach of two robots over the episode
 ``collisions``                    contacts of two bodies (distance < 2·radius), counted once
-                                  each (:func:`~baselines.metrics_extra.collision_events`)
+                                  each
+                                  (:func:`~formation_env.baselines.metrics_extra.collision_events`)
 ``control_effort``                mean squared normalised action (minus the effort reward)
 ``saturated_fraction``            share of commands at an actuator limit
 ``mean_return``                   the per-robot return (sum of rewards), averaged over robots
@@ -78,10 +79,10 @@ import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
-from baselines import metrics_extra as mx
-from baselines.policies import BatchPolicy, Policy, policy_factory, policy_label
-from baselines.tasks import make_env, resolve_task
 from formation_env import metrics
+from formation_env.baselines import metrics_extra as mx
+from formation_env.baselines.policies import BatchPolicy, Policy, policy_factory, policy_label
+from formation_env.baselines.tasks import make_env, resolve_task
 from formation_env.config import TaskConfig
 from formation_env.core.api import actions_from_batch
 from formation_env.core.sim import FormationCore
@@ -527,7 +528,7 @@ def evaluate(
         policy: a spec (``"analytic"``, ``"robust"``, ``"random"``, ``"zero"``,
             ``"ppo:PATH"``), a factory ``env -> Policy`` (called once with the ParallelEnv
             of the task), or a Policy instance (used as it is).
-        task: a task name of :data:`baselines.tasks.TASKS` or ``parallel_env`` kwargs.
+        task: a task name of :data:`formation_env.baselines.tasks.TASKS` or ``parallel_env`` kwargs.
         seeds: the episode seeds, or the first seed S (then seeds S … S+episodes−1).
         episodes: number of episodes when ``seeds`` is not a list (default 20).
         seed: the first seed when ``seeds`` is ``None``.

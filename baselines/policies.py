@@ -238,7 +238,7 @@ def load_policy_spec(spec: str, env: Any) -> Any:
     Raises:
         ValueError: an unknown spec (the message lists the known ones) or ``ppo:`` without
             a path.
-        ImportError: ``ppo:PATH`` while ``training.policy.PPOPolicy`` (or
+        ImportError: ``ppo:PATH`` while ``formation_env.training.policy.PPOPolicy`` (or
             stable-baselines3) is not installed.
     """
     if not isinstance(spec, str) or not spec.strip():
@@ -249,21 +249,22 @@ def load_policy_spec(spec: str, env: Any) -> Any:
         if not path:
             raise ValueError("'ppo:' needs a checkpoint path, e.g. ppo:runs/ppo/model.zip")
         try:
-            from training.policy import PPOPolicy
+            from formation_env.training.policy import PPOPolicy
         except ImportError as exc:
             raise ImportError(
-                f"policy {spec!r} needs training.policy.PPOPolicy (the PPO adapter of the "
+                f"policy {spec!r} needs formation_env.training.policy.PPOPolicy (the PPO adapter "
+                "of the "
                 'training package) and stable-baselines3: pip install "formation-env[train]" '
                 f"({exc})"
             ) from exc
         return PPOPolicy.load(path, env)
     name = _ALIASES.get(spec, spec)
     if name == "analytic":
-        from baselines.analytic import AnalyticPolicy
+        from formation_env.baselines.analytic import AnalyticPolicy
 
         return AnalyticPolicy(env, mode="paper")
     if name == "robust":
-        from baselines.analytic import AnalyticPolicy
+        from formation_env.baselines.analytic import AnalyticPolicy
 
         return AnalyticPolicy(env, mode="robust")
     if name == "random":

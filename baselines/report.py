@@ -1,7 +1,8 @@
 """Tables, files and figures of an evaluation: text / markdown tables, JSON, CSV, plots, GIFs.
 
-Everything here only formats :class:`~baselines.evaluate.EvaluationResult` objects; the
-numbers come from :mod:`baselines.evaluate`. Results are passed around as
+Everything here only formats :class:`~formation_env.baselines.evaluate.EvaluationResult` objects;
+the
+numbers come from :mod:`formation_env.baselines.evaluate`. Results are passed around as
 ``{task: {policy: result}}``. Figures use matplotlib's Agg backend (no display needed).
 """
 
@@ -16,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.evaluate import METRICS, EvaluationResult, _jsonable
+from formation_env.baselines.evaluate import METRICS, EvaluationResult, _jsonable
 
 __all__ = [
     "Results",
@@ -268,8 +269,8 @@ def save_episode_gif(
     Returns:
         The number of frames written.
     """
-    from baselines.policies import load_policy_spec
-    from baselines.tasks import make_env
+    from formation_env.baselines.policies import load_policy_spec
+    from formation_env.baselines.tasks import make_env
     from formation_env.rendering import save_gif
 
     env = make_env(env_kwargs, render_mode="rgb_array")
@@ -343,7 +344,8 @@ def results_markdown(
         results: ``{task: {policy: result}}``.
         figures: ``{task: [figure paths relative to the markdown file]}``.
         command: the command that produced it.
-        reproduction: the markdown table of :func:`baselines.reproduce.reproduction_markdown`.
+        reproduction: the markdown table of
+            :func:`formation_env.baselines.reproduce.reproduction_markdown`.
         success_distance: the success threshold used.
         success_min_pair: the clearance threshold used.
         wall_time: seconds the evaluation took.

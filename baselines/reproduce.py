@@ -1,7 +1,7 @@
 """Does the policy in the env reproduce the direct simulation of the paper's scenarios?
 
 :mod:`formation_env.paper` simulates the controller directly (positions in, commands
-out, float64 throughout). :class:`~baselines.analytic.AnalyticPolicy` runs the same
+out, float64 throughout). :class:`~formation_env.baselines.analytic.AnalyticPolicy` runs the same
 controller through the env: it reconstructs its inputs from the float32 observations and
 its commands are normalised, clipped and integrated by the env. For each of the six
 scenarios (:data:`formation_env.paper.SCENARIOS`) both are started from the same state
@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from baselines.analytic import AnalyticPolicy
-from baselines.evaluate import _rollout_env
-from baselines.tasks import make_env
 from formation_env import metrics
+from formation_env.baselines.analytic import AnalyticPolicy
+from formation_env.baselines.evaluate import _rollout_env
+from formation_env.baselines.tasks import make_env
 from formation_env.dynamics import DEFAULT_DT
 from formation_env.paper import (
     RUN_TIME,

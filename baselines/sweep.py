@@ -1,7 +1,7 @@
 """The formation study: the reference and the paper law on every shape, swarm size, spacing
 and robot model, from the env's own random spawns.
 
-Run ``python -m baselines.sweep --out runs/sweep`` (about half an hour on 2 cores; add
+Run ``python -m formation_env.baselines.sweep --out runs/sweep`` (about half an hour on 2 cores; add
 ``--quick`` for a smoke run). It writes ``sweep.json`` (every cell's summary) and
 ``sweep.md`` (the success tables with 95 % Wilson intervals, and the time to formation
 against N on the star) atomically into ``--out``, and ``time_to_formation.png``.
@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from baselines.analytic import AnalyticPolicy
-from baselines.evaluate import evaluate
+from formation_env.baselines.analytic import AnalyticPolicy
+from formation_env.baselines.evaluate import evaluate
 
 __all__ = ["ABLATIONS", "SweepArgs", "run_ablation", "run_sweep", "episode_length", "main"]
 
@@ -247,7 +247,7 @@ def plot_scaling(result: dict[str, Any], path: str) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m baselines.sweep``."""
+    """``python -m formation_env.baselines.sweep``."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="runs/sweep")
     p.add_argument("--episodes", type=int, default=50)

@@ -2,7 +2,7 @@
 
 Run: ``python -m benchmarks.bench_training [--task ellipse5] [--timesteps 400000]``.
 
-It trains the recipe's default configuration (:class:`training.ppo.Args`) for a fixed
+It trains the recipe's default configuration (:class:`formation_env.training.ppo.Args`) for a fixed
 number of robot-steps with evaluation, checkpoints, TensorBoard and the progress bar off,
 and times three things inside the same run: the whole ``learn`` call, the adapter's
 ``reset``/``step_wait`` (the simulator: core step, observation, rewards, the info
@@ -45,7 +45,7 @@ def run_benchmark(
     """Train for ``timesteps`` robot-steps and return the timing breakdown."""
     import torch
 
-    from training.ppo import Args, build_model, make_env
+    from formation_env.training.ppo import Args, build_model, make_env
 
     torch.set_num_threads(1)
     args = dataclasses.replace(

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines import (
+from formation_env import metrics
+from formation_env.baselines import (
     AnalyticPolicy,
     Policy,
     RandomPolicy,
@@ -16,9 +17,8 @@ from baselines import (
     make_env,
     resolve_task,
 )
-from baselines.policies import BatchPolicy, policy_rng, split_policy_specs
-from baselines.tasks import TASKS, get_task
-from formation_env import metrics
+from formation_env.baselines.policies import BatchPolicy, policy_rng, split_policy_specs
+from formation_env.baselines.tasks import TASKS, get_task
 from formation_env.config import TaskConfig
 from formation_env.control import ControllerParams
 from formation_env.neighbors import two_nearest
@@ -207,8 +207,8 @@ def test_ppo_hook_explains_what_is_missing(monkeypatch):
     import sys
 
     env = _env("ellipse5")
-    monkeypatch.setitem(sys.modules, "training.policy", None)  # as if not installed
-    with pytest.raises(ImportError, match="training.policy.PPOPolicy.*pip install"):
+    monkeypatch.setitem(sys.modules, "formation_env.training.policy", None)  # as if not installed
+    with pytest.raises(ImportError, match="formation_env.training.policy.PPOPolicy.*pip install"):
         load_policy_spec("ppo:model.zip", env)
 
 

@@ -113,10 +113,10 @@ TRAIN_BAD = [
 @needs_sb3
 @pytest.mark.parametrize(("flags", "needle"), TRAIN_BAD, ids=[" ".join(f) for f, _ in TRAIN_BAD])
 def test_train_validates_before_the_run_folder(flags, needle, tmp_path, monkeypatch, capsys):
-    import training.ppo
+    import formation_env.training.ppo
 
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(training.ppo, "train", _no_work)
+    monkeypatch.setattr(formation_env.training.ppo, "train", _no_work)
     rc = main(["train", "--out", "runs", *flags])
     _one_line_error(capsys, rc, needle)
     assert not (tmp_path / "runs").exists()
@@ -203,7 +203,8 @@ def _bad_checkpoint(kind: str, tmp_path: Path) -> tuple[Path, str]:
 def test_bad_checkpoints_are_one_line_naming_the_file(kind, tmp_path, monkeypatch, capsys):
     import importlib
 
-    monkeypatch.setattr(importlib.import_module("baselines.evaluate"), "compare", _no_work)
+    evaluate_module = importlib.import_module("formation_env.baselines.evaluate")
+    monkeypatch.setattr(evaluate_module, "compare", _no_work)
     path, problem = _bad_checkpoint(kind, tmp_path)
     rc = main(["evaluate", "--policy", f"ppo:{path}", "--task", "star6", "--out",
                str(tmp_path / "out")])  # fmt: skip
@@ -215,7 +216,7 @@ def test_a_real_a2c_zip_is_refused(tmp_path):
     import gymnasium as gym
     from stable_baselines3 import A2C
 
-    from training.policy import check_checkpoint
+    from formation_env.training.policy import check_checkpoint
 
     model = A2C("MlpPolicy", gym.make("Pendulum-v1"), n_steps=4, device="cpu")
     model.save(tmp_path / "a2c.zip")
@@ -225,7 +226,7 @@ def test_a_real_a2c_zip_is_refused(tmp_path):
 
 @needs_sb3
 def test_checkpoint_path_with_a_folder_is_literal(tmp_path, capsys):
-    from training.policy import resolve_checkpoint
+    from formation_env.training.policy import resolve_checkpoint
 
     with pytest.raises(FileNotFoundError, match="nonexistent_dir"):
         resolve_checkpoint("/nonexistent_dir/star6.zip")
@@ -250,11 +251,11 @@ UNWRITABLE = {
     "basin": (["basin", "--shape", "ellipse"], ("formation_env.basin", "basin_study")),
     "paper": (["paper"], ("formation_env.paper", "run_paper")),
     "shapes": (["shapes"], ("formation_env.commands.shapes", "draw_shapes")),
-    "evaluate": (["evaluate", "--policy", "zero"], ("baselines.evaluate", "compare")),
-    "evaluate --main": (["evaluate", "--main"], ("baselines.evaluate", "compare")),
+    "evaluate": (["evaluate", "--policy", "zero"], ("formation_env.baselines.evaluate", "compare")),
+    "evaluate --main": (["evaluate", "--main"], ("formation_env.baselines.evaluate", "compare")),
     "render": (["render", "--policy", "zero"], ("formation_env.commands.render",
                                                  "render_episode")),
-    "train": (["train"], ("training.ppo", "train")),
+    "train": (["train"], ("formation_env.training.ppo", "train")),
 }  # fmt: skip
 
 
@@ -377,7 +378,7 @@ def test_atomic_path_keeps_the_old_file(tmp_path):
 
 @needs_sb3
 def test_interrupted_checkpoint_save_keeps_the_previous_file(tmp_path):
-    from training.callbacks import save_checkpoint
+    from formation_env.training.callbacks import save_checkpoint
 
     class Model:
         num_timesteps = 1
@@ -399,7 +400,7 @@ def test_interrupted_checkpoint_save_keeps_the_previous_file(tmp_path):
 _SLOW_WRITE = r"""
 import sys, time
 from pathlib import Path
-import baselines.report as report
+import formation_env.baselines.report as report
 real = report.write_csv
 marker = Path(sys.argv[1])
 
@@ -586,8 +587,8 @@ def test_render_without_the_extra_is_one_line_with_the_hint(missing, tmp_path, m
 
 
 def test_missing_train_extra_hint(monkeypatch, capsys):
-    import baselines.policies
+    import formation_env.baselines.policies
 
-    monkeypatch.setitem(sys.modules, "training.policy", None)
+    monkeypatch.setitem(sys.modules, "formation_env.training.policy", None)
     with pytest.raises(ImportError, match=r'pip install "formation-env\[train\]"'):
-        baselines.policies.load_policy_spec("ppo:star6", env=None)
+        formation_env.baselines.policies.load_policy_spec("ppo:star6", env=None)

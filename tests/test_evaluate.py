@@ -7,10 +7,10 @@ import os
 
 import pytest
 
-from baselines import ZeroPolicy, compare, evaluate, make_env, resolve_task
-from baselines.evaluate import METRICS, resolve_seeds
-from baselines.report import file_stem
-from baselines.reproduce import compare_with_direct
+from formation_env.baselines import ZeroPolicy, compare, evaluate, make_env, resolve_task
+from formation_env.baselines.evaluate import METRICS, resolve_seeds
+from formation_env.baselines.report import file_stem
+from formation_env.baselines.reproduce import compare_with_direct
 from formation_env.cli import main
 from formation_env.paper import SCENARIOS
 
@@ -159,8 +159,8 @@ def test_cli_rejects_bad_options(tmp_path, capsys):
 def test_video_of_one_episode(tmp_path):
     pytest.importorskip("pygame")
     pytest.importorskip("PIL")
-    from baselines.report import save_episode_gif
-    from baselines.tasks import resolve_task
+    from formation_env.baselines.report import save_episode_gif
+    from formation_env.baselines.tasks import resolve_task
 
     path = tmp_path / "ep.gif"
     n = save_episode_gif("robust", resolve_task("ellipse5", max_cycles=12)[1], 0, str(path))
@@ -168,7 +168,7 @@ def test_video_of_one_episode(tmp_path):
 
 
 def test_results_markdown_reports_targets_and_failures():
-    from baselines.report import format_table, results_markdown
+    from formation_env.baselines.report import format_table, results_markdown
 
     res = compare(["zero", "random"], "ellipse5", seeds=[0, 1], **SHORT)
     text = results_markdown(
@@ -195,7 +195,7 @@ def test_cli_main_validates_before_running(capsys):
     ],
 )
 def test_evaluate_rejects_bad_parameters(kwargs: dict, match: str) -> None:
-    from baselines import evaluate
+    from formation_env.baselines import evaluate
 
     kwargs = {"seeds": [0], **kwargs}
     with pytest.raises(ValueError, match=match):
@@ -203,7 +203,7 @@ def test_evaluate_rejects_bad_parameters(kwargs: dict, match: str) -> None:
 
 
 def test_summarize_needs_episodes() -> None:
-    from baselines.evaluate import summarize
+    from formation_env.baselines.evaluate import summarize
 
     with pytest.raises(ValueError, match="no episodes"):
         summarize([])

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from baselines import metrics_extra as mx
-from baselines.evaluate import SUCCESS_DISTANCE, Rollout, episode_metrics, summarize
 from formation_env import metrics
+from formation_env.baselines import metrics_extra as mx
+from formation_env.baselines.evaluate import SUCCESS_DISTANCE, Rollout, episode_metrics, summarize
 from formation_env.config import TaskConfig
 from formation_env.shapes import get_shape
 
@@ -183,6 +183,6 @@ def test_summarize_skips_undefined_values():
 
 
 def _metric_keys():
-    from baselines.evaluate import METRICS
+    from formation_env.baselines.evaluate import METRICS
 
     return METRICS

@@ -13,8 +13,8 @@ from pettingzoo.test import parallel_api_test
 from scipy.special import ellipeinc
 
 import formation_env
-from baselines import AnalyticPolicy
-from baselines.evaluate import evaluate
+from formation_env.baselines import AnalyticPolicy
+from formation_env.baselines.evaluate import evaluate
 from formation_env.config import TaskConfig
 from formation_env.core import FormationCore
 from formation_env.core.layout import OBS_DIM, OBS_INDEX, obs_dim
@@ -256,7 +256,7 @@ def test_the_reference_policy_forms_each_v1_task(task):
 def test_the_reference_policy_forms_on_random_shapes_and_points():
     res = evaluate("robust", "randomshape_v1", episodes=2, backend="env")
     assert res.summary["success_rate"] == 1.0
-    from baselines.tasks import resolve_task
+    from formation_env.baselines.tasks import resolve_task
 
     _, kwargs = resolve_task("star6_v1", dynamics="point")
     assert evaluate("robust", kwargs, episodes=2).summary["success_rate"] == 1.0

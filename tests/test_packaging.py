@@ -53,3 +53,63 @@ def test_extras_use_pygame_ce():
     for extra in ("render", "dev"):
         names = [req.split(">")[0].split("=")[0].strip() for req in extras[extra]]
         assert "pygame-ce" in names and "pygame" not in names
+
+
+def _package_folders() -> set[str]:
+    """Installed package names of every folder with an ``__init__.py`` under the mapped roots."""
+    roots = {"formation_env": "formation_env", "baselines": "formation_env.baselines"}
+    roots["training"] = "formation_env.training"
+    names = set()
+    for folder, package in roots.items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT / folder).parts
+            names.add(".".join((package, *rel)))
+    return names
+
+
+def test_every_package_folder_is_installed_under_formation_env():
+    setuptools = _pyproject()["tool"]["setuptools"]
+    data_only = {"formation_env.training.checkpoints"}  # the shipped PPO checkpoints
+    assert set(setuptools["packages"]) == _package_folders() | data_only
+    assert setuptools["package-dir"] == {
+        "formation_env.baselines": "baselines",
+        "formation_env.training": "training",
+    }
+
+
+def test_a_directory_with_its_own_training_and_baselines_changes_nothing(tmp_path):
+    """Users' own ``training/`` and ``baselines/`` folders neither shadow ours nor break them."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    for name in ("training", "baselines"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "__init__.py").write_text(
+            f"raise ImportError('the user folder {name}/ was imported')\n", encoding="utf-8"
+        )
+        (tmp_path / name / "policy.py").write_text("", encoding="utf-8")
+    code = """
+import importlib.util, pathlib
+import formation_env.baselines, formation_env.training
+from formation_env.baselines import AnalyticPolicy, make_env, resolve_task
+from formation_env.baselines.policies import load_policy_spec
+for module in (formation_env.baselines, formation_env.training):
+    assert not pathlib.Path(module.__file__).resolve().is_relative_to(pathlib.Path.cwd()), module
+env = make_env(resolve_task("ellipse5")[1])
+obs, _ = env.reset(seed=0)
+assert AnalyticPolicy(env).act(obs).keys() == obs.keys()
+if importlib.util.find_spec("stable_baselines3") is not None:  # the [train] extra
+    ckpt = pathlib.Path(formation_env.training.__file__).parent / "checkpoints" / "ellipse5.zip"
+    if ckpt.is_file():
+        assert load_policy_spec(f"ppo:{ckpt}", env).act(obs).keys() == obs.keys()
+        print("ppo loaded")
+print("ok")
+"""
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().endswith("ok")
+    if importlib.util.find_spec("stable_baselines3") is not None:
+        assert "ppo loaded" in done.stdout  # the shipped checkpoint, as the PPO policy

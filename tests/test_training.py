@@ -11,8 +11,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 torch = pytest.importorskip("torch")
 
-from training.ppo import Args, train  # noqa: E402
-from training.vec_adapter import FormationSB3VecEnv  # noqa: E402
+from formation_env.training.ppo import Args, train  # noqa: E402
+from formation_env.training.vec_adapter import FormationSB3VecEnv  # noqa: E402
 
 torch.set_num_threads(1)
 
@@ -72,8 +72,8 @@ def test_adapter_slots_truncation_and_seeding() -> None:
 
 # ---------------------------------------------------------------------------- recipe
 def test_smoke_train_save_reload_identical_actions(tmp_path: Path) -> None:
-    from baselines.policies import load_policy_spec
-    from baselines.tasks import make_env, resolve_task
+    from formation_env.baselines.policies import load_policy_spec
+    from formation_env.baselines.tasks import make_env, resolve_task
 
     res = train(tiny_args(tmp_path, eval_freq=320, eval_episodes=2, checkpoint_freq=320))
     assert res.final_path.is_file() and res.best_path is not None
@@ -86,7 +86,7 @@ def test_smoke_train_save_reload_identical_actions(tmp_path: Path) -> None:
     got = policy.act(obs)
     assert set(got) == set(env.possible_agents)
     # the in-memory model on VecNormalize-normalised observations gives the same actions
-    from training.policy import augment_obs
+    from formation_env.training.policy import augment_obs
 
     stacked = np.stack([obs[a] for a in env.possible_agents])
     norm = res.model.get_env().normalize_obs(augment_obs(stacked))
@@ -110,7 +110,7 @@ def test_same_seed_same_parameters(tmp_path: Path) -> None:
 
 
 def test_resume_continues_where_it_stopped(tmp_path: Path) -> None:
-    from training.policy import read_extras
+    from formation_env.training.policy import read_extras
 
     first = train(tiny_args(tmp_path, total_timesteps=320, checkpoint_freq=320))
     ckpt = first.run_dir / "checkpoints" / "last.zip"
@@ -146,7 +146,7 @@ def test_supersuit_route_trains_with_fixes() -> None:
     from stable_baselines3 import PPO
 
     import formation_env
-    from training.supersuit_compat import make_supersuit_vec_env
+    from formation_env.training.supersuit_compat import make_supersuit_vec_env
 
     env = formation_env.parallel_env(shape="ellipse", n_robots=3, max_cycles=10)
     env.reset(seed=0)  # a user's sanity check: every cloned copy now shares this Generator
@@ -200,9 +200,9 @@ def test_shipped_checkpoint_loads_and_acts(name: str, task: str) -> None:
     path = _ROOT / "training" / "checkpoints" / f"{name}.zip"
     if not path.is_file():
         pytest.skip(f"{path.name} not trained yet")
-    from baselines.policies import load_policy_spec
-    from baselines.tasks import make_env, resolve_task
-    from training.policy import read_extras
+    from formation_env.baselines.policies import load_policy_spec
+    from formation_env.baselines.tasks import make_env, resolve_task
+    from formation_env.training.policy import read_extras
 
     assert path.stat().st_size < 600_000
     assert read_extras(path)["vecnormalize"]["norm_obs"] is True
@@ -216,7 +216,7 @@ def test_shipped_checkpoint_loads_and_acts(name: str, task: str) -> None:
 def test_smoke_train_on_a_v1_formation_task(tmp_path: Path) -> None:
     """PPO trains on a v1 task (ring observations, the spacing reward, its success) and the
     checkpoint acts in the v1 env."""
-    from baselines.evaluate import evaluate
+    from formation_env.baselines.evaluate import evaluate
 
     args = tiny_args(tmp_path, task="Star6Chain-v1", batch_size=192, eval_freq=320, eval_episodes=2)
     res = train(args)

@@ -1,12 +1,14 @@
 """PPO training for formation_env with stable-baselines3 (optional extra ``[train]``).
 
-Modules (imported lazily, so ``import training`` does not pull in torch):
+Modules (imported lazily, so ``import formation_env.training`` does not pull in torch):
 
-- :mod:`training.ppo`: the single-file recipe (``formation-env train``).
-- :mod:`training.vec_adapter`: SB3 ``VecEnv`` over the batched core, one slot per robot.
-- :mod:`training.supersuit_compat`: the SuperSuit route with its SB3 2.x pitfalls fixed.
-- :mod:`training.policy`: checkpoint I/O and ``PPOPolicy`` (``ppo:PATH`` in evaluate).
-- :mod:`training.callbacks`: progress bar, metrics, periodic evaluation, checkpoints.
+- :mod:`formation_env.training.ppo`: the single-file recipe (``formation-env train``).
+- :mod:`formation_env.training.vec_adapter`: SB3 ``VecEnv`` over the batched core, one slot per
+  robot.
+- :mod:`formation_env.training.supersuit_compat`: the SuperSuit route with its SB3 2.x pitfalls
+  fixed.
+- :mod:`formation_env.training.policy`: checkpoint I/O and ``PPOPolicy`` (``ppo:PATH`` in evaluate).
+- :mod:`formation_env.training.callbacks`: progress bar, metrics, periodic evaluation, checkpoints.
 """
 
 from __future__ import annotations
@@ -18,5 +20,5 @@ def __getattr__(name: str) -> object:
     if name in __all__:
         import importlib
 
-        return importlib.import_module(f"training.{name}")
-    raise AttributeError(f"module 'training' has no attribute {name!r}")
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,7 +1,7 @@
 """SB3 callbacks of the PPO recipe: progress bar, formation metrics, evaluation, checkpoints.
 
 All subclass :class:`stable_baselines3.common.callbacks.BaseCallback`. Checkpoints embed
-the VecNormalize statistics (:func:`training.policy.write_extras`), so every file they
+the VecNormalize statistics (:func:`formation_env.training.policy.write_extras`), so every file they
 write is a complete policy that ``ppo:PATH`` and ``--resume`` load by themselves.
 
 Evaluation runs the held-out seeds as one batch of swarms in the batched core
@@ -131,7 +131,7 @@ def save_checkpoint(
     """
     import os
 
-    from training.policy import write_extras
+    from formation_env.training.policy import write_extras
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -184,7 +184,7 @@ class FormationMetricsCallback(BaseCallback):
     """Logs the episode-end formation metrics and reward terms that the adapter reports.
 
     Reads ``infos[k]["formation"]`` and ``infos[k]["reward_terms"]`` of finished episodes
-    (see :mod:`training.vec_adapter`) and records their means under ``formation/`` and
+    (see :mod:`formation_env.training.vec_adapter`) and records their means under ``formation/`` and
     ``reward_terms/`` at every rollout end; the env-steps/s counter goes to ``time/``.
     """
 
@@ -238,7 +238,7 @@ class PeriodicEvalCallback(BaseCallback):
         best_path: where to save the best checkpoint (by success rate, then distance).
         csv_path: learning-curve file (one row per evaluation).
         meta: stored in the saved checkpoint.
-        extra_features: the policy sees :func:`training.policy.augment_obs` features.
+        extra_features: the policy sees :func:`formation_env.training.policy.augment_obs` features.
     """
 
     def __init__(
@@ -271,7 +271,7 @@ class PeriodicEvalCallback(BaseCallback):
     def _act(self, obs: NDArray[np.float32]) -> NDArray[Any]:
         from stable_baselines3.common.vec_env import VecNormalize
 
-        from training.policy import augment_obs
+        from formation_env.training.policy import augment_obs
 
         env = self.model.get_env()
         if self.extra_features:

@@ -1,13 +1,15 @@
 """PPO with one policy shared by every robot: the single-file recipe (CleanRL style).
 
 Run it as ``formation-env train --task ellipse5 --timesteps 3000000 --seed 0 --out runs/``
-or ``python -m training.ppo --task ellipse5 ...``. Everything the run does is in this file,
+or ``python -m formation_env.training.ppo --task ellipse5 ...``. Everything the run does is in this
+file,
 top to bottom: the arguments (:class:`Args`, one docstring per field), the tasks, the
 environment (:func:`make_env`), the seeding block, the model, the callbacks, and the
 final save.
 
 Parameter sharing: every robot of every swarm is one slot of an SB3 ``VecEnv``
-(:class:`training.vec_adapter.FormationSB3VecEnv`), so PPO's single actor-critic acts for
+(:class:`formation_env.training.vec_adapter.FormationSB3VecEnv`), so PPO's single actor-critic acts
+for
 all robots with their local observations and learns from all their rewards. Robots are
 interchangeable in this task, so sharing is both the natural inductive bias and what
 makes a policy trained on N robots run on any N.
@@ -250,7 +252,7 @@ def validate_args(args: Args) -> None:
         raise ValueError(f"--run-name must be a single folder name inside --out, got {name!r}")
     task_env_kwargs(args.task)  # an unknown task fails here, listing the known ones
     if args.resume:
-        from training.policy import check_checkpoint
+        from formation_env.training.policy import check_checkpoint
 
         check_checkpoint(args.resume)
 
@@ -261,7 +263,7 @@ def run_directory(args: Args) -> Path:
     Resuming ``RUN/checkpoints/last.zip`` continues in ``RUN``; a checkpoint anywhere else
     (a shipped one included) starts a new run folder under ``out``.
     """
-    from training.policy import resolve_checkpoint, shipped_checkpoint_dir
+    from formation_env.training.policy import resolve_checkpoint, shipped_checkpoint_dir
 
     if args.resume:
         resume_path = resolve_checkpoint(args.resume)
@@ -283,7 +285,7 @@ def _write_json_atomic(path: Path, doc: Any) -> None:
 
 
 # ---------------------------------------------------------------------------- tasks
-#: training tasks that are not evaluation tasks of ``baselines.tasks``
+#: training tasks that are not evaluation tasks of ``formation_env.baselines.tasks``
 TRAIN_TASKS: dict[str, dict[str, Any]] = {
     # RandomShape-v0: 5 unicycles, a new random 7-harmonic shape every episode
     "random": {"n_robots": 5, "dynamics": "unicycle"},
@@ -332,7 +334,7 @@ def task_env_kwargs(task: str, pool_seed: int = 0) -> dict[str, Any]:
     A random-shape task trains on a :class:`ShapePool` of its random shapes instead of a
     fresh shape per episode (same distribution, cheap resets).
     """
-    from baselines.tasks import resolve_task
+    from formation_env.baselines.tasks import resolve_task
     from formation_env.task.registry import random_shape_sampler
 
     if task in TRAIN_TASKS:
@@ -371,7 +373,7 @@ def make_env(args: Args, seed: int | None = None) -> Any:
     """
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from training.vec_adapter import FormationSB3VecEnv
+    from formation_env.training.vec_adapter import FormationSB3VecEnv
 
     kwargs = task_env_kwargs(args.task, pool_seed=args.seed)
     kwargs["max_cycles"] = args.train_max_cycles
@@ -486,14 +488,14 @@ def train(args: Args) -> TrainResult:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.utils import set_random_seed
 
-    from training.callbacks import (
+    from formation_env.training.callbacks import (
         CheckpointCallback,
         FormationMetricsCallback,
         PeriodicEvalCallback,
         ProgressBarCallback,
         save_checkpoint,
     )
-    from training.policy import read_extras, resolve_checkpoint
+    from formation_env.training.policy import read_extras, resolve_checkpoint
 
     validate_args(args)
     # ------------------------------------------------------------ seeding block
@@ -579,13 +581,13 @@ def train(args: Args) -> TrainResult:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m training.ppo``: the same flags as ``formation-env train``."""
+    """``python -m formation_env.training.ppo``: the same flags as ``formation-env train``."""
     import argparse
 
     from formation_env.commands._io import OneLineArgumentParser, run_guarded
     from formation_env.commands.train import add_arguments, args_from_namespace
 
-    parser = OneLineArgumentParser(prog="python -m training.ppo", description=__doc__)
+    parser = OneLineArgumentParser(prog="python -m formation_env.training.ppo", description=__doc__)
     add_arguments(parser)
 
     def run(ns: argparse.Namespace) -> int:
@@ -593,7 +595,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"saved {res.final_path} ({res.num_timesteps} steps, {res.wall_s:.0f} s)")
         return 0
 
-    return run_guarded(run, parser.parse_args(argv), "python -m training.ppo")
+    return run_guarded(run, parser.parse_args(argv), "python -m formation_env.training.ppo")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,8 +1,9 @@
 """The learned-vs-analytic table and the learning curves of ``docs/training.md``.
 
-Run: ``python -m training.report --episodes 50``. Every policy (PPO checkpoints, the
+Run: ``python -m formation_env.training.report --episodes 50``. Every policy (PPO checkpoints, the
 paper's analytic law, the robust variant, random) is evaluated by the evaluation harness
-(:func:`baselines.evaluate.compare`) on the same held-out seeds ``0 … 49`` (training never
+(:func:`formation_env.baselines.evaluate.compare`) on the same held-out seeds ``0 … 49`` (training
+never
 resets from integer seeds; its periodic evaluation uses seeds from 900 000 on), and every
 metric is printed as ``mean [95 % CI]``. Learning curves are drawn from the runs'
 ``eval.csv``.
@@ -18,7 +19,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from baselines.evaluate import METRICS as HARNESS_METRICS
+from formation_env.baselines.evaluate import METRICS as HARNESS_METRICS
 
 __all__ = [
     "GENERALISATION_SHAPES",
@@ -76,7 +77,7 @@ def evaluate_rows(
     task_label: str | None = None,
 ) -> tuple[list[str], dict[str, dict[str, float]]]:
     """Evaluate ``[(label, spec), …]`` on ``task`` and return markdown rows + summaries."""
-    from baselines.evaluate import evaluate
+    from formation_env.baselines.evaluate import evaluate
 
     results: dict[str, Any] = {}
     for label, spec in policies:

@@ -23,7 +23,7 @@ fresh seed from a Generator so copies always differ, and truncations carry
 ``TimeLimit.truncated``. Use :func:`make_supersuit_vec_env`.
 
 This route is slow (one Python env per copy, dict packing per step); the fast path is
-:class:`training.vec_adapter.FormationSB3VecEnv`.
+:class:`formation_env.training.vec_adapter.FormationSB3VecEnv`.
 """
 
 from __future__ import annotations

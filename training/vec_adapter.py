@@ -16,12 +16,13 @@ maintenance task), and resets the swarm in the same call (SB3's autoreset conven
 At the end of an episode each of the swarm's slots also gets ``infos[k]["formation"]``
 (final distance to the curve, spring error, in-formation flags of the robot and of the
 whole swarm) and ``infos[k]["reward_terms"]`` (episode mean of every unweighted reward
-term), which :class:`training.callbacks.FormationMetricsCallback` logs to TensorBoard.
+term), which :class:`formation_env.training.callbacks.FormationMetricsCallback` logs to TensorBoard.
 
 Training-only additions (both off by default, both recorded in the checkpoint so that
-:class:`training.policy.PPOPolicy` reproduces them):
+:class:`formation_env.training.policy.PPOPolicy` reproduces them):
 
-- ``extra_features``: appends :func:`training.policy.augment_obs`'s fine distance features.
+- ``extra_features``: appends :func:`formation_env.training.policy.augment_obs`'s fine distance
+features.
 - ``shaping``: extra reward terms that use privileged simulator state, allowed because
   they shape training only (the policy still acts on local observations):
   ``gather`` = −mean over the two nearest robots of ``min(|d − d_des|, 2)`` with *true*
@@ -61,7 +62,7 @@ from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
 from formation_env.metrics import pairwise_distances
 from formation_env.rewards import TERM_NAMES
-from training.policy import EXTRA_FEATURES, augment_obs
+from formation_env.training.policy import EXTRA_FEATURES, augment_obs
 
 __all__ = ["FormationSB3VecEnv", "SHAPING_TERMS"]
 

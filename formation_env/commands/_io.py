@@ -369,7 +369,11 @@ def preflight_policies(specs: list[str], prog: str) -> None:
         try:
             import stable_baselines3  # noqa: F401
 
-            from training.policy import check_checkpoint, is_shipped_name, shipped_checkpoint_dir
+            from formation_env.training.policy import (
+                check_checkpoint,
+                is_shipped_name,
+                shipped_checkpoint_dir,
+            )
         except ImportError as exc:
             raise ImportError(f"{spec} needs the training extra: {TRAIN_HINT} ({exc})") from None
         info = check_checkpoint(spec[4:])

@@ -55,7 +55,7 @@ def _shipped_ppo(task: str) -> list[str]:
     try:
         import stable_baselines3  # noqa: F401
 
-        from training.policy import PPOPolicy  # noqa: F401
+        from formation_env.training.policy import PPOPolicy  # noqa: F401
     except ImportError:
         print(f"note: {spec} skipped (to compare PPO: {TRAIN_HINT})", file=sys.stderr)
         return []
@@ -78,7 +78,7 @@ _MAIN_RESULTS = "results.md"
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``evaluate`` subcommand."""
-    from baselines.tasks import TASKS
+    from formation_env.baselines.tasks import TASKS
 
     p = subparsers.add_parser(
         "evaluate",
@@ -162,8 +162,8 @@ def _plan(
         ``--main`` regenerates the checkout's docs (``out`` is then ``docs/``, figures
         going to ``docs/figures``).
     """
-    from baselines.policies import policy_factory, split_policy_specs
-    from baselines.tasks import resolve_task
+    from formation_env.baselines.policies import policy_factory, split_policy_specs
+    from formation_env.baselines.tasks import resolve_task
 
     if args.main:
         given = [
@@ -229,8 +229,8 @@ def run(args: argparse.Namespace) -> int:
             [MAIN_PPO[label] for label, _ in tasks if label in MAIN_PPO and _has_training()],
             "formation-env evaluate",
         )
-    from baselines.evaluate import compare
-    from baselines.report import (
+    from formation_env.baselines.evaluate import compare
+    from formation_env.baselines.report import (
         TERMINAL_COLUMNS,
         file_stem,
         format_table,
@@ -259,7 +259,7 @@ def run(args: argparse.Namespace) -> int:
     reproduction = None
     repro_records = None
     if args.main or args.reproduce:
-        from baselines.reproduce import compare_with_direct, reproduction_markdown
+        from formation_env.baselines.reproduce import compare_with_direct, reproduction_markdown
 
         repro_records = compare_with_direct(progress=True)
         reproduction = reproduction_markdown(repro_records)
@@ -331,7 +331,7 @@ def _has_training() -> bool:
     try:
         import stable_baselines3  # noqa: F401
 
-        from training.policy import PPOPolicy  # noqa: F401
+        from formation_env.training.policy import PPOPolicy  # noqa: F401
     except ImportError:
         return False
     return True

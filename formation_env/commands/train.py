@@ -1,7 +1,9 @@
-"""``formation-env train``: the PPO recipe of :mod:`training.ppo` from the command line.
+"""``formation-env train``: the PPO recipe of :mod:`formation_env.training.ppo` from the
+command line.
 
-Every field of :class:`training.ppo.Args` is a flag (``--num-swarms``, ``--w-spring`` ...),
-with the field's docstring as help; ``--timesteps`` is short for ``--total-timesteps``.
+Every field of :class:`formation_env.training.ppo.Args` is a flag (``--num-swarms``,
+``--w-spring`` ...), with the field's docstring as help; ``--timesteps`` is short for
+``--total-timesteps``.
 stable-baselines3 is imported only when the command runs, so ``formation-env --help``
 works without the training extras.
 
@@ -44,8 +46,8 @@ def _optional(conv: Any) -> Any:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add one flag per :class:`training.ppo.Args` field to ``parser``."""
-    from training.ppo import Args, field_docs
+    """Add one flag per :class:`formation_env.training.ppo.Args` field to ``parser``."""
+    from formation_env.training.ppo import Args, field_docs
 
     docs = field_docs(Args)
     hints = typing.get_type_hints(Args)
@@ -72,8 +74,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def args_from_namespace(ns: argparse.Namespace) -> Any:
-    """Build :class:`training.ppo.Args` from parsed flags."""
-    from training.ppo import Args
+    """Build :class:`formation_env.training.ppo.Args` from parsed flags."""
+    from formation_env.training.ppo import Args
 
     values = {f.name: getattr(ns, f.name) for f in dataclasses.fields(Args) if hasattr(ns, f.name)}
     if isinstance(values.get("net_arch"), list):
@@ -102,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     from formation_env.commands._io import TRAIN_HINT, check_writable, preflight_policies
 
     try:
-        from training.ppo import train, validate_args
+        from formation_env.training.ppo import train, validate_args
     except ImportError as exc:  # the training extras are not installed
         raise ImportError(
             f"formation-env train needs the training extra: {TRAIN_HINT} ({exc})"
