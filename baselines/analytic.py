@@ -102,7 +102,8 @@ def controller_params_for(
         factor = config.sensing_radius / config.d_des
     ring = {}
     if config.spacing is not None:  # a formation task: spacing by the ring law
-        ring = {"phase2_coupling": "ring", "ring_spacing": config.spacing}
+        ring = {"phase2_coupling": "ring", "ring_spacing": config.spacing,
+                "point_separation": True}  # fmt: skip
     derived = base.with_(
         **ring,
         phase1_law=mode,

@@ -16,7 +16,16 @@ from typing import Any
 
 from formation_env.registration import register_envs
 
-__all__ = ["env", "parallel_env", "raw_env", "formation_v0", "shapes", "warmup", "__version__"]
+__all__ = [
+    "env",
+    "parallel_env",
+    "raw_env",
+    "formation_v0",
+    "formation_v1",
+    "shapes",
+    "warmup",
+    "__version__",
+]
 
 try:  # the one place the version is written is pyproject.toml
     __version__: str = metadata.version("formation-env")
@@ -27,7 +36,7 @@ register_envs()
 
 #: names loaded on first use: the environment modules pull in gymnasium/pettingzoo wrappers
 _LAZY_ENV_FUNCTIONS = ("env", "parallel_env", "raw_env")
-_LAZY_MODULES = ("formation_v0", "shapes")
+_LAZY_MODULES = ("formation_v0", "formation_v1", "shapes")
 
 
 def __getattr__(name: str) -> Any:

@@ -408,6 +408,42 @@ def _separation_monitor(
     return out
 
 
+def _point_separation(
+    u: NDArray[np.float64],
+    rel: NDArray[np.float64],
+    mask: NDArray[np.bool_],
+    stop: float,
+    dt: float,
+) -> NDArray[np.float64]:
+    """Separation monitoring of a point robot (ours): a discrete-time barrier.
+
+    The velocity's component towards each sensed neighbour is capped at
+    ``(d − stop) / (2·dt)``: in one control period the robot closes at most half of the
+    margin above ``stop``, so two robots that both approach never cross ``stop`` between
+    two samples. Motion sideways or away is kept. (A continuous-time zone would not do:
+    two points at full speed close 0.1 per step.)
+
+    Args:
+        u: velocities ``(B, N, 2)``.
+        rel: neighbour minus own position ``(B, N, 2, 2)``.
+        mask: sensed neighbours ``(B, N, 2)``.
+        stop: the distance never to go below (``safety_stop``).
+        dt: control period.
+
+    Returns:
+        The monitored velocities ``(B, N, 2)``.
+    """
+    d = np.sqrt(np.sum(rel * rel, axis=-1))  # (B, N, 2)
+    r_hat = rel / np.maximum(d, 1e-12)[..., None]
+    cap = np.maximum(d - stop, 0.0) / (2.0 * dt)  # (B, N, 2)
+    out = u.copy()
+    for slot in range(2):  # the two neighbour slots, in order
+        toward = np.sum(out * r_hat[..., slot, :], axis=-1)  # (B, N)
+        cut = np.where(mask[..., slot], np.maximum(toward - cap[..., slot], 0.0), 0.0)
+        out -= cut[..., None] * r_hat[..., slot, :]
+    return out
+
+
 def controller_step(
     shape: Any,
     params: ControllerParams,
@@ -470,6 +506,8 @@ def controller_step(
 
     if dynamics == "point":
         u, st = point_law(shape, params, state, own_arr, rel, mask, dt, params.v_max, None, ring)
+        if params.point_separation:
+            u = _point_separation(u, rel, mask, params.safety_stop, dt)
         st = replace(st, time=state.time + dt, step=state.step + 1, ref_pos=own_arr.copy())
         return st, u
 

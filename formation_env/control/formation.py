@@ -143,8 +143,8 @@ def ring_speed(
     """
     if spacing == "even":
         e = 0.5 * (ahead_error - behind_error)
-    else:
-        e = 0.5 * (np.where(head, 0.0, ahead_error) - np.where(tail, 0.0, behind_error))
+    else:  # followers close up on the robot ahead; the head waits for its follower
+        e = np.where(head, -behind_error, ahead_error)
     return np.clip(base + gain * e, 0.0, base + max_extra)
 
 

@@ -110,9 +110,14 @@ class ControllerParams:
         u2r_max: clamp of the feed-forward angular rate u2r from eq. (9). Ours: 2·w_max.
         ring_spacing: the spacing of the ring law: ``"even"`` or ``"fixed"`` (set from the
             task by the reference policy).
-        ring_gain: k of the ring law, 1/s. Ours: 2.
+        ring_gain: k of the ring law, 1/s. Ours: 4 (2 forms a 12-robot chain on the star
+            about 20 % slower; 1 misses chains in 60 s, measured in docs/formation.md).
         ring_max_extra: the ring law's largest speed above the common ω·L/2π along the
-            curve. Ours: 0.3 units/s (under ``ref_v_max`` minus the common speed).
+            curve. Ours: 0.45 units/s, so the top speed 0.64 stays under ``ref_v_max``.
+        point_separation: point robots only (ours, on for the formation tasks): the speed
+            towards a sensed neighbour is capped at ``(d − safety_stop) / (2·dt)``, a
+            discrete-time barrier. Without it, 24 point robots came closer than 0.03 in
+            up to 16 % of the starts while their phase-1 flows converged (measured).
         governor: unicycles only (ours): a reference governor slows the virtual particle
             (and its phase-2 clock) while the robot lags it: the particle runs at full speed
             while the tracking error is below ``governor_min`` and stops at
@@ -158,8 +163,9 @@ class ControllerParams:
     rest_speed: float = 1e-3
     u2r_max: float = 2.0 * DEFAULT_W_MAX
     ring_spacing: Literal["even", "fixed"] = "even"
-    ring_gain: float = 2.0
-    ring_max_extra: float = 0.3
+    ring_gain: float = 4.0
+    ring_max_extra: float = 0.45
+    point_separation: bool = False
     governor: bool = True
     governor_min: float = 0.02
     governor_max: float = 0.1
