@@ -34,11 +34,11 @@ __all__ = ["ABLATIONS", "SweepArgs", "run_ablation", "run_sweep", "episode_lengt
 #: the reference policy's additions for the v1 tasks, switched one at a time (label ->
 #: ControllerParams overrides); ``default`` is the reference itself
 ABLATIONS: dict[str, dict[str, Any]] = {
-    "default (ring_gain 2, ring_max_extra 0.3)": {},
+    "default (ring_gain 4, ring_max_extra 0.45)": {},
+    "ring_gain 2": {"ring_gain": 2.0},
     "ring_gain 1": {"ring_gain": 1.0},
-    "ring_gain 4": {"ring_gain": 4.0},
+    "ring_max_extra 0.3": {"ring_max_extra": 0.3},
     "ring_max_extra 0.15": {"ring_max_extra": 0.15},
-    "ring_max_extra 0.45": {"ring_max_extra": 0.45},
     "no ring law (v0 phase 2: chain springs)": {"phase2_coupling": "parameter"},
 }
 #: the v1 tasks of the ablation
