@@ -28,6 +28,7 @@ SUBCOMMANDS: dict[str, str] = {
     "evaluate": "evaluate",
     "train": "train",
     "bench": "bench",
+    "warmup": "warmup",
 }
 
 

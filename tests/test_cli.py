@@ -592,3 +592,9 @@ def test_missing_train_extra_hint(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "formation_env.training.policy", None)
     with pytest.raises(ImportError, match=r'pip install "formation-env\[train\]"'):
         formation_env.baselines.policies.load_policy_spec("ppo:star6", env=None)
+
+
+def test_warmup_compiles_and_says_so(capsys):
+    assert main(["warmup"]) == 0
+    err = capsys.readouterr().err
+    assert "compiling kernels (first run only" in err and "kernels ready in" in err
