@@ -35,8 +35,6 @@ import numpy as np
 
 __all__ = [
     "Args",
-    "TRAIN_TASKS",
-    "ShapePool",
     "task_env_kwargs",
     "make_env",
     "build_model",
@@ -285,65 +283,20 @@ def _write_json_atomic(path: Path, doc: Any) -> None:
 
 
 # ---------------------------------------------------------------------------- tasks
-#: training tasks that are not evaluation tasks of ``formation_env.baselines.tasks``
-TRAIN_TASKS: dict[str, dict[str, Any]] = {
-    # RandomShape-v0: 5 unicycles, a new random 7-harmonic shape every episode
-    "random": {"n_robots": 5, "dynamics": "unicycle"},
-}
-
-
-class ShapePool:
-    """A shape sampler ``rng -> Shape`` drawing from a lazily built pool of random shapes.
-
-    Why a pool: fitting a random shape (EFD + exact implicit polynomial) costs ~0.15 s,
-    as much as 10 simulated steps of a whole batch; a pool of ``size`` shapes, each built
-    once from ``SeedSequence([seed, i])``, keeps resets cheap while still giving every
-    episode a shape drawn at random (``rng`` picks the index). ``size=None`` draws a fresh
-    shape from ``rng`` every time (the RandomShape-v0 task itself).
-
-    Args:
-        size: number of distinct shapes (``None``: unbounded, no pool).
-        n_harmonics: harmonics of the random shapes.
-        seed: seed of the pool's shapes.
-    """
-
-    def __init__(self, size: int | None = 256, n_harmonics: int = 7, seed: int = 0) -> None:
-        self.size = size
-        self.n_harmonics = int(n_harmonics)
-        self.seed = int(seed)
-        self._pool: dict[int, Any] = {}
-
-    def __call__(self, rng: np.random.Generator) -> Any:
-        from formation_env.shapes import random_shape
-
-        if self.size is None:
-            return random_shape(rng, n_harmonics=self.n_harmonics)
-        i = int(rng.integers(self.size))
-        if i not in self._pool:
-            shape_rng = np.random.default_rng(np.random.SeedSequence([self.seed, i]))
-            self._pool[i] = random_shape(shape_rng, n_harmonics=self.n_harmonics)
-        return self._pool[i]
-
-    def __getstate__(self) -> dict[str, Any]:
-        return {"size": self.size, "n_harmonics": self.n_harmonics, "seed": self.seed, "_pool": {}}
-
-
 def task_env_kwargs(task: str, pool_seed: int = 0) -> dict[str, Any]:
-    """Env keyword arguments of a task name (the task registry, or :data:`TRAIN_TASKS`).
+    """Env keyword arguments of a task name or id (:mod:`formation_env.task.registry`).
 
-    A random-shape task trains on a :class:`ShapePool` of its random shapes instead of a
-    fresh shape per episode (same distribution, cheap resets).
+    A random-shape task trains on a :class:`~formation_env.shapes.ShapePool` of 256 of its
+    random shapes, seeded by ``pool_seed``, instead of the env's default pool (same
+    distribution; the training and the evaluation pools are disjoint by seed).
     """
     from formation_env.baselines.tasks import resolve_task
+    from formation_env.shapes import ShapePool
     from formation_env.task.registry import random_shape_sampler
 
-    if task in TRAIN_TASKS:
-        kwargs = dict(TRAIN_TASKS[task])
-        kwargs["shape_sampler"] = random_shape_sampler
-    else:
-        _, kwargs = resolve_task(task)
+    _, kwargs = resolve_task(task)
     if kwargs.get("shape_sampler") is random_shape_sampler:
-        kwargs["shape_sampler"] = ShapePool(256, 7, pool_seed)
+        kwargs["shape_sampler"] = ShapePool(256, seed=pool_seed, n_harmonics=7)
     return kwargs
 
 
