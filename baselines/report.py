@@ -56,8 +56,8 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
 #: the terminal table's columns (the files hold every column of :data:`COLUMNS`)
 TERMINAL_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("success_rate", "success [95% CI]", "{:.2f}"),
-    ("time_to_formation", "formed at (s)", "{:.1f}"),
-    ("spacing_error", "spacing err", "{:.4f}"),
+    ("time_to_formation", "formed (s)", "{:.1f}"),
+    ("spacing_error", "spacing", "{:.4f}"),
     ("slot_error", "slot err", "{:.4f}"),
     ("min_pair_distance", "min pair", "{:.3f}"),
 )
