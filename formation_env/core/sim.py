@@ -37,7 +37,7 @@ from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
 from formation_env.neighbors import Neighbors, two_nearest
 from formation_env.task.spacing import desired_gap, gap_error, ring
-from formation_env.task.success import formed, success_criterion
+from formation_env.task.success import episode_success, success_criterion, update_counters
 
 __all__ = [
     "FormationCore",
@@ -524,33 +524,31 @@ class FormationCore:
         criterion (:mod:`formation_env.task`). Batch-first over ``(B, N)``."""
         cfg = self.config
         crit = self.criterion
-        if self.N > 1:
-            np.minimum(self.min_pair, self.nb.dist[..., 0].min(axis=-1), out=self.min_pair)
-        if cfg.spacing is not None:
-            arc = self._per_shape("arc_length", self.theta_c)  # (B, N)
-            self.ring = r = ring(arc, self._perimeter)
-            self.desired_gap = want = desired_gap(
-                cfg.spacing, cfg.d_des, self._perimeter, self.N
-            )  # (B,)
-            self.gap_error = gap_error(r, cfg.spacing, want)
-            lo, hi = self.obs_low, self.obs_high
-            for name, value in (
-                ("ring_ahead_error", r.ahead - want[:, None]),
-                ("ring_behind_error", r.behind - want[:, None]),
-                ("ring_head", r.head),
-                ("ring_tail", r.tail),
-            ):
-                j = OBS_INDEX[name].start
-                self.obs[..., j] = np.clip(value, lo[j], hi[j])
-            term = rewards.spacing_term(self.gap_error)
-            self.terms["spacing"] = term
-            if cfg.rewards.spacing != 0.0:
-                self.reward = self.reward + cfg.rewards.spacing * term
-                self._means_cache = None  # the fused step's means predate the term
-            ok = formed(crit, self.curve_dist, self.gap_error, want)
-        else:
-            ok = formed(crit, self.curve_dist)
-        self.formed_run = np.where(ok, self.formed_run + 1, 0)
+        nearest = self.nb.dist[..., 0] if self.N > 1 else np.full((self.B, 1), np.inf)
+        if cfg.spacing is None:
+            update_counters(crit, self.curve_dist, nearest, self.formed_run, self.min_pair)
+            return
+        arc = self._per_shape("arc_length", self.theta_c)  # (B, N)
+        self.ring = r = ring(arc, self._perimeter)
+        self.desired_gap = want = desired_gap(cfg.spacing, cfg.d_des, self._perimeter, self.N)
+        self.gap_error = gap_error(r, cfg.spacing, want)
+        lo, hi = self.obs_low, self.obs_high
+        for name, value in (
+            ("ring_ahead_error", r.ahead - want[:, None]),
+            ("ring_behind_error", r.behind - want[:, None]),
+            ("ring_head", r.head),
+            ("ring_tail", r.tail),
+        ):
+            j = OBS_INDEX[name].start
+            self.obs[..., j] = np.clip(value, lo[j], hi[j])
+        term = rewards.spacing_term(self.gap_error)
+        self.terms["spacing"] = term
+        if cfg.rewards.spacing != 0.0:
+            self.reward = self.reward + cfg.rewards.spacing * term
+            self._means_cache = None  # the fused step's means predate the term
+        update_counters(
+            crit, self.curve_dist, nearest, self.formed_run, self.min_pair, self.gap_error, want
+        )
 
     def formation_infos(self) -> dict[str, NDArray]:
         """Swarm-level formation infos, each ``(B,)``: ``formed`` (the success criterion's
@@ -568,11 +566,24 @@ class FormationCore:
             out["spacing_error"] = self.gap_error.mean(axis=-1)
         return out
 
+    def formation_info(self, b: int) -> dict[str, float | bool]:
+        """:meth:`formation_infos` of swarm ``b`` as Python scalars (the multi-agent env's
+        per-step infos; cheaper than slicing the arrays)."""
+        run = int(self.formed_run[b])
+        pair = float(self.min_pair[b])
+        out: dict[str, float | bool] = {
+            "formed": run > 0,
+            "formed_seconds": run * self.config.dt,
+            "success": episode_success(self.criterion, run, pair),
+            "min_pair_distance": pair,
+        }
+        if self.config.spacing is not None:
+            out["spacing_error"] = float(self.gap_error[b].mean())
+        return out
+
     def success(self) -> NDArray[np.bool_]:
         """Whether each swarm's episode would succeed if it ended now, ``(B,)``
         (:func:`formation_env.task.success.episode_success`)."""
-        from formation_env.task.success import episode_success
-
         return episode_success(self.criterion, self.formed_run, self.min_pair)
 
     def _assemble(self) -> None:

@@ -214,6 +214,7 @@ class FormationParallelEnv(ParallelEnv):
             (n * low.shape[0] + 1,),
             np.float32,
         )
+        self._info_names: tuple[str, ...] | None = None
         self._np_random: np.random.Generator | None = None
         self._np_random_seed: int | None = None
         self._render = CoreRenderer(self.core, self.render_mode)
@@ -329,17 +330,22 @@ class FormationParallelEnv(ParallelEnv):
     def _infos(self) -> dict[str, dict[str, float | bool]]:
         # flat numbers only: libraries that stack infos into tensors refuse nested dicts
         core = self.core
-        columns = {info_key(k): core.terms[k][0].tolist() for k in core.term_names}
-        columns["distance_to_curve"] = core.curve_dist[0].tolist()
-        columns["spring_error"] = core.spring_error()[0].tolist()
-        columns["in_formation"] = core.in_formation()[0].tolist()
+        columns = [core.terms[k][0].tolist() for k in core.term_names]
+        columns.append(core.curve_dist[0].tolist())
+        columns.append(core.spring_error()[0].tolist())
+        columns.append(core.in_formation()[0].tolist())
         if self._config.spacing is not None:
-            columns["gap_error"] = core.gap_error[0].tolist()
-        n = len(self._keys)
-        for k, v in core.formation_infos().items():  # swarm-level: the same for every agent
-            columns[k] = [v[0].item()] * n
-        names = tuple(columns)
-        return {a: dict(zip(names, row)) for a, row in zip(self._keys, zip(*columns.values()))}
+            columns.append(core.gap_error[0].tolist())
+        swarm = core.formation_info(0)  # swarm-level: the same for every agent
+        if self._info_names is None:  # the keys, in this order, are the same every step
+            per_robot = ["distance_to_curve", "spring_error", "in_formation"]
+            if self._config.spacing is not None:
+                per_robot.append("gap_error")
+            terms = tuple(info_key(k) for k in core.term_names)
+            self._info_names = (*terms, *per_robot, *swarm)
+        names = self._info_names
+        same = tuple(swarm.values())
+        return {a: dict(zip(names, row + same)) for a, row in zip(self._keys, zip(*columns))}
 
     def state(self) -> NDArray[np.float32]:
         """Global state ``(N·25 + 1,)``: every robot's observation and ``t / max_cycles``."""

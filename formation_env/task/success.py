@@ -29,7 +29,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -45,6 +45,7 @@ __all__ = [
     "SuccessCriterion",
     "success_criterion",
     "formed",
+    "update_counters",
     "trailing_run",
     "episode_success",
 ]
@@ -100,14 +101,88 @@ def success_criterion(config: TaskConfig) -> SuccessCriterion:
     return SuccessCriterion(CURVE_TOLERANCE[config.dynamics], config.spacing, tol, window)
 
 
+def _count(curve_dist, nearest, gap_error, gap_limit, curve_tol, formed_run, min_pair):
+    """One sample of the bookkeeping, in place: the per-sample test and its counters.
+
+    ``curve_dist``, ``nearest`` (each robot's nearest-neighbour distance) and
+    ``gap_error`` are ``(B, N)``, ``gap_limit`` ``(B,)``; a ``gap_error`` with no rows
+    means no spacing requirement. A swarm is formed when every robot is within
+    ``curve_tol`` of the curve and every link error within its swarm's limit; then its
+    ``formed_run`` grows by one, else it restarts at 0. ``min_pair`` keeps the smallest
+    ``nearest``. (Compiled with numba on first use: one pass instead of ~6 numpy calls.)
+    """
+    B, N = curve_dist.shape
+    gaps = gap_error.shape[0] > 0
+    for b in range(B):
+        ok = True
+        low = min_pair[b]
+        for i in range(N):
+            if not curve_dist[b, i] <= curve_tol:
+                ok = False
+            if gaps and not gap_error[b, i] <= gap_limit[b]:
+                ok = False
+            if nearest[b, i] < low:
+                low = nearest[b, i]
+        min_pair[b] = low
+        formed_run[b] = formed_run[b] + 1 if ok else 0
+
+
+_COUNT_KERNEL: list[Any] = []
+
+
+def _kernel() -> Any:
+    # numba is imported on first use, so importing the task package stays light
+    if not _COUNT_KERNEL:
+        import numba
+
+        _COUNT_KERNEL.append(numba.njit(cache=True)(_count))
+    return _COUNT_KERNEL[0]
+
+
+_NO_GAPS = np.zeros((0, 0))
+_NO_LIMITS = np.zeros(0)
+
+
+def update_counters(
+    criterion: SuccessCriterion,
+    curve_dist: NDArray[np.float64],
+    nearest: NDArray[np.float64],
+    formed_run: NDArray[np.int64],
+    min_pair: NDArray[np.float64],
+    gap_error: NDArray[np.float64] | None = None,
+    desired_gap: NDArray[np.float64] | None = None,
+) -> None:
+    """Advance the success bookkeeping of every swarm by one sample, in place.
+
+    Args:
+        criterion: the task's criterion.
+        curve_dist: ``(B, N)`` distance of every robot to the curve.
+        nearest: ``(B, N)`` each robot's nearest-neighbour distance (the closest
+            approach of two robots is its minimum).
+        formed_run: ``(B,)`` int64, consecutive formed samples so far (updated).
+        min_pair: ``(B,)`` closest approach so far (updated).
+        gap_error: ``(B, N)`` link errors (:func:`formation_env.task.spacing.gap_error`);
+            needed with a spacing.
+        desired_gap: ``(B,)`` the desired gap of each swarm; needed with a spacing.
+    """
+    if criterion.spacing is None:
+        gaps, limit = _NO_GAPS, _NO_LIMITS
+    elif gap_error is None or desired_gap is None:
+        raise ValueError("a task with a spacing needs gap_error and desired_gap")
+    else:
+        gaps, limit = gap_error, criterion.gap_limit(desired_gap)
+    # float64 arrays as the core holds them (strided views are fine: no copies)
+    _kernel()(curve_dist, nearest, gaps, limit, criterion.curve_tolerance, formed_run, min_pair)
+
+
 def formed(
     criterion: SuccessCriterion,
     curve_dist: ArrayLike,
     gap_error: ArrayLike | None = None,
     desired_gap: ArrayLike | None = None,
 ) -> NDArray[np.bool_]:
-    """Whether each swarm is formed, ``(B,)`` from ``(B, N)`` inputs (or ``(B, T)`` from
-    ``(B, T, N)``).
+    """Whether each swarm is formed, ``(B,)`` from ``(B, N)`` inputs: the per-sample test
+    of :func:`update_counters` on its own.
 
     Args:
         criterion: the task's criterion.
@@ -117,14 +192,12 @@ def formed(
         desired_gap: ``(B,)`` the desired gap of each swarm; needed with a spacing.
     """
     d = np.asarray(curve_dist, dtype=np.float64)
-    ok = (d <= criterion.curve_tolerance).all(axis=-1)
-    if criterion.spacing is None:
-        return ok
-    if gap_error is None or desired_gap is None:
-        raise ValueError("a task with a spacing needs gap_error and desired_gap")
-    e = np.asarray(gap_error, dtype=np.float64)
-    limit = criterion.gap_limit(desired_gap).reshape((-1,) + (1,) * (e.ndim - 1))
-    return ok & (e <= limit).all(axis=-1)
+    run = np.zeros(d.shape[0], dtype=np.int64)
+    e = None if gap_error is None else np.asarray(gap_error, dtype=np.float64)
+    g = None if desired_gap is None else np.asarray(desired_gap, dtype=np.float64)
+    update_counters(criterion, d, np.full(d.shape, np.inf), run, np.full(d.shape[0], np.inf),
+                    e, g)  # fmt: skip
+    return run == 1
 
 
 def trailing_run(formed_trace: ArrayLike) -> NDArray[np.int64]:
@@ -140,13 +213,15 @@ def trailing_run(formed_trace: ArrayLike) -> NDArray[np.int64]:
 def episode_success(
     criterion: SuccessCriterion, run: ArrayLike, min_pair: ArrayLike
 ) -> NDArray[np.bool_]:
-    """Success of each episode, ``(B,)``.
+    """Success of each episode, ``(B,)`` (a bool for scalar inputs).
 
     Args:
         criterion: the task's criterion.
         run: consecutive formed samples at the end (:func:`trailing_run`).
         min_pair: closest approach of two robots over the episode (``inf`` for N = 1).
     """
+    if isinstance(run, (int, np.integer)) and isinstance(min_pair, (float, np.floating)):
+        return bool(run >= criterion.window and min_pair >= criterion.min_pair)  # a scalar
     return (np.asarray(run) >= criterion.window) & (
         np.asarray(min_pair, dtype=np.float64) >= criterion.min_pair
     )
