@@ -164,7 +164,6 @@ def decode_ring(obs: NDArray[np.floating]) -> RingInputs:
         ahead_error=o[..., OBS_INDEX["ring_ahead_error"].start],
         behind_error=o[..., OBS_INDEX["ring_behind_error"].start],
         head=o[..., OBS_INDEX["ring_head"].start] > 0.5,
-        tail=o[..., OBS_INDEX["ring_tail"].start] > 0.5,
     )
 
 

@@ -18,7 +18,6 @@ import argparse
 import json
 import math
 import os
-import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ import numpy as np
 
 from formation_env.baselines.analytic import AnalyticPolicy
 from formation_env.baselines.evaluate import evaluate
+from formation_env.commands._io import atomic_path
 
 __all__ = ["ABLATIONS", "SweepArgs", "run_ablation", "run_sweep", "episode_length", "main"]
 
@@ -206,15 +206,8 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def _atomic_write(path: str, text: str) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
 
 
 def plot_scaling(result: dict[str, Any], path: str) -> None:
@@ -238,12 +231,9 @@ def plot_scaling(result: dict[str, Any], path: str) -> None:
     ax.set_ylabel("seconds")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

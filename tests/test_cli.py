@@ -598,3 +598,15 @@ def test_warmup_compiles_and_says_so(capsys):
     assert main(["warmup"]) == 0
     err = capsys.readouterr().err
     assert "compiling kernels (first run only" in err and "kernels ready in" in err
+
+
+def test_atomic_results_get_the_usual_file_mode(tmp_path):
+    """Temporary files are private (0600); a result file must not stay so."""
+    from formation_env.commands._io import atomic_path
+
+    target = tmp_path / "result.json"
+    with atomic_path(target) as tmp:
+        tmp.write_text("{}")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert target.stat().st_mode & 0o777 == 0o666 & ~mask

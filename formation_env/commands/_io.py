@@ -240,11 +240,19 @@ def deferred_interrupt() -> Iterator[None]:
         raise KeyboardInterrupt
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _temp_sibling(path: Path) -> Path:
     fd, tmp = tempfile.mkstemp(
         prefix=f".{path.name}.", suffix=".part" + path.suffix, dir=path.parent
     )
     os.close(fd)
+    # mkstemp makes the file private (0600); the result gets a new file's usual mode
+    os.chmod(tmp, 0o666 & ~_umask())
     return Path(tmp)
 
 

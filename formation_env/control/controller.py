@@ -96,13 +96,11 @@ class RingInputs(NamedTuple):
         ahead_error: ``(B, N)`` arc gap to the robot ahead minus the desired gap.
         behind_error: ``(B, N)`` arc gap from the robot behind minus the desired gap.
         head: ``(B, N)`` bool, this robot's gap ahead is the swarm's largest.
-        tail: ``(B, N)`` bool, this robot's gap behind is the swarm's largest.
     """
 
     ahead_error: NDArray[np.float64]
     behind_error: NDArray[np.float64]
     head: NDArray[np.bool_]
-    tail: NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -317,7 +315,6 @@ def point_law(
                 ring.ahead_error[in_p2],
                 ring.behind_error[in_p2],
                 ring.head[in_p2],
-                ring.tail[in_p2],
                 params.ring_spacing,
                 params.ring_gain,
                 params.ring_max_extra,

@@ -107,7 +107,6 @@ def ring_speed(
     ahead_error: NDArray[np.float64],
     behind_error: NDArray[np.float64],
     head: NDArray[np.bool_],
-    tail: NDArray[np.bool_],
     spacing: str,
     gain: float,
     max_extra: float,
@@ -118,12 +117,12 @@ def ring_speed(
     ``ṡ_i = v₀ + k·(e_ahead − e_behind)/2`` with ``e = gap − P/N``. The gaps then obey
     ``ġ = −(k/2)·L g`` with L the ring Laplacian: they converge to P/N keeping the cyclic
     order, the slowest mode at the rate ``(k/2)·2(1 − cos 2π/N) ≈ k·2π²/N²``.
-    ``"fixed"`` makes one chain, the same law on the path that the largest gap (the
-    chain's break) leaves: the head (the robot in front of the break) drops its gap
-    ahead and the tail (the robot behind it) its gap behind,
-    ``ṡ_i = v₀ + k·(e_ahead·[not head] − e_behind·[not tail])/2``. The N − 1 links
-    converge to d_des (the path Laplacian); from scattered starts the head waits and the
-    tail catches up, both at the speed limits, so the chain closes from both ends.
+    ``"fixed"`` makes one chain, a cascade behind a waiting head: every robot but the
+    head closes up on the robot ahead, ``ṡ_i = v₀ + k·e_ahead``, and the head (the robot
+    in front of the largest gap, the chain's break) waits for its follower,
+    ``ṡ_head = v₀ − k·e_behind``. Each link's error follows the one ahead through a
+    first-order lag (string stable), so assembly time grows about linearly in N (a path
+    Laplacian, tried first, grows as N² and formed no 12- or 24-robot chain in 60 s).
 
     The speed is clipped to ``[0, v₀ + max_extra]``: robots never reverse along the curve
     (a unicycle would have to turn round) and never outrun their tracking.
@@ -133,7 +132,6 @@ def ring_speed(
         ahead_error: ``(M,)`` gap ahead minus the desired gap.
         behind_error: ``(M,)`` gap behind minus the desired gap.
         head: ``(M,)`` the robot whose gap ahead is the swarm's largest.
-        tail: ``(M,)`` the robot whose gap behind is the swarm's largest.
         spacing: ``"even"`` or ``"fixed"``.
         gain: k (1/s).
         max_extra: the largest speed above v₀.
