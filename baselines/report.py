@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 
 from formation_env.baselines.evaluate import METRICS, EvaluationResult, _jsonable
+from formation_env.config import TaskConfig
+from formation_env.task.success import MIN_PAIR_DISTANCE, success_criterion
 
 __all__ = [
     "Results",
@@ -32,6 +34,9 @@ __all__ = [
     "file_stem",
     "results_markdown",
 ]
+
+#: the v0 criterion (for the text of the results page)
+_V0 = success_criterion(TaskConfig())
 
 Results = Mapping[str, Mapping[str, EvaluationResult]]
 
@@ -102,9 +107,7 @@ def format_table(
     for task, by_policy in results.items():
         for pol, res in by_policy.items():
             s = res.summary
-            cells = [
-                _cell(s, k, f, ci if isinstance(ci, bool) else k in ci) for k, _, f in columns
-            ]
+            cells = [_cell(s, k, f, ci if isinstance(ci, bool) else k in ci) for k, _, f in columns]
             rows.append([task, pol, str(int(s["n_episodes"]))] + cells)
     if markdown:
         lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
@@ -307,20 +310,33 @@ def _seed_list(episodes: Sequence[Mapping[str, Any]], limit: int = 12) -> str:
     return text + (", …" if len(episodes) > limit else "")
 
 
-def _failures(by_policy: Mapping[str, EvaluationResult], success_distance: float) -> list[str]:
-    """One line per policy that failed somewhere: off the curve, or too close."""
+def _failures(by_policy: Mapping[str, EvaluationResult]) -> list[str]:
+    """One line per policy that failed somewhere: off the curve, not spaced, formed too
+    late, or too close (each episode under its first reason)."""
     lines = []
     for pol, res in by_policy.items():
+        crit = success_criterion(TaskConfig.from_kwargs(**res.env_kwargs))
         failed = [e for e in res.episodes if not e["success"]]
-        far = [e for e in failed if (e["final_max_distance"] or 0.0) > success_distance]
-        close = [e for e in failed if e not in far]
+        far = [e for e in failed if (e["final_max_distance"] or 0.0) > crit.curve_tolerance]
+        close = [
+            e for e in failed if e not in far and (e["min_pair_distance"] or 1.0) < crit.min_pair
+        ]
+        rest = [e for e in failed if e not in far and e not in close]
+        unspaced = [e for e in rest if e["time_to_formation"] is None]
+        late = [e for e in rest if e not in unspaced]
         bits = []
         if far:
             bits.append(f"{len(far)} not on the curve at the end (seeds {_seed_list(far)})")
+        if unspaced:
+            bits.append(f"{len(unspaced)} on the curve but not spaced at the end "
+                        f"(seeds {_seed_list(unspaced)})")  # fmt: skip
+        if late:
+            bits.append(f"{len(late)} formed, but less than the last "
+                        f"{crit.window} samples (seeds {_seed_list(late)})")  # fmt: skip
         if close:
             worst = min(e["min_pair_distance"] for e in close)
             bits.append(
-                f"{len(close)} on the curve but two robots came closer than the clearance "
+                f"{len(close)} formed but two robots came closer than the clearance "
                 f"(closest approach {worst:.3f}; seeds {_seed_list(close)})"
             )
         if bits:
@@ -333,8 +349,6 @@ def results_markdown(
     figures: Mapping[str, Sequence[str]],
     command: str,
     reproduction: str | None = None,
-    success_distance: float = 0.05,
-    success_min_pair: float = 0.03,
     wall_time: float | None = None,
     targets: Mapping[str, float] | None = None,
 ) -> str:
@@ -346,8 +360,6 @@ def results_markdown(
         command: the command that produced it.
         reproduction: the markdown table of
             :func:`formation_env.baselines.reproduce.reproduction_markdown`.
-        success_distance: the success threshold used.
-        success_min_pair: the clearance threshold used.
         wall_time: seconds the evaluation took.
         targets: ``{policy: minimal success rate}`` to check (the issue's acceptance:
             ``{"robust": 0.95}``); a line per policy says whether every task met it.
@@ -368,7 +380,7 @@ def results_markdown(
     ]
     for task, bp in results.items():
         lines.append(_verdict(task, bp))
-        lines += _failures(bp, success_distance)
+        lines += _failures(bp)
     for pol, target in (targets or {}).items():
         rates = {t: bp[pol].summary["success_rate"] for t, bp in results.items() if pol in bp}
         if not rates:
@@ -384,8 +396,8 @@ def results_markdown(
         "v1 (formation) tasks, over the last 5 s every robot is within 0.05 of the curve "
         "(unicycles; 0.02 for points) and every link along the curve within 10 % of P/N "
         "(even spacing) or within 0.04 of d_des (a chain; 0.02 for points), and no two "
-        f"robots ever came closer than {success_min_pair}; on the v0 tasks every robot is "
-        f"within {success_distance} of the curve at the end, and the same clearance. "
+        f"robots ever came closer than {MIN_PAIR_DISTANCE}; on the v0 tasks every robot is "
+        f"within {_V0.curve_tolerance} of the curve at the end, and the same clearance. "
         "Intervals are 95 %: Wilson's for the success rate, Student's t for the means.",
         "",
         "## Table",
