@@ -320,3 +320,40 @@ def test_v0_results_are_reproduced_to_round_off(task, policy):
                 assert new == value, (key, new, value)
             else:
                 assert new == pytest.approx(value, rel=1e-7, abs=1e-9), key
+
+
+@pytest.mark.parametrize("spacing", ["even", "fixed"])
+def test_fused_and_reference_paths_agree_on_a_v1_task(spacing):
+    """The ring pass runs after either per-robot path: both give the same ring fields,
+    spacing term and success counters."""
+    cfg = TaskConfig(spacing=spacing, n_robots=7, max_cycles=50)
+    cores = [FormationCore(cfg, 3, fast=f) for f in (True, False)]
+    for c in cores:
+        c.reset([np.random.default_rng(i) for i in range(3)])
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        a = rng.uniform(-1, 1, (3, 7, 2))
+        fast, ref = (c.step(a) for c in cores)
+        np.testing.assert_allclose(fast.obs[..., OBS_DIM:], ref.obs[..., OBS_DIM:], atol=1e-6)
+        np.testing.assert_allclose(fast.terms["spacing"], ref.terms["spacing"], atol=1e-9)
+        np.testing.assert_allclose(fast.reward, ref.reward, atol=1e-9)
+        np.testing.assert_array_equal(cores[0].formed_run, cores[1].formed_run)
+        np.testing.assert_array_equal(cores[0].ring.order, cores[1].ring.order)
+
+
+def test_ring_kernel_equals_a_sort_based_oracle():
+    """The compiled ring against numpy's stable argsort, on random and tied positions."""
+    rng = np.random.default_rng(4)
+    arc = np.round(rng.uniform(0, 5.0, (40, 9)), 1)  # many ties
+    r = ring(arc, 5.0)
+    order = np.argsort(arc, axis=1, kind="stable")
+    np.testing.assert_array_equal(r.order, order)
+    s = np.take_along_axis(arc, order, axis=1)
+    gaps = np.roll(s, -1, axis=1) - s
+    gaps[:, -1] += 5.0
+    np.testing.assert_allclose(np.take_along_axis(r.ahead, order, axis=1), gaps)
+    np.testing.assert_allclose(np.take_along_axis(r.behind, order, axis=1), np.roll(gaps, 1, 1))
+    widest = np.argmax(gaps, axis=1)
+    rows = np.arange(40)
+    assert r.head[rows, order[rows, widest]].all() and r.head.sum() == 40
+    assert r.tail[rows, order[rows, (widest + 1) % 9]].all() and r.tail.sum() == 40

@@ -360,6 +360,8 @@ class FormationCore:
             self._center[b, 0] = shape.center
             self._fscale[b, 0] = float(shape.size)
             self._perimeter[b] = float(shape.perimeter)
+        if cfg.spacing is not None:
+            self.desired_gap = desired_gap(cfg.spacing, cfg.d_des, self._perimeter, self.N)
         if cfg.shape_sampler is not None:
             first = self.shapes[0]
             self._shared = all(s is first for s in self.shapes)
@@ -530,17 +532,13 @@ class FormationCore:
             return
         arc = self._per_shape("arc_length", self.theta_c)  # (B, N)
         self.ring = r = ring(arc, self._perimeter)
-        self.desired_gap = want = desired_gap(cfg.spacing, cfg.d_des, self._perimeter, self.N)
+        want = self.desired_gap  # (B,), set at reset from each swarm's perimeter
         self.gap_error = gap_error(r, cfg.spacing, want)
-        lo, hi = self.obs_low, self.obs_high
-        for name, value in (
-            ("ring_ahead_error", r.ahead - want[:, None]),
-            ("ring_behind_error", r.behind - want[:, None]),
-            ("ring_head", r.head),
-            ("ring_tail", r.tail),
-        ):
-            j = OBS_INDEX[name].start
-            self.obs[..., j] = np.clip(value, lo[j], hi[j])
+        fields = np.stack([r.ahead, r.behind, r.head, r.tail], axis=-1)  # (B, N, 4)
+        fields[..., :2] -= want[:, None, None]
+        j = OBS_INDEX["ring_ahead_error"].start  # the four ring fields are consecutive
+        np.clip(fields, self.obs_low[j : j + 4], self.obs_high[j : j + 4], out=fields)
+        self.obs[..., j : j + 4] = fields
         term = rewards.spacing_term(self.gap_error)
         self.terms["spacing"] = term
         if cfg.rewards.spacing != 0.0:

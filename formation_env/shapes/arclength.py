@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from formation_env._jit import lazy_njit
 from formation_env.shapes.efd import efd_evaluate
 
 __all__ = ["ArcTable", "ARC_TABLE_NODES", "arc_table", "arc_length"]
@@ -65,19 +66,25 @@ def arc_table(
 
 def arc_length(table: ArcTable, theta: ArrayLike) -> NDArray[np.float64]:
     """``s(θ mod 2π)`` in ``[0, perimeter)``, any shape; cubic Hermite between nodes."""
-    t = np.mod(np.asarray(theta, dtype=np.float64), _TWO_PI)
-    u = t / table.step
-    k = np.minimum(u.astype(np.int64), len(table.s) - 2)
-    r = u - k  # in [0, 1]
-    h = table.step
-    s0, s1 = table.s[k], table.s[k + 1]
-    v0, v1 = table.speed[k], table.speed[k + 1]
-    r2 = r * r
-    r3 = r2 * r
-    out = (
-        (2 * r3 - 3 * r2 + 1) * s0
-        + (r3 - 2 * r2 + r) * h * v0
-        + (-2 * r3 + 3 * r2) * s1
-        + (r3 - r2) * h * v1
-    )
-    return np.where(out >= table.perimeter, out - table.perimeter, out)
+    t = np.asarray(theta, dtype=np.float64)
+    flat = np.ascontiguousarray(t).reshape(-1)
+    out = np.empty(flat.shape[0])
+    _hermite(flat, table.s, table.speed, table.step, table.perimeter, out)
+    return out.reshape(t.shape)
+
+
+@lazy_njit
+def _hermite(theta, s, speed, h, perimeter, out):
+    """Cubic Hermite interpolation of the table at every ``theta`` (compiled on first use)."""
+    two_pi = 2.0 * np.pi
+    last = s.shape[0] - 2
+    for q in range(theta.shape[0]):
+        t = theta[q] % two_pi
+        u = t / h
+        k = min(int(u), last)
+        r = u - k  # in [0, 1]
+        r2 = r * r
+        r3 = r2 * r
+        v = ((2 * r3 - 3 * r2 + 1) * s[k] + (r3 - 2 * r2 + r) * h * speed[k]
+             + (-2 * r3 + 3 * r2) * s[k + 1] + (r3 - r2) * h * speed[k + 1])  # fmt: skip
+        out[q] = v - perimeter if v >= perimeter else v

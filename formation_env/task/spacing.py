@@ -35,6 +35,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from formation_env._jit import lazy_njit
+
 __all__ = ["SPACINGS", "Ring", "ring", "desired_gap", "gap_error"]
 
 #: the spacings of a formation task (``None`` in a config is the previous, v0 task:
@@ -74,26 +76,45 @@ def ring(arc: ArrayLike, perimeter: ArrayLike) -> Ring:
     Returns:
         A :class:`Ring`. With one robot both gaps are the perimeter and it is the head.
     """
-    s = np.asarray(arc, dtype=np.float64)
+    s = np.ascontiguousarray(arc, dtype=np.float64)
     B, N = s.shape
-    P = np.broadcast_to(np.asarray(perimeter, dtype=np.float64), (B,))[:, None]  # (B, 1)
-    order = np.argsort(s, axis=1, kind="stable")  # (B, N)
-    s_sorted = np.take_along_axis(s, order, axis=1)
-    gaps = np.roll(s_sorted, -1, axis=1) - s_sorted  # successor minus self, (B, N)
-    gaps[:, -1] += P[:, 0]  # the last robot's successor is the first, one lap on
-    if N == 1:
-        gaps[:, 0] = P[:, 0]
-    ahead = np.empty_like(gaps)
-    behind = np.empty_like(gaps)
-    rows = np.arange(B)[:, None]
-    ahead[rows, order] = gaps
-    behind[rows, order] = np.roll(gaps, 1, axis=1)
-    widest = np.argmax(gaps, axis=1)  # (B,) sorted position of the head
-    head = np.zeros((B, N), dtype=bool)
-    tail = np.zeros((B, N), dtype=bool)
-    head[np.arange(B), order[np.arange(B), widest]] = True
-    tail[np.arange(B), order[np.arange(B), (widest + 1) % N]] = True
+    P = np.ascontiguousarray(np.broadcast_to(np.asarray(perimeter, dtype=np.float64), (B,)))
+    order = np.empty((B, N), dtype=np.int64)
+    ahead = np.empty((B, N))
+    behind = np.empty((B, N))
+    head = np.zeros((B, N), dtype=np.bool_)
+    tail = np.zeros((B, N), dtype=np.bool_)
+    _ring(s, P, order, ahead, behind, head, tail)
     return Ring(order, s, ahead, behind, head, tail)
+
+
+@lazy_njit
+def _ring(s, P, order, ahead, behind, head, tail):
+    """:func:`ring`'s work, one swarm after the other (compiled on first use).
+
+    Stable order (equal arc positions keep the lower index first); the gap of the last
+    robot wraps one lap; the head is the first robot (in that order) with the largest
+    gap ahead and the tail its successor.
+    """
+    B, N = s.shape
+    for b in range(B):
+        o = np.argsort(s[b], kind="mergesort")
+        widest = 0
+        best = -1.0
+        for k in range(N):
+            i = o[k]
+            j = o[(k + 1) % N]
+            g = s[b, j] - s[b, i]
+            if k == N - 1:
+                g += P[b]
+            order[b, k] = i
+            ahead[b, i] = g
+            behind[b, j] = g
+            if g > best:
+                best = g
+                widest = k
+        head[b, o[widest]] = True
+        tail[b, o[(widest + 1) % N]] = True
 
 
 def desired_gap(spacing: str, d_des: float, perimeter: ArrayLike, n_robots: int) -> NDArray:

@@ -29,10 +29,12 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from formation_env._jit import lazy_njit
 
 if TYPE_CHECKING:
     from formation_env.config import TaskConfig
@@ -101,6 +103,7 @@ def success_criterion(config: TaskConfig) -> SuccessCriterion:
     return SuccessCriterion(CURVE_TOLERANCE[config.dynamics], config.spacing, tol, window)
 
 
+@lazy_njit
 def _count(curve_dist, nearest, gap_error, gap_limit, curve_tol, formed_run, min_pair):
     """One sample of the bookkeeping, in place: the per-sample test and its counters.
 
@@ -125,18 +128,6 @@ def _count(curve_dist, nearest, gap_error, gap_limit, curve_tol, formed_run, min
                 low = nearest[b, i]
         min_pair[b] = low
         formed_run[b] = formed_run[b] + 1 if ok else 0
-
-
-_COUNT_KERNEL: list[Any] = []
-
-
-def _kernel() -> Any:
-    # numba is imported on first use, so importing the task package stays light
-    if not _COUNT_KERNEL:
-        import numba
-
-        _COUNT_KERNEL.append(numba.njit(cache=True)(_count))
-    return _COUNT_KERNEL[0]
 
 
 _NO_GAPS = np.zeros((0, 0))
@@ -172,7 +163,7 @@ def update_counters(
     else:
         gaps, limit = gap_error, criterion.gap_limit(desired_gap)
     # float64 arrays as the core holds them (strided views are fine: no copies)
-    _kernel()(curve_dist, nearest, gaps, limit, criterion.curve_tolerance, formed_run, min_pair)
+    _count(curve_dist, nearest, gaps, limit, criterion.curve_tolerance, formed_run, min_pair)
 
 
 def formed(
