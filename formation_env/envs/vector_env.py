@@ -66,12 +66,20 @@ from formation_env.envs.gym_env import swarm_infos
 __all__ = ["FormationVectorEnv"]
 
 
-def _with_masks(infos: dict[str, Any], num_envs: int) -> dict[str, Any]:
-    """Add Gymnasium's ``_key`` masks (all True) to a dict of batched infos."""
+def _with_masks(
+    infos: dict[str, Any], num_envs: int, mask: NDArray[np.bool_] | None = None
+) -> dict[str, Any]:
+    """Add Gymnasium's ``_key`` masks (all True) to a dict of batched infos.
+
+    Every key of one call shares one mask array (every sub-env reports every key); a
+    fresh one per call, so a mask kept from an earlier step never changes.
+    """
+    if mask is None:
+        mask = np.ones(num_envs, dtype=bool)
     out: dict[str, Any] = {}
     for k, v in infos.items():
-        out[k] = _with_masks(v, num_envs) if isinstance(v, dict) else v
-        out[f"_{k}"] = np.ones(num_envs, dtype=bool)
+        out[k] = _with_masks(v, num_envs, mask) if isinstance(v, dict) else v
+        out[f"_{k}"] = mask
     return out
 
 
