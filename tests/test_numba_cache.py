@@ -148,68 +148,62 @@ def test_read_only_install_and_home_compile_uncached_with_one_warning(tmp_path: 
     assert out.stderr.count("no writable numba cache directory") == 1, out.stderr
 
 
+#: run ``work(arg)`` in two threads under the workqueue layer; print the layer and errors
+_TWO_THREADS = """
+errors = []
+def guarded(arg):
+    try:
+        work(arg)
+    except Exception as exc:
+        errors.append(exc)
+threads = [threading.Thread(target=guarded, args=(a,)) for a in ARGS]
+for t in threads:
+    t.start()
+for t in threads:
+    t.join()
+import numba
+print(numba.threading_layer(), len(errors))
+"""
+
+
+def _run_two_threads(setup: str) -> None:
+    """``setup`` defines ``work(arg)`` and ``ARGS`` (two arguments)."""
+    code = "import threading\nimport numpy as np\n" + textwrap.dedent(setup) + _TWO_THREADS
+    root = Path(formation_env.__file__).parent.parent
+    out = _run(root, code, {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "2"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["workqueue", "0"]
+
+
 def test_workqueue_layer_serialises_parallel_kernels_across_threads(tmp_path: Path) -> None:
-    code = textwrap.dedent(
+    _run_two_threads(
         """
-        import threading
-        import numpy as np
         from formation_env.shapes import get_shape
         shape = get_shape("circle")
         pts = np.random.default_rng(0).uniform(-2, 2, size=(40000, 2))
         ref = shape.ip(pts)
-        errors = []
-        def work():
-            try:
-                for _ in range(30):
-                    assert np.array_equal(shape.ip(pts), ref)
-            except Exception as exc:
-                errors.append(exc)
-        threads = [threading.Thread(target=work) for _ in range(2)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        import numba
-        print(numba.threading_layer(), len(errors))
+        def work(_):
+            for _ in range(30):
+                assert np.array_equal(shape.ip(pts), ref)
+        ARGS = (0, 1)
         """
     )
-    root = Path(formation_env.__file__).parent.parent
-    out = _run(root, code, {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "2"})
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.split() == ["workqueue", "0"]
 
 
 @pytest.mark.slow
 def test_workqueue_layer_two_threads_stepping_two_vector_envs() -> None:
-    code = textwrap.dedent(
+    _run_two_threads(
         """
-        import threading
-        import numpy as np
         from formation_env.envs.vector_env import FormationVectorEnv
         envs = [FormationVectorEnv(num_envs=512, n_robots=5) for _ in range(2)]
         for e in envs:
             e.reset(seed=0)
-        ref = [e.step(np.zeros((512, 10)))[0] for e in envs]
-        errors = []
         def work(e):
-            try:
-                for _ in range(20):
-                    e.step(np.zeros((512, 10)))
-            except Exception as exc:
-                errors.append(exc)
-        threads = [threading.Thread(target=work, args=(e,)) for e in envs]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        import numba
-        print(numba.threading_layer(), len(errors))
+            for _ in range(20):
+                e.step(np.zeros((512, 10)))
+        ARGS = envs
         """
     )
-    root = Path(formation_env.__file__).parent.parent
-    out = _run(root, code, {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "2"})
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.split() == ["workqueue", "0"]
 
 
 def test_every_cached_kernel_uses_the_package_locator() -> None:
