@@ -124,11 +124,11 @@ class ArrayPolicy:
         """Start a new episode."""
         self.reset_batch([seed])
 
-    def reset_batch(self, seeds: Sequence[int | None]) -> None:  # pragma: no cover - abstract
+    def reset_batch(self, seeds: Sequence[int | None]) -> None:  # abstract
         """Start ``len(seeds)`` episodes."""
         raise NotImplementedError
 
-    def act_batch(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:  # pragma: no cover
+    def act_batch(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         """``(B, N, obs_dim) -> (B, N, 2)``."""
         raise NotImplementedError
 

@@ -1,4 +1,4 @@
-"""Environment throughput, side by side with MPE2 and VMAS in the same run (issue 7).
+"""Environment throughput, side by side with MPE2 and VMAS in the same run.
 
 Run: ``python -m benchmarks.bench_envs`` (or ``formation-env bench``; ``--quick`` for a
 short run, ``--json`` for machine-readable output, ``--plot PATH`` for the scaling plot).
@@ -447,7 +447,7 @@ def _ratio(a: float | None, b: float | None) -> str:
 
 
 def format_table(res: dict[str, Any]) -> str:
-    """The one table of issue 7: ours, peers, ratios, scaling, RSS, IP kernel."""
+    """The one table: ours, peers, ratios, scaling, RSS, IP kernel."""
     lines = []
     add = lines.append
     add(f"{'case':<62s} {'ours':>12s} {'peer':>12s} {'ratio':>8s} {'target':>8s}")

@@ -29,7 +29,7 @@ __all__ = [
 
 try:  # the one place the version is written is pyproject.toml
     __version__: str = metadata.version("formation-env")
-except metadata.PackageNotFoundError:  # pragma: no cover - a source tree that is not installed
+except metadata.PackageNotFoundError:  # a source tree that is not installed
     __version__ = "0+unknown"
 
 register_envs()

@@ -57,8 +57,8 @@ CACHE_FALLBACK_WARNING = (
     "and the user cache are read-only); kernels are compiled in every process, uncached"
 )
 _warned: set[str] = set()
-#: import to first step with an empty cache, measured on the reference 2-core machine
-#: (``python -m benchmarks.bench_coldstart``; docs/performance.md)
+#: the cold start announced to users: import to first step with an empty cache on a
+#: 2-core machine (``python -m benchmarks.bench_coldstart``; docs/performance.md)
 COLD_START_SECONDS = 30
 _announced = False
 #: numba's locator registry (named ``_CacheImpl`` before numba 0.62)

@@ -62,5 +62,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     return run_guarded(args.func, args, prog=f"formation-env {args.command}")
 
 
-if __name__ == "__main__":  # pragma: no cover
+if __name__ == "__main__":
     sys.exit(main())

@@ -26,7 +26,7 @@ import numpy as np
 from formation_env.dynamics import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
 from formation_env.task.spacing import SPACINGS
 
-if TYPE_CHECKING:  # pragma: no cover
+if TYPE_CHECKING:
     from formation_env.shapes import Shape
 
 __all__ = [
@@ -382,11 +382,6 @@ class TaskConfig:
         if self.dynamics == "unicycle":
             return np.array([self.limits.v_max, self.limits.w_max])
         return np.array([self.limits.v_max, self.limits.v_max])
-
-    @property
-    def episode_seconds(self) -> float:
-        """Simulated time of a full episode."""
-        return self.max_cycles * self.dt
 
     @property
     def agent_ids(self) -> tuple[str, ...]:

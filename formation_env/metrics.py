@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-if TYPE_CHECKING:  # pragma: no cover
+if TYPE_CHECKING:
     from formation_env.shapes import Shape
 
 __all__ = [

@@ -25,8 +25,7 @@ Algorithms
     cKDTree`` over all swarms at once, each swarm lifted to its own plane ``z = b·S`` with
     ``S`` larger than any swarm's diameter, so no query can cross swarms (no Python loop
     over swarms); query k = 3 and drop the robot itself. ``auto`` picks ``kdtree`` when
-    ``N > BRUTE_FORCE_MAX_N``; the crossover was measured on a 2-core CPU (see the
-    constant's comment).
+    ``N > BRUTE_FORCE_MAX_N`` (see the constant's comment).
 """
 
 from __future__ import annotations
@@ -48,9 +47,8 @@ __all__ = [
 #: distance reported for a slot with no (sensed) neighbour
 NO_NEIGHBOR_DISTANCE: float = 1.0e6
 
-#: ``auto`` uses brute force up to this swarm size. Measured on a shared 2-core CPU (ms per
-#: call, brute / KD-tree): B=1: N=6 0.07/0.10, N=64 0.19/0.17, N=128 0.51/0.24,
-#: N=1000 33/1.4; B=1024, N=6: 2.6/6.9; B=16, N=200: 22/4.7. The crossover is N ≈ 50.
+#: ``auto`` uses brute force up to this swarm size: the crossover with the KD-tree is near
+#: N = 50 (``docs/performance.md``, "Neighbour search crossovers").
 BRUTE_FORCE_MAX_N: int = 48
 
 

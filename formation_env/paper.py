@@ -232,7 +232,7 @@ def initial_state(scenario: Scenario, rng: np.random.Generator) -> NDArray[np.fl
             d = np.linalg.norm(pos[:, None] - pos[None], axis=-1) + np.eye(n) * 1e9
             if d.min() >= scenario.min_separation:
                 break
-        else:  # pragma: no cover - the disc is large enough for the scenarios
+        else:  # the disc is large enough for the scenarios
             raise ValueError("could not draw a start cluster; increase the spread")
     if scenario.dynamics == "unicycle":
         if scenario.heading == "random":

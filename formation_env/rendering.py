@@ -65,7 +65,7 @@ def require_pygame() -> Any:
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     try:
         import pygame
-    except ImportError as exc:  # pragma: no cover - depends on the installation
+    except ImportError as exc:  # depends on the installation
         raise ImportError(INSTALL_HINT) from exc
     return pygame
 

@@ -22,7 +22,7 @@ LIBRARY = list_shapes()
 
 
 @numba.njit
-def _table_many(coef, h, theta, out):  # pragma: no cover - numba
+def _table_many(coef, h, theta, out):  # numba
     for i in range(theta.shape[0]):
         out[i] = table_point(coef, h, theta[i])
 

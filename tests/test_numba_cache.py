@@ -83,7 +83,7 @@ def _without_dac_override() -> tuple[str, ...]:
     if os.geteuid() != 0:
         return ()
     setpriv = shutil.which("setpriv")
-    if setpriv is None:  # pragma: no cover
+    if setpriv is None:
         pytest.skip("running as root without setpriv: cannot make a directory read-only")
     caps = "-dac_override,-dac_read_search,-fowner"
     return (setpriv, f"--inh-caps={caps}", f"--bounding-set={caps}")

@@ -21,7 +21,7 @@ def _pyproject() -> dict:
 def test_version_comes_from_the_installed_metadata():
     try:
         installed = metadata.version("formation-env")
-    except metadata.PackageNotFoundError:  # pragma: no cover - a tree that is not installed
+    except metadata.PackageNotFoundError:  # a tree that is not installed
         pytest.skip("formation-env is not installed")
     assert formation_env.__version__ == installed
     written = _pyproject()["project"]["version"]  # the one place the version is written

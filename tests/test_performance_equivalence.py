@@ -1,4 +1,4 @@
-"""The fused numba step equals the numpy reference path of the core (issue 7 guard).
+"""The fused numba step equals the numpy reference path of the core (a guard of the fast path).
 
 The reference (``FormationCore(..., fast=False)``) is the straightforward numpy step built
 from :mod:`formation_env.dynamics`, :mod:`formation_env.neighbors` and ``Shape``'s methods.
@@ -93,7 +93,7 @@ def test_fused_step_equals_reference(kwargs: dict, B: int) -> None:
 
 
 def test_fast_step_returns_fresh_arrays() -> None:
-    """No returned array may share memory with one returned earlier (issue 7)."""
+    """No returned array may share memory with one returned earlier."""
     fast, _ = _pair({"n_robots": 6}, 2)
     a = np.zeros((2, 6, 2))
     r1 = fast.step(a)

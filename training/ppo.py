@@ -551,5 +551,5 @@ def main(argv: list[str] | None = None) -> int:
     return run_guarded(run, parser.parse_args(argv), "python -m formation_env.training.ppo")
 
 
-if __name__ == "__main__":  # pragma: no cover
+if __name__ == "__main__":
     raise SystemExit(main())

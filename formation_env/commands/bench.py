@@ -1,4 +1,4 @@
-"""``formation-env bench``: environment throughput beside MPE2 and VMAS (issue 7).
+"""``formation-env bench``: environment throughput beside MPE2 and VMAS.
 
 The measurement lives in ``benchmarks/bench_envs.py`` (one implementation, also runnable
 as ``python -m benchmarks.bench_envs``); this command is a thin front end for it, so it

@@ -142,7 +142,7 @@ def actions_from_dict(
             a = _numeric(r, f"action of {k}")
             if a.shape != (2,):
                 raise ValueError(f"action of {k} must have shape (2,), got {a.shape}")
-        raise ValueError("actions could not be stacked to (N, 2)")  # pragma: no cover
+        raise ValueError("actions could not be stacked to (N, 2)")
     arr = raw.astype(np.float64)
     if not np.isfinite(arr).all():
         bad = [k for k, ok in zip(keys, np.isfinite(arr).all(axis=1)) if not ok]

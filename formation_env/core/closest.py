@@ -147,7 +147,7 @@ def curve_table(shape: Any) -> CurveTable:
 
 
 @numba.njit(cache=True, inline="always")
-def _segment(coef, h, th):  # pragma: no cover - numba
+def _segment(coef, h, th):
     """The table segment of θ and the offset from its centre: ``(k, s)``."""
     kk = math.floor(th * (coef.shape[0] * _INV_TWO_PI))
     s = th - (kk + 0.5) * h
@@ -155,7 +155,7 @@ def _segment(coef, h, th):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always", fastmath={"contract"})
-def table_point(coef, h, th):  # pragma: no cover - numba
+def table_point(coef, h, th):
     """x(θ), x'(θ), x''(θ) from the table: one Horner pass per coordinate."""
     k, s = _segment(coef, h, th)
     x = coef[k, 0, TAYLOR_DEGREE]
@@ -175,7 +175,7 @@ def table_point(coef, h, th):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always", fastmath={"contract"})
-def table_point3(coef, h, th):  # pragma: no cover - numba
+def table_point3(coef, h, th):
     """:func:`table_point` plus the third derivatives: ``(x, y, x', y', x'', y'', x‴, y‴)``."""
     k, s = _segment(coef, h, th)
     x = coef[k, 0, TAYLOR_DEGREE]
@@ -199,7 +199,7 @@ def table_point3(coef, h, th):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, fastmath={"contract"})
-def _refine_table(coef, h, px, py, lo, hi, th, max_iter):  # pragma: no cover - numba
+def _refine_table(coef, h, px, py, lo, hi, th, max_iter):
     """``shapes.kernels._refine`` (the same safeguarded Newton and stopping rules, through
     :func:`~formation_env.shapes.kernels._newton_update`) on the table's curve."""
     for _ in range(max_iter):
@@ -213,7 +213,7 @@ def _refine_table(coef, h, px, py, lo, hi, th, max_iter):  # pragma: no cover - 
 
 
 @numba.njit(cache=True, inline="always")
-def _sq(padded, i, px, py):  # pragma: no cover - numba
+def _sq(padded, i, px, py):
     dx = padded[i, 0] - px
     dy = padded[i, 1] - py
     return dx * dx + dy * dy
@@ -237,7 +237,7 @@ _EXTRAPOLATION_TOLERANCE = 1e-13
 
 @numba.njit(cache=True, inline="always")
 def _queue_minima(padded, spacing, g_start, g_runs, cell, px, py, q, tasks, nt):
-    # pragma: no cover - numba
+
     """Append to ``tasks`` every coarse local minimum of (px, py) that the reference would
     refine (the tests of ``shapes.kernels._closest_range``, on the runs of grid cell
     ``cell``, or on every sample where ``cell`` is −1); returns the new task count."""
@@ -292,7 +292,7 @@ def _queue_minima(padded, spacing, g_start, g_runs, cell, px, py, q, tasks, nt):
 
 
 @numba.njit(cache=True, inline="always")
-def _newton_step(coef, h, th, lo, hi, px, py):  # pragma: no cover - numba
+def _newton_step(coef, h, th, lo, hi, px, py):
     """One step of :func:`~formation_env.shapes.kernels._newton_update`'s safeguarded
     Newton with selects instead of jumps: ``(θ_next, lo, hi)``."""
     x, y, dx, dy, ddx, ddy = table_point(coef, h, th)
@@ -312,7 +312,7 @@ def _newton_step(coef, h, th, lo, hi, px, py):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
-def _finish(coef, h, tasks, t, th, lo, hi):  # pragma: no cover - numba
+def _finish(coef, h, tasks, t, th, lo, hi):
     """The evaluation at the last iterate, checked with the stopping rules of
     :func:`~formation_env.shapes.kernels._newton_update`; the rare task that fails them (a
     start far from the root, or a point near a centre of curvature, where θ converges
@@ -327,7 +327,7 @@ def _finish(coef, h, tasks, t, th, lo, hi):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
-def _solve_pair(coef, h, tasks, a, b):  # pragma: no cover - numba
+def _solve_pair(coef, h, tasks, a, b):
     """Two refinements, ``(θ, distance, x, y, x', y')`` each.
 
     Why two at once and no jumps: a refinement is a chain of dependent evaluations, so one
@@ -353,7 +353,7 @@ def _solve_pair(coef, h, tasks, a, b):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always", fastmath={"contract"})
-def _certified_one(coef, h, tasks, t):  # pragma: no cover - numba
+def _certified_one(coef, h, tasks, t):
     """A certified task in one curve evaluation: ``(ok, θ, distance, x, y, x', y')``.
 
     Why it is exact: in a certified cell g' ≥ m > 0 and |g''| ≤ M on the interval for
@@ -386,7 +386,7 @@ def _certified_one(coef, h, tasks, t):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
-def _solve_certified(coef, h, tasks, t0, t1, out, q0):  # pragma: no cover - numba
+def _solve_certified(coef, h, tasks, t0, t1, out, q0):
     """Certified tasks ``[t0, t1)`` (one per robot; an even count), two at a time so that
     their evaluations overlap; a task whose one-step bound fails goes on from its Newton
     iterate in the safeguarded loop (usually one more, checked, evaluation)."""
@@ -413,7 +413,7 @@ def _solve_certified(coef, h, tasks, t0, t1, out, q0):  # pragma: no cover - num
 
 
 @numba.njit(cache=True, inline="always")
-def _solve_rows(coef, h, tasks, t0, t1, out, q0):  # pragma: no cover - numba
+def _solve_rows(coef, h, tasks, t0, t1, out, q0):
     """Solve task rows ``[t0, t1)`` (an even count) in pairs; keep each robot's nearest."""
     for t in range(t0, t1, 2):
         res_a, res_b = _solve_pair(coef, h, tasks, t, t + 1)
@@ -431,7 +431,7 @@ def _solve_rows(coef, h, tasks, t0, t1, out, q0):  # pragma: no cover - numba
 
 @numba.njit(cache=True, fastmath={"contract"})
 def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
-                  xy, q0, q1, out, tasks):  # pragma: no cover - numba
+                  xy, q0, q1, out, tasks):
     """``out[q − q0] = (θ mod 2π, distance, x, y, x', y')``: the closest curve point of
     robots ``q0 ≤ q < q1`` of ``xy (M, 2)``.
 
@@ -502,14 +502,14 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
         _solve_rows(coef, h, tasks, 0, nt + nt % 2, out, q0)
         _solve_certified(coef, h, tasks, ct, cap, out, q0)
         for k in range(qs - q0, q - q0):
-            if out[k, 1] == 1e300:  # pragma: no cover - the best sample always qualifies
+            if out[k, 1] == 1e300:  # the best sample always qualifies
                 out[k, 0] = 0.0
                 out[k, 2], out[k, 3], out[k, 4], out[k, 5], _, _ = table_point(coef, h, 0.0)
             out[k, 0] = mod_2pi(out[k, 0])
 
 
 @numba.njit(cache=True)
-def _spacing(coarse):  # pragma: no cover - numba
+def _spacing(coarse):
     m = coarse.shape[0]
     spacing = 0.0
     for j in range(m):
@@ -520,7 +520,7 @@ def _spacing(coarse):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True)
-def _build_runs(coarse, origin, cell, n, spacing):  # pragma: no cover - numba
+def _build_runs(coarse, origin, cell, n, spacing):
     """Per cell: the samples within ``best + 2·half-diagonal + spacing`` of its centre, as
     runs of consecutive indices (two passes: count, then fill)."""
     m = coarse.shape[0]
@@ -567,7 +567,7 @@ def _build_runs(coarse, origin, cell, n, spacing):  # pragma: no cover - numba
 @numba.njit(cache=True)
 def _certify(a0, c0, coeffs, dense, d1, d2, d3, start, runs, origin, cell, n, m, bounds,
              size):
-    # pragma: no cover - numba
+
     """Per cell, whether one refinement suffices, with its interval and start.
 
     A cell qualifies when its candidate samples form one run [a, b] (not the whole curve):

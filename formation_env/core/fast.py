@@ -96,7 +96,7 @@ _COS_TAYLOR = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(9))
 
 
 @numba.njit(cache=True, inline="always")
-def _cos_small(y):  # pragma: no cover - numba
+def _cos_small(y):
     """cos y: its Taylor polynomial to y¹⁶ for |y| ≤ 0.5, else libm. Why: the half-turn of
     a step is small, and the observation's heading cosine and sine then follow from the
     dynamics' own sines by angle addition instead of two more libm calls."""
@@ -111,7 +111,7 @@ def _cos_small(y):  # pragma: no cover - numba
 
 @numba.njit(cache=True)
 def _dynamics(pose, action, P, unicycle, out_pose, out_control, xy, heading_cs, q0, q1):
-    # pragma: no cover - numba; pose bit-identical to dynamics.unicycle_step / point_step;
+    # Pose bit-identical to dynamics.unicycle_step / point_step;
     # heading_cs (M, 2): cos and sin of the new heading, for the observation
     dt = P[_P_DT]
     vmax = P[_P_VMAX]
@@ -165,7 +165,7 @@ def _dynamics(pose, action, P, unicycle, out_pose, out_control, xy, heading_cs, 
 
 
 @numba.njit(cache=True, inline="always")
-def _unit(x, y):  # pragma: no cover - numba
+def _unit(x, y):
     """(x, y) scaled to unit length, or (0, 0) below 1e-12 (as ``core.kernels``)."""
     n = math.sqrt(x * x + y * y)
     if n > 1e-12:
@@ -174,7 +174,7 @@ def _unit(x, y):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
-def _offer(d2, j, b0, j0, b1, j1):  # pragma: no cover - numba
+def _offer(d2, j, b0, j0, b1, j1):
     """Insert candidate (d2, j) into the sorted pair; ties go to the lower index."""
     if d2 < b0 or (d2 == b0 and j < j0):
         return d2, j, b0, j0
@@ -184,7 +184,7 @@ def _offer(d2, j, b0, j0, b1, j1):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True)
-def _build_cells(xy, B, N, sense):  # pragma: no cover - numba
+def _build_cells(xy, B, N, sense):
     """Per-swarm cell lists: (per-swarm grid (x0, y0, h, nx, ny, offset), CSR offsets of
     the cells, robots sorted by cell, their coordinates in that order)."""
     meta = np.empty((B, 6))
@@ -251,7 +251,7 @@ def _build_cells(xy, B, N, sense):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
-def _scan(sorted_xy, order, t0, t1, q, bN, px, py, b0, j0, b1, j1):  # pragma: no cover
+def _scan(sorted_xy, order, t0, t1, q, bN, px, py, b0, j0, b1, j1):
     """Offer the robots ``sorted_xy[t0:t1]`` (contiguous, cell order) to the pair."""
     for t in range(t0, t1):
         r = order[t]
@@ -264,7 +264,7 @@ def _scan(sorted_xy, order, t0, t1, q, bN, px, py, b0, j0, b1, j1):  # pragma: n
 
 
 @numba.njit(cache=True, inline="always")
-def _scan_select(sorted_xy, order, t0, t1, q, px, py, b0, j0, b1, j1):  # pragma: no cover
+def _scan_select(sorted_xy, order, t0, t1, q, px, py, b0, j0, b1, j1):
     """Offer robots ``sorted_xy[t0:t1]`` (self excluded) to the nearest pair, ordered by
     (squared distance, robot index) as the reference. Why selects, not ``_offer``'s
     early returns: which candidate improves the pair is unpredictable, and the
@@ -288,7 +288,7 @@ def _scan_select(sorted_xy, order, t0, t1, q, px, py, b0, j0, b1, j1):  # pragma
 
 @numba.njit(cache=True, inline="always")
 def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
-    # pragma: no cover - numba
+
     px = xy[q, 0]
     py = xy[q, 1]
     x0 = meta[b, 0]
@@ -350,7 +350,7 @@ _SWARM_LANES: int = 64
 
 
 @numba.njit(cache=True)
-def _nb_brute(xy, N, q0, q1, nbk):  # pragma: no cover - numba
+def _nb_brute(xy, N, q0, q1, nbk):
     """``nbk[q − q0]``: the two nearest robots of robot q's swarm (local indices, −1 where
     none), for q in [q0, q1), ties to the lower index as the reference.
 
@@ -409,7 +409,7 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
             coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
             ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
             geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new, q0, q1):
-    # pragma: no cover - numba; one contiguous range of robots [q0, q1)
+    # One contiguous range of robots [q0, q1)
     d = cheb.shape[0]
     bs = 64
     tu = np.empty((d, bs))
@@ -594,7 +594,7 @@ def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, ex
                  g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
                  pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase_new,
                  latched_new, use_cells, means, all_in):
-    # pragma: no cover - numba
+
     M = B * N
     xy = np.empty((M, 2))
     heading_cs = np.empty((M, 2))
@@ -620,7 +620,7 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
                    g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
                    pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase_new,
                    latched_new, use_cells, means, all_in, nchunks):
-    # pragma: no cover - numba
+
     M = B * N
     xy = np.empty((M, 2))
     heading_cs = np.empty((M, 2))
@@ -660,11 +660,9 @@ def uses_cell_list(B: int, N: int) -> bool:
     """Whether the fused step finds neighbours with the cell list (else brute force), for
     B swarms per thread chunk of N robots each.
 
-    Measured on the shared 2-core CPU, whole fused step per robot, one thread (brute /
-    cells, ns): one swarm N = 64 874/692, N = 128 924/613; B = 4, N = 64 585/610, N = 128
-    739/559; B·N ≈ 8192, N = 64 324/453, N = 128 409/509, N = 256 442/481, N = 320
-    515/483, N = 384 982/486, N = 512 1167/515. The brute force is SIMD over swarms, so it
-    needs enough of them.
+    The brute force is SIMD over swarms, so it needs enough of them; the cell list wins
+    for a few large swarms. The crossovers behind the thresholds are tabulated in
+    ``docs/performance.md`` ("Neighbour search crossovers").
     """
     if N < CELL_LIST_MIN_N:
         return False

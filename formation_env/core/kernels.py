@@ -45,7 +45,7 @@ def assemble(
     obs,  # out (B, N, D) float32
     terms,  # out (5, B, N) float64
     reward,  # out (B, N) float64
-):  # pragma: no cover - compiled; covered through FormationCore
+):  # compiled; covered through FormationCore
     B, N = F.shape
     D = obs.shape[2]
     n_slots = 0

@@ -166,7 +166,7 @@ def _bound_values(bound: str, config: TaskConfig) -> tuple[float, float]:
         return -r, r
     if bound == "spring":
         return -config.d_des, r - config.d_des
-    raise ValueError(f"unknown bound kind {bound!r}")  # pragma: no cover
+    raise ValueError(f"unknown bound kind {bound!r}")
 
 
 def obs_bounds(config: TaskConfig) -> tuple[np.ndarray, np.ndarray]:

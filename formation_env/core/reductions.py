@@ -21,7 +21,7 @@ SWARM_MEAN_COLUMNS: tuple[str, ...] = ("distance", "spring_error", "in_formation
 
 @numba.njit(cache=True)
 def swarm_range(dist, spring_error, in_formation, terms, reward, N, b0, b1, out, all_in):
-    # pragma: no cover - numba
+
     """Rows ``b0 ≤ b < b1`` of :func:`swarm_means` from per-robot arrays flat over the
     robots (robot i of swarm b at ``b·N + i``): ``dist``, ``spring_error``, ``reward``
     and ``in_formation (M,)``, ``terms (K, M)``. The fused step calls it too, on its own

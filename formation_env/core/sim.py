@@ -101,7 +101,7 @@ def _physical_memory() -> int | None:
     """Total physical memory in bytes, or None where the platform does not say."""
     try:
         return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
-    except (AttributeError, OSError, ValueError):  # pragma: no cover - non-POSIX
+    except (AttributeError, OSError, ValueError):  # non-POSIX
         return None
 
 
@@ -323,7 +323,7 @@ class FormationCore:
             if n_bad == 0:
                 return p
             p[close] = rng.uniform(low, high, size=(n_bad, 2))
-        raise ValueError(  # pragma: no cover - excluded by _check_spawn_density
+        raise ValueError(  # excluded by _check_spawn_density
             f"could not place {self.N} robots {ms:g} apart in {sp.low}..{sp.high}"
         )
 

@@ -13,7 +13,7 @@ SIZE = 15
 
 
 @numba.njit(cache=True, fastmath={"contract"})
-def ip_block_unrolled(u, v, c, m, f_out, fu_out, fv_out):  # pragma: no cover
+def ip_block_unrolled(u, v, c, m, f_out, fu_out, fv_out):
     """F, ∂F/∂u, ∂F/∂v at ``(u[p], v[p])`` for p < m (normalised frame)."""
     c0_0 = c[0, 0]
     c0_1 = c[0, 1]

@@ -27,7 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.polynomial import chebyshev as cheb
-from numpy.polynomial import polynomial as poly
 
 __all__ = ["ImplicitPolynomial", "resultant_values", "build_implicit"]
 
@@ -118,17 +117,6 @@ class ImplicitPolynomial:
             out[i, : len(row)] = row
         return out
 
-    def evaluate_reference(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """F and ∇F by plain numpy Chebyshev evaluation: the slow, obviously-right reference."""
-        xy = np.asarray(xy, dtype=np.float64)
-        u = (xy[..., 0] - self.center[0]) / self.scale
-        v = (xy[..., 1] - self.center[1]) / self.scale
-        c = self.cheb_coeffs
-        f = cheb.chebval2d(u, v, c)
-        fu = cheb.chebval2d(u, v, cheb.chebder(c, axis=0))
-        fv = cheb.chebval2d(u, v, cheb.chebder(c, axis=1))
-        return f, np.stack([fu, fv], axis=-1) / self.scale
-
     def hessian_reference(self, xy: np.ndarray) -> np.ndarray:
         """∇²F, ``(..., 2, 2)``, by numpy (used by the diagnostics, not in hot paths)."""
         xy = np.asarray(xy, dtype=np.float64)
@@ -181,7 +169,3 @@ def build_implicit(
     c = c / np.abs(c).max()
     return ImplicitPolynomial(center=center, scale=scale, cheb_coeffs=c, degree=deg)
 
-
-def monomial_to_values(a: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Evaluate ``Σ a_ij u^i v^j`` (used to check :meth:`monomial_coefficients`)."""
-    return poly.polyval2d(u, v, a)

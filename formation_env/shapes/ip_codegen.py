@@ -40,7 +40,7 @@ def generate(d: int = UNROLLED_SIZE) -> str:
         "",
         "",
         '@numba.njit(cache=True, fastmath={"contract"})',
-        "def ip_block_unrolled(u, v, c, m, f_out, fu_out, fv_out):  # pragma: no cover",
+        "def ip_block_unrolled(u, v, c, m, f_out, fu_out, fv_out):",
         '    """F, ∂F/∂u, ∂F/∂v at ``(u[p], v[p])`` for p < m (normalised frame)."""',
     ]
     w = out.append

@@ -33,9 +33,8 @@ _BLOCK = 64
 _EPS = float(np.finfo(np.float64).eps)
 _TWO_PI = 2.0 * math.pi
 _FOUR_PI = 4.0 * math.pi
-#: below this many points the serial kernel is used (thread start-up would dominate).
-#: Measured on the 2-core machine when quiet, 2 threads against 1: 1.5x at 1,000 points,
-#: 1.7-2.0x at 10,000 (under load the spinning OpenMP pool can lose; see docs/performance.md)
+#: below this many points the serial kernel is used: thread start-up would dominate
+#: (the two-thread speed-ups are in docs/performance.md, "IP kernel threads")
 PARALLEL_THRESHOLD = 8192
 
 
@@ -44,7 +43,7 @@ drop_stale_cache(__file__, "shapes/_ip_unrolled.py")
 
 @numba.njit(cache=True, fastmath={"contract"})
 def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv):
-    # pragma: no cover - numba; scratch arrays are (D+1, _BLOCK) / (_BLOCK,), reused.
+    # Scratch arrays are (D+1, _BLOCK) / (_BLOCK,), reused.
     # Degree 14 takes the generated, unrolled kernel (bit-identical to the generic one)
     if c.shape[0] == UNROLLED_SIZE:
         for p in range(m):
@@ -63,7 +62,7 @@ def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, 
 @numba.njit(cache=True, fastmath={"contract"})
 def _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f,
                    fu, fv):
-    # pragma: no cover - numba. "contract" only fuses a multiply and an add into one FMA
+    # "contract" only fuses a multiply and an add into one FMA
     # (+10 % here), and every sum is written so that only one way to fuse exists
     # ((t + t) + 2u·t', not 2t + 2u·t'); nothing is reassociated, so the SIMD body and the
     # scalar tail compute a point alike and its result never depends on its position in
@@ -111,7 +110,7 @@ def _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv,
 
 
 @numba.njit(cache=True, fastmath=False)
-def _chunk(xy, ox, oy, inv, c, s0, s1, f_out, g_out):  # pragma: no cover - numba
+def _chunk(xy, ox, oy, inv, c, s0, s1, f_out, g_out):
     d = c.shape[0]
     tu = np.empty((d, _BLOCK))
     dtu = np.empty((d, _BLOCK))
@@ -128,12 +127,12 @@ def _chunk(xy, ox, oy, inv, c, s0, s1, f_out, g_out):  # pragma: no cover - numb
 
 
 @numba.njit(cache=True, fastmath=False)
-def _serial(xy, ox, oy, inv, c, f, g):  # pragma: no cover - numba
+def _serial(xy, ox, oy, inv, c, f, g):
     _chunk(xy, ox, oy, inv, c, 0, xy.shape[0], f, g)
 
 
 @numba.njit(cache=True, fastmath=False, parallel=True)
-def _parallel(xy, ox, oy, inv, c, f, g, nchunks):  # pragma: no cover - numba
+def _parallel(xy, ox, oy, inv, c, f, g, nchunks):
     n = xy.shape[0]
     per = (n + nchunks - 1) // nchunks
     for ch in numba.prange(nchunks):
@@ -179,7 +178,7 @@ def ip_and_gradient_numpy(
 
 
 @numba.njit(cache=True, inline="always")
-def _efd_point(a0, c0, coeffs, th):  # pragma: no cover - numba
+def _efd_point(a0, c0, coeffs, th):
     """x(θ), x'(θ), x''(θ) by one angle-addition recurrence over the harmonics."""
     c1 = math.cos(th)
     s1 = math.sin(th)
@@ -207,7 +206,7 @@ def _efd_point(a0, c0, coeffs, th):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
-def mod_2pi(x):  # pragma: no cover - numba
+def mod_2pi(x):
     """``np.mod(x, 2π)`` (and Python's ``x % 2π``) bit for bit, without the libm ``fmod``
     call where the answer is exact anyway. Why: the wraps of the heading, the phase and
     the closest θ cost ~15 ns each through ``fmod``, and their arguments almost always
@@ -225,7 +224,7 @@ def mod_2pi(x):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
-def _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi):  # pragma: no cover - numba
+def _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi):
     """One step of the safeguarded Newton of :func:`_refine`, given the curve at θ.
 
     Returns ``(done, θ_next, lo, hi, ‖r‖²)``; ``done`` means the evaluated θ is the answer.
@@ -263,7 +262,7 @@ def _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi):  # pragma: no co
 
 
 @numba.njit(cache=True)
-def _refine(a0, c0, coeffs, px, py, lo, hi, th, max_iter):  # pragma: no cover - numba
+def _refine(a0, c0, coeffs, px, py, lo, hi, th, max_iter):
     """Safeguarded Newton (Newton inside a bisection bracket) on g(θ) = r·x'(θ), the
     derivative of ½‖x(θ) − p‖², whose root in [lo, hi] is the local closest point.
 
@@ -282,7 +281,7 @@ def _refine(a0, c0, coeffs, px, py, lo, hi, th, max_iter):  # pragma: no cover -
 
 
 @numba.njit(cache=True, inline="always")
-def _parabola_start(th0, h, dm, dj, dp):  # pragma: no cover - numba
+def _parabola_start(th0, h, dm, dj, dp):
     """Newton's start for a coarse local minimum at θ0: the vertex of the parabola through
     the squared distances (dm, dj, dp) at θ0 − h, θ0, θ0 + h. Why: it is O(h²) closer to
     the root than θ0, which cut the refinement from 3.4 to 2.6 curve evaluations on
@@ -295,7 +294,7 @@ def _parabola_start(th0, h, dm, dj, dp):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, fastmath=True)
-def _coarse_pass(coarse, px, py, d2):  # pragma: no cover - numba
+def _coarse_pass(coarse, px, py, d2):
     """Squared distances to the coarse samples and their minimum. fastmath only lets the
     min-reduction over j vectorise; the result depends on this point alone."""
     best = 1e300
@@ -309,7 +308,7 @@ def _coarse_pass(coarse, px, py, d2):  # pragma: no cover - numba
 
 @numba.njit(cache=True)
 def _closest_range(a0, c0, coeffs, coarse, p, q0, q1, out_theta, out_dist, d2):
-    # pragma: no cover - numba
+
     m = coarse.shape[0]
     h = 2.0 * math.pi / m
     spacing = 0.0
@@ -357,14 +356,14 @@ def _closest_range(a0, c0, coeffs, coarse, p, q0, q1, out_theta, out_dist, d2):
 
 
 @numba.njit(cache=True)
-def _closest_serial(a0, c0, coeffs, coarse, p, out_theta, out_dist):  # pragma: no cover
+def _closest_serial(a0, c0, coeffs, coarse, p, out_theta, out_dist):
     d2 = np.empty(coarse.shape[0])
     _closest_range(a0, c0, coeffs, coarse, p, 0, p.shape[0], out_theta, out_dist, d2)
 
 
 @numba.njit(cache=True, parallel=True)
 def _closest_parallel(a0, c0, coeffs, coarse, p, out_theta, out_dist, nchunks):
-    # pragma: no cover - numba
+
     n = p.shape[0]
     per = (n + nchunks - 1) // nchunks
     for ch in numba.prange(nchunks):
