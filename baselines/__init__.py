@@ -26,14 +26,13 @@ from formation_env.baselines.evaluate import (
     evaluate,
 )
 from formation_env.baselines.policies import (
-    POLICY_NAMES,
     ArrayPolicy,
     BatchPolicy,
     Policy,
     RandomPolicy,
     ZeroPolicy,
-    load_policy_spec,
 )
+from formation_env.baselines.specs import POLICY_NAMES, load_policy_spec
 from formation_env.baselines.tasks import TASKS, Task, get_task, list_tasks, make_env, resolve_task
 
 __all__ = [

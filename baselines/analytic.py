@@ -36,7 +36,7 @@ default ratios to those limits; the spring cut-off ``sensing_factor · d_des`` i
 the env's sensing radius if that is smaller (a spring the env cannot sense cannot act).
 With the defaults (cut-off 0.15 < sensing radius 0.5) the env's mask never hides a spring
 the controller would use, so the policy sees exactly the inputs of the direct simulation
-in :mod:`formation_env.paper`.
+in :mod:`formation_env.baselines.paper`.
 """
 
 from __future__ import annotations

@@ -81,7 +81,8 @@ from numpy.typing import NDArray
 
 from formation_env import metrics
 from formation_env.baselines import metrics_extra as mx
-from formation_env.baselines.policies import BatchPolicy, Policy, policy_factory, policy_label
+from formation_env.baselines.policies import BatchPolicy, Policy
+from formation_env.baselines.specs import policy_factory, policy_label
 from formation_env.baselines.tasks import make_env, resolve_task
 from formation_env.config import TaskConfig
 from formation_env.core.api import actions_from_batch

@@ -272,7 +272,7 @@ def save_episode_gif(
     Returns:
         The number of frames written.
     """
-    from formation_env.baselines.policies import load_policy_spec
+    from formation_env.baselines.specs import load_policy_spec
     from formation_env.baselines.tasks import make_env
     from formation_env.rendering import save_gif
 
@@ -435,9 +435,9 @@ def results_markdown(
         lines += [
             "## The policy in the env against the direct simulation",
             "",
-            "The six scenarios of `formation_env.paper`, run once through the env with "
+            "The six scenarios of `formation_env.baselines.paper`, run once through the env with "
             "`AnalyticPolicy(mode='paper')` (float32 observations, normalised actions) and "
-            "once by `formation_env.paper.simulate` from the same initial state. "
+            "once by `formation_env.baselines.paper.simulate` from the same initial state. "
             "Acceptance: the final distances agree within 10 % (or both lie below the "
             "float32 resolution, 1e-6).",
             "",

@@ -1,12 +1,12 @@
 """Does the policy in the env reproduce the direct simulation of the paper's scenarios?
 
-:mod:`formation_env.paper` simulates the controller directly (positions in, commands
+:mod:`formation_env.baselines.paper` simulates the controller directly (positions in, commands
 out, float64 throughout). :class:`~formation_env.baselines.analytic.AnalyticPolicy` runs the same
 controller through the env: it reconstructs its inputs from the float32 observations and
 its commands are normalised, clipped and integrated by the env. For each of the six
-scenarios (:data:`formation_env.paper.SCENARIOS`) both are started from the same state
+scenarios (:data:`formation_env.baselines.paper.SCENARIOS`) both are started from the same state
 and the final distances to the curve are compared, together with the paper module's own
-acceptance metrics (:func:`formation_env.paper.evaluate`) computed on both trajectories.
+acceptance metrics (:func:`formation_env.baselines.paper.evaluate`) computed on both trajectories.
 
 The env places the robots at the scenario's start positions (``spawn_positions``). The
 paper's unicycles also have one random heading each; the env takes per-robot headings
@@ -26,9 +26,7 @@ import numpy as np
 from formation_env import metrics
 from formation_env.baselines.analytic import AnalyticPolicy
 from formation_env.baselines.evaluate import _rollout_env
-from formation_env.baselines.tasks import make_env
-from formation_env.dynamics import DEFAULT_DT
-from formation_env.paper import (
+from formation_env.baselines.paper import (
     RUN_TIME,
     SCENARIOS,
     Scenario,
@@ -37,6 +35,8 @@ from formation_env.paper import (
     initial_state,
     simulate,
 )
+from formation_env.baselines.tasks import make_env
+from formation_env.dynamics import DEFAULT_DT
 
 __all__ = ["compare_with_direct", "reproduction_markdown", "REL_TOLERANCE", "ABS_FLOOR"]
 

@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from formation_env._atomic import atomic_path
 from formation_env.baselines.analytic import AnalyticPolicy
 from formation_env.baselines.evaluate import evaluate
-from formation_env.commands._io import atomic_path
 
 __all__ = ["ABLATIONS", "SweepArgs", "run_ablation", "run_sweep", "episode_length", "main"]
 

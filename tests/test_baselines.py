@@ -17,7 +17,8 @@ from formation_env.baselines import (
     make_env,
     resolve_task,
 )
-from formation_env.baselines.policies import BatchPolicy, policy_rng, split_policy_specs
+from formation_env.baselines.policies import BatchPolicy, policy_rng
+from formation_env.baselines.specs import split_policy_specs
 from formation_env.baselines.tasks import TASKS, get_task
 from formation_env.config import TaskConfig
 from formation_env.control import ControllerParams

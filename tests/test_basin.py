@@ -1,4 +1,4 @@
-"""Tests of the basin-of-attraction study (formation_env.basin)."""
+"""Tests of the basin-of-attraction study (formation_env.baselines.basin)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from formation_env.basin import basin_study, sample_starts
+from formation_env.baselines.basin import basin_study, sample_starts
 from formation_env.shapes import get_shape, random_shape
 
 STARTS = 200  # test size; the full study uses 2000

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from formation_env.cli import main
-from formation_env.commands import _io
+from formation_env.cli.commands import _io
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "training" / "checkpoints" / "star6.zip"
@@ -248,12 +248,12 @@ def _out_file(tmp_path: Path) -> str:
 
 
 UNWRITABLE = {
-    "basin": (["basin", "--shape", "ellipse"], ("formation_env.basin", "basin_study")),
-    "paper": (["paper"], ("formation_env.paper", "run_paper")),
-    "shapes": (["shapes"], ("formation_env.commands.shapes", "draw_shapes")),
+    "basin": (["basin", "--shape", "ellipse"], ("formation_env.baselines.basin", "basin_study")),
+    "paper": (["paper"], ("formation_env.baselines.paper", "run_paper")),
+    "shapes": (["shapes"], ("formation_env.cli.commands.shapes", "draw_shapes")),
     "evaluate": (["evaluate", "--policy", "zero"], ("formation_env.baselines.evaluate", "compare")),
     "evaluate --main": (["evaluate", "--main"], ("formation_env.baselines.evaluate", "compare")),
-    "render": (["render", "--policy", "zero"], ("formation_env.commands.render",
+    "render": (["render", "--policy", "zero"], ("formation_env.cli.commands.render",
                                                  "render_episode")),
     "train": (["train"], ("formation_env.training.ppo", "train")),
 }  # fmt: skip
@@ -300,7 +300,7 @@ def test_default_out_outside_the_checkout_is_runs(tmp_path, monkeypatch):
 
 
 def test_evaluate_main_outside_the_checkout_writes_no_docs(tmp_path, monkeypatch):
-    from formation_env.commands import evaluate as cmd
+    from formation_env.cli.commands import evaluate as cmd
 
     monkeypatch.chdir(tmp_path)
     ns = _parse(["evaluate", "--main", "--episodes", "1"])
@@ -445,7 +445,7 @@ def test_sigint_mid_write_leaves_the_previous_result_set(tmp_path):
 _INTERRUPT_COMMIT = r"""
 import os, signal, sys
 from pathlib import Path
-from formation_env.commands import _io
+from formation_env.cli.commands import _io
 
 def run(args):
     with _io.ResultSet(sys.argv[1]) as rs:
@@ -591,7 +591,7 @@ def test_missing_train_extra_hint(monkeypatch, capsys):
 
     monkeypatch.setitem(sys.modules, "formation_env.training.policy", None)
     with pytest.raises(ImportError, match=r'pip install "formation-env\[train\]"'):
-        formation_env.baselines.policies.load_policy_spec("ppo:star6", env=None)
+        formation_env.baselines.specs.load_policy_spec("ppo:star6", env=None)
 
 
 def test_warmup_compiles_and_says_so(capsys):
@@ -602,7 +602,7 @@ def test_warmup_compiles_and_says_so(capsys):
 
 def test_atomic_results_get_the_usual_file_mode(tmp_path):
     """Temporary files are private (0600); a result file must not stay so."""
-    from formation_env.commands._io import atomic_path
+    from formation_env.cli.commands._io import atomic_path
 
     target = tmp_path / "result.json"
     with atomic_path(target) as tmp:

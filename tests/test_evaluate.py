@@ -9,10 +9,10 @@ import pytest
 
 from formation_env.baselines import ZeroPolicy, compare, evaluate, make_env, resolve_task
 from formation_env.baselines.evaluate import METRICS, resolve_seeds
+from formation_env.baselines.paper import SCENARIOS
 from formation_env.baselines.report import file_stem
 from formation_env.baselines.reproduce import compare_with_direct
 from formation_env.cli import main
-from formation_env.paper import SCENARIOS
 
 SHORT = {"max_cycles": 60}
 

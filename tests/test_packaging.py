@@ -59,6 +59,7 @@ def _package_folders() -> set[str]:
     """Installed package names of every folder with an ``__init__.py`` under the mapped roots."""
     roots = {"formation_env": "formation_env", "baselines": "formation_env.baselines"}
     roots["training"] = "formation_env.training"
+    roots["cli"] = "formation_env.cli"
     names = set()
     for folder, package in roots.items():
         for init in (ROOT / folder).rglob("__init__.py"):
@@ -74,6 +75,7 @@ def test_every_package_folder_is_installed_under_formation_env():
     assert setuptools["package-dir"] == {
         "formation_env.baselines": "baselines",
         "formation_env.training": "training",
+        "formation_env.cli": "cli",
     }
 
 
@@ -93,7 +95,7 @@ def test_a_directory_with_its_own_training_and_baselines_changes_nothing(tmp_pat
 import importlib.util, pathlib
 import formation_env.baselines, formation_env.training
 from formation_env.baselines import AnalyticPolicy, make_env, resolve_task
-from formation_env.baselines.policies import load_policy_spec
+from formation_env.baselines.specs import load_policy_spec
 for module in (formation_env.baselines, formation_env.training):
     assert not pathlib.Path(module.__file__).resolve().is_relative_to(pathlib.Path.cwd()), module
 env = make_env(resolve_task("ellipse5")[1])

@@ -1,4 +1,4 @@
-"""Acceptance tests of the section-5 reproduction (formation_env.paper)."""
+"""Acceptance tests of the section-5 reproduction (formation_env.baselines.paper)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from formation_env.baselines.paper import SCENARIOS, initial_state, run_scenario, simulate
 from formation_env.control import ControllerParams
-from formation_env.paper import SCENARIOS, initial_state, run_scenario, simulate
 
 REQUIRED_KEYS = {
     "scenario",
@@ -97,8 +97,8 @@ def test_cli_paper_json(tmp_path, capsys) -> None:
 
 
 def test_seed_sweep_and_cli(capsys) -> None:
+    from formation_env.baselines.paper import ABLATIONS, seed_sweep, sweep_markdown
     from formation_env.cli import main
-    from formation_env.paper import ABLATIONS, seed_sweep, sweep_markdown
 
     assert "printed law" in ABLATIONS and "our defaults" in ABLATIONS
     recs = seed_sweep(ControllerParams(), 2, scenarios=SCENARIOS[:2])

@@ -72,7 +72,7 @@ def test_adapter_slots_truncation_and_seeding() -> None:
 
 # ---------------------------------------------------------------------------- recipe
 def test_smoke_train_save_reload_identical_actions(tmp_path: Path) -> None:
-    from formation_env.baselines.policies import load_policy_spec
+    from formation_env.baselines.specs import load_policy_spec
     from formation_env.baselines.tasks import make_env, resolve_task
 
     res = train(tiny_args(tmp_path, eval_freq=320, eval_episodes=2, checkpoint_freq=320))
@@ -200,7 +200,7 @@ def test_shipped_checkpoint_loads_and_acts(name: str, task: str) -> None:
     path = _ROOT / "training" / "checkpoints" / f"{name}.zip"
     if not path.is_file():
         pytest.skip(f"{path.name} not trained yet")
-    from formation_env.baselines.policies import load_policy_spec
+    from formation_env.baselines.specs import load_policy_spec
     from formation_env.baselines.tasks import make_env, resolve_task
     from formation_env.training.policy import read_extras
 

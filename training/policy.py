@@ -304,7 +304,7 @@ class PPOPolicy:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], env: Any = None) -> PPOPolicy:
-        """The hook of ``formation_env.baselines.policies.load_policy_spec("ppo:PATH", env)``."""
+        """The hook of ``formation_env.baselines.specs.load_policy_spec("ppo:PATH", env)``."""
         return cls(path, env)
 
     def reset(self, seed: int | None = None) -> None:

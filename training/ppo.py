@@ -1,18 +1,16 @@
 """PPO with one policy shared by every robot: the single-file recipe (CleanRL style).
 
 Run it as ``formation-env train --task ellipse5 --timesteps 3000000 --seed 0 --out runs/``
-or ``python -m formation_env.training.ppo --task ellipse5 ...``. Everything the run does is in this
-file,
-top to bottom: the arguments (:class:`Args`, one docstring per field), the tasks, the
+(the flags are :class:`Args`'s fields). Everything the run does is in this file, top to
+bottom: the arguments (:class:`Args`, one docstring per field), the tasks, the
 environment (:func:`make_env`), the seeding block, the model, the callbacks, and the
 final save.
 
 Parameter sharing: every robot of every swarm is one slot of an SB3 ``VecEnv``
-(:class:`formation_env.training.vec_adapter.FormationSB3VecEnv`), so PPO's single actor-critic acts
-for
-all robots with their local observations and learns from all their rewards. Robots are
-interchangeable in this task, so sharing is both the natural inductive bias and what
-makes a policy trained on N robots run on any N.
+(:class:`formation_env.training.vec_adapter.FormationSB3VecEnv`), so PPO's single
+actor-critic acts for all robots with their local observations and learns from all their
+rewards. Robots are interchangeable in this task, so sharing is both the natural
+inductive bias and what makes a policy trained on N robots run on any N.
 
 A step count (``total_timesteps``, ``eval_freq`` ...) counts *robot* steps, SB3's unit
 (one step of one slot).
@@ -20,9 +18,7 @@ A step count (``total_timesteps``, ``eval_freq`` ...) counts *robot* steps, SB3'
 
 from __future__ import annotations
 
-import ast
 import dataclasses
-import inspect
 import json
 import math
 import os
@@ -43,7 +39,6 @@ __all__ = [
     "field_docs",
     "validate_args",
     "run_directory",
-    "main",
 ]
 
 
@@ -144,20 +139,10 @@ class Args:
 
 
 def field_docs(cls: type = Args) -> dict[str, str]:
-    """The docstring under each dataclass field (for ``--help``), read from the source."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs: dict[str, str] = {}
-    for node, nxt in zip(body, body[1:]):
-        if (
-            isinstance(node, ast.AnnAssign)
-            and isinstance(node.target, ast.Name)
-            and isinstance(nxt, ast.Expr)
-            and isinstance(nxt.value, ast.Constant)
-            and isinstance(nxt.value.value, str)
-        ):
-            docs[node.target.id] = nxt.value.value.strip()
-    return docs
+    """The docstring under each field of ``cls`` (for ``--help``)."""
+    from formation_env.training.flags import field_docs as docs_of
+
+    return docs_of(cls)
 
 
 # ---------------------------------------------------------------------------- checks
@@ -531,25 +516,3 @@ def train(args: Args) -> TrainResult:
         history=list(evaluator.history) if evaluator is not None else [],
         model=model,
     )
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m formation_env.training.ppo``: the same flags as ``formation-env train``."""
-    import argparse
-
-    from formation_env.commands._io import OneLineArgumentParser, run_guarded
-    from formation_env.commands.train import add_arguments, args_from_namespace
-
-    parser = OneLineArgumentParser(prog="python -m formation_env.training.ppo", description=__doc__)
-    add_arguments(parser)
-
-    def run(ns: argparse.Namespace) -> int:
-        res = train(args_from_namespace(ns))
-        print(f"saved {res.final_path} ({res.num_timesteps} steps, {res.wall_s:.0f} s)")
-        return 0
-
-    return run_guarded(run, parser.parse_args(argv), "python -m formation_env.training.ppo")
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

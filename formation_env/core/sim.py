@@ -1,8 +1,11 @@
 """The batched formation simulator: B independent swarms of N robots, one step function.
 
 Every environment API (PettingZoo, Gymnasium, the native vector env) runs this class;
-they only pack its arrays into their own containers. There is exactly one implementation
-of the step, the observation, the rewards and the reset.
+they only pack its arrays into their own containers. The step runs on one of two paths,
+named by :attr:`FormationCore.step_path`: the fused numba pass of
+:mod:`formation_env.core.fast`, or the reference path (numpy dynamics and geometry, then
+the compiled assembly of :mod:`formation_env.core.kernels`); the equivalence tests hold
+them equal. The formation pass after the per-robot step is shared by both.
 
 State (all float64 unless stated)::
 
@@ -14,9 +17,10 @@ State (all float64 unless stated)::
     shapes    list[Shape] of length B (one shared object unless a shape_sampler is set)
 
 After every reset/step the geometry (F, ∇F, closest curve point, neighbours) is cached,
-and :meth:`observe` / :meth:`infos` read it. Randomness: only from the numpy Generators
-passed to :meth:`reset`, one per swarm, drawn in a fixed order (shape, positions,
-headings), so swarm b of a batch equals a single env seeded like it.
+and :meth:`formation_infos`, :meth:`spring_error` and the env wrappers read it.
+Randomness: only from the numpy Generators passed to :meth:`reset`, one per swarm, drawn
+in a fixed order (shape, positions, headings), so swarm b of a batch equals a single env
+seeded like it.
 """
 
 from __future__ import annotations
@@ -288,6 +292,21 @@ class FormationCore:
         return self.pose[..., :2]
 
     @property
+    def step_path(self) -> str:
+        """Which implementation :meth:`step` runs: ``"fused"`` (one numba pass per robot,
+        :mod:`formation_env.core.fast`; every swarm shares one shape and ``fast`` is on) or
+        ``"reference"`` (numpy dynamics and geometry, then the compiled assembly of
+        :mod:`formation_env.core.kernels`; with a ``shape_sampler`` or ``fast=False``).
+        The equivalence tests hold the two equal."""
+        return "fused" if self.fast and self._shared else "reference"
+
+    def __repr__(self) -> str:
+        return (
+            f"FormationCore(B={self.B}, N={self.N}, dynamics={self.config.dynamics!r}, "
+            f"step_path={self.step_path!r})"
+        )
+
+    @property
     def obs_dim(self) -> int:
         """Length of one robot's observation."""
         return self.obs.shape[-1]
@@ -394,7 +413,7 @@ class FormationCore:
         """
         if not self.ready.all():
             raise RuntimeError("reset() every swarm before step()")
-        if self.fast and self._shared:
+        if self.step_path == "fused":
             return self._step_fast(action)
         cfg = self.config
         a = np.clip(action, -1.0, 1.0)  # (B, N, 2)

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from formation_env.commands._io import ResultSet, check_writable, default_out
+from formation_env.cli.commands._io import ResultSet, check_writable, default_out
 
 __all__ = ["add_parser", "run", "draw_shapes"]
 

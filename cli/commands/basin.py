@@ -9,7 +9,7 @@ import os
 import sys
 from typing import Any
 
-from formation_env.commands._io import (
+from formation_env.cli.commands._io import (
     CommandError,
     ResultSet,
     check_writable,
@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the study; print a line (or JSON); 0 on success, 2 on bad input."""
     import numpy as np
 
-    from formation_env.basin import basin_study, plot_basin
+    from formation_env.baselines.basin import basin_study, plot_basin
 
     _validate(args)
     out = None

@@ -4,7 +4,7 @@ The closed loop is :func:`simulate`: every step it finds the two nearest neighbo
 (:func:`formation_env.neighbors.two_nearest`), calls the controller
 (:func:`formation_env.control.controller_step`) and integrates the dynamics
 (:mod:`formation_env.dynamics`), all batched over ``(B, N)``; the only Python loop is over
-time. :mod:`formation_env.basin` reuses it.
+time. :mod:`formation_env.baselines.basin` reuses it.
 
 The six scenarios (:data:`SCENARIOS`) follow the paper's Figs. 5-10: one robot from
 (2.5, −2) onto the 7-harmonic star, five robots onto the ellipse, six onto the star, as

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from formation_env.commands._io import (
+from formation_env.cli.commands._io import (
     TRAIN_HINT,
     CommandError,
     ResultSet,
@@ -162,7 +162,7 @@ def _plan(
         ``--main`` regenerates the checkout's docs (``out`` is then ``docs/``, figures
         going to ``docs/figures``).
     """
-    from formation_env.baselines.policies import policy_factory, split_policy_specs
+    from formation_env.baselines.specs import policy_factory, split_policy_specs
     from formation_env.baselines.tasks import resolve_task
 
     if args.main:

@@ -5,7 +5,7 @@ curve where the flow stops (errata: 37-90 % success on hard shapes). This study 
 ``starts`` uniformly random positions in the arena ``center ± 3·shape.size`` (a square),
 runs one point-particle robot from each (no neighbours, so each start is its own swarm:
 ``(B, N) = (starts, 1)``, all in one batched simulation via
-:func:`formation_env.paper.simulate`) and reports the fraction that comes within
+:func:`formation_env.baselines.paper.simulate`) and reports the fraction that comes within
 ``tol = 0.02`` of the curve within ``t_max = 20 s``. Failures are drawn on a map.
 """
 
@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from formation_env.baselines.paper import simulate
 from formation_env.control import ControllerParams
 from formation_env.dynamics import DEFAULT_DT
-from formation_env.paper import simulate
 
 __all__ = [
     "ARENA_FACTOR",

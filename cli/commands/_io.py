@@ -19,14 +19,14 @@ import math
 import os
 import re
 import shutil
-import signal
 import sys
 import tempfile
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import NoReturn
+
+from formation_env._atomic import atomic_path, deferred_interrupt
 
 __all__ = [
     "EXIT_BAD_INPUT",
@@ -218,63 +218,6 @@ def default_out(command: str, docs_subdir: str | None = "figures") -> tuple[Path
     if root is not None:
         return root / "docs" / docs_subdir, True
     return Path("runs") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}", False
-
-
-# ----------------------------------------------------------------------- atomic results
-@contextlib.contextmanager
-def deferred_interrupt() -> Iterator[None]:
-    """Hold Ctrl-C back for the block (a few renames), then raise it.
-
-    Only the main thread can install signal handlers; elsewhere the block runs as is.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught: list[Any] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if caught:
-        raise KeyboardInterrupt
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _temp_sibling(path: Path) -> Path:
-    fd, tmp = tempfile.mkstemp(
-        prefix=f".{path.name}.", suffix=".part" + path.suffix, dir=path.parent
-    )
-    os.close(fd)
-    # mkstemp makes the file private (0600); the result gets a new file's usual mode
-    os.chmod(tmp, 0o666 & ~_umask())
-    return Path(tmp)
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success rename it to ``path``.
-
-    The writer writes the temporary file; it becomes ``path`` in one ``os.replace`` (same
-    folder, so same file system), so ``path`` is never seen half written. On an error or
-    Ctrl-C the temporary file is removed and ``path`` keeps its previous content.
-    The temporary name keeps the final extension (writers that choose a format by it).
-    """
-    final = Path(path)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _temp_sibling(final)
-    try:
-        yield tmp
-        with deferred_interrupt():
-            os.replace(tmp, final)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 class ResultSet:

@@ -1,11 +1,11 @@
 """The ``formation-env`` command line.
 
-Each subcommand lives in its own module under :mod:`formation_env.commands` and exposes
+Each subcommand lives in its own module under :mod:`formation_env.cli.commands` and exposes
 ``add_parser(subparsers)`` and ``run(args) -> int``. The modules import their heavy
 dependencies (matplotlib, torch, stable-baselines3) inside ``run``, so building the parser
 stays fast and an optional extra that is not installed only affects its own command.
 
-Every subcommand fails the same way (:mod:`formation_env.commands._io`): bad input is one
+Every subcommand fails the same way (:mod:`formation_env.cli.commands._io`): bad input is one
 line on stderr and exit code 2, Ctrl-C one line and exit code 130.
 """
 
@@ -15,11 +15,11 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from formation_env.commands._io import OneLineArgumentParser, run_guarded
+from formation_env.cli.commands._io import OneLineArgumentParser, run_guarded
 
 __all__ = ["main", "SUBCOMMANDS"]
 
-#: subcommand name -> module under ``formation_env.commands``
+#: subcommand name -> module under ``formation_env.cli.commands``
 SUBCOMMANDS: dict[str, str] = {
     "shapes": "shapes",
     "paper": "paper",
@@ -47,7 +47,7 @@ def _build_parser() -> OneLineArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module_name in SUBCOMMANDS.values():
-        module = importlib.import_module(f"formation_env.commands.{module_name}")
+        module = importlib.import_module(f"formation_env.cli.commands.{module_name}")
         module.add_parser(sub)
     return parser
 

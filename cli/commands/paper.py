@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from formation_env.commands._io import CommandError, ResultSet, check_writable, default_out
+from formation_env.cli.commands._io import CommandError, ResultSet, check_writable, default_out
 
 __all__ = ["add_parser", "run"]
 
@@ -55,8 +55,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def run(args: argparse.Namespace) -> int:
     """Run the reproduction; print a table (or JSON); 0 if every scenario passed."""
+    from formation_env.baselines.paper import results_markdown, run_paper
     from formation_env.control import ControllerParams
-    from formation_env.paper import results_markdown, run_paper
 
     if args.seeds < 0:
         raise CommandError(f"--seeds must be >= 0, got {args.seeds}")
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace, params: object) -> int:
-    from formation_env.paper import ABLATIONS, _json_safe, seed_sweep, sweep_markdown
+    from formation_env.baselines.paper import ABLATIONS, _json_safe, seed_sweep, sweep_markdown
 
     configs = dict(ABLATIONS) if args.ablation else {"this configuration": params}
     sweeps = {}

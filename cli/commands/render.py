@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from formation_env.commands._io import (
+from formation_env.cli.commands._io import (
     CommandError,
     atomic_path,
     check_writable,
@@ -76,7 +76,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def make_policy(name: str, env: Any) -> tuple[Any, str]:
     """Return ``(policy, label)`` for a policy spec of ``evaluate`` (see ``--policy``)."""
-    from formation_env.baselines.policies import load_policy_spec, policy_label
+    from formation_env.baselines.specs import load_policy_spec, policy_label
 
     spec = _POLICY_ALIASES.get(name, name)
     return load_policy_spec(spec, env), policy_label(spec)
@@ -118,7 +118,7 @@ def render_episode(
 
 def _validate(args: argparse.Namespace) -> Path:
     """Check every option before the episode; returns the output file."""
-    from formation_env.baselines.policies import policy_factory
+    from formation_env.baselines.specs import policy_factory
     from formation_env.rendering import require_pygame, require_video_writer
 
     task_kwargs(args.task)

@@ -1,0 +1,150 @@
+"""Policy specs: the strings that name a policy on the command line (``robust``, ``ppo:PATH``).
+
+Why a module of its own: the harness, ``evaluate``, ``render`` and ``train --resume`` all
+accept the same specs and must parse them alike. A spec names either a policy of this
+package (``analytic``, ``robust``, ``random``, ``zero``) or a checkpoint of a trained one
+(``ppo:PATH``). Checkpoint loaders live in the training package, which builds on this
+one, so they are named here by import path (:data:`PPO_LOADER`) and imported only when a
+spec asks for them: the baselines never import the training code.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Sequence
+from typing import Any
+
+__all__ = [
+    "POLICY_NAMES",
+    "PPO_LOADER",
+    "load_policy_spec",
+    "policy_factory",
+    "policy_label",
+    "split_policy_specs",
+]
+
+#: ``module:attribute`` of the class whose ``load(path, env)`` builds a ``ppo:PATH`` policy
+PPO_LOADER = "formation_env.training.policy:PPOPolicy"
+
+
+def _load_attribute(target: str) -> Any:
+    """The object named by ``module:attribute`` (raises ImportError if it is missing)."""
+    module_name, _, attribute = target.partition(":")
+    module = importlib.import_module(module_name)
+    try:
+        return getattr(module, attribute)
+    except AttributeError as exc:
+        raise ImportError(f"{module_name} has no {attribute}") from exc
+
+
+#: policy specs understood by :func:`load_policy_spec` besides ``ppo:PATH``
+POLICY_NAMES: tuple[str, ...] = ("analytic", "robust", "random", "zero")
+_ALIASES = {"paper": "analytic"}
+
+
+def load_policy_spec(spec: str, env: Any) -> Any:
+    """Build the policy named by a command-line spec for ``env``.
+
+    Args:
+        spec: ``analytic`` (alias ``paper``: the printed law with its errata fixed),
+            ``robust`` (the robust phase-1 variant), ``random``, ``zero``, or
+            ``ppo:PATH`` (a PPO checkpoint; needs the training package).
+        env: the ParallelEnv the policy will act in.
+
+    Returns:
+        A :class:`Policy`.
+
+    Raises:
+        ValueError: an unknown spec (the message lists the known ones) or ``ppo:`` without
+            a path.
+        ImportError: ``ppo:PATH`` while ``formation_env.training.policy.PPOPolicy`` (or
+            stable-baselines3) is not installed.
+    """
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError(f"a policy spec must be a non-empty string, got {spec!r}")
+    spec = spec.strip()
+    if spec.startswith("ppo:"):
+        path = spec[len("ppo:") :]
+        if not path:
+            raise ValueError("'ppo:' needs a checkpoint path, e.g. ppo:runs/ppo/model.zip")
+        try:
+            ppo_policy = _load_attribute(PPO_LOADER)
+        except ImportError as exc:
+            raise ImportError(
+                f"policy {spec!r} needs formation_env.training.policy.PPOPolicy (the PPO adapter "
+                "of the "
+                'training package) and stable-baselines3: pip install "formation-env[train]" '
+                f"({exc})"
+            ) from exc
+        return ppo_policy.load(path, env)
+    name = _ALIASES.get(spec, spec)
+    if name == "analytic":
+        from formation_env.baselines.analytic import AnalyticPolicy
+
+        return AnalyticPolicy(env, mode="paper")
+    if name == "robust":
+        from formation_env.baselines.analytic import AnalyticPolicy
+
+        return AnalyticPolicy(env, mode="robust")
+    if name == "random":
+        from formation_env.baselines.policies import RandomPolicy
+
+        return RandomPolicy(env)
+    if name == "zero":
+        from formation_env.baselines.policies import ZeroPolicy
+
+        return ZeroPolicy(env)
+    raise ValueError(
+        f"unknown policy {spec!r}; known policies: {', '.join(POLICY_NAMES)}, ppo:PATH"
+    )
+
+
+def policy_factory(spec: str) -> Any:
+    """``env -> policy`` for a spec (checked now, so a typo fails before any rollout)."""
+    name = _ALIASES.get(spec.strip(), spec.strip()) if isinstance(spec, str) else spec
+    if not isinstance(name, str) or not (name in POLICY_NAMES or name.startswith("ppo:")):
+        raise ValueError(
+            f"unknown policy {spec!r}; known policies: {', '.join(POLICY_NAMES)}, ppo:PATH"
+        )
+
+    def factory(env: Any) -> Any:
+        return load_policy_spec(spec, env)
+
+    factory.__name__ = f"policy[{spec}]"
+    return factory
+
+
+def policy_label(spec: str) -> str:
+    """Short display name of a spec (``ppo:dir/model.zip`` -> ``ppo:model``)."""
+    spec = spec.strip()
+    if spec.startswith("ppo:"):
+        import os
+
+        return "ppo:" + os.path.splitext(os.path.basename(spec[4:].rstrip("/\\")))[0]
+    return _ALIASES.get(spec, spec)
+
+
+def split_policy_specs(values: Sequence[str] | str | None) -> list[str]:
+    """Flatten repeated and comma-separated ``--policy`` values, keeping order, no repeats.
+
+    A fragment that is neither a known name nor ``ppo:…`` continues the ``ppo:`` path
+    before it, so a checkpoint path may contain commas.
+    """
+    if values is None:
+        return []
+    if isinstance(values, str):
+        values = [values]
+    out: list[str] = []
+    for v in values:
+        parts: list[str] = []
+        for frag in v.split(","):
+            f = frag.strip()
+            known = f in POLICY_NAMES or f in _ALIASES or f.startswith("ppo:")
+            if parts and parts[-1].startswith("ppo:") and not known:
+                parts[-1] += "," + frag
+            elif f:
+                parts.append(f)
+        for p in parts:
+            if p not in out:
+                out.append(p)
+    return out

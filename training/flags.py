@@ -1,0 +1,106 @@
+"""Command-line flags from a recipe's args dataclass: one flag per field.
+
+Why here: a training recipe owns its flags. Its ``Args`` dataclass (types, defaults, one
+docstring per field) is the single description of a run, and this module turns it into
+argparse flags, so that ``formation-env train`` and any other front end show the same
+names, defaults and help. argparse rather than tyro: the documented commands use
+``--flag true/false``, ``--net-arch 64 64`` and aliases such as ``--timesteps``, which
+tyro spells differently, and tyro builds its own parser rather than a subparser.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import typing
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+__all__ = ["field_docs", "add_arguments", "from_namespace"]
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring under each dataclass field (for ``--help``), read from the source."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for node, nxt in zip(body, body[1:]):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
+            docs[node.target.id] = nxt.value.value.strip()
+    return docs
+
+
+def _bool(text: str) -> bool:
+    low = text.strip().lower()
+    if low in ("1", "true", "yes", "on"):
+        return True
+    if low in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true/false, got {text!r}")
+
+
+def _optional(conv: Any) -> Any:
+    def parse(text: str) -> Any:
+        return None if text.strip().lower() in ("none", "") else conv(text)
+
+    parse.__name__ = getattr(conv, "__name__", "value")
+    return parse
+
+
+def add_arguments(
+    parser: argparse.ArgumentParser,
+    cls: type,
+    aliases: Mapping[str, Sequence[str]] | None = None,
+) -> None:
+    """Add one ``--field-name`` flag per field of the dataclass ``cls`` to ``parser``.
+
+    Args:
+        parser: the parser (or subparser) to extend.
+        cls: the args dataclass; ``bool`` fields take ``true/false``, ``tuple`` fields
+            one or more integers, ``X | None`` fields also ``none``.
+        aliases: field name -> extra flag spellings (e.g. ``--timesteps``).
+    """
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    aliases = aliases or {}
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        names = ["--" + f.name.replace("_", "-"), *aliases.get(f.name, ())]
+        default = f.default
+        help_text = f"{docs.get(f.name, '')} (default: {default})"
+        origin = typing.get_origin(hint)
+        args_ = typing.get_args(hint)
+        if hint is bool:
+            parser.add_argument(
+                *names, dest=f.name, type=_bool, default=default, metavar="BOOL", help=help_text
+            )
+        elif origin is tuple:
+            parser.add_argument(
+                *names, dest=f.name, type=int, nargs="+", default=default, help=help_text
+            )
+        else:
+            base = next((a for a in args_ if a is not type(None)), hint) if args_ else hint
+            conv = _optional(base) if type(None) in args_ else base
+            parser.add_argument(*names, dest=f.name, type=conv, default=default, help=help_text)
+
+
+def from_namespace(ns: argparse.Namespace, cls: type) -> Any:
+    """Build ``cls`` from parsed flags (lists of ``tuple`` fields become tuples)."""
+    hints = typing.get_type_hints(cls)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        if not hasattr(ns, f.name):
+            continue
+        value = getattr(ns, f.name)
+        if typing.get_origin(hints[f.name]) is tuple and isinstance(value, list):
+            value = tuple(value)
+        values[f.name] = value
+    return cls(**values)
