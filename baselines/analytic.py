@@ -104,7 +104,7 @@ def controller_params_for(
     if config.spacing is not None:  # a formation task: spacing by the ring law
         ring = {"phase2_coupling": "ring", "ring_spacing": config.spacing,
                 "point_separation": True}  # fmt: skip
-    derived = base.with_(
+    derived = base.replace(
         **ring,
         phase1_law=mode,
         d_des=config.d_des,
@@ -114,7 +114,7 @@ def controller_params_for(
         u2r_max=base.u2r_max * lim.w_max / base.w_max,
         sensing_factor=factor,
     )
-    return derived.with_(**overrides) if overrides else derived
+    return derived.replace(**overrides) if overrides else derived
 
 
 #: observation length of a task with a spacing (the ring fields come last)

@@ -141,7 +141,7 @@ def basin_study(
         if not np.all(np.isfinite(xy)):
             raise ValueError("starts contain NaN or inf")
     base = ControllerParams() if params is None else params
-    p = base.with_(phase1_law=law)
+    p = base.replace(phase1_law=law)
     S = xy.shape[0]
     reached = np.zeros(S, dtype=bool)
     reach_time = np.full(S, np.inf)

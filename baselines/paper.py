@@ -37,7 +37,7 @@ __all__ = [
     "SimResult",
     "simulate",
     "initial_state",
-    "evaluate",
+    "scenario_metrics",
     "run_scenario",
     "run_paper",
     "results_markdown",
@@ -254,7 +254,7 @@ def _first_time_all_within(
     return float(times[0] if idx.size == 0 else times[min(idx[-1] + 1, len(times) - 1)])
 
 
-def evaluate(
+def scenario_metrics(
     result: SimResult,
     shape: Any,
     params: ControllerParams,
@@ -374,7 +374,7 @@ def run_scenario(
     rng = np.random.default_rng(scenario.seed)
     init = initial_state(scenario, rng)
     result = simulate(shape, params, init, t_end, dt, progress=progress)
-    metrics = evaluate(result, shape, params, scenario.curve_tol, scenario.spring_tol)
+    metrics = scenario_metrics(result, shape, params, scenario.curve_tol, scenario.spring_tol)
     record: dict[str, Any] = {
         "scenario": scenario.number,
         "name": scenario.name,
@@ -536,14 +536,14 @@ def _ablations() -> dict[str, ControllerParams]:
     return {
         "our defaults": base,
         "printed law": ControllerParams.printed(),
-        "additive phase 2": base.with_(phase2_coupling="additive"),
-        "linear spring": base.with_(spring_model="linear"),
-        "cut-off 1.5 d_des": base.with_(sensing_factor=1.5),
-        "raw-reference tracking": base.with_(track_reference="raw"),
-        "no reference governor": base.with_(governor=False),
-        "no separation monitor": base.with_(safety_distance=0.0),
-        "phi rate = omega in the EFD parameter": base.with_(phase2_clock="parameter"),
-        "omega = 0.25": base.with_(omega=0.25),
+        "additive phase 2": base.replace(phase2_coupling="additive"),
+        "linear spring": base.replace(spring_model="linear"),
+        "cut-off 1.5 d_des": base.replace(sensing_factor=1.5),
+        "raw-reference tracking": base.replace(track_reference="raw"),
+        "no reference governor": base.replace(governor=False),
+        "no separation monitor": base.replace(safety_distance=0.0),
+        "phi rate = omega in the EFD parameter": base.replace(phase2_clock="parameter"),
+        "omega = 0.25": base.replace(omega=0.25),
     }
 
 

@@ -1,12 +1,13 @@
 """Does the policy in the env reproduce the direct simulation of the paper's scenarios?
 
-:mod:`formation_env.baselines.paper` simulates the controller directly (positions in, commands
-out, float64 throughout). :class:`~formation_env.baselines.analytic.AnalyticPolicy` runs the same
-controller through the env: it reconstructs its inputs from the float32 observations and
-its commands are normalised, clipped and integrated by the env. For each of the six
-scenarios (:data:`formation_env.baselines.paper.SCENARIOS`) both are started from the same state
-and the final distances to the curve are compared, together with the paper module's own
-acceptance metrics (:func:`formation_env.baselines.paper.evaluate`) computed on both trajectories.
+:mod:`formation_env.baselines.paper` simulates the controller directly (positions in,
+commands out, float64 throughout). :class:`~formation_env.baselines.analytic.AnalyticPolicy`
+runs the same controller through the env: it reconstructs its inputs from the float32
+observations and its commands are normalised, clipped and integrated by the env. For each
+of the six scenarios (:data:`formation_env.baselines.paper.SCENARIOS`) both are started
+from the same state and the final distances to the curve are compared, together with the
+paper module's own acceptance metrics (:func:`formation_env.baselines.paper.scenario_metrics`)
+computed on both trajectories.
 
 The env places the robots at the scenario's start positions (``spawn_positions``). The
 paper's unicycles also have one random heading each; the env takes per-robot headings
@@ -31,8 +32,8 @@ from formation_env.baselines.paper import (
     SCENARIOS,
     Scenario,
     SimResult,
-    evaluate,
     initial_state,
+    scenario_metrics,
     simulate,
 )
 from formation_env.baselines.tasks import make_env
@@ -137,8 +138,8 @@ def compare_with_direct(
             d_des=direct.d_des,
             refs=np.zeros((len(roll.times), 1, sc.n_robots, 2)),
         )
-        m_env = evaluate(env_res, shape, params, sc.curve_tol, sc.spring_tol)
-        m_dir = evaluate(direct, shape, params, sc.curve_tol, sc.spring_tol)
+        m_env = scenario_metrics(env_res, shape, params, sc.curve_tol, sc.spring_tol)
+        m_dir = scenario_metrics(direct, shape, params, sc.curve_tol, sc.spring_tol)
         d_env = metrics.distance_to_curve(shape, roll.poses[0, -1, :, :2])  # (N,)
         d_dir = metrics.distance_to_curve(shape, direct.positions[-1, 0])
         rec: dict[str, Any] = {

@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     if args.ablation and args.seeds == 0:
         raise CommandError("--ablation sweeps seeds: give --seeds N (N >= 1) with it")
     params = ControllerParams.printed() if args.printed else ControllerParams()
-    params = params.with_(phase1_law=args.law)
+    params = params.replace(phase1_law=args.law)
     if args.seeds > 0:
         if args.out is not None:
             raise CommandError("--seeds prints a table and writes no files: drop --out")

@@ -263,7 +263,7 @@ class ControllerParams:
         )
         return replace(base, **changes)
 
-    def with_(self, **changes: Any) -> ControllerParams:
+    def replace(self, **changes: Any) -> ControllerParams:
         """Return a copy with some fields changed (validated again)."""
         return replace(self, **changes)
 

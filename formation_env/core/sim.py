@@ -246,7 +246,7 @@ class FormationCore:
         self.ready = np.zeros(B, dtype=bool)
         self._last_action = np.zeros((B, N, 2))
         self._center = np.zeros((B, 1, 2))
-        self._fscale = np.ones((B, 1))
+        self._shape_size = np.ones((B, 1))
         self._shared = self._fixed_shape is not None
         # geometry cache (filled by _geometry)
         self.F = np.zeros((B, N))
@@ -274,7 +274,7 @@ class FormationCore:
         self._fast_static: tuple[Any, ...] = ()
         self._output_pool: list[tuple[NDArray[Any], ...]] = []  # see core.fast._outputs
         self._se_cache: NDArray[np.float64] | None = None
-        self._inf_cache: NDArray[np.bool_] | None = None
+        self._in_formation_cache: NDArray[np.bool_] | None = None
         self._means_cache: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None
 
     def __getstate__(self) -> dict[str, Any]:
@@ -377,7 +377,7 @@ class FormationCore:
                 self.pose[b, :, 2] = wrap_angle(rng.uniform(-math.pi, math.pi, size=self.N))
             shape = self.shapes[b]
             self._center[b, 0] = shape.center
-            self._fscale[b, 0] = float(shape.size)
+            self._shape_size[b, 0] = float(shape.size)
             self._perimeter[b] = float(shape.perimeter)
         if cfg.spacing is not None:
             self.desired_gap = desired_gap(cfg.spacing, cfg.d_des, self._perimeter, self.N)
@@ -496,7 +496,7 @@ class FormationCore:
         self.phase = phase
         self._se_cache = geo[..., 11]
         self.latched = latched
-        self._inf_cache = flags[..., 2]
+        self._in_formation_cache = flags[..., 2]
         self.nb = Neighbors(index=nbi, rel=nbf[..., :2], dist=nbf[..., 2], mask=flags[..., :2])
         self.obs = obs
         self.terms = dict(zip(rewards.TERM_NAMES, terms))
@@ -518,7 +518,7 @@ class FormationCore:
 
     def _geometry(self) -> None:
         self._se_cache = None
-        self._inf_cache = None
+        self._in_formation_cache = None
         self._means_cache = None
         pos = np.ascontiguousarray(self.pose[..., :2])  # (B, N, 2)
         self.F, self.G = self._per_shape("ip_and_gradient", pos)
@@ -612,7 +612,7 @@ class FormationCore:
         terms = np.empty((len(rewards.TERM_NAMES), B, N))
         reward = np.empty((B, N))
         assemble(
-            self.pose, self.control, self._center, self._fscale, self.F, self.G,
+            self.pose, self.control, self._center, self._shape_size, self.F, self.G,
             self.curve_point, self.tangent, self.curve_dist, nb.rel, nb.dist, nb.mask,
             self.target, self.latched, self._last_action, self._exists, cfg.d_des,
             cfg.spring_saturation, cfg.limits.radius, self._weight_array,
@@ -632,7 +632,7 @@ class FormationCore:
         nb = self.nb
         pos = self.pose[..., :2]
         self.terms = {
-            "distance": rewards.distance_term(self.F, self._fscale),
+            "distance": rewards.distance_term(self.F, self._shape_size),
             "spring": rewards.spring_term(nb.dist, self.N, cfg.d_des, cfg.spring_saturation),
             "collision": rewards.collision_term(nb.dist, nb.mask, cfg.limits.radius),
             "effort": rewards.effort_term(self._last_action),
@@ -671,7 +671,7 @@ class FormationCore:
         out[..., 1] = s
         out[..., ix["control"]] = self.control
         out[..., ix["position"]] = pos - self._center
-        out[..., ix["F"].start] = np.tanh(self.F / self._fscale)
+        out[..., ix["F"].start] = np.tanh(self.F / self._shape_size)
         out[..., ix["grad_dir"]] = rot(gdir)
         out[..., ix["to_curve"]] = rot(self.curve_point - pos)
         out[..., ix["tangent"]] = rot(tdir)
@@ -714,8 +714,8 @@ class FormationCore:
 
     def in_formation(self) -> NDArray[np.bool_]:
         """Per-robot in-formation flags ``(B, N)`` (:func:`formation_env.metrics.in_formation`)."""
-        if self._inf_cache is not None:
-            return self._inf_cache
+        if self._in_formation_cache is not None:
+            return self._in_formation_cache
         cfg = self.config
         return metrics.in_formation(
             self.curve_dist,
