@@ -41,6 +41,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from formation_env._fma import fma
 from formation_env._numba_cache import drop_stale_cache
 from formation_env.shapes.efd import efd_evaluate
 from formation_env.shapes.kernels import (
@@ -154,7 +155,7 @@ def _segment(coef, h, th):
     return int(kk) & (coef.shape[0] - 1), s  # K is a power of two; wraps negative k too
 
 
-@numba.njit(cache=True, inline="always", fastmath={"contract"})
+@numba.njit(cache=True, inline="always")
 def table_point(coef, h, th):
     """x(θ), x'(θ), x''(θ) from the table: one Horner pass per coordinate."""
     k, s = _segment(coef, h, th)
@@ -165,16 +166,16 @@ def table_point(coef, h, th):
     ddx = 0.0
     ddy = 0.0
     for n in range(TAYLOR_DEGREE - 1, -1, -1):  # a compile-time trip count: unrolled
-        ddx = ddx * s + 2.0 * dx
-        ddy = ddy * s + 2.0 * dy
-        dx = dx * s + x
-        dy = dy * s + y
-        x = x * s + coef[k, 0, n]
-        y = y * s + coef[k, 1, n]
+        ddx = fma(ddx, s, dx + dx)
+        ddy = fma(ddy, s, dy + dy)
+        dx = fma(dx, s, x)
+        dy = fma(dy, s, y)
+        x = fma(x, s, coef[k, 0, n])
+        y = fma(y, s, coef[k, 1, n])
     return x, y, dx, dy, ddx, ddy
 
 
-@numba.njit(cache=True, inline="always", fastmath={"contract"})
+@numba.njit(cache=True, inline="always")
 def table_point3(coef, h, th):
     """:func:`table_point` plus the third derivatives: ``(x, y, x', y', x'', y'', x‴, y‴)``."""
     k, s = _segment(coef, h, th)
@@ -187,18 +188,18 @@ def table_point3(coef, h, th):
     d3x = 0.0
     d3y = 0.0
     for n in range(TAYLOR_DEGREE - 1, -1, -1):
-        d3x = d3x * s + 3.0 * ddx
-        d3y = d3y * s + 3.0 * ddy
-        ddx = ddx * s + 2.0 * dx
-        ddy = ddy * s + 2.0 * dy
-        dx = dx * s + x
-        dy = dy * s + y
-        x = x * s + coef[k, 0, n]
-        y = y * s + coef[k, 1, n]
+        d3x = fma(d3x, s, ddx + ddx + ddx)
+        d3y = fma(d3y, s, ddy + ddy + ddy)
+        ddx = fma(ddx, s, dx + dx)
+        ddy = fma(ddy, s, dy + dy)
+        dx = fma(dx, s, x)
+        dy = fma(dy, s, y)
+        x = fma(x, s, coef[k, 0, n])
+        y = fma(y, s, coef[k, 1, n])
     return x, y, dx, dy, ddx, ddy, d3x, d3y
 
 
-@numba.njit(cache=True, fastmath={"contract"})
+@numba.njit(cache=True)
 def _refine_table(coef, h, px, py, lo, hi, th, max_iter):
     """``shapes.kernels._refine`` (the same safeguarded Newton and stopping rules, through
     :func:`~formation_env.shapes.kernels._newton_update`) on the table's curve."""
@@ -352,7 +353,7 @@ def _solve_pair(coef, h, tasks, a, b):
     return _finish(coef, h, tasks, a, ta, la, ha), _finish(coef, h, tasks, b, tb, lb, hb)
 
 
-@numba.njit(cache=True, inline="always", fastmath={"contract"})
+@numba.njit(cache=True, inline="always")
 def _certified_one(coef, h, tasks, t):
     """A certified task in one curve evaluation: ``(ok, θ, distance, x, y, x', y')``.
 
@@ -429,7 +430,7 @@ def _solve_rows(coef, h, tasks, t0, t1, out, q0):
                 out[r, 5] = ty
 
 
-@numba.njit(cache=True, fastmath={"contract"})
+@numba.njit(cache=True)
 def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
                   xy, q0, q1, out, tasks):
     """``out[q − q0] = (θ mod 2π, distance, x, y, x', y')``: the closest curve point of

@@ -42,6 +42,15 @@ from formation_env._numba_cache import drop_stale_cache
 from formation_env._parallel_guard import parallel_section
 from formation_env.core.closest import TASK_COLUMNS, closest_block, table_point
 from formation_env.core.reductions import swarm_range
+from formation_env.core.robot import (
+    AssemblyParams,
+    NeighbourSlot,
+    RobotView,
+    reward_terms,
+    store_terms,
+    weighted_reward,
+    write_observation,
+)
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
 from formation_env.shapes.kernels import _block, mod_2pi
 
@@ -69,7 +78,8 @@ PARALLEL_MIN_ROBOTS: int = 2048
 _TASK_ROWS: int = 1024
 
 drop_stale_cache(
-    __file__, "shapes/kernels.py", "shapes/_ip_unrolled.py", "core/closest.py", "core/reductions.py"
+    __file__, "shapes/kernels.py", "shapes/_ip_unrolled.py", "core/closest.py",
+    "core/reductions.py", "core/robot.py",
 )
 
 
@@ -162,15 +172,6 @@ def _dynamics(pose, action, P, unicycle, out_pose, out_control, xy, heading_cs, 
         out_pose[q, 1] = yy
         xy[q, 0] = x
         xy[q, 1] = yy
-
-
-@numba.njit(cache=True, inline="always")
-def _unit(x, y):
-    """(x, y) scaled to unit length, or (0, 0) below 1e-12 (as ``core.kernels``)."""
-    n = math.sqrt(x * x + y * y)
-    if n > 1e-12:
-        return x / n, y / n
-    return 0.0, 0.0
 
 
 @numba.njit(cache=True, inline="always")
@@ -440,11 +441,8 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
     ctol = P[_P_CTOL]
     stol = P[_P_STOL]
     rate_dt = P[_P_RATE_DT]
-    cx = center[0]
-    cy = center[1]
-    s_f = fscale
-    n_slots = (1 if exists0 else 0) + (1 if exists1 else 0)
-    D = obs.shape[1]
+    params = AssemblyParams(center[0], center[1], fscale, d_des, sat, radius)
+    weights = P[_P_W:]
     for q in range(q0, q1):
         b = q // N
         i = q - b * N
@@ -459,8 +457,6 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
         se_sum = 0.0
         se_cnt = 0
         ok_all = True
-        spring = 0.0
-        hits = 0.0
         for slot in range(2):
             k = k0 if slot == 0 else k1
             ex = exists0 if slot == 0 else exists1
@@ -486,13 +482,8 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
             if m:
                 se_sum += abs(dist - d_des)
                 se_cnt += 1
-                if dist < 2.0 * radius:
-                    hits += 1.0
-            if ex:
-                e = abs(dist - d_des)
-                spring += e if e < sat else sat
-                if not (abs(dist - d_des) <= stol):
-                    ok_all = False
+            if ex and not (abs(dist - d_des) <= stol):
+                ok_all = False
         # --- F, grad F, closest point, tangent
         fq = Fb[q - q0]
         gx = Gb[q - q0, 0]
@@ -531,61 +522,19 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
         geo[q, 10] = tgy
         phase_new[q] = ph
         geo[q, 11] = se_sum / se_cnt if se_cnt > 0 else 0.0
-        # --- observation (core.kernels.assemble)
-        c = heading_cs[q, 0]
-        s = heading_cs[q, 1]
-        obs[q, 0] = c
-        obs[q, 1] = s
-        obs[q, 2] = control[q, 0]
-        obs[q, 3] = control[q, 1]
-        obs[q, 4] = x - cx
-        obs[q, 5] = y - cy
-        obs[q, 6] = math.tanh(fq / s_f)
-        gx, gy = _unit(gx, gy)
-        obs[q, 7] = c * gx + s * gy
-        obs[q, 8] = c * gy - s * gx
-        vx = cpx - x
-        vy = cpy - y
-        obs[q, 9] = c * vx + s * vy
-        obs[q, 10] = c * vy - s * vx
-        tx, ty = _unit(tx, ty)
-        obs[q, 11] = c * tx + s * ty
-        obs[q, 12] = c * ty - s * tx
-        obs[q, 13] = -cdist if fq < 0.0 else cdist
-        for slot in range(2):
-            m = flags[q, slot]
-            rx = nb_f[q, slot, 0]
-            ry = nb_f[q, slot, 1]
-            base = 14 + 3 * slot
-            obs[q, base] = c * rx + s * ry
-            obs[q, base + 1] = c * ry - s * rx
-            obs[q, base + 2] = (nb_f[q, slot, 2] - d_des) if m else 0.0
-            obs[q, 20 + slot] = 1.0 if m else 0.0
-        wx = tgx - x
-        wy = tgy - y
-        obs[q, 22] = c * wx + s * wy
-        obs[q, 23] = c * wy - s * wx
-        obs[q, 24] = 1.0 if lat else 0.0
-        for j in range(D):
-            if obs[q, j] < low[j]:
-                obs[q, j] = low[j]
-            elif obs[q, j] > high[j]:
-                obs[q, j] = high[j]
-        # --- reward terms (formation_env.rewards)
-        t_dist = -s_f * math.log1p(abs(fq) / s_f)
-        t_spring = -spring / n_slots if n_slots > 0 else 0.0
-        t_coll = 0.0 - hits
+        # --- observation and reward terms (core.robot, as on the reference path)
+        robot = RobotView(
+            x, y, heading_cs[q, 0], heading_cs[q, 1], control[q, 0], control[q, 1], fq, gx,
+            gy, cpx, cpy, tx, ty, cdist, tgx, tgy, lat,
+        )  # fmt: skip
+        slot0 = NeighbourSlot(nb_f[q, 0, 0], nb_f[q, 0, 1], nb_f[q, 0, 2], flags[q, 0], exists0)
+        slot1 = NeighbourSlot(nb_f[q, 1, 0], nb_f[q, 1, 1], nb_f[q, 1, 2], flags[q, 1], exists1)
+        write_observation(obs, q, robot, slot0, slot1, params, low, high)
         aa0 = min(max(action[q, 0], -1.0), 1.0)
         aa1 = min(max(action[q, 1], -1.0), 1.0)
-        t_eff = 0.0 - 0.5 * (aa0 * aa0 + aa1 * aa1)
-        t_track = -math.sqrt(wx * wx + wy * wy)
-        terms[0, q] = t_dist
-        terms[1, q] = t_spring
-        terms[2, q] = t_coll
-        terms[3, q] = t_eff
-        terms[4, q] = t_track
-        reward[q] = (P[_P_W] * t_dist + P[_P_W + 1] * t_spring + P[_P_W + 2] * t_coll
-                     + P[_P_W + 3] * t_eff + P[_P_W + 4] * t_track)
+        t = reward_terms(robot, slot0, slot1, aa0, aa1, params)
+        store_terms(terms, q, t)
+        reward[q] = weighted_reward(t, weights)
 
 
 @numba.njit(cache=True)

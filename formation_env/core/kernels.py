@@ -1,147 +1,132 @@
-"""A fused numba kernel for the per-step bookkeeping of the core: observations and rewards.
+"""The reference path's assembly: observations and rewards of every robot, compiled.
 
 With one swarm of six robots a numpy step pays ~2 µs per array operation, and assembling
-25 observation entries and five reward terms takes ~40 of them. This kernel does the same
-work in one pass over the robots (same formulas as :mod:`formation_env.rewards` and
-:mod:`formation_env.core.layout`; the tests compare it with the numpy reference
-:meth:`formation_env.core.sim.FormationCore._assemble_numpy`).
+25 observation entries and five reward terms takes ~40 of them. This kernel does it in
+one pass over the robots, with the per-robot formulas of :mod:`formation_env.core.robot`
+that the fused step uses too; the tests compare it with the numpy oracle
+:meth:`formation_env.core.sim.FormationCore._assemble_numpy`.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
+import numpy as np
+from numpy.typing import NDArray
 
-__all__ = ["assemble"]
+from formation_env.core.robot import (
+    AssemblyParams,
+    NeighbourSlot,
+    RobotView,
+    reward_terms,
+    store_terms,
+    weighted_reward,
+    write_observation,
+)
 
-_TINY = 1e-12
+__all__ = ["AssemblyInputs", "AssemblyConstants", "AssemblyOutputs", "assemble"]
+
+
+class AssemblyInputs(NamedTuple):
+    """The cached state and geometry after a reference-path step (float64 unless stated).
+
+    Attributes:
+        pose: ``(B, N, 3)`` x, y, heading.
+        control: ``(B, N, 2)`` the applied control, normalised.
+        action: ``(B, N, 2)`` the clipped action (the effort term's input).
+        center: ``(B, 1, 2)`` each swarm's shape centre.
+        shape_size: ``(B, 1)`` each swarm's ``shape.size``.
+        F: ``(B, N)``; G: ``(B, N, 2)`` ∇F.
+        curve_point: ``(B, N, 2)``; tangent: ``(B, N, 2)``; curve_distance: ``(B, N)``.
+        nb_rel: ``(B, N, 2, 2)``; nb_dist: ``(B, N, 2)``; nb_mask: ``(B, N, 2)`` bool.
+        target: ``(B, N, 2)`` the tracking target; latched: ``(B, N)`` bool.
+    """
+
+    pose: NDArray[np.float64]
+    control: NDArray[np.float64]
+    action: NDArray[np.float64]
+    center: NDArray[np.float64]
+    shape_size: NDArray[np.float64]
+    F: NDArray[np.float64]
+    G: NDArray[np.float64]
+    curve_point: NDArray[np.float64]
+    tangent: NDArray[np.float64]
+    curve_distance: NDArray[np.float64]
+    nb_rel: NDArray[np.float64]
+    nb_dist: NDArray[np.float64]
+    nb_mask: NDArray[np.bool_]
+    target: NDArray[np.float64]
+    latched: NDArray[np.bool_]
+
+
+class AssemblyConstants(NamedTuple):
+    """Task constants of the assembly.
+
+    Attributes:
+        exists: ``(2,)`` bool, whether neighbour slot 0 / 1 exists at this N.
+        d_des, spring_saturation, radius: as in :class:`~formation_env.core.robot.AssemblyParams`.
+        weights: ``(5,)`` reward weights (distance, spring, collision, effort, tracking).
+        low, high: ``(D,)`` float32 observation bounds.
+    """
+
+    exists: NDArray[np.bool_]
+    d_des: float
+    spring_saturation: float
+    radius: float
+    weights: NDArray[np.float64]
+    low: NDArray[np.float32]
+    high: NDArray[np.float32]
+
+
+class AssemblyOutputs(NamedTuple):
+    """Arrays the assembly fills: ``obs (B, N, D)`` float32, ``terms (5, B, N)``,
+    ``reward (B, N)``."""
+
+    obs: NDArray[np.float32]
+    terms: NDArray[np.float64]
+    reward: NDArray[np.float64]
 
 
 @numba.njit(cache=True)
-def assemble(
-    pose,  # (B, N, 3)
-    control,  # (B, N, 2)
-    center,  # (B, 1, 2)
-    fscale,  # (B, 1)
-    F,  # (B, N)
-    G,  # (B, N, 2)
-    curve_point,  # (B, N, 2)
-    tangent,  # (B, N, 2)
-    curve_dist,  # (B, N)
-    nb_rel,  # (B, N, 2, 2)
-    nb_dist,  # (B, N, 2)
-    nb_mask,  # (B, N, 2) bool
-    target,  # (B, N, 2)
-    latched,  # (B, N) bool
-    action,  # (B, N, 2)
-    exists,  # (2,) bool
-    d_des,
-    saturation,
-    radius,
-    weights,  # (5,) distance, spring, collision, effort, tracking
-    low,  # (D,) float32
-    high,  # (D,) float32
-    obs,  # out (B, N, D) float32
-    terms,  # out (5, B, N) float64
-    reward,  # out (B, N) float64
-):  # compiled; covered through FormationCore
-    B, N = F.shape
-    D = obs.shape[2]
-    n_slots = 0
-    for k in range(2):
-        if exists[k]:
-            n_slots += 1
+def _assemble(inp, const, obs, terms, reward):
+    # obs (M, D), terms (5, M), reward (M,) with M = B·N, robot q = b·N + i
+    B, N = inp.F.shape
     for b in range(B):
-        s_f = fscale[b, 0]
-        cx = center[b, 0, 0]
-        cy = center[b, 0, 1]
+        params = AssemblyParams(
+            inp.center[b, 0, 0], inp.center[b, 0, 1], inp.shape_size[b, 0], const.d_des,
+            const.spring_saturation, const.radius,
+        )  # fmt: skip
         for i in range(N):
-            x = pose[b, i, 0]
-            y = pose[b, i, 1]
-            c = math.cos(pose[b, i, 2])
-            s = math.sin(pose[b, i, 2])
-            o = obs[b, i]
-            o[0] = c
-            o[1] = s
-            o[2] = control[b, i, 0]
-            o[3] = control[b, i, 1]
-            o[4] = x - cx
-            o[5] = y - cy
-            f = F[b, i]
-            o[6] = math.tanh(f / s_f)
-            gx = G[b, i, 0]
-            gy = G[b, i, 1]
-            gn = math.sqrt(gx * gx + gy * gy)
-            if gn > _TINY:
-                gx /= gn
-                gy /= gn
-            else:
-                gx = 0.0
-                gy = 0.0
-            o[7] = c * gx + s * gy
-            o[8] = c * gy - s * gx
-            vx = curve_point[b, i, 0] - x
-            vy = curve_point[b, i, 1] - y
-            o[9] = c * vx + s * vy
-            o[10] = c * vy - s * vx
-            tx = tangent[b, i, 0]
-            ty = tangent[b, i, 1]
-            tn = math.sqrt(tx * tx + ty * ty)
-            if tn > _TINY:
-                tx /= tn
-                ty /= tn
-            else:
-                tx = 0.0
-                ty = 0.0
-            o[11] = c * tx + s * ty
-            o[12] = c * ty - s * tx
-            dist = curve_dist[b, i]
-            o[13] = -dist if f < 0.0 else dist
-            spring = 0.0
-            hits = 0.0
-            for k in range(2):
-                m = nb_mask[b, i, k]
-                rx = nb_rel[b, i, k, 0]
-                ry = nb_rel[b, i, k, 1]
-                d = nb_dist[b, i, k]
-                base = 14 + 3 * k
-                o[base] = c * rx + s * ry
-                o[base + 1] = c * ry - s * rx
-                o[base + 2] = (d - d_des) if m else 0.0
-                o[20 + k] = 1.0 if m else 0.0
-                if exists[k]:
-                    e = abs(d - d_des)
-                    spring += e if e < saturation else saturation
-                if m and d < 2.0 * radius:
-                    hits += 1.0
-            wx = target[b, i, 0] - x
-            wy = target[b, i, 1] - y
-            o[22] = c * wx + s * wy
-            o[23] = c * wy - s * wx
-            o[24] = 1.0 if latched[b, i] else 0.0
-            for j in range(D):
-                if o[j] < low[j]:
-                    o[j] = low[j]
-                elif o[j] > high[j]:
-                    o[j] = high[j]
-            # reward terms (formation_env.rewards)
-            t_dist = -s_f * math.log1p(abs(f) / s_f)
-            t_spring = -spring / n_slots if n_slots > 0 else 0.0
-            t_coll = 0.0 - hits
-            a0 = action[b, i, 0]
-            a1 = action[b, i, 1]
-            t_eff = 0.0 - 0.5 * (a0 * a0 + a1 * a1)
-            t_track = -math.sqrt(wx * wx + wy * wy)
-            terms[0, b, i] = t_dist
-            terms[1, b, i] = t_spring
-            terms[2, b, i] = t_coll
-            terms[3, b, i] = t_eff
-            terms[4, b, i] = t_track
-            reward[b, i] = (
-                weights[0] * t_dist
-                + weights[1] * t_spring
-                + weights[2] * t_coll
-                + weights[3] * t_eff
-                + weights[4] * t_track
-            )
+            q = b * N + i
+            th = inp.pose[b, i, 2]
+            robot = RobotView(
+                inp.pose[b, i, 0], inp.pose[b, i, 1], math.cos(th), math.sin(th),
+                inp.control[b, i, 0], inp.control[b, i, 1], inp.F[b, i], inp.G[b, i, 0],
+                inp.G[b, i, 1], inp.curve_point[b, i, 0], inp.curve_point[b, i, 1],
+                inp.tangent[b, i, 0], inp.tangent[b, i, 1], inp.curve_distance[b, i],
+                inp.target[b, i, 0], inp.target[b, i, 1], inp.latched[b, i],
+            )  # fmt: skip
+            slot0 = NeighbourSlot(
+                inp.nb_rel[b, i, 0, 0], inp.nb_rel[b, i, 0, 1], inp.nb_dist[b, i, 0],
+                inp.nb_mask[b, i, 0], const.exists[0],
+            )  # fmt: skip
+            slot1 = NeighbourSlot(
+                inp.nb_rel[b, i, 1, 0], inp.nb_rel[b, i, 1, 1], inp.nb_dist[b, i, 1],
+                inp.nb_mask[b, i, 1], const.exists[1],
+            )  # fmt: skip
+            write_observation(obs, q, robot, slot0, slot1, params, const.low, const.high)
+            t = reward_terms(robot, slot0, slot1, inp.action[b, i, 0], inp.action[b, i, 1],
+                             params)  # fmt: skip
+            store_terms(terms, q, t)
+            reward[q] = weighted_reward(t, const.weights)
+
+
+def assemble(inputs: AssemblyInputs, constants: AssemblyConstants, out: AssemblyOutputs) -> None:
+    """Fill ``out`` with every robot's observation, reward terms and weighted reward."""
+    B, N = inputs.F.shape
+    M = B * N
+    _assemble(
+        inputs, constants, out.obs.reshape(M, -1), out.terms.reshape(5, M), out.reward.reshape(M)
+    )

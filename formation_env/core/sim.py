@@ -35,7 +35,12 @@ from numpy.typing import NDArray
 
 from formation_env import metrics, rewards
 from formation_env.config import TaskConfig
-from formation_env.core.kernels import assemble
+from formation_env.core.kernels import (
+    AssemblyConstants,
+    AssemblyInputs,
+    AssemblyOutputs,
+    assemble,
+)
 from formation_env.core.layout import OBS_INDEX, obs_bounds, obs_dim
 from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
@@ -604,23 +609,34 @@ class FormationCore:
         return episode_success(self.criterion, self.formed_run, self.min_pair)
 
     def _assemble(self) -> None:
-        """Observations, reward terms and rewards from the cache (the fused kernel)."""
+        """Observations, reward terms and rewards from the cache (compiled, with the
+        per-robot formulas of :mod:`formation_env.core.robot`)."""
         B, N = self.B, self.N
-        cfg = self.config
         nb = self.nb
-        obs = np.empty((B, N, self.obs_dim), dtype=np.float32)
-        terms = np.empty((len(rewards.TERM_NAMES), B, N))
-        reward = np.empty((B, N))
-        assemble(
-            self.pose, self.control, self._center, self._shape_size, self.F, self.G,
-            self.curve_point, self.tangent, self.curve_dist, nb.rel, nb.dist, nb.mask,
-            self.target, self.latched, self._last_action, self._exists, cfg.d_des,
-            cfg.spring_saturation, cfg.limits.radius, self._weight_array,
-            self.obs_low, self.obs_high, obs, terms, reward,
+        out = AssemblyOutputs(
+            obs=np.empty((B, N, self.obs_dim), dtype=np.float32),
+            terms=np.empty((len(rewards.TERM_NAMES), B, N)),
+            reward=np.empty((B, N)),
+        )
+        inputs = AssemblyInputs(
+            pose=self.pose, control=self.control, action=self._last_action,
+            center=self._center, shape_size=self._shape_size, F=self.F, G=self.G,
+            curve_point=self.curve_point, tangent=self.tangent, curve_distance=self.curve_dist,
+            nb_rel=nb.rel, nb_dist=nb.dist, nb_mask=nb.mask, target=self.target,
+            latched=self.latched,
         )  # fmt: skip
-        self.obs = obs
-        self.terms = dict(zip(rewards.TERM_NAMES, terms))
-        self.reward = reward
+        assemble(inputs, self._assembly_constants(), out)
+        self.obs = out.obs
+        self.terms = dict(zip(rewards.TERM_NAMES, out.terms))
+        self.reward = out.reward
+
+    def _assembly_constants(self) -> AssemblyConstants:
+        cfg = self.config
+        return AssemblyConstants(
+            exists=self._exists, d_des=float(cfg.d_des),
+            spring_saturation=float(cfg.spring_saturation), radius=float(cfg.limits.radius),
+            weights=self._weight_array, low=self.obs_low, high=self.obs_high,
+        )  # fmt: skip
 
     def _assemble_numpy(self) -> None:
         """The numpy reference of :meth:`_assemble` (same results to rounding)."""
