@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 import sys
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -60,6 +60,7 @@ __all__ = [
     "CELL_LIST_MIN_N",
     "PARALLEL_MIN_ROBOTS",
     "fused_step",
+    "FusedOutputs",
     "GEO_COLUMNS",
     "OUTPUT_POOL_SIZE",
     "uses_cell_list",
@@ -93,6 +94,37 @@ _NGEO = 12
 #: columns of the bool buffer ``flags (M, 3)``: the two neighbour masks, in formation
 _NFLAGS = 3
 _EPS = float(np.finfo(np.float64).eps)
+
+class FusedOutputs(NamedTuple):
+    """Everything one fused step writes, shaped ``(B, N, ...)`` (what :func:`fused_step`
+    returns; the kernels get the same arrays flattened to M = B·N robots).
+
+    Attributes:
+        pose: ``(B, N, 3)``; control: ``(B, N, 2)``.
+        geometry: ``(B, N, len(GEO_COLUMNS))`` float64, columns named by
+            :data:`GEO_COLUMNS`.
+        nb_index: ``(B, N, 2)`` neighbour indices (self where unsensed).
+        nb_features: ``(B, N, 2, 3)`` relative position and distance per slot.
+        flags: ``(B, N, 3)`` bool: slot 0 / 1 sensed, robot in formation.
+        obs: ``(B, N, D)`` float32; terms: ``(5, B, N)``; reward: ``(B, N)``.
+        phase: ``(B, N)``; latched: ``(B, N)`` bool.
+        swarm_means: ``(B, 9)`` per-swarm means; all_in: ``(B,)`` every robot in formation.
+    """
+
+    pose: NDArray[np.float64]
+    control: NDArray[np.float64]
+    geometry: NDArray[np.float64]
+    nb_index: NDArray[np.int64]
+    nb_features: NDArray[np.float64]
+    flags: NDArray[np.bool_]
+    obs: NDArray[np.float32]
+    terms: NDArray[np.float64]
+    reward: NDArray[np.float64]
+    phase: NDArray[np.float64]
+    latched: NDArray[np.bool_]
+    swarm_means: NDArray[np.float64]
+    all_in: NDArray[np.bool_]
+
 
 # indices of the float64 parameter vector
 _P_DT, _P_VMAX, _P_WMAX, _P_S0, _P_S1, _P_LIM, _P_RATE_DT, _P_CTOL = 0, 1, 2, 3, 4, 5, 6, 7
@@ -618,15 +650,16 @@ def uses_cell_list(B: int, N: int) -> bool:
     return B < BATCHED_BRUTE_MIN_SWARMS or N >= BATCHED_BRUTE_MAX_N
 
 
-def _new_outputs(B: int, N: int, D: int) -> tuple[NDArray[Any], ...]:
-    """One set of the kernel's output arrays: pose, control, geo, neighbour index and
-    features, flags, observation, reward terms, reward, phase, latch, swarm means, all-in."""
-    return (
-        np.empty((B, N, 3)), np.empty((B, N, 2)), np.empty((B, N, _NGEO)),
-        np.empty((B, N, 2), dtype=np.int64), np.empty((B, N, 2, 3)),
-        np.empty((B, N, _NFLAGS), dtype=np.bool_), np.empty((B, N, D), dtype=np.float32),
-        np.empty((5, B, N)), np.empty((B, N)), np.empty((B, N)),
-        np.empty((B, N), dtype=np.bool_), np.empty((B, 5 + 4)), np.empty(B, dtype=np.bool_),
+def _new_outputs(B: int, N: int, D: int) -> FusedOutputs:
+    """One set of the kernel's output arrays (see :class:`FusedOutputs`)."""
+    return FusedOutputs(
+        pose=np.empty((B, N, 3)), control=np.empty((B, N, 2)),
+        geometry=np.empty((B, N, _NGEO)), nb_index=np.empty((B, N, 2), dtype=np.int64),
+        nb_features=np.empty((B, N, 2, 3)), flags=np.empty((B, N, _NFLAGS), dtype=np.bool_),
+        obs=np.empty((B, N, D), dtype=np.float32), terms=np.empty((5, B, N)),
+        reward=np.empty((B, N)), phase=np.empty((B, N)),
+        latched=np.empty((B, N), dtype=np.bool_), swarm_means=np.empty((B, 5 + 4)),
+        all_in=np.empty(B, dtype=np.bool_),
     )  # fmt: skip
 
 
@@ -641,7 +674,7 @@ _UNUSED = _refcount_when_unused()
 OUTPUT_POOL_SIZE: int = 3
 
 
-def _outputs(core: Any, B: int, N: int, D: int) -> tuple[NDArray[Any], ...]:
+def _outputs(core: Any, B: int, N: int, D: int) -> FusedOutputs:
     """A set of output arrays that nothing outside the pool references.
 
     Why a pool: a new set is 7.7 MB at (4096, 5), and fresh memory from the allocator
@@ -662,9 +695,9 @@ def _outputs(core: Any, B: int, N: int, D: int) -> tuple[NDArray[Any], ...]:
     return outs
 
 
-def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
-    """One step of every robot; returns the output arrays (see ``FormationCore``), none of
-    which shares memory with an array of an earlier step that is still referenced.
+def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> FusedOutputs:
+    """One step of every robot; returns its :class:`FusedOutputs`, none of which shares
+    memory with an array of an earlier step that is still referenced.
 
     ``static`` holds the per-core constants prepared once (:meth:`FormationCore._fast_static`).
     """
@@ -672,7 +705,7 @@ def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
     M = B * N
     outs = _outputs(core, B, N, static[-1].shape[0])
     pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase, latched = outs[:11]
-    means, all_in = outs[11:]
+    means, all_in = outs.swarm_means, outs.all_in
     act = np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2)
     nthreads = numba.get_num_threads()
     parallel = M >= PARALLEL_MIN_ROBOTS and nthreads > 1
@@ -694,5 +727,4 @@ def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
             _step_parallel(*args, nchunks)
     else:
         _step_serial(*args)
-    return (pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase, latched,
-            (means, all_in))
+    return outs

@@ -482,14 +482,13 @@ class FormationCore:
         step that is still referenced (output buffers are reused only once unreferenced)."""
         from formation_env.core.fast import fused_step
 
-        pose, control, geo, nbi, nbf, flags, obs, terms, reward, phase, latched, means = (
-            fused_step(self, action, self._static())
-        )
-        self._means_cache = means
-        self.pose = pose
-        self.control = control
+        out = fused_step(self, action, self._static())
+        geo = out.geometry
+        self._means_cache = (out.swarm_means, out.all_in)
+        self.pose = out.pose
+        self.control = out.control
         # a unicycle's control is its clipped action (the reference path shares it too)
-        self._last_action = control if self._unicycle else np.clip(action, -1.0, 1.0)
+        self._last_action = out.control if self._unicycle else np.clip(action, -1.0, 1.0)
         self.t += 1
         self.F = geo[..., 0]
         self.G = geo[..., 1:3]
@@ -498,16 +497,19 @@ class FormationCore:
         self.curve_point = geo[..., 5:7]
         self.tangent = geo[..., 7:9]
         self.target = geo[..., 9:11]
-        self.phase = phase
+        self.phase = out.phase
         self._se_cache = geo[..., 11]
-        self.latched = latched
-        self._in_formation_cache = flags[..., 2]
-        self.nb = Neighbors(index=nbi, rel=nbf[..., :2], dist=nbf[..., 2], mask=flags[..., :2])
-        self.obs = obs
-        self.terms = dict(zip(rewards.TERM_NAMES, terms))
-        self.reward = reward
+        self.latched = out.latched
+        self._in_formation_cache = out.flags[..., 2]
+        self.nb = Neighbors(
+            index=out.nb_index, rel=out.nb_features[..., :2], dist=out.nb_features[..., 2],
+            mask=out.flags[..., :2],
+        )
+        self.obs = out.obs
+        self.terms = dict(zip(rewards.TERM_NAMES, out.terms))
+        self.reward = out.reward
         self._formation_pass()
-        return StepResult(obs, self.reward, self.terms, self.t >= self.config.max_cycles)
+        return StepResult(self.obs, self.reward, self.terms, self.t >= self.config.max_cycles)
 
     # ------------------------------------------------------------------ internals
     def _per_shape(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
