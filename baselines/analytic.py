@@ -57,12 +57,15 @@ from formation_env.control import (
     controller_step,
     init_controller_state,
 )
+from formation_env.control.params import desired_spacing
 from formation_env.core.layout import OBS_INDEX, obs_dim
+from formation_env.task.schedule import FramedShape
 
 __all__ = [
     "AnalyticPolicy",
     "MODES",
     "controller_params_for",
+    "decode_frame_velocity",
     "decode_observations",
     "decode_ring",
 ]
@@ -117,8 +120,10 @@ def controller_params_for(
     return derived.with_(**overrides) if overrides else derived
 
 
-#: observation length of a task with a spacing (the ring fields come last)
-_WITH_RING_DIM = max(s.stop for s in OBS_INDEX.values())
+#: observation length of a task with a spacing (the ring fields follow the v0 fields)
+_WITH_RING_DIM = OBS_INDEX["ring_tail"].stop
+#: ... and of a task whose target frame moves (its velocity comes last)
+_WITH_FRAME_DIM = OBS_INDEX["frame_velocity"].stop
 
 
 def decode_observations(
@@ -137,10 +142,10 @@ def decode_observations(
         ``mask`` — ``(B, N, 2)`` sensed neighbours.
     """
     o = np.asarray(obs, dtype=np.float64)
-    if o.ndim != 3 or o.shape[-1] not in (obs_dim(), _WITH_RING_DIM):
+    if o.ndim != 3 or o.shape[-1] not in (obs_dim(), _WITH_RING_DIM, _WITH_FRAME_DIM):
         raise ValueError(
-            f"observations must be (B, N, {obs_dim()}) or (B, N, {_WITH_RING_DIM}) with the "
-            f"ring fields, got {o.shape}"
+            f"observations must be (B, N, {obs_dim()}), (B, N, {_WITH_RING_DIM}) with the "
+            f"ring fields or (B, N, {_WITH_FRAME_DIM}) with the frame's, got {o.shape}"
         )
     c = o[..., OBS_INDEX["cos_heading"].start]  # (B, N)
     s = o[..., OBS_INDEX["sin_heading"].start]
@@ -165,6 +170,16 @@ def decode_ring(obs: NDArray[np.floating]) -> RingInputs:
         behind_error=o[..., OBS_INDEX["ring_behind_error"].start],
         head=o[..., OBS_INDEX["ring_head"].start] > 0.5,
     )
+
+
+def decode_frame_velocity(obs: NDArray[np.floating]) -> NDArray[np.float64]:
+    """The moving frame's velocity at each robot's curve point, world frame, ``(B, N, 2)``,
+    from observations of a task whose target moves (rotated back from the robot frame)."""
+    o = np.asarray(obs, dtype=np.float64)
+    c = o[..., OBS_INDEX["cos_heading"].start]
+    s = o[..., OBS_INDEX["sin_heading"].start]
+    v = o[..., OBS_INDEX["frame_velocity"]]
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
 
 
 class AnalyticPolicy(ArrayPolicy):
@@ -199,6 +214,22 @@ class AnalyticPolicy(ArrayPolicy):
         self._scale = self.config.action_scale  # (2,)
         self._state: ControllerState | None = None
         self._shape: Any = None
+        schedule = self.config.schedule
+        #: a dynamic task's schedule and its shapes (the public task spec), else None
+        self._schedule = None if schedule is None or schedule.is_static else schedule
+        self._plan: tuple[Any, ...] = ()
+        self._target_index = 0
+        if self._schedule is not None:
+            from formation_env.core.sim import resolve_shape
+
+            self._plan = tuple(resolve_shape(s) for s in self._schedule.shapes)
+        #: how far ahead of the present the target is taken: a unicycle tracks its
+        #: particle through the low-pass filter, whose output lags a ramp by
+        #: dt·η/(1 − η) (0.2 s by default); a particle that leads by as much puts the
+        #: filtered reference, and so the robot, on the present curve of a moving target
+        self._lead = 0.0
+        if self.dynamics == "unicycle" and self.params.track_reference == "filtered":
+            self._lead = self.dt * self.params.eta / (1.0 - self.params.eta)
 
     @property
     def state(self) -> ControllerState | None:
@@ -214,6 +245,8 @@ class AnalyticPolicy(ArrayPolicy):
         self._shape = None
 
     def _episode_shape(self) -> Any:
+        if self._schedule is not None:
+            return self._plan[0]
         env = self.env
         shapes = getattr(env, "shapes", None)
         if shapes is not None and not hasattr(env, "shape"):  # the vector env
@@ -245,7 +278,42 @@ class AnalyticPolicy(ArrayPolicy):
                 f"{obs.shape[0]}; call reset() first"
             )
         ring = decode_ring(obs) if self.config.spacing is not None else None
+        shape, frame_velocity = self._shape, None
+        if self._schedule is not None:
+            shape = self._target_now()
+            if self._schedule.moves:
+                frame_velocity = decode_frame_velocity(obs)
         self._state, cmd = controller_step(
-            self._shape, self.params, self._state, own, rel, mask, self.dt, self.dynamics, ring
-        )  # cmd: (B, N, 2) physical units
+            shape, self.params, self._state, own, rel, mask, self.dt, self.dynamics, ring,
+            frame_velocity,
+        )  # fmt: skip  # cmd: (B, N, 2) physical units
         return np.clip(cmd / self._scale, -1.0, 1.0).astype(np.float32)
+
+    def _target_now(self) -> FramedShape:
+        """The schedule's target at the controller's time, in the world frame.
+
+        On a switch every robot re-enters phase 1 towards the new curve (the spacing mode
+        stays; the ring law spreads the robots again in the cyclic order they arrive in),
+        and the spring length of even spacing follows the target's perimeter.
+        """
+        assert self._state is not None
+        schedule = self._schedule
+        tau = self._state.time + self._lead
+        k = int(schedule.index_at(tau)[0])
+        shape = FramedShape.at(self._plan[k], schedule.pose_at(tau))
+        st = self._state
+        if st.step == 0:
+            self._target_index = k
+        elif k != self._target_index:
+            self._target_index = k
+            st = dataclasses.replace(
+                st,
+                in_phase2=np.zeros_like(st.in_phase2),
+                fallback=np.zeros_like(st.fallback),
+                check_dist=np.full_like(st.check_dist, np.nan),
+            )
+        st = dataclasses.replace(
+            st, d_des=desired_spacing(self.params, float(shape.perimeter), self.n_robots)
+        )
+        self._state = st
+        return shape

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from formation_env.dynamics import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
+from formation_env.task.schedule import FormationSchedule
 from formation_env.task.spacing import SPACINGS
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -263,6 +264,9 @@ class TaskConfig:
         limits: :class:`RobotLimits`.
         spawn: :class:`SpawnRegion`.
         rewards: :class:`RewardWeights`.
+        schedule: a :class:`~formation_env.task.schedule.FormationSchedule` (switching
+            shapes, a moving, turning and scaling frame) or ``None`` for a static target;
+            it replaces ``shape`` and needs a ``spacing`` (a formation task).
     """
 
     shape: Any = "star"
@@ -281,6 +285,7 @@ class TaskConfig:
     limits: RobotLimits = field(default_factory=RobotLimits)
     spawn: SpawnRegion = field(default_factory=SpawnRegion)
     rewards: RewardWeights = field(default_factory=RewardWeights)
+    schedule: FormationSchedule | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -294,6 +299,15 @@ class TaskConfig:
             )
         if self.shape_sampler is not None and not callable(self.shape_sampler):
             raise ValueError("shape_sampler must be a callable rng -> Shape")
+        if self.schedule is not None:
+            if not isinstance(self.schedule, FormationSchedule):
+                raise ValueError(
+                    f"schedule must be a FormationSchedule, got {type(self.schedule).__name__}"
+                )
+            if self.shape_sampler is not None:
+                raise ValueError("pass a schedule or a shape_sampler, not both")
+            if self.spacing is None:
+                raise ValueError("a schedule needs a spacing ('even' or 'fixed'): a formation task")
         n = self.n_robots
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n_robots must be an integer >= 1, got {n!r}")
@@ -501,4 +515,5 @@ ENV_KWARGS: tuple[str, ...] = (
     "spawn_heading",
     "rewards",
     "reward_weights",
+    "schedule",
 )

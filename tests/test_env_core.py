@@ -262,6 +262,7 @@ def test_kernel_layout_matches_obs_index():
         "nb1_rel": 17, "nb1_error": 19, "nb_mask": 20, "to_target": 22, "latched": 24,
     }  # fmt: skip
     expect.update(ring_ahead_error=25, ring_behind_error=26, ring_head=27, ring_tail=28)
+    expect.update(frame_velocity=29)
     assert {k: v.start for k, v in OBS_INDEX.items()} == expect
 
 

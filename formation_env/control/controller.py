@@ -451,6 +451,7 @@ def controller_step(
     dt: float,
     dynamics: Dynamics = "point",
     ring: RingInputs | None = None,
+    frame_velocity: ArrayLike | None = None,
 ) -> tuple[ControllerState, NDArray[np.float64]]:
     """One control step for every robot of every swarm.
 
@@ -464,6 +465,12 @@ def controller_step(
         dt: control period in seconds (also the sampling time T of eq. (11)).
         dynamics: ``"point"`` or ``"unicycle"``.
         ring: the ring links along the curve (``phase2_coupling="ring"`` only).
+        frame_velocity: ``(B, N, 2)`` velocity of a moving target frame at each robot's
+            curve point (world frame), added to the law's velocity (for unicycles to the
+            virtual particle's, which the robot tracks with the motion fed forward by
+            the filter's differences); ``None`` for a target at rest. ``shape`` is then
+            the target at the present time (a
+            :class:`~formation_env.task.schedule.FramedShape`).
 
     Returns:
         ``(new_state, command)`` with ``command (B, N, 2)``: the velocity (vx, vy) for
@@ -496,6 +503,11 @@ def controller_step(
         if not np.all((mask == 0) | (mask == 1)):
             raise ValueError("neighbor_mask must be boolean or hold only 0 and 1")
         mask = mask.astype(bool)
+    fv = None
+    if frame_velocity is not None:
+        fv = _finite(frame_velocity, "frame_velocity")
+        if fv.shape != (B, N, 2):
+            raise ValueError(f"frame_velocity must have shape {(B, N, 2)}, got {fv.shape}")
     if state.dynamics != dynamics:
         raise ValueError(
             f"state was initialised for {state.dynamics!r} robots, step called with {dynamics!r}"
@@ -503,6 +515,8 @@ def controller_step(
 
     if dynamics == "point":
         u, st = point_law(shape, params, state, own_arr, rel, mask, dt, params.v_max, None, ring)
+        if fv is not None:  # a moving target: its motion is fed forward
+            u = saturate_speed(u + fv, params.v_max)
         if params.point_separation:
             u = _point_separation(u, rel, mask, params.safety_stop, dt)
         st = replace(st, time=state.time + dt, step=state.step + 1, ref_pos=own_arr.copy())
@@ -530,6 +544,10 @@ def controller_step(
     v_ref, st = point_law(shape, params, state, p_r, rel, mask, dt, params.ref_v_max, g, ring)
     if g is not None:
         v_ref = v_ref * g[..., None]
+    if fv is not None:  # the particle moves with the target frame; the governor only
+        # slows its motion relative to the frame (a lagging robot on a moving target
+        # must not make its reference fall behind the target)
+        v_ref = saturate_speed(v_ref + fv, params.ref_v_max)
     st = replace(
         st,
         time=state.time + dt,

@@ -25,6 +25,7 @@ __all__ = [
     "OBS_INDEX",
     "OBS_DIM",
     "RING_FIELDS",
+    "FRAME_FIELDS",
     "obs_bounds",
     "obs_dim",
     "obs_fields",
@@ -123,10 +124,25 @@ RING_FIELDS: tuple[ObsField, ...] = (
 )
 
 
+#: appended after the ring fields on a task whose target frame moves (a schedule with a
+#: motion, :mod:`formation_env.task.schedule`): what a robot needs to keep up with it
+FRAME_FIELDS: tuple[ObsField, ...] = (
+    ObsField(
+        "frame_velocity",
+        2,
+        "velocity of the moving target frame at the closest curve point (translation, "
+        "turn and scaling), robot frame",
+        "far",
+    ),
+)
+
+
 def obs_fields(config: TaskConfig | None = None) -> tuple[ObsField, ...]:
     """The observation's fields for a task: :data:`OBS_FIELDS`, plus :data:`RING_FIELDS`
-    when the task has a spacing."""
+    when the task has a spacing, plus :data:`FRAME_FIELDS` when its target frame moves."""
     if config is not None and config.spacing is not None:
+        if config.schedule is not None and config.schedule.moves:
+            return OBS_FIELDS + RING_FIELDS + FRAME_FIELDS
         return OBS_FIELDS + RING_FIELDS
     return OBS_FIELDS
 
@@ -140,8 +156,8 @@ def _index(fields: tuple[ObsField, ...]) -> dict[str, slice]:
     return out
 
 
-#: name -> slice into the per-robot observation vector (the ring fields come last)
-OBS_INDEX: dict[str, slice] = _index(OBS_FIELDS + RING_FIELDS)
+#: name -> slice into the per-robot observation vector (the ring fields, then the frame's)
+OBS_INDEX: dict[str, slice] = _index(OBS_FIELDS + RING_FIELDS + FRAME_FIELDS)
 #: length of the per-robot observation of a task without a spacing (v0)
 OBS_DIM: int = sum(f.size for f in OBS_FIELDS)
 

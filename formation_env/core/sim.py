@@ -36,6 +36,7 @@ from formation_env.core.layout import OBS_INDEX, obs_bounds, obs_dim
 from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
 from formation_env.neighbors import Neighbors, two_nearest
+from formation_env.task.schedule import FramedShape, FramePose, identity_pose
 from formation_env.task.spacing import desired_gap, gap_error, ring
 from formation_env.task.success import episode_success, success_criterion, update_counters
 
@@ -44,6 +45,7 @@ __all__ = [
     "StepResult",
     "check_memory",
     "check_shape",
+    "check_schedule_fits",
     "check_shape_fits",
     "resolve_shape",
 ]
@@ -158,6 +160,48 @@ def check_shape_fits(shape: Any, config: TaskConfig) -> Any:
     return shape
 
 
+#: seconds between the frame poses at which a schedule's targets are checked against the arena
+_FIT_CHECK_STEP = 0.25
+
+
+def check_schedule_fits(shapes: Sequence[Any], config: TaskConfig) -> None:
+    """Refuse a schedule whose targets leave the arena at some time of the episode, or
+    shrink below what the swarm can form (:func:`check_shape_fits` for a moving target).
+
+    Every shape is checked at every frame pose of the episode (sampled every
+    :data:`_FIT_CHECK_STEP` s), whether or not it is the target then: a conservative test,
+    and one that does not depend on how the schedule switches.
+    """
+    schedule = config.schedule
+    a = config.arena_half_size
+    margin = ARENA_MARGIN_D_DES * config.d_des
+    times = np.arange(0.0, config.episode_seconds + _FIT_CHECK_STEP, _FIT_CHECK_STEP)
+    pose = schedule.pose_at(times)
+    least = max(config.d_des, config.curve_tolerance)
+    for shape in shapes:
+        if schedule.motion is None:
+            check_shape_fits(shape, config)
+            continue
+        framed = FramedShape(shape, pose.center[:, None, :], pose.angle[:, None],
+                             pose.scale[:, None])  # fmt: skip
+        pts = framed.sample(256)  # (T, 256, 2)
+        reach = np.max(np.abs(pts), axis=(1, 2))  # (T,)
+        worst = int(np.argmax(reach))
+        if reach[worst] > a - margin:
+            raise ValueError(
+                f"shape {shape.name!r} of the schedule reaches {reach[worst]:.4g} from the "
+                f"origin at t = {times[worst]:g} s, outside the arena [-{a:g}, {a:g}]² less a "
+                f"margin of {margin:g}: shorten the path, shrink the scale or enlarge the arena"
+            )
+        smallest = float(np.min(pose.scale)) * float(shape.size)
+        if smallest < least:
+            raise ValueError(
+                f"shape {shape.name!r} of the schedule shrinks to size {smallest:.4g}, below "
+                f"max(d_des, curve_tolerance) = {least:g}: robots spaced d_des apart cannot "
+                "form it"
+            )
+
+
 def _announce_compilation() -> None:
     """Tell the user once if the fused step (the longest compilation) is not cached."""
     from formation_env._numba_cache import announce_if_cold
@@ -217,11 +261,25 @@ class FormationCore:
         if fast:
             _announce_compilation()
         self._check_spawn_density()
-        self._fixed_shape = (
-            None
-            if config.shape_sampler is not None
-            else check_shape_fits(resolve_shape(config.shape), config)
-        )
+        #: the schedule's targets (switching, a moving frame), all built here, or None
+        self.schedule = config.schedule
+        #: the target changes over an episode: the framed reference path steps it
+        self._dynamic = self.schedule is not None and not self.schedule.is_static
+        self._moves = self._dynamic and self.schedule.moves
+        if self.schedule is not None:
+            self._plan: tuple[Any, ...] = tuple(
+                check_shape(resolve_shape(s)) for s in self.schedule.shapes
+            )
+            check_schedule_fits(self._plan, config)
+            self._fixed_shape = self._plan[0]
+        elif config.shape_sampler is None:
+            self._fixed_shape = check_shape_fits(resolve_shape(config.shape), config)
+        else:
+            self._fixed_shape = None
+        #: per swarm: the index of its present target in the schedule, and its frame pose
+        self.shape_index = np.zeros(B, dtype=np.int64)
+        self.frame_pose: FramePose = identity_pose(B)
+        self.frame_velocity = np.zeros((B, N, 2))
         self.shapes: list[Any] = [self._fixed_shape] * B
         self.obs_low, self.obs_high = obs_bounds(config)
         self._scale = config.action_scale  # (2,)
@@ -349,6 +407,8 @@ class FormationCore:
             rng = rngs[b]
             if cfg.shape_sampler is not None:
                 self.shapes[b] = check_shape_fits(check_shape(cfg.shape_sampler(rng)), cfg)
+            elif self._dynamic:
+                self.shapes[b] = self._plan[0]
             self.pose[b, :, :2] = self._sample_positions(rng)
             if not self._unicycle:
                 self.pose[b, :, 2] = 0.0
@@ -371,6 +431,9 @@ class FormationCore:
         self.latched[idx] = False
         self.phase[idx] = 0.0
         self.ready[idx] = True
+        if self._dynamic:
+            self.shape_index[idx] = 0
+            self._update_frame()
         self._geometry()
         newly = np.zeros((self.B, self.N), dtype=bool)
         newly[idx] = self.curve_dist[idx] <= cfg.curve_tolerance
@@ -394,7 +457,7 @@ class FormationCore:
         """
         if not self.ready.all():
             raise RuntimeError("reset() every swarm before step()")
-        if self.fast and self._shared:
+        if self.fast and self._shared and not self._dynamic:
             return self._step_fast(action)
         cfg = self.config
         a = np.clip(action, -1.0, 1.0)  # (B, N, 2)
@@ -411,6 +474,9 @@ class FormationCore:
         np.clip(self.pose[..., :2], -lim, lim, out=self.pose[..., :2])
         self._last_action = a
         self.t += 1
+        if self._dynamic:
+            switched = self._update_frame()
+            self.latched &= ~switched[:, None]  # re-latch on the new target's curve
         self._geometry()
         self.phase = np.mod(
             self.phase + np.where(self.latched, cfg.tracking_rate * cfg.dt, 0.0), 2 * np.pi
@@ -485,11 +551,76 @@ class FormationCore:
         self._formation_pass()
         return StepResult(obs, self.reward, self.terms, self.t >= self.config.max_cycles)
 
+    # ------------------------------------------------------------------ schedule
+    def _update_frame(self) -> NDArray[np.bool_]:
+        """The schedule's target of every swarm at its time: shape, frame pose, perimeter
+        and desired gap. Returns ``(B,)``: the swarms whose shape switched."""
+        cfg = self.config
+        tau = self.t * cfg.dt
+        self.frame_pose = self.schedule.pose_at(tau)
+        k = self.schedule.index_at(tau)
+        switched = k != self.shape_index
+        self.shape_index = k
+        for b in np.nonzero(switched)[0].tolist():
+            shape = self._plan[k[b]]
+            self.shapes[b] = shape
+            self._fscale[b, 0] = float(shape.size)  # F is the shape's own IP value
+        base = np.array([float(self._plan[i].perimeter) for i in range(len(self._plan))])
+        self._perimeter = self.frame_pose.scale * base[k]
+        self.desired_gap = desired_gap(cfg.spacing, cfg.d_des, self._perimeter, self.N)
+        return switched
+
+    def _framed(self, shape: Any, rows: Any) -> FramedShape:
+        """``shape`` under the frame poses of the swarms ``rows``, shaped to broadcast
+        against ``(len(rows), N, ...)`` inputs."""
+        p = self.frame_pose.take(rows)
+        return FramedShape(shape, p.center[:, None, :], p.angle[:, None], p.scale[:, None])
+
+    def _per_target(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
+        """:meth:`_per_shape` for a schedule: the method of each swarm's present target in
+        its frame (world units), once per group of swarms with the same target shape (a
+        schedule has a few shapes, so this is a short loop, not one over swarms)."""
+        k = self.shape_index
+        groups = np.unique(k)
+        if groups.size == 1:
+            return getattr(self._framed(self._plan[groups[0]], slice(None)), fn_name)(arg)
+        out: Any = None
+        for g in groups.tolist():
+            rows = np.nonzero(k == g)[0]
+            res = getattr(self._framed(self._plan[g], rows), fn_name)(arg[rows])
+            parts = res if isinstance(res, tuple) else (res,)
+            if out is None:
+                out = tuple(np.empty((self.B,) + np.shape(r)[1:]) for r in parts)
+            for o, r in zip(out, parts):
+                o[rows] = r
+        return out if isinstance(res, tuple) else out[0]
+
+    def _frame_fields(self) -> None:
+        """The frame's velocity at each robot's closest curve point (world, and in the
+        robot frame as the observation's ``frame_velocity``)."""
+        p = self.frame_pose
+        d = self.curve_point - p.center[:, None, :]  # (B, N, 2)
+        k = (p.scale_rate / p.scale)[:, None]
+        w = p.angular_rate[:, None]
+        v = np.stack(
+            [p.velocity[:, None, 0] - w * d[..., 1] + k * d[..., 0],
+             p.velocity[:, None, 1] + w * d[..., 0] + k * d[..., 1]], axis=-1,
+        )  # fmt: skip
+        self.frame_velocity = v
+        th = self.pose[..., 2]
+        c, s = np.cos(th), np.sin(th)
+        j = OBS_INDEX["frame_velocity"].start
+        local = np.stack([c * v[..., 0] + s * v[..., 1], c * v[..., 1] - s * v[..., 0]], -1)
+        np.clip(local, self.obs_low[j : j + 2], self.obs_high[j : j + 2], out=local)
+        self.obs[..., j : j + 2] = local
+
     # ------------------------------------------------------------------ internals
     def _per_shape(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
         """Call a Shape method on ``arg (B, N, ...)``: once for a shared shape, else once per
         swarm (a ``shape_sampler`` gives each swarm its own polynomial; a padded
         multi-shape kernel would remove this loop over swarms)."""
+        if self._dynamic:
+            return self._per_target(fn_name, arg)
         if self._shared:
             return getattr(self.shapes[0], fn_name)(arg)
         outs = [getattr(s, fn_name)(arg[b : b + 1]) for b, s in enumerate(self.shapes)]
@@ -547,6 +678,8 @@ class FormationCore:
         update_counters(
             crit, self.curve_dist, nearest, self.formed_run, self.min_pair, self.gap_error, want
         )
+        if self._moves:
+            self._frame_fields()
 
     def formation_infos(self) -> dict[str, NDArray]:
         """Swarm-level formation infos, each ``(B,)``: ``formed`` (the success criterion's

@@ -22,6 +22,12 @@ formations: the right shape *and* the right spacing (:mod:`formation_env.task.su
 | ``star6chain_v1`` | ``Star6Chain-v1`` | star | 6 | fixed, d_des = 0.1 | unicycle | 1200 |
 | ``randomshape_v1`` | ``RandomShape-v1`` | random 7-harmonic | 5 | even | unicycle | 1200 |
 | ``star24_v1`` | ``Star24-v1`` | star | 24 | even | unicycle | 2400 |
+| ``switch_v1`` | ``Switch-v1`` | ellipse → star → heart, every 20 s | 6 | even | unicycle | 1200 |
+| ``moving_v1`` | ``Moving-v1`` | star on a path, 0.3 u/s, 0.1 rad/s | 6 | even | unicycle | 1200 |
+| ``breathing_v1`` | ``Breathing-v1`` | star, scale 0.7 ↔ 1.3 (30 s) | 6 | even | unicycle | 1200 |
+
+The last three are dynamic formations (:mod:`formation_env.task.schedule`): the target
+switches shape, or its frame moves, turns and scales, over the episode.
 
 The v1 tasks weight the rewards as distance 1, spacing 1 (the link error along the curve,
 the quantity the success criterion bounds) and spring 0. Their episode lengths give the
@@ -38,7 +44,13 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+from formation_env.task.schedule import FormationSchedule, FrameMotion
+
 __all__ = [
+    "BREATHING_SCHEDULE",
+    "MOVING_PATH",
+    "MOVING_SCHEDULE",
+    "SWITCH_SCHEDULE",
     "NAMESPACE",
     "TaskSpec",
     "TASKS",
@@ -118,6 +130,22 @@ _ELLIPSE = {"shape": "ellipse", "n_robots": 5, "dynamics": "unicycle"}
 _STAR = {"shape": "star", "n_robots": 6, "dynamics": "unicycle"}
 _RANDOM = {"n_robots": 5, "dynamics": "unicycle", "shape_sampler": random_shape_sampler}
 
+#: Switch-v1: ellipse, then the star at 20 s, then the heart at 40 s
+SWITCH_SCHEDULE = FormationSchedule.from_pairs("ellipse", ((20.0, "star"), (40.0, "heart")))
+#: Moving-v1's closed path (a stadium around the origin, 9.2 units long: 31 s a lap)
+MOVING_PATH: tuple[tuple[float, float], ...] = (
+    (1.5, 0.0), (0.8, 0.9), (-0.8, 0.9), (-1.5, 0.0), (-0.8, -0.9), (0.8, -0.9)
+)  # fmt: skip
+#: Moving-v1: the star runs along MOVING_PATH at 0.3 units/s, turning at 0.1 rad/s
+MOVING_SCHEDULE = FormationSchedule(
+    shapes=("star",), motion=FrameMotion(waypoints=MOVING_PATH, speed=0.3, rotation_rate=0.1)
+)
+#: Breathing-v1: the star's scale oscillates between 0.7 and 1.3 with a period of 30 s
+BREATHING_SCHEDULE = FormationSchedule(
+    shapes=("star",), motion=FrameMotion(scale_range=(0.7, 1.3), scale_period=30.0)
+)
+_DYNAMIC = {"n_robots": 6, "dynamics": "unicycle"}
+
 _SPECS: tuple[TaskSpec, ...] = (
     # --- v0: reach the curve (the previous benchmark, unchanged)
     TaskSpec("formation", {}, "the env's defaults: 6 unicycles onto the star", "Formation-v0"),
@@ -159,6 +187,25 @@ _SPECS: tuple[TaskSpec, ...] = (
         _v1(shape="star", n_robots=24, dynamics="unicycle", max_cycles=2400),
         "24 unicycles evenly spread on the star",
         "Star24-v1",
+    ),
+    # --- v1 dynamic formations: the target switches, moves, turns and scales
+    TaskSpec(
+        "switch_v1",
+        _v1(**_DYNAMIC, schedule=SWITCH_SCHEDULE),
+        "6 unicycles re-forming ellipse -> star -> heart, a switch every 20 s",
+        "Switch-v1",
+    ),
+    TaskSpec(
+        "moving_v1",
+        _v1(**_DYNAMIC, schedule=MOVING_SCHEDULE),
+        "6 unicycles on a star gliding along a closed path (0.3 u/s) and turning (0.1 rad/s)",
+        "Moving-v1",
+    ),
+    TaskSpec(
+        "breathing_v1",
+        _v1(**_DYNAMIC, schedule=BREATHING_SCHEDULE),
+        "6 unicycles on a star whose scale breathes between 0.7 and 1.3",
+        "Breathing-v1",
     ),
 )
 

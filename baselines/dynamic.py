@@ -1,0 +1,222 @@
+"""Metrics of the dynamic formation tasks (``Switch-v1``, ``Moving-v1``, ``Breathing-v1``).
+
+The shared success criterion (:mod:`formation_env.task.success`) is applied at every
+sample to the *present* target (the env's ``formed`` flag), and from its trace:
+
+* **re-form time** after each switch: the time from the switch to the first formed sample
+  on the new shape (``NaN`` when the swarm did not re-form before the next switch or the
+  end); a switch counts as re-formed within ``limit`` seconds when that time is at most
+  ``limit``;
+* **fraction of time in formation** after the first formation (the first formed sample of
+  the episode, for a switching task the first on the first shape);
+* **tracking error** while moving: the robots' mean and largest distance to the moving
+  curve and the mean link error, over the samples after the first formation;
+* **closest pair** throughout: the smallest distance between two robots of an episode
+  (crossing robots during a switch is where collisions happen).
+
+Run ``python -m formation_env.baselines.dynamic`` for the table of ``docs/dynamic.md``.
+The episodes run in the native vector env, one batch of swarms in lockstep, with the
+reference policy (:class:`~formation_env.baselines.analytic.AnalyticPolicy`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["DynamicResult", "Trace", "run_dynamic", "dynamic_metrics", "main"]
+
+#: the dynamic tasks, in the table's order
+DYNAMIC_TASKS: tuple[str, ...] = ("switch_v1", "moving_v1", "breathing_v1")
+#: a switch counts as re-formed when the swarm forms within this many seconds
+REFORM_LIMIT_SECONDS: float = 10.0
+
+
+@dataclass(frozen=True)
+class Trace:
+    """Per-sample records of B episodes of T samples (sample 0 is the reset).
+
+    Attributes:
+        formed: ``(B, T)`` the criterion's per-sample test on the present target.
+        curve_dist: ``(B, T)`` mean distance of the robots to the present curve.
+        curve_dist_max: ``(B, T)`` largest distance of a robot to it.
+        gap_error: ``(B, T)`` mean link error along the curve.
+        nearest: ``(B, T)`` the closest pair at the sample.
+        shape_index: ``(T,)`` the schedule's target index at each sample.
+        positions: ``(T, N, 2)`` the robots of episode 0 (for the figures).
+        dt: the control period.
+    """
+
+    formed: NDArray[np.bool_]
+    curve_dist: NDArray[np.float64]
+    curve_dist_max: NDArray[np.float64]
+    gap_error: NDArray[np.float64]
+    nearest: NDArray[np.float64]
+    shape_index: NDArray[np.int64]
+    positions: NDArray[np.float64]
+    dt: float
+
+
+@dataclass(frozen=True)
+class DynamicResult:
+    """The metrics of one task (see the module doc); ``NaN`` where they do not apply."""
+
+    task: str
+    episodes: int
+    switches: int
+    reformed_within_limit: float
+    reform_time_mean: float
+    reform_time_p95: float
+    time_in_formation: float
+    first_formation_mean: float
+    tracking_error_mean: float
+    tracking_error_max_p95: float
+    spacing_error_mean: float
+    closest_pair: float
+    pairs_below_min: int
+
+
+def run_dynamic(task: str, seeds: Sequence[int], max_cycles: int | None = None) -> Trace:
+    """Run the reference policy (its robust mode) on ``task`` for ``seeds``, one batch,
+    and record a trace."""
+    from formation_env.baselines.analytic import AnalyticPolicy
+    from formation_env.envs.vector_env import FormationVectorEnv
+    from formation_env.task.registry import get_task
+
+    kwargs = dict(get_task(task).env_kwargs)
+    if max_cycles is not None:
+        kwargs["max_cycles"] = int(max_cycles)
+    env = FormationVectorEnv(len(seeds), autoreset_mode="Disabled", **kwargs)
+    core = env.core
+    policy = AnalyticPolicy(env, "robust")
+    obs, _ = env.reset(seed=[int(s) for s in seeds])
+    policy.reset_batch(list(seeds))
+    T = env.config.max_cycles + 1
+    B, N = core.B, core.N
+    rec = {k: np.empty((B, T)) for k in ("curve_dist", "curve_dist_max", "gap_error", "nearest")}
+    formed = np.empty((B, T), dtype=bool)
+    index = np.empty(T, dtype=np.int64)
+    positions = np.empty((T, N, 2))
+
+    def record(k: int) -> None:
+        formed[:, k] = core.formed_run > 0
+        rec["curve_dist"][:, k] = core.curve_dist.mean(axis=1)
+        rec["curve_dist_max"][:, k] = core.curve_dist.max(axis=1)
+        rec["gap_error"][:, k] = core.gap_error.mean(axis=1)
+        rec["nearest"][:, k] = core.nb.dist[..., 0].min(axis=1) if N > 1 else np.inf
+        index[k] = int(core.shape_index[0])
+        positions[k] = core.pos[0]
+
+    record(0)
+    for k in range(1, T):
+        action = policy.act(obs.reshape(B, N, -1)).reshape(B, -1)
+        obs, _, _, _, _ = env.step(action)
+        record(k)
+    env.close()
+    return Trace(formed, rec["curve_dist"], rec["curve_dist_max"], rec["gap_error"],
+                 rec["nearest"], index, positions, env.config.dt)  # fmt: skip
+
+
+def _first(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """Index of the first True of each row, ``-1`` where none."""
+    hit = mask.any(axis=1)
+    return np.where(hit, np.argmax(mask, axis=1), -1)
+
+
+def dynamic_metrics(
+    task: str, trace: Trace, limit: float = REFORM_LIMIT_SECONDS, min_pair: float = 0.03
+) -> DynamicResult:
+    """The metrics of the module doc from one trace."""
+    B, T = trace.formed.shape
+    dt = trace.dt
+    switch_at = np.nonzero(np.diff(trace.shape_index) != 0)[0] + 1  # first sample on a new target
+    first = _first(trace.formed)  # (B,)
+    times: list[float] = []
+    for j, k0 in enumerate(switch_at.tolist()):
+        k1 = int(switch_at[j + 1]) if j + 1 < len(switch_at) else T
+        hit = _first(trace.formed[:, k0:k1])
+        times.extend(np.where(hit >= 0, hit * dt, np.nan).tolist())
+    rt = np.asarray(times, dtype=np.float64)
+    after = np.arange(T)[None, :] >= np.where(first >= 0, first, T)[:, None]  # (B, T)
+    n_after = after.sum()
+
+    def mean_after(x: NDArray[np.float64]) -> float:
+        return float((x * after).sum() / n_after) if n_after else math.nan
+
+    worst = np.where(after, trace.curve_dist_max, -np.inf).max(axis=1)
+    worst = worst[np.isfinite(worst)]
+    closest = trace.nearest.min(axis=1)
+    return DynamicResult(
+        task=task,
+        episodes=B,
+        switches=int(rt.size),
+        reformed_within_limit=float(np.mean(rt <= limit)) if rt.size else math.nan,
+        reform_time_mean=float(np.nanmean(rt)) if rt.size and np.isfinite(rt).any() else math.nan,
+        reform_time_p95=float(np.nanpercentile(rt, 95)) if np.isfinite(rt).any() else math.nan,
+        time_in_formation=mean_after(trace.formed.astype(np.float64)),
+        first_formation_mean=float(np.mean(np.where(first >= 0, first * dt, np.nan))),
+        tracking_error_mean=mean_after(trace.curve_dist),
+        tracking_error_max_p95=float(np.percentile(worst, 95)) if worst.size else math.nan,
+        spacing_error_mean=mean_after(trace.gap_error),
+        closest_pair=float(closest.min()),
+        pairs_below_min=int(np.sum(closest < min_pair)),
+    )
+
+
+def _row(r: DynamicResult) -> str:
+    def f(x: float, fmt: str = ".3f") -> str:
+        return "—" if not math.isfinite(x) else format(x, fmt)
+
+    reform = "—" if r.switches == 0 else f"{f(r.reformed_within_limit, '.2f')} of {r.switches}"
+    return (
+        f"| {r.task} | {r.episodes} | {reform} | {f(r.reform_time_mean, '.1f')} / "
+        f"{f(r.reform_time_p95, '.1f')} | {f(r.time_in_formation)} | "
+        f"{f(r.first_formation_mean, '.1f')} | {f(r.tracking_error_mean, '.4f')} / "
+        f"{f(r.tracking_error_max_p95, '.3f')} | {f(r.spacing_error_mean, '.4f')} | "
+        f"{f(r.closest_pair)} ({r.pairs_below_min} < 0.03) |"
+    )
+
+
+TABLE_HEADER = (
+    "| task | episodes | switches re-formed ≤ 10 s | re-form time mean / p95 (s) | "
+    "time in formation | first formation (s) | curve distance mean / p95 of max | "
+    "link error | closest pair |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print the metrics table of the dynamic tasks (and write JSON with ``--json``)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tasks", nargs="+", default=list(DYNAMIC_TASKS))
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", default=None, help="write the results to this JSON file")
+    args = ap.parse_args(argv)
+    if args.episodes < 1:
+        print(f"error: --episodes must be >= 1, got {args.episodes}", file=sys.stderr)
+        return 2
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    results: list[dict[str, Any]] = []
+    print(TABLE_HEADER)
+    for task in args.tasks:
+        r = dynamic_metrics(task, run_dynamic(task, seeds))
+        results.append(asdict(r))
+        print(_row(r), flush=True)
+    if args.json:
+        from formation_env.commands._io import atomic_path
+
+        with atomic_path(args.json) as tmp:
+            tmp.write_text(json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
