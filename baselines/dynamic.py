@@ -11,6 +11,9 @@ sample to the *present* target (the env's ``formed`` flag), and from its trace:
   the episode, for a switching task the first on the first shape);
 * **tracking error** while moving: the robots' mean and largest distance to the moving
   curve and the mean link error, over the samples after the first formation;
+* **cyclic order kept** across each switch: the robots' counter-clockwise order along the
+  curve (the ring) when the swarm re-formed equals, up to rotation, their order just
+  before the switch (robots that kept their order did not cross);
 * **closest pair** throughout: the smallest distance between two robots of an episode
   (crossing robots during a switch is where collisions happen).
 
@@ -51,6 +54,7 @@ class Trace:
         gap_error: ``(B, T)`` mean link error along the curve.
         nearest: ``(B, T)`` the closest pair at the sample.
         shape_index: ``(T,)`` the schedule's target index at each sample.
+        order: ``(B, T, N)`` the ring's counter-clockwise order of the robots.
         positions: ``(T, N, 2)`` the robots of episode 0 (for the figures).
         dt: the control period.
     """
@@ -61,6 +65,7 @@ class Trace:
     gap_error: NDArray[np.float64]
     nearest: NDArray[np.float64]
     shape_index: NDArray[np.int64]
+    order: NDArray[np.int64]
     positions: NDArray[np.float64]
     dt: float
 
@@ -73,6 +78,7 @@ class DynamicResult:
     episodes: int
     switches: int
     reformed_within_limit: float
+    order_kept: float
     reform_time_mean: float
     reform_time_p95: float
     time_in_formation: float
@@ -104,6 +110,7 @@ def run_dynamic(task: str, seeds: Sequence[int], max_cycles: int | None = None) 
     rec = {k: np.empty((B, T)) for k in ("curve_dist", "curve_dist_max", "gap_error", "nearest")}
     formed = np.empty((B, T), dtype=bool)
     index = np.empty(T, dtype=np.int64)
+    order = np.empty((B, T, N), dtype=np.int64)
     positions = np.empty((T, N, 2))
 
     def record(k: int) -> None:
@@ -113,6 +120,7 @@ def run_dynamic(task: str, seeds: Sequence[int], max_cycles: int | None = None) 
         rec["gap_error"][:, k] = core.gap_error.mean(axis=1)
         rec["nearest"][:, k] = core.nb.dist[..., 0].min(axis=1) if N > 1 else np.inf
         index[k] = int(core.shape_index[0])
+        order[:, k] = core.ring.order
         positions[k] = core.pos[0]
 
     record(0)
@@ -122,13 +130,19 @@ def run_dynamic(task: str, seeds: Sequence[int], max_cycles: int | None = None) 
         record(k)
     env.close()
     return Trace(formed, rec["curve_dist"], rec["curve_dist_max"], rec["gap_error"],
-                 rec["nearest"], index, positions, env.config.dt)  # fmt: skip
+                 rec["nearest"], index, order, positions, env.config.dt)  # fmt: skip
 
 
 def _first(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
     """Index of the first True of each row, ``-1`` where none."""
     hit = mask.any(axis=1)
     return np.where(hit, np.argmax(mask, axis=1), -1)
+
+
+def _same_cycle(a: NDArray[np.int64], b: NDArray[np.int64]) -> bool:
+    """``a`` and ``b`` are the same cyclic sequence (one is a rotation of the other)."""
+    k = int(np.nonzero(b == a[0])[0][0])
+    return bool(np.array_equal(np.roll(b, -k), a))
 
 
 def dynamic_metrics(
@@ -140,10 +154,14 @@ def dynamic_metrics(
     switch_at = np.nonzero(np.diff(trace.shape_index) != 0)[0] + 1  # first sample on a new target
     first = _first(trace.formed)  # (B,)
     times: list[float] = []
+    kept: list[bool] = []
     for j, k0 in enumerate(switch_at.tolist()):
         k1 = int(switch_at[j + 1]) if j + 1 < len(switch_at) else T
         hit = _first(trace.formed[:, k0:k1])
         times.extend(np.where(hit >= 0, hit * dt, np.nan).tolist())
+        for b in np.nonzero(hit >= 0)[0].tolist():
+            before, after_ = trace.order[b, k0 - 1], trace.order[b, k0 + hit[b]]
+            kept.append(_same_cycle(before, after_))
     rt = np.asarray(times, dtype=np.float64)
     after = np.arange(T)[None, :] >= np.where(first >= 0, first, T)[:, None]  # (B, T)
     n_after = after.sum()
@@ -159,10 +177,13 @@ def dynamic_metrics(
         episodes=B,
         switches=int(rt.size),
         reformed_within_limit=float(np.mean(rt <= limit)) if rt.size else math.nan,
+        order_kept=float(np.mean(kept)) if kept else math.nan,
         reform_time_mean=float(np.nanmean(rt)) if rt.size and np.isfinite(rt).any() else math.nan,
         reform_time_p95=float(np.nanpercentile(rt, 95)) if np.isfinite(rt).any() else math.nan,
         time_in_formation=mean_after(trace.formed.astype(np.float64)),
-        first_formation_mean=float(np.mean(np.where(first >= 0, first * dt, np.nan))),
+        first_formation_mean=float(np.nanmean(np.where(first >= 0, first * dt, np.nan)))
+        if (first >= 0).any()
+        else math.nan,
         tracking_error_mean=mean_after(trace.curve_dist),
         tracking_error_max_p95=float(np.percentile(worst, 95)) if worst.size else math.nan,
         spacing_error_mean=mean_after(trace.gap_error),
@@ -176,9 +197,10 @@ def _row(r: DynamicResult) -> str:
         return "—" if not math.isfinite(x) else format(x, fmt)
 
     reform = "—" if r.switches == 0 else f"{f(r.reformed_within_limit, '.2f')} of {r.switches}"
+    order = "—" if r.switches == 0 else f(r.order_kept, ".2f")
     return (
         f"| {r.task} | {r.episodes} | {reform} | {f(r.reform_time_mean, '.1f')} / "
-        f"{f(r.reform_time_p95, '.1f')} | {f(r.time_in_formation)} | "
+        f"{f(r.reform_time_p95, '.1f')} | {order} | {f(r.time_in_formation)} | "
         f"{f(r.first_formation_mean, '.1f')} | {f(r.tracking_error_mean, '.4f')} / "
         f"{f(r.tracking_error_max_p95, '.3f')} | {f(r.spacing_error_mean, '.4f')} | "
         f"{f(r.closest_pair)} ({r.pairs_below_min} < 0.03) |"
@@ -187,8 +209,9 @@ def _row(r: DynamicResult) -> str:
 
 TABLE_HEADER = (
     "| task | episodes | switches re-formed ≤ 10 s | re-form time mean / p95 (s) | "
-    "time in formation | first formation (s) | curve distance mean / p95 of max | "
-    "link error | closest pair |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    "cyclic order kept | time in formation | first formation (s) | "
+    "curve distance mean / p95 of max | link error | closest pair |\n"
+    "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
 )
 
 

@@ -538,7 +538,11 @@ def controller_step(
         cmd = _separation_monitor(cmd, own_arr[..., 2], rel, mask, params)
     g = None
     if params.governor:  # reference governor: the particle waits for a lagging robot
-        e = np.linalg.norm(own_arr[..., :2] - p_r, axis=-1)  # (B, N)
+        # on a moving target the particle runs ahead of the robot by the filter's lag at
+        # the frame's speed by design, so the robot's lag is measured from the filtered
+        # reference it tracks
+        ref = p_r if fv is None else filt_pos
+        e = np.linalg.norm(own_arr[..., :2] - ref, axis=-1)  # (B, N)
         span = params.governor_max - params.governor_min
         g = np.clip((params.governor_max - e) / span, 0.0, 1.0)
     v_ref, st = point_law(shape, params, state, p_r, rel, mask, dt, params.ref_v_max, g, ring)
