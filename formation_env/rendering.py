@@ -101,16 +101,26 @@ class Renderer:
 
     # ------------------------------------------------------------------ scene
     def set_scene(
-        self, shape: Any, spawn_low: Sequence[float], spawn_high: Sequence[float]
+        self,
+        shape: Any,
+        spawn_low: Sequence[float],
+        spawn_high: Sequence[float],
+        extent: NDArray[np.float64] | None = None,
     ) -> None:
-        """Fix the view (the spawn box and the curve) and draw the static background."""
-        key = (id(shape), tuple(spawn_low), tuple(spawn_high))
+        """Fix the view (the spawn box and the curve) and draw the static background.
+
+        ``extent``, points ``(M, 2)`` the view must also hold, is for a moving target
+        (every pose of its curve): its background has no curve, and :meth:`draw` draws the
+        present one (its ``curve`` argument).
+        """
+        key = (id(shape), tuple(spawn_low), tuple(spawn_high), extent is None)
         if key == self._scene_key and self._background is not None:
             return
         pg = self.pygame
         curve = np.asarray(shape.sample(720), dtype=np.float64)  # (M, 2)
-        lo = np.minimum(curve.min(axis=0), np.asarray(spawn_low, dtype=np.float64))
-        hi = np.maximum(curve.max(axis=0), np.asarray(spawn_high, dtype=np.float64))
+        held = curve if extent is None else np.concatenate([curve, extent], axis=0)
+        lo = np.minimum(held.min(axis=0), np.asarray(spawn_low, dtype=np.float64))
+        hi = np.maximum(held.max(axis=0), np.asarray(spawn_high, dtype=np.float64))
         self._center = 0.5 * (lo + hi)
         half = 0.5 * float(np.max(hi - lo)) * 1.08
         self._ppu = 0.5 * min(self.width, self.height) / max(half, 1e-9)
@@ -126,9 +136,10 @@ class Renderer:
         for y in np.arange(math.ceil((cy - hy) / step), math.floor((cy + hy) / step) + 1) * step:
             py = self._to_px(np.array([cx, y]))[1]
             pg.draw.line(bg, _GRID, (0, py), (self.width - 1, py))
-        pts = self._to_px(curve)
-        pg.draw.aalines(bg, _CURVE, True, pts.tolist())
-        pg.draw.lines(bg, _CURVE, True, pts.tolist(), 2)
+        if extent is None:
+            pts = self._to_px(curve)
+            pg.draw.aalines(bg, _CURVE, True, pts.tolist())
+            pg.draw.lines(bg, _CURVE, True, pts.tolist(), 2)
         self._background = bg
         self._scene_key = key
 
@@ -172,6 +183,7 @@ class Renderer:
         nb_ok: NDArray[np.bool_] | None,
         radius: float,
         oriented: bool,
+        curve: NDArray[np.float64] | None = None,
     ) -> Any:
         """Draw one frame into the internal surface and return the surface.
 
@@ -182,12 +194,18 @@ class Renderer:
             nb_ok: ``(N, 2)`` springs within tolerance (green) or not (orange); None = all ok.
             radius: robot body radius in world units.
             oriented: draw triangles along the heading (unicycles) instead of discs.
+            curve: the present target curve ``(M, 2)`` of a moving or switching target
+                (drawn over the background), or ``None``.
         """
         if self._background is None:
             raise RuntimeError("set_scene() before draw()")
         pg = self.pygame
         surf = self._surface
         surf.blit(self._background, (0, 0))
+        if curve is not None:
+            pts = self._to_px(np.asarray(curve, dtype=np.float64)).tolist()
+            pg.draw.aalines(surf, _CURVE, True, pts)
+            pg.draw.lines(surf, _CURVE, True, pts, 2)
         n = pose.shape[0]
         colors = _PALETTE[np.arange(n) % len(_PALETTE)]
         # trails

@@ -190,7 +190,8 @@ def test_registry_names_and_ids():
     assert set(V1_IDS) == {
         f"formation_env/{i}"
         for i in ("Formation-v1", "Ellipse5-v1", "Star6-v1", "Ellipse5Chain-v1",
-                  "Star6Chain-v1", "RandomShape-v1", "Star24-v1")
+                  "Star6Chain-v1", "RandomShape-v1", "Star24-v1", "Switch-v1", "Moving-v1",
+                  "Breathing-v1")
     }  # fmt: skip
     assert registry.get_task("Star6Chain-v1").env_kwargs["spacing"] == "fixed"
     assert registry.get_task("Star6-v1").env_kwargs["spacing"] == "even"
@@ -202,7 +203,10 @@ def test_registry_names_and_ids():
 def test_v1_ids_have_vector_and_pettingzoo_counterparts(env_id):
     spec = registry.get_task(env_id)
     e = gym.make(env_id)
-    assert e.observation_space.shape == (spec.env_kwargs.get("n_robots", 6) * (OBS_DIM + 4),)
+    n = spec.env_kwargs.get("n_robots", 6)
+    assert e.observation_space.shape == (n * obs_dim(e.unwrapped.config),)
+    moves = spec.env_kwargs.get("schedule") is not None and spec.env_kwargs["schedule"].moves
+    assert obs_dim(e.unwrapped.config) == OBS_DIM + 4 + (2 if moves else 0)
     v = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point")
     obs, infos = v.reset(seed=0)
     assert obs.shape == (2, e.observation_space.shape[0]) and "success" in infos

@@ -209,7 +209,8 @@ class CoreRenderer:
             return
         r = self._get()
         cfg = self.core.config
-        r.set_scene(self.core.shapes[self.swarm], cfg.spawn.low, cfg.spawn.high)
+        r.set_scene(self.core.shapes[self.swarm], cfg.spawn.low, cfg.spawn.high,
+                    self.core.target_extent())  # fmt: skip
         r.reset_trails(self.core.pose[self.swarm, :, :2].copy())
 
     def on_step(self) -> None:
@@ -224,10 +225,12 @@ class CoreRenderer:
         b = self.swarm
         cfg = core.config
         if r._background is None:  # rendering without a prior on_reset (mode set late)
-            r.set_scene(core.shapes[b], cfg.spawn.low, cfg.spawn.high)
+            r.set_scene(core.shapes[b], cfg.spawn.low, cfg.spawn.high, core.target_extent())
         nb = core.nb
         ok = np.abs(nb.dist[b] - cfg.d_des) <= cfg.spring_tolerance
-        return r.draw(core.pose[b], nb.index[b], nb.mask[b], ok, cfg.limits.radius, core._unicycle)
+        curve = core.target_curve(b) if core.schedule is not None else None
+        return r.draw(core.pose[b], nb.index[b], nb.mask[b], ok, cfg.limits.radius,
+                      core._unicycle, curve)  # fmt: skip
 
     def frame(self) -> NDArray[np.uint8]:
         """Draw the current state and return it as ``(H, W, 3)`` uint8 (any render mode)."""

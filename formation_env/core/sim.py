@@ -570,6 +570,27 @@ class FormationCore:
         self.desired_gap = desired_gap(cfg.spacing, cfg.d_des, self._perimeter, self.N)
         return switched
 
+    def target_curve(self, b: int, n: int = 720) -> NDArray[np.float64]:
+        """The present target curve of swarm ``b`` in the world, ``(n, 2)`` (for drawing)."""
+        if not self._dynamic:
+            return np.asarray(self.shapes[b].sample(n), dtype=np.float64)
+        return self._framed(self.shapes[b], [b]).sample(n)[0]
+
+    def target_extent(self) -> NDArray[np.float64] | None:
+        """Points ``(M, 2)`` that every target curve of the episode stays within (every
+        shape of the schedule at frame poses over the episode), or ``None`` for a target
+        that does not move or switch (the view of the drawings)."""
+        if not self._dynamic:
+            return None
+        times = np.arange(0.0, self.config.episode_seconds + 1.0, 1.0)
+        pose = self.schedule.pose_at(times)
+        pts = [
+            FramedShape(s, pose.center[:, None, :], pose.angle[:, None], pose.scale[:, None])
+            .sample(90).reshape(-1, 2)
+            for s in self._plan
+        ]  # fmt: skip
+        return np.concatenate(pts, axis=0)
+
     def _framed(self, shape: Any, rows: Any) -> FramedShape:
         """``shape`` under the frame poses of the swarms ``rows``, shaped to broadcast
         against ``(len(rows), N, ...)`` inputs."""

@@ -73,8 +73,7 @@ class _ClosedPath(NamedTuple):
     """A closed periodic cubic spline through waypoints, tabulated by arc length."""
 
     spline: Any  # scipy CubicSpline, periodic, parameter u in [0, U]
-    u_of_s: NDArray[np.float64]  # (K,) parameter at the arc lengths s_table
-    s_table: NDArray[np.float64]  # (K,) arc lengths, 0 .. length
+    u_of_s: Any  # scipy CubicSpline: the parameter at an arc length, 0 .. length
     length: float
 
 
@@ -99,7 +98,8 @@ def closed_path(waypoints: ArrayLike) -> _ClosedPath:
     speed = np.linalg.norm(spline(u, 1), axis=1)
     # trapezoid rule on a fine grid: accurate to ~1e-7 of the length for these paths
     s = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(u))])
-    return _ClosedPath(spline, u, s, float(s[-1]))
+    # a smooth inverse, so that the centre's exact time derivative is the velocity
+    return _ClosedPath(spline, CubicSpline(s, u), float(s[-1]))
 
 
 def _check_pairs(name: str, value: Any) -> tuple[tuple[float, float], ...]:
@@ -198,10 +198,9 @@ class FrameMotion:
             velocity = np.zeros((n, 2))
         else:
             s = np.mod(self.speed * t, path.length)
-            u = np.interp(s, path.s_table, path.u_of_s)
+            u = path.u_of_s(s)
             center = path.spline(u)
-            d = path.spline(u, 1)
-            velocity = self.speed * d / np.linalg.norm(d, axis=1, keepdims=True)
+            velocity = path.spline(u, 1) * (self.speed * path.u_of_s(s, 1))[:, None]
         angle = self.angle + self.rotation_rate * t
         lo, hi = self.scale_range
         mid, amp = 0.5 * (lo + hi), 0.5 * (hi - lo)
@@ -382,6 +381,7 @@ class FramedShape:
 
     @property
     def size(self) -> Any:
+        """s times the shape's size: the length scale of the IP's normalisation."""
         return self.s * float(self.base.size)
 
     @property
