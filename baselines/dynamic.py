@@ -17,7 +17,8 @@ sample to the *present* target (the env's ``formed`` flag), and from its trace:
 * **closest pair** throughout: the smallest distance between two robots of an episode
   (crossing robots during a switch is where collisions happen).
 
-Run ``python -m formation_env.baselines.dynamic`` for the table of ``docs/dynamic.md``.
+Run ``python -m formation_env.baselines.dynamic`` for the table of ``docs/dynamic.md``
+(``--figure PATH`` also plots the formation error against time, switches marked).
 The episodes run in the native vector env, one batch of swarms in lockstep, with the
 reference policy (:class:`~formation_env.baselines.analytic.AnalyticPolicy`).
 """
@@ -35,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["DynamicResult", "Trace", "run_dynamic", "dynamic_metrics", "main"]
+__all__ = ["DynamicResult", "Trace", "run_dynamic", "dynamic_metrics", "plot_errors", "main"]
 
 #: the dynamic tasks, in the table's order
 DYNAMIC_TASKS: tuple[str, ...] = ("switch_v1", "moving_v1", "breathing_v1")
@@ -215,6 +216,46 @@ TABLE_HEADER = (
 )
 
 
+def plot_errors(traces: dict[str, Trace], path: str) -> None:
+    """Formation error against time, one panel per task: the robots' mean distance to the
+    present curve and the mean link error relative to the desired gap's tolerance share
+    (median and 10-90 % band over the episodes), the fraction of episodes formed, and the
+    switch times as vertical lines. Written atomically (PNG by the extension)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from formation_env.commands._io import atomic_path
+
+    fig, axes = plt.subplots(len(traces), 1, figsize=(7.5, 2.4 * len(traces)), squeeze=False)
+    for ax, (task, tr) in zip(axes[:, 0], traces.items()):
+        t = np.arange(tr.formed.shape[1]) * tr.dt
+        for data, label, color in ((tr.curve_dist, "mean distance to the curve", "C0"),
+                                   (tr.gap_error, "mean link error", "C1")):  # fmt: skip
+            lo, mid, hi = np.percentile(data, [10, 50, 90], axis=0)
+            ax.fill_between(t, lo, hi, color=color, alpha=0.25, lw=0)
+            ax.plot(t, mid, color=color, lw=1.2, label=label)
+        ax.axhline(0.05, color="C0", ls=":", lw=0.8)
+        ax.set_yscale("log")
+        ax.set_ylim(1e-4, 3.0)
+        ax.set_ylabel("error (units)")
+        for k in (np.nonzero(np.diff(tr.shape_index) != 0)[0] + 1).tolist():
+            ax.axvline(k * tr.dt, color="k", lw=1.0, ls="--")
+        frac = ax.twinx()
+        frac.plot(t, tr.formed.mean(axis=0), color="C2", lw=1.0, label="formed (fraction)")
+        frac.set_ylim(0.0, 1.05)
+        frac.set_ylabel("formed", color="C2")
+        ax.set_title(f"{task}: {tr.formed.shape[0]} episodes (median, 10-90 %)", fontsize=9)
+        lines = ax.get_legend_handles_labels()[0] + frac.get_legend_handles_labels()[0]
+        ax.legend(lines, [h.get_label() for h in lines], fontsize=7, loc="upper right")
+    axes[-1, 0].set_xlabel("time (s); dashed: switches; dotted: curve tolerance 0.05")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Print the metrics table of the dynamic tasks (and write JSON with ``--json``)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -222,17 +263,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None, help="write the results to this JSON file")
+    ap.add_argument("--figure", default=None, help="plot the errors against time (PNG)")
     args = ap.parse_args(argv)
     if args.episodes < 1:
         print(f"error: --episodes must be >= 1, got {args.episodes}", file=sys.stderr)
         return 2
     seeds = list(range(args.seed, args.seed + args.episodes))
     results: list[dict[str, Any]] = []
+    traces: dict[str, Trace] = {}
     print(TABLE_HEADER)
     for task in args.tasks:
-        r = dynamic_metrics(task, run_dynamic(task, seeds))
+        traces[task] = tr = run_dynamic(task, seeds)
+        r = dynamic_metrics(task, tr)
         results.append(asdict(r))
         print(_row(r), flush=True)
+    if args.figure:
+        plot_errors(traces, args.figure)
     if args.json:
         from formation_env.commands._io import atomic_path
 

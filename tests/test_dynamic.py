@@ -157,8 +157,11 @@ def test_the_schedule_is_deterministic_and_per_swarm():
     for a, b in zip(*runs):
         for x, y in zip(a, b):
             np.testing.assert_array_equal(x, y)
+    core = FormationCore(cfg, 2, fast=False)  # one path for both (the fused one differs
+    core.reset([np.random.default_rng(s) for s in (3, 4)])  # in the last bits)
+    _run(core, 15)
     core.reset([np.random.default_rng(s) for s in (3, 5)], index=[1])
-    single = FormationCore(cfg, 1)
+    single = FormationCore(cfg, 1, fast=False)
     single.reset([np.random.default_rng(5)])
     for _ in range(12):  # swarm 0 switches to the heart while swarm 1 is on the ellipse
         act = np.random.default_rng(9).uniform(-1.0, 1.0, (2, 6, 2))
@@ -181,12 +184,14 @@ def test_a_static_schedule_is_the_static_task_bit_for_bit():
             np.testing.assert_array_equal(x, y)
 
 
-def test_the_framed_path_at_rest_is_the_static_reference_path_bit_for_bit():
-    """A frame at rest through the dynamic path (the IP mapped into the shape frame and
-    back) gives the static reference path's numbers exactly."""
+@pytest.mark.parametrize("fast", [False, True])
+def test_a_frame_at_rest_gives_the_static_numbers_bit_for_bit(fast):
+    """A frame at rest through the framed paths (the geometry mapped into the shape frame
+    and back; the numpy reference path or the fused kernel) gives the static task's
+    numbers on the same path exactly."""
     at_rest = FormationSchedule(("star",), motion=FrameMotion())
-    static = FormationCore(_config("star6_v1"), 3, fast=False)
-    framed = FormationCore(_config("star6_v1", schedule=at_rest), 3)
+    static = FormationCore(_config("star6_v1"), 3, fast=fast)
+    framed = FormationCore(_config("star6_v1", schedule=at_rest), 3, fast=fast)
     assert framed._dynamic and obs_dim(framed.config) == obs_dim(static.config) + 2
     for core in (static, framed):
         core.reset([np.random.default_rng(s) for s in range(3)])
@@ -196,6 +201,25 @@ def test_the_framed_path_at_rest_is_the_static_reference_path_bit_for_bit():
         assert not b[0][..., d:].any()  # the frame does not move
         for x, y in zip(a[1:], b[1:]):
             np.testing.assert_array_equal(x, y)
+
+
+def test_fused_and_reference_framed_paths_agree():
+    """The fused kernel on a moving, scaling and switching target against the framed numpy
+    reference path (the closest-point searches differ in rounding only)."""
+    motion = FrameMotion(waypoints=registry.MOVING_PATH, speed=0.3, rotation_rate=0.1,
+                         scale_range=(0.7, 1.3), scale_period=3.0)  # fmt: skip
+    quick = FormationSchedule.from_pairs("ellipse", ((0.5, "star"), (1.0, "heart")), motion)
+    cfg = _config("moving_v1", schedule=quick)
+    cores = [FormationCore(cfg, 4, fast=f) for f in (False, True)]
+    for core in cores:
+        core.reset([np.random.default_rng(s) for s in range(4)])
+    for a, b in zip(_run(cores[0], 30), _run(cores[1], 30)):
+        for x, y in zip(a, b):
+            np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-6)
+    for name in ("curve_dist", "curve_point", "tangent", "target", "G", "F", "frame_velocity"):
+        np.testing.assert_allclose(getattr(cores[0], name), getattr(cores[1], name),
+                                   rtol=1e-9, atol=1e-9, err_msg=name)  # fmt: skip
+    assert cores[1].shape_index.tolist() == [2] * 4
 
 
 # ------------------------------------------------------------------ observations, policy

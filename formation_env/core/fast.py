@@ -408,8 +408,12 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
             exists0, exists1, use_cells, meta, start, order, sorted_xy,
             coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
             ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-            geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new, q0, q1):
-    # pragma: no cover - numba; one contiguous range of robots [q0, q1)
+            geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new, q0, q1,
+            gxy, frame, framed):
+    # pragma: no cover - numba; one contiguous range of robots [q0, q1). ``gxy`` holds the
+    # positions the geometry is computed at: ``xy`` itself, or with a moving target
+    # (``framed``) the positions in each swarm's shape frame, ``frame[b]`` = (cx, cy,
+    # cos φ, sin φ, s); the geometry is then mapped back to the world (see _to_world)
     d = cheb.shape[0]
     bs = 64
     tu = np.empty((d, bs))
@@ -428,11 +432,11 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
         _nb_brute(xy, N, q0, q1, nbk)
     for s in range(q0, q1, bs):
         mm = min(bs, q1 - s)
-        _block(xy[q0:q1], ip_ox, ip_oy, ip_inv, cheb, s - q0, mm, Fb, Gb,
+        _block(gxy[q0:q1], ip_ox, ip_oy, ip_inv, cheb, s - q0, mm, Fb, Gb,
                tu, dtu, tv, dtv, g, gd, f, fu, fv)
     cl = np.empty((q1 - q0, 6))
     closest_block(coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
-                  g_cert, xy, q0, q1, cl, np.empty((_TASK_ROWS, TASK_COLUMNS)))
+                  g_cert, gxy, q0, q1, cl, np.empty((_TASK_ROWS, TASK_COLUMNS)))
     sense = P[_P_SENSE]
     d_des = P[_P_DDES]
     sat = P[_P_SAT]
@@ -504,6 +508,14 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
         cpy = cl[r, 3]
         tx = cl[r, 4]
         ty = cl[r, 5]
+        if framed:  # the shape frame's results in the world (FramedShape's formulas)
+            fc = frame[b, 2]
+            fs = frame[b, 3]
+            sc = frame[b, 4]
+            gx, gy = (fc * gx - fs * gy) * (1.0 / sc), (fs * gx + fc * gy) * (1.0 / sc)
+            cdist = cdist * sc
+            cpx, cpy = _to_world(frame, b, cpx, cpy)
+            tx, ty = (fc * tx - fs * ty) * sc, (fs * tx + fc * ty) * sc
         # --- phase-2 target (FormationCore.step / _latch / _targets)
         was = latched_old[q]
         ph = mod_2pi(phase_old[q] + (rate_dt if was else 0.0))
@@ -513,6 +525,8 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
             lat = True
         if lat:
             tgx, tgy, _, _, _, _ = table_point(coef, tab_h, ph)
+            if framed:
+                tgx, tgy = _to_world(frame, b, tgx, tgy)
         else:
             tgx = cpx
             tgy = cpy
@@ -588,17 +602,44 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
                      + P[_P_W + 3] * t_eff + P[_P_W + 4] * t_track)
 
 
+@numba.njit(cache=True, inline="always")
+def _to_world(frame, b, x, y):  # pragma: no cover - numba
+    """Shape-frame point -> world: ``c + s·R(φ)·(x, y)`` (FramedShape.to_world)."""
+    fc = frame[b, 2]
+    fs = frame[b, 3]
+    sc = frame[b, 4]
+    return frame[b, 0] + (fc * x - fs * y) * sc, frame[b, 1] + (fs * x + fc * y) * sc
+
+
+@numba.njit(cache=True)
+def _to_frame(xy, frame, N, gxy, q0, q1):  # pragma: no cover - numba
+    """World positions -> each swarm's shape frame, ``R(φ)ᵀ(x − c)/s`` (FramedShape's)."""
+    for q in range(q0, q1):
+        b = q // N
+        dx = xy[q, 0] - frame[b, 0]
+        dy = xy[q, 1] - frame[b, 1]
+        fc = frame[b, 2]
+        fs = frame[b, 3]
+        sc = frame[b, 4]
+        gxy[q, 0] = (fc * dx + fs * dy) / sc
+        gxy[q, 1] = (fc * dy - fs * dx) / sc
+
+
 @numba.njit(cache=True)
 def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
                  exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
                  g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
                  pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase_new,
-                 latched_new, use_cells, means, all_in):
+                 latched_new, use_cells, means, all_in, frame, framed):
     # pragma: no cover - numba
     M = B * N
     xy = np.empty((M, 2))
     heading_cs = np.empty((M, 2))
     _dynamics(pose_old, action, P, unicycle, pose, control, xy, heading_cs, 0, M)
+    gxy = xy
+    if framed:
+        gxy = np.empty((M, 2))
+        _to_frame(xy, frame, N, gxy, 0, M)
     if use_cells:
         meta, start, order, sorted_xy = _build_cells(xy, B, N, P[_P_SENSE])
     else:
@@ -610,7 +651,8 @@ def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, ex
             exists0, exists1, use_cells, meta, start, order, sorted_xy,
             coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
             ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-            geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new, 0, M)
+            geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new, 0, M,
+            gxy, frame, framed)
     swarm_range(geo[:, 4], geo[:, 11], flags[:, 2], terms, reward, N, 0, B, means, all_in)
 
 
@@ -619,17 +661,20 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
                    exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
                    g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
                    pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase_new,
-                   latched_new, use_cells, means, all_in, nchunks):
+                   latched_new, use_cells, means, all_in, nchunks, frame, framed):
     # pragma: no cover - numba
     M = B * N
     xy = np.empty((M, 2))
     heading_cs = np.empty((M, 2))
+    gxy = np.empty((M, 2)) if framed else xy
     per = (M + nchunks - 1) // nchunks
     for ch in numba.prange(nchunks):
         q0 = ch * per
         q1 = min(M, q0 + per)
         if q0 < q1:
             _dynamics(pose_old, action, P, unicycle, pose, control, xy, heading_cs, q0, q1)
+            if framed:
+                _to_frame(xy, frame, N, gxy, q0, q1)
     if use_cells:
         meta, start, order, sorted_xy = _build_cells(xy, B, N, P[_P_SENSE])
     else:
@@ -646,7 +691,7 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
                     coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
                     g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
                     geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new,
-                    q0, q1)
+                    q0, q1, gxy, frame, framed)
     per_swarm = (B + nchunks - 1) // nchunks
     for ch in numba.prange(nchunks):
         b0 = ch * per_swarm
@@ -715,11 +760,19 @@ def _outputs(core: Any, B: int, N: int, D: int) -> tuple[NDArray[Any], ...]:
     return outs
 
 
-def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
+_NO_FRAME = np.zeros((1, 5))
+
+
+def fused_step(
+    core: Any, action: NDArray[np.float64], static: tuple, frame: NDArray[np.float64] | None = None
+) -> tuple:
     """One step of every robot; returns the output arrays (see ``FormationCore``), none of
     which shares memory with an array of an earlier step that is still referenced.
 
     ``static`` holds the per-core constants prepared once (:meth:`FormationCore._fast_static`).
+    ``frame`` ``(B, 5)``, each swarm's target frame at the step's end as (cx, cy, cos φ,
+    sin φ, s), maps the geometry into the shape frame and back (a moving target; every
+    swarm's target is then the same shape); ``None`` for a target at rest.
     """
     B, N = core.B, core.N
     M = B * N
@@ -742,10 +795,12 @@ def fused_step(core: Any, action: NDArray[np.float64], static: tuple) -> tuple:
         obs.reshape(M, -1), terms.reshape(5, M), reward.reshape(M), phase.reshape(M),
         latched.reshape(M), use_cells, means, all_in,
     )
+    framed = frame is not None
+    fr = np.ascontiguousarray(frame, dtype=np.float64) if framed else _NO_FRAME
     if parallel:
         with parallel_section():  # workqueue layer: one launch at a time
-            _step_parallel(*args, nchunks)
+            _step_parallel(*args, nchunks, fr, framed)
     else:
-        _step_serial(*args)
+        _step_serial(*args, fr, framed)
     return (pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase, latched,
             (means, all_in))

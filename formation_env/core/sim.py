@@ -433,7 +433,7 @@ class FormationCore:
         self.ready[idx] = True
         if self._dynamic:
             self.shape_index[idx] = 0
-            self._update_frame()
+            self._update_frame(self.t)
         self._geometry()
         newly = np.zeros((self.B, self.N), dtype=bool)
         newly[idx] = self.curve_dist[idx] <= cfg.curve_tolerance
@@ -457,7 +457,12 @@ class FormationCore:
         """
         if not self.ready.all():
             raise RuntimeError("reset() every swarm before step()")
-        if self.fast and self._shared and not self._dynamic:
+        if self._dynamic:  # the target at the step's end; a switch unlatches
+            switched = self._update_frame(self.t + 1)
+            self.latched = self.latched & ~switched[:, None]
+            if self.fast and bool(np.all(self.shape_index == self.shape_index[0])):
+                return self._step_fast(action)  # one target shape: the fused kernel, framed
+        elif self.fast and self._shared:
             return self._step_fast(action)
         cfg = self.config
         a = np.clip(action, -1.0, 1.0)  # (B, N, 2)
@@ -474,9 +479,6 @@ class FormationCore:
         np.clip(self.pose[..., :2], -lim, lim, out=self.pose[..., :2])
         self._last_action = a
         self.t += 1
-        if self._dynamic:
-            switched = self._update_frame()
-            self.latched &= ~switched[:, None]  # re-latch on the new target's curve
         self._geometry()
         self.phase = np.mod(
             self.phase + np.where(self.latched, cfg.tracking_rate * cfg.dt, 0.0), 2 * np.pi
@@ -513,7 +515,7 @@ class FormationCore:
             table.coef, table.h, grid.padded, grid.spacing, grid.origin, grid.cell, grid.n,
             grid.start, grid.runs, grid.certified, float(ip.center[0]), float(ip.center[1]),
             1.0 / float(ip.scale), _writable(ip.cheb_coeffs),
-            _writable(shape.center), float(shape.size),
+            _writable(self._center[0, 0]), float(shape.size),
             _writable(self.obs_low, np.float32), _writable(self.obs_high, np.float32),
         )  # fmt: skip
         self._fast_key = key
@@ -524,8 +526,13 @@ class FormationCore:
         step that is still referenced (output buffers are reused only once unreferenced)."""
         from formation_env.core.fast import fused_step
 
+        frame = None
+        if self._dynamic:
+            p = self.frame_pose
+            frame = np.stack([p.center[:, 0], p.center[:, 1], np.cos(p.angle), np.sin(p.angle),
+                              p.scale], axis=1)  # fmt: skip
         pose, control, geo, nbi, nbf, flags, obs, terms, reward, phase, latched, means = (
-            fused_step(self, action, self._static())
+            fused_step(self, action, self._static(), frame)
         )
         self._means_cache = means
         self.pose = pose
@@ -552,13 +559,15 @@ class FormationCore:
         return StepResult(obs, self.reward, self.terms, self.t >= self.config.max_cycles)
 
     # ------------------------------------------------------------------ schedule
-    def _update_frame(self) -> NDArray[np.bool_]:
-        """The schedule's target of every swarm at its time: shape, frame pose, perimeter
-        and desired gap. Returns ``(B,)``: the swarms whose shape switched."""
+    def _update_frame(self, steps: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """The schedule's target of every swarm at ``steps (B,)`` steps since its reset:
+        shape, frame pose, perimeter and desired gap. Returns ``(B,)``: the swarms whose
+        shape switched. (Swarms that run in lockstep share one evaluation of the pose.)"""
         cfg = self.config
-        tau = self.t * cfg.dt
-        self.frame_pose = self.schedule.pose_at(tau)
-        k = self.schedule.index_at(tau)
+        times, inverse = np.unique(steps, return_inverse=True)
+        tau = times * cfg.dt
+        self.frame_pose = self.schedule.pose_at(tau).take(inverse.reshape(-1))
+        k = self.schedule.index_at(tau)[inverse.reshape(-1)]
         switched = k != self.shape_index
         self.shape_index = k
         for b in np.nonzero(switched)[0].tolist():

@@ -1,0 +1,78 @@
+"""Throughput of the dynamic formation tasks against the static one, in one run.
+
+Run: ``python -m benchmarks.bench_dynamic [--num-envs 1024] [--steps 100]``. Each task's
+native vector env (B swarms of six unicycles) takes random actions for ``steps`` steps
+after ``warmup`` untimed ones (compilation, first allocations); the figure is
+env-steps/s (B × steps / seconds) and the ratio is the static task's over each dynamic
+one's. ``Star6-v1`` steps with the fused kernel; the dynamic tasks step the framed
+reference path (positions mapped into each swarm's shape frame, the shape's own IP,
+closest point and EFD, the results mapped back).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from typing import Any
+
+import numpy as np
+
+from formation_env.envs.vector_env import FormationVectorEnv
+from formation_env.task.registry import get_task
+
+__all__ = ["TASKS", "main", "run_benchmark"]
+
+#: the static reference first, then the dynamic tasks
+TASKS: tuple[str, ...] = ("star6_v1", "moving_v1", "switch_v1", "breathing_v1")
+
+
+def _env_steps_per_second(task: str, num_envs: int, steps: int, warmup: int) -> float:
+    env = FormationVectorEnv(num_envs, **get_task(task).env_kwargs)
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (8,) + env.action_space.shape).astype(np.float32)
+    env.reset(seed=0)
+    for k in range(warmup):
+        env.step(acts[k % 8])
+    t0 = time.perf_counter()
+    for k in range(steps):
+        env.step(acts[k % 8])
+    elapsed = time.perf_counter() - t0
+    env.close()
+    return num_envs * steps / elapsed
+
+
+def run_benchmark(num_envs: int = 1024, steps: int = 100, warmup: int = 10) -> dict[str, Any]:
+    """Measure every task of :data:`TASKS` in this process; return the figures."""
+    rates = {t: _env_steps_per_second(t, num_envs, steps, warmup) for t in TASKS}
+    static = rates[TASKS[0]]
+    return {
+        "num_envs": num_envs,
+        "n_robots": 6,
+        "steps": steps,
+        "env_steps_per_s": rates,
+        "static_over_dynamic": {t: static / r for t, r in rates.items() if t != TASKS[0]},
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the figures (JSON with ``--json``)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--num-envs", type=int, default=1024)
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--warmup", type=int, default=10)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    out = run_benchmark(args.num_envs, args.steps, args.warmup)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    for t, r in out["env_steps_per_s"].items():
+        ratio = out["static_over_dynamic"].get(t)
+        tail = "" if ratio is None else f"  static / this = {ratio:.2f}x"
+        print(f"{t:>14}  ({args.num_envs}, 6)  {r:12,.0f} env-steps/s{tail}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
