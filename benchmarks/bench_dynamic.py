@@ -3,10 +3,11 @@
 Run: ``python -m benchmarks.bench_dynamic [--num-envs 1024] [--steps 100]``. Each task's
 native vector env (B swarms of six unicycles) takes random actions for ``steps`` steps
 after ``warmup`` untimed ones (compilation, first allocations); the figure is
-env-steps/s (B × steps / seconds) and the ratio is the static task's over each dynamic
-one's. ``Star6-v1`` steps with the fused kernel; the dynamic tasks step the framed
-reference path (positions mapped into each swarm's shape frame, the shape's own IP,
-closest point and EFD, the results mapped back).
+env-steps/s (B × steps / seconds), the best of ``rounds`` rounds that visit the tasks in
+turn (so that a busy machine slows every task alike), and the ratio is the static task's
+over each dynamic one's. All four step with the fused kernel: the dynamic tasks with the
+geometry mapped into each swarm's shape frame and back (while every swarm has the same
+target shape, as here, where all run in lockstep).
 """
 
 from __future__ import annotations
@@ -42,14 +43,20 @@ def _env_steps_per_second(task: str, num_envs: int, steps: int, warmup: int) -> 
     return num_envs * steps / elapsed
 
 
-def run_benchmark(num_envs: int = 1024, steps: int = 100, warmup: int = 10) -> dict[str, Any]:
+def run_benchmark(
+    num_envs: int = 1024, steps: int = 100, warmup: int = 10, rounds: int = 3
+) -> dict[str, Any]:
     """Measure every task of :data:`TASKS` in this process; return the figures."""
-    rates = {t: _env_steps_per_second(t, num_envs, steps, warmup) for t in TASKS}
+    rates = {t: 0.0 for t in TASKS}
+    for _ in range(rounds):
+        for t in TASKS:
+            rates[t] = max(rates[t], _env_steps_per_second(t, num_envs, steps, warmup))
     static = rates[TASKS[0]]
     return {
         "num_envs": num_envs,
         "n_robots": 6,
         "steps": steps,
+        "rounds": rounds,
         "env_steps_per_s": rates,
         "static_over_dynamic": {t: static / r for t, r in rates.items() if t != TASKS[0]},
     }
@@ -61,9 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--num-envs", type=int, default=1024)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--warmup", type=int, default=10)
+    ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    out = run_benchmark(args.num_envs, args.steps, args.warmup)
+    out = run_benchmark(args.num_envs, args.steps, args.warmup, args.rounds)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0

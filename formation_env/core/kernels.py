@@ -13,7 +13,7 @@ import math
 
 import numba
 
-__all__ = ["assemble"]
+__all__ = ["assemble", "frame_fields"]
 
 _TINY = 1e-12
 
@@ -145,3 +145,37 @@ def assemble(
                 + weights[3] * t_eff
                 + weights[4] * t_track
             )
+
+
+@numba.njit(cache=True)
+def frame_fields(
+    pose,  # (B, N, 3)
+    curve_point,  # (B, N, 2)
+    center,  # (B, 2) the frame's translation c
+    velocity,  # (B, 2) ċ
+    rate,  # (B,) φ̇
+    scale_rate,  # (B,) ṡ / s
+    low,  # (2,) float32
+    high,  # (2,) float32
+    world,  # out (B, N, 2) float64
+    obs,  # out (B, N, D) float32, columns j, j + 1
+    j,
+):  # pragma: no cover - compiled; covered through FormationCore
+    """The moving frame's velocity at each robot's curve point, ``ċ + φ̇·J(x − c) +
+    (ṡ/s)(x − c)``, in the world and (clipped) in the robot frame as the observation's
+    ``frame_velocity`` (one pass instead of ~15 numpy operations)."""
+    B, N = curve_point.shape[:2]
+    for b in range(B):
+        for i in range(N):
+            dx = curve_point[b, i, 0] - center[b, 0]
+            dy = curve_point[b, i, 1] - center[b, 1]
+            vx = velocity[b, 0] - rate[b] * dy + scale_rate[b] * dx
+            vy = velocity[b, 1] + rate[b] * dx + scale_rate[b] * dy
+            world[b, i, 0] = vx
+            world[b, i, 1] = vy
+            c = math.cos(pose[b, i, 2])
+            s = math.sin(pose[b, i, 2])
+            lx = c * vx + s * vy
+            ly = c * vy - s * vx
+            obs[b, i, j] = min(max(lx, low[0]), high[0])
+            obs[b, i, j + 1] = min(max(ly, low[1]), high[1])

@@ -202,6 +202,24 @@ def check_schedule_fits(shapes: Sequence[Any], config: TaskConfig) -> None:
             )
 
 
+def _shape_frame_reach(config: TaskConfig) -> float:
+    """The largest coordinate of a robot in the shape frame over the episode (positions
+    stay in the arena, so the corners of its image bound them), with a 5 % margin for the
+    motion between the sampled poses; the arena's half size where the image is no larger.
+
+    Why: the fused step's closest-point grid must cover where the robots can be in the
+    shape frame, or the robots outside it take the full search (several times slower).
+    """
+    a = config.arena_half_size
+    times = np.arange(0.0, config.episode_seconds + _FIT_CHECK_STEP, _FIT_CHECK_STEP)
+    pose = config.schedule.pose_at(times)
+    corners = np.array([[a, a], [-a, a], [-a, -a], [a, -a]], dtype=np.float64)
+    framed = FramedShape(None, pose.center[:, None, :], pose.angle[:, None],
+                         pose.scale[:, None])  # fmt: skip
+    reach = float(np.max(np.abs(framed.to_shape_frame(corners[None, :, :]))))
+    return a if reach <= a * (1.0 + 1e-12) else 1.05 * reach  # the arena's own grid at rest
+
+
 def _announce_compilation() -> None:
     """Tell the user once if the fused step (the longest compilation) is not cached."""
     from formation_env._numba_cache import announce_if_cold
@@ -272,10 +290,15 @@ class FormationCore:
             )
             check_schedule_fits(self._plan, config)
             self._fixed_shape = self._plan[0]
+            if self._dynamic:
+                self._grid_half = _shape_frame_reach(config)
         elif config.shape_sampler is None:
             self._fixed_shape = check_shape_fits(resolve_shape(config.shape), config)
         else:
             self._fixed_shape = None
+        #: the fused step's closest-point grid covers [−h, h]² of the shape frame: the
+        #: arena, or with a moving target every shape-frame image of the arena
+        self._grid_half = getattr(self, "_grid_half", config.arena_half_size)
         #: per swarm: the index of its present target in the schedule, and its frame pose
         self.shape_index = np.zeros(B, dtype=np.int64)
         self.frame_pose: FramePose = identity_pose(B)
@@ -500,7 +523,7 @@ class FormationCore:
         if fk is not None and fk[0] is shape and fk[1] is self.config:
             return self._fast_static
         cfg = self.config
-        grid = run_grid(shape, cfg.arena_half_size)
+        grid = run_grid(shape, self._grid_half)
         table = curve_table(shape)
         ip = shape._ip
         w = self._weight_array
@@ -628,21 +651,18 @@ class FormationCore:
     def _frame_fields(self) -> None:
         """The frame's velocity at each robot's closest curve point (world, and in the
         robot frame as the observation's ``frame_velocity``)."""
+        from formation_env.core.kernels import frame_fields
+
         p = self.frame_pose
-        d = self.curve_point - p.center[:, None, :]  # (B, N, 2)
-        k = (p.scale_rate / p.scale)[:, None]
-        w = p.angular_rate[:, None]
-        v = np.stack(
-            [p.velocity[:, None, 0] - w * d[..., 1] + k * d[..., 0],
-             p.velocity[:, None, 1] + w * d[..., 0] + k * d[..., 1]], axis=-1,
-        )  # fmt: skip
-        self.frame_velocity = v
-        th = self.pose[..., 2]
-        c, s = np.cos(th), np.sin(th)
         j = OBS_INDEX["frame_velocity"].start
-        local = np.stack([c * v[..., 0] + s * v[..., 1], c * v[..., 1] - s * v[..., 0]], -1)
-        np.clip(local, self.obs_low[j : j + 2], self.obs_high[j : j + 2], out=local)
-        self.obs[..., j : j + 2] = local
+        self.frame_velocity = np.empty((self.B, self.N, 2))
+        frame_fields(
+            np.ascontiguousarray(self.pose), np.ascontiguousarray(self.curve_point),
+            np.ascontiguousarray(p.center), np.ascontiguousarray(p.velocity),
+            np.ascontiguousarray(p.angular_rate), p.scale_rate / p.scale,
+            _writable(self.obs_low[j : j + 2], np.float32),
+            _writable(self.obs_high[j : j + 2], np.float32), self.frame_velocity, self.obs, j,
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ internals
     def _per_shape(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
