@@ -22,6 +22,12 @@ The policy uses only the observations and the public task spec: ``env.shape`` (t
 curve's IP and EFD, which the paper's robots are given) and ``env.config`` (control
 period, limits, d_des, sensing radius).
 
+On a dynamic task (a ``TaskConfig.schedule`` that switches or moves the target,
+:mod:`formation_env.task.schedule`) the policy reads the schedule from the task spec and
+takes the target at its own clock: it feeds the observed ``frame_velocity`` forward,
+leads the target by the tracking filter's lag, and on a switch sends every robot back to
+phase 1 towards the new curve (see ``docs/dynamic.md``).
+
 The two modes differ only in the phase-1 law (``ControllerParams.phase1_law``); every
 other parameter is the controller's default, including its documented additions to the
 printed law (see :class:`~formation_env.control.ControllerParams`: the spring model, the

@@ -91,9 +91,13 @@ class DynamicResult:
     pairs_below_min: int
 
 
-def run_dynamic(task: str, seeds: Sequence[int], max_cycles: int | None = None) -> Trace:
-    """Run the reference policy (its robust mode) on ``task`` for ``seeds``, one batch,
-    and record a trace."""
+def run_dynamic(
+    task: str, seeds: Sequence[int], max_cycles: int | None = None, mode: str = "robust"
+) -> Trace:
+    """Run the analytic policy on ``task`` for ``seeds``, one batch, and record a trace.
+
+    ``mode`` is its phase-1 law: ``"robust"`` (the reference policy) or ``"paper"``.
+    """
     from formation_env.baselines.analytic import AnalyticPolicy
     from formation_env.envs.vector_env import FormationVectorEnv
     from formation_env.task.registry import get_task
@@ -103,7 +107,7 @@ def run_dynamic(task: str, seeds: Sequence[int], max_cycles: int | None = None) 
         kwargs["max_cycles"] = int(max_cycles)
     env = FormationVectorEnv(len(seeds), autoreset_mode="Disabled", **kwargs)
     core = env.core
-    policy = AnalyticPolicy(env, "robust")
+    policy = AnalyticPolicy(env, mode)
     obs, _ = env.reset(seed=[int(s) for s in seeds])
     policy.reset_batch(list(seeds))
     T = env.config.max_cycles + 1
@@ -262,6 +266,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--tasks", nargs="+", default=list(DYNAMIC_TASKS))
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--mode",
+        choices=("robust", "paper"),
+        default="robust",
+        help="the phase-1 law: robust (the reference policy) or the paper's",
+    )
     ap.add_argument("--json", default=None, help="write the results to this JSON file")
     ap.add_argument("--figure", default=None, help="plot the errors against time (PNG)")
     args = ap.parse_args(argv)
@@ -273,7 +283,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     traces: dict[str, Trace] = {}
     print(TABLE_HEADER)
     for task in args.tasks:
-        traces[task] = tr = run_dynamic(task, seeds)
+        traces[task] = tr = run_dynamic(task, seeds, mode=args.mode)
         r = dynamic_metrics(task, tr)
         results.append(asdict(r))
         print(_row(r), flush=True)
@@ -283,7 +293,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         from formation_env.commands._io import atomic_path
 
         with atomic_path(args.json) as tmp:
-            tmp.write_text(json.dumps(results, indent=2) + "\n")
+            clean = [{k: (None if isinstance(v, float) and math.isnan(v) else v)
+                      for k, v in r.items()} for r in results]  # fmt: skip
+            tmp.write_text(json.dumps(clean, indent=2, allow_nan=False) + "\n")
     return 0
 
 

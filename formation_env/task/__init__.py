@@ -3,7 +3,9 @@
 * :mod:`formation_env.task.spacing` — the ring of robots along the curve and its gaps;
 * :mod:`formation_env.task.success` — the success criterion, defined once;
 * :mod:`formation_env.task.registry` — every named task (Gymnasium ids, evaluation and
-  training names are derived from it).
+  training names are derived from it);
+* :mod:`formation_env.task.schedule` — dynamic targets: switching shapes and a moving,
+  turning, scaling frame.
 
 The task's configuration is :class:`formation_env.config.TaskConfig` and its observation
 layout :mod:`formation_env.core.layout`; both are re-exported here.
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from formation_env.task.schedule import FormationSchedule, FramedShape, FrameMotion
 from formation_env.task.spacing import SPACINGS, Ring, desired_gap, gap_error, ring
 from formation_env.task.success import (
     MIN_PAIR_DISTANCE,
@@ -24,6 +27,9 @@ from formation_env.task.success import (
 )
 
 __all__ = [
+    "FormationSchedule",
+    "FrameMotion",
+    "FramedShape",
     "MIN_PAIR_DISTANCE",
     "SPACINGS",
     "Ring",
