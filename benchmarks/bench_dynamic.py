@@ -2,10 +2,10 @@
 
 Run: ``python -m benchmarks.bench_dynamic [--num-envs 1024] [--steps 100]``. Each task's
 native vector env (B swarms of six unicycles) takes random actions for ``steps`` steps
-after ``warmup`` untimed ones (compilation, first allocations); the figure is
-env-steps/s (B × steps / seconds), the best of ``rounds`` rounds that visit the tasks in
-turn (so that a busy machine slows every task alike), and the ratio is the static task's
-over each dynamic one's. All four step with the fused kernel: the dynamic tasks with the
+after ``warmup`` untimed ones (compilation, first allocations); the envs step in turn, one
+step each (so that a busy machine slows every task alike). The figure is env-steps/s
+(B × steps / seconds) of the best of ``rounds`` rounds, and the ratio is the static
+task's over each dynamic one's. All four step with the fused kernel: the dynamic tasks with the
 geometry mapped into each swarm's shape frame and back (while every swarm has the same
 target shape, as here, where all run in lockstep).
 """
@@ -28,29 +28,33 @@ __all__ = ["TASKS", "main", "run_benchmark"]
 TASKS: tuple[str, ...] = ("star6_v1", "moving_v1", "switch_v1", "breathing_v1")
 
 
-def _env_steps_per_second(task: str, num_envs: int, steps: int, warmup: int) -> float:
-    env = FormationVectorEnv(num_envs, **get_task(task).env_kwargs)
-    rng = np.random.default_rng(0)
-    acts = rng.uniform(-1, 1, (8,) + env.action_space.shape).astype(np.float32)
-    env.reset(seed=0)
-    for k in range(warmup):
-        env.step(acts[k % 8])
-    t0 = time.perf_counter()
-    for k in range(steps):
-        env.step(acts[k % 8])
-    elapsed = time.perf_counter() - t0
-    env.close()
-    return num_envs * steps / elapsed
-
-
 def run_benchmark(
     num_envs: int = 1024, steps: int = 100, warmup: int = 10, rounds: int = 3
 ) -> dict[str, Any]:
-    """Measure every task of :data:`TASKS` in this process; return the figures."""
-    rates = {t: 0.0 for t in TASKS}
+    """Measure every task of :data:`TASKS` in this process; return the figures.
+
+    The envs step in turn, one step each, and each step's time is added to its task's
+    total: a machine whose load changes slows every task alike.
+    """
+    envs = {t: FormationVectorEnv(num_envs, **get_task(t).env_kwargs) for t in TASKS}
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (8,) + envs[TASKS[0]].action_space.shape).astype(np.float32)
+    for env in envs.values():
+        env.reset(seed=0)
+        for k in range(warmup):
+            env.step(acts[k % 8])
+    best = {t: np.inf for t in TASKS}
     for _ in range(rounds):
-        for t in TASKS:
-            rates[t] = max(rates[t], _env_steps_per_second(t, num_envs, steps, warmup))
+        total = dict.fromkeys(TASKS, 0.0)
+        for k in range(steps):
+            for t, env in envs.items():
+                t0 = time.perf_counter()
+                env.step(acts[k % 8])
+                total[t] += time.perf_counter() - t0
+        best = {t: min(best[t], total[t]) for t in TASKS}
+    for env in envs.values():
+        env.close()
+    rates = {t: num_envs * steps / best[t] for t in TASKS}
     static = rates[TASKS[0]]
     return {
         "num_envs": num_envs,

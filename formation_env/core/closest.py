@@ -700,16 +700,17 @@ def _derivative_bounds(coeffs: NDArray[np.float64]) -> NDArray[np.float64]:
 _GRIDS: weakref.WeakKeyDictionary[Any, dict[float, RunGrid]] = weakref.WeakKeyDictionary()
 
 
-def run_grid(shape: Any, half_size: float) -> RunGrid:
-    """The closest-point grid of ``shape`` over ``[−half_size, half_size]²`` (cached per
-    shape object: 0.5-0.8 s to build with the certificate, then every step reuses it)."""
+def run_grid(shape: Any, half_size: float, cells: int = GRID_CELLS) -> RunGrid:
+    """The closest-point grid of ``shape`` over ``[−half_size, half_size]²`` with ``cells``
+    cells a side (cached per shape object: 0.5-0.8 s to build with the certificate at the
+    default 256, then every step reuses it)."""
     per = _GRIDS.setdefault(shape, {})
-    key = float(half_size)
+    key = (float(half_size), int(cells))
     if key not in per:
         coarse = np.ascontiguousarray(shape._coarse, dtype=np.float64)
         spacing = float(_spacing(coarse))
-        n = GRID_CELLS
-        origin = -key * (1.0 + 1e-9)
+        n = int(cells)
+        origin = -key[0] * (1.0 + 1e-9)
         cell = 2.0 * -origin / n
         start, runs = _build_runs(coarse, origin, cell, n, spacing)
         padded = np.concatenate([coarse[-1:], coarse, coarse[:1]])

@@ -515,7 +515,7 @@ class FormationCore:
     # ------------------------------------------------------------------ fast path
     def _static(self) -> tuple[Any, ...]:
         """Per-core constants of the fused kernel, rebuilt when the shape or config changes."""
-        from formation_env.core.closest import curve_table, run_grid
+        from formation_env.core.closest import GRID_CELLS, curve_table, run_grid
 
         shape = self.shapes[0]
         key = (shape, self.config)
@@ -523,7 +523,9 @@ class FormationCore:
         if fk is not None and fk[0] is shape and fk[1] is self.config:
             return self._fast_static
         cfg = self.config
-        grid = run_grid(shape, self._grid_half)
+        # a larger shape-frame region (a moving target) keeps the cells of the arena's grid
+        cells = math.ceil(GRID_CELLS * self._grid_half / cfg.arena_half_size - 1e-9)
+        grid = run_grid(shape, self._grid_half, cells)
         table = curve_table(shape)
         ip = shape._ip
         w = self._weight_array
