@@ -45,6 +45,7 @@ from formation_env.core.layout import OBS_INDEX, obs_bounds, obs_dim
 from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
 from formation_env.neighbors import Neighbors, two_nearest
+from formation_env.task.schedule import FramedShape, FramePose, identity_pose
 from formation_env.task.spacing import desired_gap, gap_error, ring
 from formation_env.task.success import episode_success, success_criterion, update_counters
 
@@ -53,6 +54,7 @@ __all__ = [
     "StepResult",
     "check_memory",
     "check_shape",
+    "check_schedule_fits",
     "check_shape_fits",
     "resolve_shape",
 ]
@@ -167,6 +169,66 @@ def check_shape_fits(shape: Any, config: TaskConfig) -> Any:
     return shape
 
 
+#: seconds between the frame poses at which a schedule's targets are checked against the arena
+_FIT_CHECK_STEP = 0.25
+
+
+def check_schedule_fits(shapes: Sequence[Any], config: TaskConfig) -> None:
+    """Refuse a schedule whose targets leave the arena at some time of the episode, or
+    shrink below what the swarm can form (:func:`check_shape_fits` for a moving target).
+
+    Every shape is checked at every frame pose of the episode (sampled every
+    :data:`_FIT_CHECK_STEP` s), whether or not it is the target then: a conservative test,
+    and one that does not depend on how the schedule switches.
+    """
+    schedule = config.schedule
+    a = config.arena_half_size
+    margin = ARENA_MARGIN_D_DES * config.d_des
+    times = np.arange(0.0, config.episode_seconds + _FIT_CHECK_STEP, _FIT_CHECK_STEP)
+    pose = schedule.pose_at(times)
+    least = max(config.d_des, config.curve_tolerance)
+    for shape in shapes:
+        if schedule.motion is None:
+            check_shape_fits(shape, config)
+            continue
+        framed = FramedShape(shape, pose.center[:, None, :], pose.angle[:, None],
+                             pose.scale[:, None])  # fmt: skip
+        pts = framed.sample(256)  # (T, 256, 2)
+        reach = np.max(np.abs(pts), axis=(1, 2))  # (T,)
+        worst = int(np.argmax(reach))
+        if reach[worst] > a - margin:
+            raise ValueError(
+                f"shape {shape.name!r} of the schedule reaches {reach[worst]:.4g} from the "
+                f"origin at t = {times[worst]:g} s, outside the arena [-{a:g}, {a:g}]² less a "
+                f"margin of {margin:g}: shorten the path, shrink the scale or enlarge the arena"
+            )
+        smallest = float(np.min(pose.scale)) * float(shape.size)
+        if smallest < least:
+            raise ValueError(
+                f"shape {shape.name!r} of the schedule shrinks to size {smallest:.4g}, below "
+                f"max(d_des, curve_tolerance) = {least:g}: robots spaced d_des apart cannot "
+                "form it"
+            )
+
+
+def _shape_frame_reach(config: TaskConfig) -> float:
+    """The largest coordinate of a robot in the shape frame over the episode (positions
+    stay in the arena, so the corners of its image bound them), with a 5 % margin for the
+    motion between the sampled poses; the arena's half size where the image is no larger.
+
+    Why: the fused step's closest-point grid must cover where the robots can be in the
+    shape frame, or the robots outside it take the full search (several times slower).
+    """
+    a = config.arena_half_size
+    times = np.arange(0.0, config.episode_seconds + _FIT_CHECK_STEP, _FIT_CHECK_STEP)
+    pose = config.schedule.pose_at(times)
+    corners = np.array([[a, a], [-a, a], [-a, -a], [a, -a]], dtype=np.float64)
+    framed = FramedShape(None, pose.center[:, None, :], pose.angle[:, None],
+                         pose.scale[:, None])  # fmt: skip
+    reach = float(np.max(np.abs(framed.to_shape_frame(corners[None, :, :]))))
+    return a if reach <= a * (1.0 + 1e-12) else 1.05 * reach  # the arena's own grid at rest
+
+
 def _announce_compilation() -> None:
     """Tell the user once if the fused step (the longest compilation) is not cached."""
     from formation_env._numba_cache import announce_if_cold
@@ -226,11 +288,30 @@ class FormationCore:
         if fast:
             _announce_compilation()
         self._check_spawn_density()
-        self._fixed_shape = (
-            None
-            if config.shape_sampler is not None
-            else check_shape_fits(resolve_shape(config.shape), config)
-        )
+        #: the schedule's targets (switching, a moving frame), all built here, or None
+        self.schedule = config.schedule
+        #: the target changes over an episode: the framed reference path steps it
+        self._dynamic = self.schedule is not None and not self.schedule.is_static
+        self._moves = self._dynamic and self.schedule.moves
+        if self.schedule is not None:
+            self._plan: tuple[Any, ...] = tuple(
+                check_shape(resolve_shape(s)) for s in self.schedule.shapes
+            )
+            check_schedule_fits(self._plan, config)
+            self._fixed_shape = self._plan[0]
+            if self._dynamic:
+                self._grid_half = _shape_frame_reach(config)
+        elif config.shape_sampler is None:
+            self._fixed_shape = check_shape_fits(resolve_shape(config.shape), config)
+        else:
+            self._fixed_shape = None
+        #: the fused step's closest-point grid covers [−h, h]² of the shape frame: the
+        #: arena, or with a moving target every shape-frame image of the arena
+        self._grid_half = getattr(self, "_grid_half", config.arena_half_size)
+        #: per swarm: the index of its present target in the schedule, and its frame pose
+        self.shape_index = np.zeros(B, dtype=np.int64)
+        self.frame_pose: FramePose = identity_pose(B)
+        self.frame_velocity = np.zeros((B, N, 2))
         self.shapes: list[Any] = [self._fixed_shape] * B
         self.obs_low, self.obs_high = obs_bounds(config)
         self._scale = config.action_scale  # (2,)
@@ -301,9 +382,14 @@ class FormationCore:
         """Which implementation :meth:`step` runs: ``"fused"`` (one numba pass per robot,
         :mod:`formation_env.core.fast`; every swarm shares one shape and ``fast`` is on) or
         ``"reference"`` (numpy dynamics and geometry, then the compiled assembly of
-        :mod:`formation_env.core.kernels`; with a ``shape_sampler`` or ``fast=False``).
+        :mod:`formation_env.core.kernels`; with a ``shape_sampler``, swarms of a schedule
+        on different shapes, or ``fast=False``).
         The equivalence tests hold the two equal."""
-        return "fused" if self.fast and self._shared else "reference"
+        if not self.fast:
+            return "reference"
+        if self._dynamic:  # a moving target: fused while every swarm has the same shape
+            return "fused" if bool(np.all(self.shape_index == self.shape_index[0])) else "reference"
+        return "fused" if self._shared else "reference"
 
     def __repr__(self) -> str:
         return (
@@ -373,6 +459,8 @@ class FormationCore:
             rng = rngs[b]
             if cfg.shape_sampler is not None:
                 self.shapes[b] = check_shape_fits(check_shape(cfg.shape_sampler(rng)), cfg)
+            elif self._dynamic:
+                self.shapes[b] = self._plan[0]
             self.pose[b, :, :2] = self._sample_positions(rng)
             if not self._unicycle:
                 self.pose[b, :, 2] = 0.0
@@ -395,6 +483,9 @@ class FormationCore:
         self.latched[idx] = False
         self.phase[idx] = 0.0
         self.ready[idx] = True
+        if self._dynamic:
+            self.shape_index[idx] = 0
+            self._update_frame(self.t)
         self._geometry()
         newly = np.zeros((self.B, self.N), dtype=bool)
         newly[idx] = self.curve_dist[idx] <= cfg.curve_tolerance
@@ -418,6 +509,9 @@ class FormationCore:
         """
         if not self.ready.all():
             raise RuntimeError("reset() every swarm before step()")
+        if self._dynamic:  # the target at the step's end; a switch unlatches
+            switched = self._update_frame(self.t + 1)
+            self.latched = self.latched & ~switched[:, None]
         if self.step_path == "fused":
             return self._step_fast(action)
         cfg = self.config
@@ -448,7 +542,7 @@ class FormationCore:
     # ------------------------------------------------------------------ fast path
     def _static(self) -> tuple[Any, ...]:
         """Per-core constants of the fused kernel, rebuilt when the shape or config changes."""
-        from formation_env.core.closest import curve_table, run_grid
+        from formation_env.core.closest import GRID_CELLS, curve_table, run_grid
 
         shape = self.shapes[0]
         key = (shape, self.config)
@@ -456,7 +550,9 @@ class FormationCore:
         if fk is not None and fk[0] is shape and fk[1] is self.config:
             return self._fast_static
         cfg = self.config
-        grid = run_grid(shape, cfg.arena_half_size)
+        # a larger shape-frame region (a moving target) keeps the cells of the arena's grid
+        cells = math.ceil(GRID_CELLS * self._grid_half / cfg.arena_half_size - 1e-9)
+        grid = run_grid(shape, self._grid_half, cells)
         table = curve_table(shape)
         ip = shape._ip
         w = self._weight_array
@@ -471,7 +567,7 @@ class FormationCore:
             table.coef, table.h, grid.padded, grid.spacing, grid.origin, grid.cell, grid.n,
             grid.start, grid.runs, grid.certified, float(ip.center[0]), float(ip.center[1]),
             1.0 / float(ip.scale), _writable(ip.cheb_coeffs),
-            _writable(shape.center), float(shape.size),
+            _writable(self._center[0, 0]), float(shape.size),
             _writable(self.obs_low, np.float32), _writable(self.obs_high, np.float32),
         )  # fmt: skip
         self._fast_key = key
@@ -482,7 +578,12 @@ class FormationCore:
         step that is still referenced (output buffers are reused only once unreferenced)."""
         from formation_env.core.fast import fused_step
 
-        out = fused_step(self, action, self._static())
+        frame = None
+        if self._dynamic:
+            p = self.frame_pose
+            frame = np.stack([p.center[:, 0], p.center[:, 1], np.cos(p.angle), np.sin(p.angle),
+                              p.scale], axis=1)  # fmt: skip
+        out = fused_step(self, action, self._static(), frame)
         geo = out.geometry
         self._means_cache = (out.swarm_means, out.all_in)
         self.pose = out.pose
@@ -511,11 +612,96 @@ class FormationCore:
         self._formation_pass()
         return StepResult(self.obs, self.reward, self.terms, self.t >= self.config.max_cycles)
 
+    # ------------------------------------------------------------------ schedule
+    def _update_frame(self, steps: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """The schedule's target of every swarm at ``steps (B,)`` steps since its reset:
+        shape, frame pose, perimeter and desired gap. Returns ``(B,)``: the swarms whose
+        shape switched. (Swarms that run in lockstep share one evaluation of the pose.)"""
+        cfg = self.config
+        times, inverse = np.unique(steps, return_inverse=True)
+        tau = times * cfg.dt
+        self.frame_pose = self.schedule.pose_at(tau).take(inverse.reshape(-1))
+        k = self.schedule.index_at(tau)[inverse.reshape(-1)]
+        switched = k != self.shape_index
+        self.shape_index = k
+        for b in np.nonzero(switched)[0].tolist():
+            shape = self._plan[k[b]]
+            self.shapes[b] = shape
+            self._shape_size[b, 0] = float(shape.size)  # F is the shape's own IP value
+        base = np.array([float(self._plan[i].perimeter) for i in range(len(self._plan))])
+        self._perimeter = self.frame_pose.scale * base[k]
+        self.desired_gap = desired_gap(cfg.spacing, cfg.d_des, self._perimeter, self.N)
+        return switched
+
+    def target_curve(self, b: int, n: int = 720) -> NDArray[np.float64]:
+        """The present target curve of swarm ``b`` in the world, ``(n, 2)`` (for drawing)."""
+        if not self._dynamic:
+            return np.asarray(self.shapes[b].sample(n), dtype=np.float64)
+        return self._framed(self.shapes[b], [b]).sample(n)[0]
+
+    def target_extent(self) -> NDArray[np.float64] | None:
+        """Points ``(M, 2)`` that every target curve of the episode stays within (every
+        shape of the schedule at frame poses over the episode), or ``None`` for a target
+        that does not move or switch (the view of the drawings)."""
+        if not self._dynamic:
+            return None
+        times = np.arange(0.0, self.config.episode_seconds + 1.0, 1.0)
+        pose = self.schedule.pose_at(times)
+        pts = [
+            FramedShape(s, pose.center[:, None, :], pose.angle[:, None], pose.scale[:, None])
+            .sample(90).reshape(-1, 2)
+            for s in self._plan
+        ]  # fmt: skip
+        return np.concatenate(pts, axis=0)
+
+    def _framed(self, shape: Any, rows: Any) -> FramedShape:
+        """``shape`` under the frame poses of the swarms ``rows``, shaped to broadcast
+        against ``(len(rows), N, ...)`` inputs."""
+        p = self.frame_pose.take(rows)
+        return FramedShape(shape, p.center[:, None, :], p.angle[:, None], p.scale[:, None])
+
+    def _per_target(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
+        """:meth:`_per_shape` for a schedule: the method of each swarm's present target in
+        its frame (world units), once per group of swarms with the same target shape (a
+        schedule has a few shapes, so this is a short loop, not one over swarms)."""
+        k = self.shape_index
+        groups = np.unique(k)
+        if groups.size == 1:
+            return getattr(self._framed(self._plan[groups[0]], slice(None)), fn_name)(arg)
+        out: Any = None
+        for g in groups.tolist():
+            rows = np.nonzero(k == g)[0]
+            res = getattr(self._framed(self._plan[g], rows), fn_name)(arg[rows])
+            parts = res if isinstance(res, tuple) else (res,)
+            if out is None:
+                out = tuple(np.empty((self.B,) + np.shape(r)[1:]) for r in parts)
+            for o, r in zip(out, parts):
+                o[rows] = r
+        return out if isinstance(res, tuple) else out[0]
+
+    def _frame_fields(self) -> None:
+        """The frame's velocity at each robot's closest curve point (world, and in the
+        robot frame as the observation's ``frame_velocity``)."""
+        from formation_env.core.kernels import frame_fields
+
+        p = self.frame_pose
+        j = OBS_INDEX["frame_velocity"].start
+        self.frame_velocity = np.empty((self.B, self.N, 2))
+        frame_fields(
+            np.ascontiguousarray(self.pose), np.ascontiguousarray(self.curve_point),
+            np.ascontiguousarray(p.center), np.ascontiguousarray(p.velocity),
+            np.ascontiguousarray(p.angular_rate), p.scale_rate / p.scale,
+            _writable(self.obs_low[j : j + 2], np.float32),
+            _writable(self.obs_high[j : j + 2], np.float32), self.frame_velocity, self.obs, j,
+        )  # fmt: skip
+
     # ------------------------------------------------------------------ internals
     def _per_shape(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
         """Call a Shape method on ``arg (B, N, ...)``: once for a shared shape, else once per
         swarm (a ``shape_sampler`` gives each swarm its own polynomial; a padded
         multi-shape kernel would remove this loop over swarms)."""
+        if self._dynamic:
+            return self._per_target(fn_name, arg)
         if self._shared:
             return getattr(self.shapes[0], fn_name)(arg)
         outs = [getattr(s, fn_name)(arg[b : b + 1]) for b, s in enumerate(self.shapes)]
@@ -573,6 +759,8 @@ class FormationCore:
         update_counters(
             crit, self.curve_dist, nearest, self.formed_run, self.min_pair, self.gap_error, want
         )
+        if self._moves:
+            self._frame_fields()
 
     def formation_infos(self) -> dict[str, NDArray]:
         """Swarm-level formation infos, each ``(B,)``: ``formed`` (the success criterion's
