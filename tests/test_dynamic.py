@@ -4,8 +4,10 @@ Breathing-v1, and a static schedule as the static v1 task."""
 
 from __future__ import annotations
 
+import pickle
 import warnings
 
+import gymnasium as gym
 import numpy as np
 import pettingzoo
 import pytest
@@ -275,3 +277,14 @@ def test_pettingzoo_checkers_on_the_dynamic_ids(env_id):
         parallel_seed_test(lambda: pettingzoo.make("parallel", env_id), num_cycles=20)
         seed_test(lambda: pettingzoo.make("aec", env_id), num_cycles=20)
     render_test(lambda render_mode=None: pettingzoo.make("aec", env_id, render_mode=render_mode))
+
+
+def test_a_moving_vector_env_pickles_and_goes_on_identically():
+    v = gym.make_vec("formation_env/Moving-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    v.reset(seed=0)
+    act = np.random.default_rng(0).uniform(-1, 1, v.action_space.shape).astype(np.float32)
+    for _ in range(5):
+        v.step(act)
+    w = pickle.loads(pickle.dumps(v))
+    for _ in range(3):
+        np.testing.assert_array_equal(v.step(act)[0], w.step(act)[0])
