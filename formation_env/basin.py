@@ -49,6 +49,7 @@ class BasinResult:
         tol: success distance.
         t_max: time budget.
         seed: seed of the starts.
+        steps: time steps simulated (the run stops once every start has arrived).
     """
 
     shape_name: str
@@ -60,6 +61,7 @@ class BasinResult:
     tol: float
     t_max: float
     seed: int | None
+    steps: int = 0
 
     @property
     def success_rate(self) -> float:
@@ -108,6 +110,7 @@ def basin_study(
     params: ControllerParams | None = None,
     progress: bool = False,
     seed: int | None = None,
+    min_steps: int = 0,
 ) -> BasinResult:
     """Run the basin study for one shape and one phase-1 law.
 
@@ -122,6 +125,9 @@ def basin_study(
         params: base controller parameters (``phase1_law`` is overridden by ``law``).
         progress: tqdm bar over time steps.
         seed: recorded in the result only (for the report).
+        min_steps: simulate at least this many steps even when every start has arrived
+            (a chunk of a distributed study runs as long as the whole study would, so that
+            the robust law's fallback flags match the local run's).
 
     Returns:
         A :class:`BasinResult`.
@@ -130,6 +136,8 @@ def basin_study(
         raise ValueError(f"unknown law {law!r}; use 'paper' or 'robust'")
     if not math.isfinite(tol) or tol <= 0:
         raise ValueError(f"tol must be positive, got {tol!r}")
+    if isinstance(min_steps, bool) or int(min_steps) != min_steps or min_steps < 0:
+        raise ValueError(f"min_steps must be an integer >= 0, got {min_steps!r}")
     if isinstance(starts, int | np.integer):
         if rng is None:
             raise ValueError("a number of starts needs an rng (numpy.random.Generator)")
@@ -157,7 +165,7 @@ def basin_study(
             hit = np.nonzero(todo)[0][d <= tol]
             reached[hit] = True
             reach_time[hit] = step * dt
-        return bool(reached.all())
+        return bool(reached.all()) and step >= min_steps
 
     res = simulate(shape, p, xy[:, None, :], t_max, dt, progress=progress, stop_when=stop_when)
     return BasinResult(
@@ -170,6 +178,7 @@ def basin_study(
         tol=tol,
         t_max=t_max,
         seed=seed,
+        steps=int(res.fallback.shape[0] - 1),
     )
 
 

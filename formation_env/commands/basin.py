@@ -54,6 +54,25 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "checkout: its docs/figures)",
     )
     p.add_argument("--no-figure", action="store_true", help="skip the map")
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: one batched simulation; ray: the starts split over Ray tasks (same "
+        "result; needs the rllib extra)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="K",
+        help="--backend ray: number of Ray tasks (default: the CPUs of the Ray cluster)",
+    )
+    p.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="--backend ray: join this Ray cluster ('auto': the one `ray start --head` "
+        "started; default: start Ray on this machine)",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
     return p
@@ -106,6 +125,17 @@ def _validate(args: argparse.Namespace) -> None:
             f"{args.starts} starts x {_BYTES_PER_START_STEP} B), more than half of this "
             f"machine's {budget * 2 / 2**30:.3g} GiB: use fewer starts or a shorter --t-max"
         )
+    backend = getattr(args, "backend", "local")
+    workers, address = getattr(args, "workers", None), getattr(args, "address", None)
+    if backend != "ray":
+        if workers is not None or address is not None:
+            raise CommandError("--workers and --address need --backend ray")
+        return
+    if workers is not None:
+        require_positive("--workers", workers, integer=True)
+    from formation_env.ray_backend import import_ray
+
+    import_ray()  # missing extra: one line naming it, before any work
 
 
 def run(args: argparse.Namespace) -> int:
@@ -120,16 +150,15 @@ def run(args: argparse.Namespace) -> int:
         out = check_writable(args.out or default_out("basin")[0])
     shape = _load(args.shape, args.seed)
     rng = np.random.default_rng(args.seed)
-    result = basin_study(
-        shape,
-        args.law,
-        args.starts,
-        rng,
-        t_max=args.t_max,
-        tol=args.tol,
-        progress=not args.json,
-        seed=args.seed,
-    )
+    options = {"t_max": args.t_max, "tol": args.tol, "seed": args.seed}
+    if getattr(args, "backend", "local") == "ray":
+        from formation_env.basin_ray import basin_study_ray
+
+        result = basin_study_ray(
+            shape, args.law, args.starts, rng, workers=args.workers, address=args.address, **options
+        )
+    else:
+        result = basin_study(shape, args.law, args.starts, rng, progress=not args.json, **options)
     summary = result.summary()
     if args.shape == "random" or os.path.isfile(args.shape):
         summary["shape"] = args.shape if args.shape == "random" else os.path.basename(args.shape)

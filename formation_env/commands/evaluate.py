@@ -121,10 +121,23 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--video", action="store_true", help="also write a GIF of the first episode")
     p.add_argument(
         "--backend",
-        choices=("auto", "env", "batch"),
+        choices=("auto", "env", "batch", "ray"),
         default="auto",
         help="env: one ParallelEnv episode after another; batch: all seeds in the batched core "
-        "(same records, faster); auto: batch where the policy supports it",
+        "(same records, faster); auto: batch where the policy supports it; ray: the seeds "
+        "split over Ray tasks (each auto; same records; needs the rllib extra)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="K",
+        help="--backend ray: number of Ray tasks (default: the CPUs of the Ray cluster)",
+    )
+    p.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="--backend ray: join this Ray cluster ('auto': the one `ray start --head` "
+        "started; default: start Ray on this machine)",
     )
     p.add_argument(
         "--reproduce",
@@ -218,7 +231,22 @@ def _plan(
 
         load_shape(args.shape)  # a bad name or file fails before any rollout
     preflight_policies(specs, "formation-env evaluate")
+    _check_ray_options(args)
     return specs, tasks, episodes, out, docs
+
+
+def _check_ray_options(args: argparse.Namespace) -> None:
+    """``--workers``/``--address`` belong to ``--backend ray``, which needs Ray installed."""
+    workers, address = getattr(args, "workers", None), getattr(args, "address", None)
+    if args.backend != "ray":
+        if workers is not None or address is not None:
+            raise CommandError("--workers and --address need --backend ray")
+        return
+    if workers is not None and workers < 1:
+        raise CommandError(f"--workers must be >= 1, got {workers}")
+    from formation_env.ray_backend import import_ray
+
+    import_ray()  # missing extra: one line naming it, before any rollout
 
 
 def run(args: argparse.Namespace) -> int:
@@ -248,14 +276,26 @@ def run(args: argparse.Namespace) -> int:
     results: dict[str, dict[str, Any]] = {}
     for label, kwargs in tasks:
         task_specs = specs + (_shipped_ppo(label) if args.main else [])
-        results[label] = compare(
-            task_specs,
-            kwargs,
-            seeds,
-            backend=args.backend,
-            progress=True,
-            task_label=label,
-        )
+        if args.backend == "ray":
+            from formation_env.baselines.distributed import compare_ray
+
+            results[label] = compare_ray(
+                task_specs,
+                kwargs,
+                seeds,
+                workers=args.workers,
+                address=args.address,
+                task_label=label,
+            )
+        else:
+            results[label] = compare(
+                task_specs,
+                kwargs,
+                seeds,
+                backend=args.backend,
+                progress=True,
+                task_label=label,
+            )
     reproduction = None
     repro_records = None
     if args.main or args.reproduce:

@@ -1,0 +1,43 @@
+"""The Ray options without Ray: one line naming the extra, exit code 2 (main suite)."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import pytest
+
+from formation_env.cli import main
+
+_HAS_RAY = importlib.util.find_spec("ray") is not None
+
+
+def _one_line_error(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Traceback" not in err
+    return err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["evaluate", "--policy", "zero", "--task", "ellipse5", "--episodes", "1", "--workers", "2"],
+        ["basin", "--shape", "star", "--starts", "4", "--address", "auto"],
+    ],
+)
+def test_ray_options_need_the_ray_backend(capsys, tmp_path, argv):
+    err = _one_line_error(capsys, [*argv, "--out", str(tmp_path)])
+    assert "need --backend ray" in err
+
+
+@pytest.mark.skipif(_HAS_RAY, reason="Ray is installed here")
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["evaluate", "--policy", "zero", "--task", "ellipse5", "--episodes", "1"],
+        ["basin", "--shape", "star", "--starts", "4"],
+    ],
+)
+def test_ray_backend_without_ray_names_the_extra(capsys, tmp_path, argv):
+    err = _one_line_error(capsys, [*argv, "--backend", "ray", "--out", str(tmp_path)])
+    assert 'pip install "formation-env[rllib]"' in err
