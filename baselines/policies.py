@@ -229,7 +229,9 @@ def load_policy_spec(spec: str, env: Any) -> Any:
     Args:
         spec: ``analytic`` (alias ``paper``: the printed law with its errata fixed),
             ``robust`` (the robust phase-1 variant), ``random``, ``zero``, or
-            ``ppo:PATH`` (a PPO checkpoint; needs the training package).
+            ``ppo:PATH`` (a PPO checkpoint; needs the training package) or ``rllib:PATH``
+            (an RLlib checkpoint folder of :mod:`formation_env.training.rllib_ppo`; needs
+            the rllib extra).
         env: the ParallelEnv the policy will act in.
 
     Returns:
@@ -258,6 +260,8 @@ def load_policy_spec(spec: str, env: Any) -> Any:
                 f"({exc})"
             ) from exc
         return PPOPolicy.load(path, env)
+    if spec.startswith("rllib:"):
+        return _load_rllib(spec, env)
     name = _ALIASES.get(spec, spec)
     if name == "analytic":
         from formation_env.baselines.analytic import AnalyticPolicy
@@ -276,12 +280,33 @@ def load_policy_spec(spec: str, env: Any) -> Any:
     )
 
 
+def _load_rllib(spec: str, env: Any) -> Any:
+    """``rllib:PATH``: the shared RLModule of an RLlib checkpoint folder (the rllib extra)."""
+    path = spec[len("rllib:") :]
+    if not path:
+        raise ValueError("'rllib:' needs a checkpoint folder, e.g. rllib:runs/RUN/final")
+    try:
+        import ray.rllib  # noqa: F401
+
+        from formation_env.training.rllib_policy import RLlibPolicy
+    except ImportError as exc:
+        raise ImportError(
+            f'policy {spec!r} needs RLlib: pip install "formation-env[rllib]" ({exc})'
+        ) from None
+    return RLlibPolicy(path, env)
+
+
+def _is_checkpoint_spec(spec: str) -> bool:
+    return spec.startswith(("ppo:", "rllib:"))
+
+
 def policy_factory(spec: str) -> Any:
     """``env -> policy`` for a spec (checked now, so a typo fails before any rollout)."""
     name = _ALIASES.get(spec.strip(), spec.strip()) if isinstance(spec, str) else spec
-    if not isinstance(name, str) or not (name in POLICY_NAMES or name.startswith("ppo:")):
+    if not isinstance(name, str) or not (name in POLICY_NAMES or _is_checkpoint_spec(name)):
         raise ValueError(
-            f"unknown policy {spec!r}; known policies: {', '.join(POLICY_NAMES)}, ppo:PATH"
+            f"unknown policy {spec!r}; known policies: {', '.join(POLICY_NAMES)}, ppo:PATH, "
+            "rllib:PATH"
         )
 
     def factory(env: Any) -> Any:
@@ -298,6 +323,9 @@ def policy_label(spec: str) -> str:
         import os
 
         return "ppo:" + os.path.splitext(os.path.basename(spec[4:].rstrip("/\\")))[0]
+    if spec.startswith("rllib:"):  # RUN/final -> rllib:RUN/final (the run names the policy)
+        parts = spec[6:].replace("\\", "/").rstrip("/").split("/")
+        return "rllib:" + "/".join(parts[-2:])
     return _ALIASES.get(spec, spec)
 
 
@@ -316,8 +344,8 @@ def split_policy_specs(values: Sequence[str] | str | None) -> list[str]:
         parts: list[str] = []
         for frag in v.split(","):
             f = frag.strip()
-            known = f in POLICY_NAMES or f in _ALIASES or f.startswith("ppo:")
-            if parts and parts[-1].startswith("ppo:") and not known:
+            known = f in POLICY_NAMES or f in _ALIASES or _is_checkpoint_spec(f)
+            if parts and _is_checkpoint_spec(parts[-1]) and not known:
                 parts[-1] += "," + frag
             elif f:
                 parts.append(f)

@@ -41,3 +41,24 @@ def test_ray_options_need_the_ray_backend(capsys, tmp_path, argv):
 def test_ray_backend_without_ray_names_the_extra(capsys, tmp_path, argv):
     err = _one_line_error(capsys, [*argv, "--backend", "ray", "--out", str(tmp_path)])
     assert 'pip install "formation-env[rllib]"' in err
+
+
+def test_train_flags_of_the_other_recipe_are_refused(capsys, tmp_path):
+    out = ["--out", str(tmp_path)]
+    err = _one_line_error(capsys, ["train", "--backend", "rllib", "--num-swarms", "8", *out])
+    assert "--num-swarms is a flag of the SB3 recipe" in err
+    err = _one_line_error(capsys, ["train", "--num-env-runners", "2", *out])
+    assert "--num-env-runners is a flag of --backend rllib" in err
+
+
+@pytest.mark.skipif(_HAS_RAY, reason="Ray is installed here")
+def test_train_rllib_without_ray_names_the_extra(capsys, tmp_path):
+    err = _one_line_error(capsys, ["train", "--backend", "rllib", "--out", str(tmp_path)])
+    assert 'pip install "formation-env[rllib]"' in err
+    assert not any(tmp_path.iterdir())  # refused before the run folder exists
+
+
+@pytest.mark.skipif(_HAS_RAY, reason="Ray is installed here")
+def test_rllib_policy_without_ray_names_the_extra(capsys, tmp_path):
+    argv = ["evaluate", "--policy", f"rllib:{tmp_path}", "--episodes", "1", "--out", str(tmp_path)]
+    assert 'pip install "formation-env[rllib]"' in _one_line_error(capsys, argv)

@@ -372,6 +372,9 @@ def preflight_policies(specs: list[str], prog: str) -> None:
             naming the file and the problem).
     """
     for spec in specs:
+        if spec.startswith("rllib:") and spec[6:]:
+            _preflight_rllib(spec)
+            continue
         if not spec.startswith("ppo:") or not spec[4:]:
             continue
         try:
@@ -391,3 +394,16 @@ def preflight_policies(specs: list[str], prog: str) -> None:
                 f"{prog}: note: {spec} is the checkpoint shipped with the package ({path})",
                 file=sys.stderr,
             )
+
+
+def _preflight_rllib(spec: str) -> None:
+    """``rllib:PATH``: RLlib installed and PATH an RLlib checkpoint folder, before any rollout."""
+    try:
+        import ray.rllib  # noqa: F401
+
+        from formation_env.training.rllib_policy import check_rllib_checkpoint
+    except ImportError as exc:
+        raise ImportError(
+            f'{spec} needs RLlib: pip install "formation-env[rllib]" ({exc})'
+        ) from None
+    check_rllib_checkpoint(spec[6:])

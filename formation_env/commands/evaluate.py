@@ -91,8 +91,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--policy",
         action="append",
         metavar="SPEC",
-        help="analytic (the paper's law), robust, random, zero or ppo:PATH; repeatable or "
-        "comma-separated (default: analytic)",
+        help="analytic (the paper's law), robust, random, zero, ppo:PATH or rllib:PATH; "
+        "repeatable or comma-separated (default: analytic)",
     )
     p.add_argument(
         "--task",

@@ -25,6 +25,8 @@ import dataclasses
 import typing
 from typing import Any
 
+from formation_env.commands._io import CommandError
+
 __all__ = ["add_parser", "add_arguments", "args_from_namespace", "run"]
 
 
@@ -47,16 +49,39 @@ def _optional(conv: Any) -> Any:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add one flag per :class:`formation_env.training.ppo.Args` field to ``parser``."""
-    from formation_env.training.ppo import Args, field_docs
+    from formation_env.training.ppo import Args
 
-    docs = field_docs(Args)
-    hints = typing.get_type_hints(Args)
-    for f in dataclasses.fields(Args):
+    add_dataclass_arguments(parser, Args)
+
+
+def add_dataclass_arguments(
+    parser: argparse.ArgumentParser,
+    cls: type,
+    *,
+    skip: frozenset[str] = frozenset(),
+    suppress_defaults: bool = False,
+) -> None:
+    """One flag per field of the dataclass ``cls`` (types, defaults, field docstrings as help).
+
+    Args:
+        parser: where the flags go.
+        cls: an args dataclass of a recipe.
+        skip: fields that get no flag (already added by another recipe's dataclass).
+        suppress_defaults: leave flags that are not given out of the namespace (so that a
+            second recipe's fields are seen as given or not).
+    """
+    from formation_env.training.ppo import field_docs
+
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if f.name in skip:
+            continue
         hint = hints[f.name]
         flag = "--" + f.name.replace("_", "-")
         names = [flag, "--timesteps"] if f.name == "total_timesteps" else [flag]
-        default = f.default
-        help_text = f"{docs.get(f.name, '')} (default: {default})"
+        default = argparse.SUPPRESS if suppress_defaults else f.default
+        help_text = f"{docs.get(f.name, '')} (default: {f.default})"
         origin = typing.get_origin(hint)
         args_ = typing.get_args(hint)
         if hint is bool:
@@ -73,14 +98,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             parser.add_argument(*names, dest=f.name, type=conv, default=default, help=help_text)
 
 
+def dataclass_from_namespace(cls: type, ns: argparse.Namespace) -> Any:
+    """An instance of the args dataclass ``cls`` from parsed flags (absent ones: defaults)."""
+    values = {f.name: getattr(ns, f.name) for f in dataclasses.fields(cls) if hasattr(ns, f.name)}
+    if isinstance(values.get("net_arch"), list):
+        values["net_arch"] = tuple(values["net_arch"])
+    return cls(**values)
+
+
 def args_from_namespace(ns: argparse.Namespace) -> Any:
     """Build :class:`formation_env.training.ppo.Args` from parsed flags."""
     from formation_env.training.ppo import Args
 
-    values = {f.name: getattr(ns, f.name) for f in dataclasses.fields(Args) if hasattr(ns, f.name)}
-    if isinstance(values.get("net_arch"), list):
-        values["net_arch"] = tuple(values["net_arch"])
-    return Args(**values)
+    return dataclass_from_namespace(Args, ns)
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -91,17 +121,80 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    parser.add_argument(
+        "--backend",
+        choices=("sb3", "rllib"),
+        default="sb3",
+        help="sb3: the stable-baselines3 recipe (formation_env.training.ppo); rllib: the RLlib "
+        "recipe (formation_env.training.rllib_ppo, the rllib extra), on this machine or a Ray "
+        "cluster (--address); its own flags are marked (rllib)",
+    )
     try:
         add_arguments(parser)
+        _add_rllib_arguments(parser)
     except ImportError:  # training extras missing: keep the CLI usable
         parser.add_argument("rest", nargs=argparse.REMAINDER)
     parser.set_defaults(func=run)
     return parser
 
 
+def _add_rllib_arguments(parser: argparse.ArgumentParser) -> None:
+    """The RLlib recipe's flags that the SB3 recipe lacks (left out of the namespace when not
+    given, so that the SB3 recipe can refuse them)."""
+    from formation_env.training import ppo, rllib_ppo
+
+    shared = frozenset(f.name for f in dataclasses.fields(ppo.Args))
+    group = parser.add_argument_group("(rllib) flags of --backend rllib only")
+    add_dataclass_arguments(group, rllib_ppo.Args, skip=shared, suppress_defaults=True)
+
+
+def _rllib_args(ns: argparse.Namespace) -> Any:
+    """The RLlib recipe's Args; SB3-only flags that were changed are refused."""
+    from formation_env.training import ppo, rllib_ppo
+
+    own = {f.name for f in dataclasses.fields(rllib_ppo.Args)}
+    for f in dataclasses.fields(ppo.Args):
+        if f.name not in own and getattr(ns, f.name, f.default) != f.default:
+            flag = "--" + f.name.replace("_", "-")
+            raise CommandError(f"{flag} is a flag of the SB3 recipe; --backend rllib has none")
+    return dataclass_from_namespace(rllib_ppo.Args, ns)
+
+
+def _run_rllib(ns: argparse.Namespace) -> int:
+    from formation_env.commands._io import check_writable
+    from formation_env.training.rllib_ppo import train, validate_args
+
+    train_args = _rllib_args(ns)
+    validate_args(train_args)  # before Ray starts or the run folder exists
+    check_writable(train_args.out)
+    from formation_env.ray_backend import import_ray
+
+    import_ray()
+    res = train(train_args)
+    print(f"run directory: {res.run_dir}")
+    print(f"final checkpoint: {res.final_path} (evaluate it with --policy rllib:PATH)")
+    print(f"robot-steps: {res.num_timesteps}, training wall time: {res.wall_s:.1f} s")
+    if res.history:
+        last = res.history[-1]
+        print(
+            f"last evaluation: success {last['success_rate']:.2f}, "
+            f"final distance {last['final_mean_distance']:.4f}"
+        )
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Train, print where the checkpoints went and the wall time."""
     from formation_env.commands._io import TRAIN_HINT, check_writable, preflight_policies
+
+    if getattr(args, "backend", "sb3") == "rllib":
+        return _run_rllib(args)
+    from formation_env.training import ppo, rllib_ppo
+
+    sb3_fields = {f.name for f in dataclasses.fields(ppo.Args)}
+    for f in dataclasses.fields(rllib_ppo.Args):
+        if f.name not in sb3_fields and f.name in vars(args):  # given (no default is stored)
+            raise CommandError(f"--{f.name.replace('_', '-')} is a flag of --backend rllib")
 
     try:
         from formation_env.training.ppo import train, validate_args

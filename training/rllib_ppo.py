@@ -1,0 +1,454 @@
+"""RLlib PPO with one policy shared by every robot: the recipe for one machine or a cluster.
+
+Run it as ``formation-env train --backend rllib --task ellipse5_v1 --timesteps 3000000`` or
+``python -m formation_env.training.rllib_ppo ...``. The same task names as the SB3 recipe
+(:mod:`formation_env.training.ppo`); everything the run does is in this file: the arguments
+(:class:`Args`), the env (RLlib's ``ParallelPettingZooEnv`` over the package's PettingZoo
+ParallelEnv, registered by :mod:`formation_env.training.rllib_env`), the algorithm config
+(:func:`build_config`, the standard ``PPOConfig`` calls on RLlib's new API stack), the loop
+with its metrics, evaluations and checkpoints (:func:`train`).
+
+Parameter sharing: every robot is an agent of the multi-agent env, and
+``multi_agent(policies={"shared"}, policy_mapping_fn=...)`` maps all of them to one RLModule,
+which therefore acts for all robots on their local observations and learns from all their
+rewards (the SB3 recipe's inductive bias, the RLlib way).
+
+Where it runs: by default ``ray.init()`` starts Ray embedded on this machine, nothing to set
+up; ``--address auto`` joins the cluster that ``ray start --head`` (and ``ray start
+--address HEAD:6379`` on the other machines) started. ``--num-env-runners`` sets the
+sampling processes, ``--num-envs-per-runner`` the envs each of them steps.
+
+Step counts (``total_timesteps``, ``train_batch_size``) count robot steps, as in the SB3
+recipe: one env step of an N-robot swarm is N robot steps (RLlib's agent steps).
+
+Outputs in ``OUT/RUN_NAME/``: ``progress.csv`` (one row per iteration), ``eval.csv`` (the
+periodic evaluations on held-out seeds, through the package's evaluation harness),
+TensorBoard logs under ``tb/``, the checkpoints ``checkpoints/last`` and ``final`` (RLlib
+checkpoint folders; ``formation-env evaluate --policy rllib:OUT/RUN_NAME/final``).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "Args",
+    "POLICY_ID",
+    "validate_args",
+    "run_directory",
+    "env_config",
+    "build_config",
+    "train",
+    "TrainResult",
+    "main",
+]
+
+#: the one policy (RLModule) every robot is mapped to
+POLICY_ID = "shared"
+#: file beside the RLlib checkpoint that records the task (read by ``rllib:PATH``)
+META_FILE = "formation_env.json"
+
+
+@dataclass
+class Args:
+    """Arguments of one RLlib PPO run (every field is a flag of ``formation-env train
+    --backend rllib``)."""
+
+    task: str = "ellipse5"
+    """task name: a baselines task (ellipse5, ellipse5_v1, star6, ...) or an id"""
+    total_timesteps: int = 6_000_000
+    """robot-steps to train for (RLlib's agent steps)"""
+    seed: int = 0
+    """seed of the run: torch, the env runners' env seeds and the random-shape pool"""
+    out: str = "runs"
+    """output directory; the run goes to OUT/RUN_NAME/"""
+    run_name: str | None = None
+    """run name (default: TASK__rllib__sSEED__TIME)"""
+    resume: str | None = None
+    """an RLlib checkpoint folder to continue from (weights, optimiser, step counts)"""
+    address: str | None = None
+    """Ray cluster to join ('auto': the one `ray start --head` started); default: start Ray here"""
+    num_cpus: int | None = None
+    """CPUs of the embedded Ray (default: all; ignored with --address)"""
+    num_env_runners: int = 1
+    """sampling processes (0: sample in the driver)"""
+    num_envs_per_runner: int = 1
+    """envs (swarms) each env runner steps"""
+    train_max_cycles: int = 400
+    """training episode length in steps (evaluation keeps the task's own)"""
+    train_batch_size: int = 20_480
+    """robot-steps per iteration (the batch of one PPO update)"""
+    minibatch_size: int = 2048
+    """minibatch size in robot-steps"""
+    num_epochs: int = 4
+    """PPO epochs per iteration"""
+    learning_rate: float = 1e-3
+    """Adam step size"""
+    gamma: float = 0.98
+    """discount (0.98 = a 2.5 s horizon at dt = 0.05)"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    clip_range: float = 0.2
+    """PPO clip range"""
+    ent_coef: float = 0.0
+    """entropy bonus"""
+    vf_coef: float = 0.5
+    """value loss weight"""
+    max_grad_norm: float = 0.5
+    """gradient clipping"""
+    net_arch: tuple[int, ...] = (64, 64)
+    """hidden layers of the actor and of the critic (separate networks)"""
+    w_distance: float = 1.0
+    """reward weight of the distance term"""
+    w_spring: float = 1.0
+    """reward weight of the spring term"""
+    w_tracking: float = 0.0
+    """reward weight of the phase-2 tracking term"""
+    w_effort: float = 0.0
+    """reward weight of the effort term"""
+    w_collision: float = 3.0
+    """reward weight of the collision term"""
+    eval_every: int = 10
+    """iterations between evaluations on held-out seeds (0: off)"""
+    eval_episodes: int = 16
+    """held-out evaluation seeds per evaluation"""
+    eval_seed_start: int = 900_000
+    """first held-out evaluation seed"""
+    checkpoint_every: int = 10
+    """iterations between resumable checkpoints (0: only the final one)"""
+    tensorboard: bool = True
+    """write TensorBoard scalars under the run directory"""
+    progress_bar: bool = True
+    """print one line per iteration"""
+
+
+# ---------------------------------------------------------------------------- checks
+_AT_LEAST_ONE = (
+    "total_timesteps",
+    "num_envs_per_runner",
+    "train_max_cycles",
+    "train_batch_size",
+    "minibatch_size",
+    "num_epochs",
+    "eval_episodes",
+)
+_AT_LEAST_ZERO = (
+    "seed",
+    "num_env_runners",
+    "eval_every",
+    "eval_seed_start",
+    "checkpoint_every",
+)
+_POSITIVE = ("learning_rate", "clip_range", "max_grad_norm")
+_NON_NEGATIVE = (
+    "ent_coef",
+    "vf_coef",
+    "w_distance",
+    "w_spring",
+    "w_tracking",
+    "w_effort",
+    "w_collision",
+)
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def validate_args(args: Args) -> None:
+    """Refuse arguments that cannot train, before Ray starts or a folder is made.
+
+    Raises:
+        ValueError: naming the flag, the value and the allowed range; an unknown task; a
+            run name that is not one folder name.
+        FileNotFoundError: ``resume`` names no RLlib checkpoint folder.
+    """
+    for name in _AT_LEAST_ONE + _AT_LEAST_ZERO:
+        v = getattr(args, name)
+        low = 1 if name in _AT_LEAST_ONE else 0
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise ValueError(f"{_flag(name)} must be an integer >= {low}, got {v!r}")
+    for name in _POSITIVE + _NON_NEGATIVE:
+        v = getattr(args, name)
+        ok = isinstance(v, (int, float)) and math.isfinite(v)
+        if not (ok and (v > 0 if name in _POSITIVE else v >= 0)):
+            bound = "> 0" if name in _POSITIVE else ">= 0"
+            raise ValueError(f"{_flag(name)} must be a finite number {bound}, got {v!r}")
+    if not (math.isfinite(args.gamma) and 0.0 < args.gamma <= 1.0):
+        raise ValueError(f"--gamma must be in (0, 1], got {args.gamma!r}")
+    if not (math.isfinite(args.gae_lambda) and 0.0 <= args.gae_lambda <= 1.0):
+        raise ValueError(f"--gae-lambda must be in [0, 1], got {args.gae_lambda!r}")
+    n = _n_robots(args.task)  # an unknown task fails here, listing the known ones
+    if args.minibatch_size * n > args.train_batch_size:
+        raise ValueError(
+            f"--minibatch-size ({args.minibatch_size}) must not exceed --train-batch-size "
+            f"({args.train_batch_size}) / robots ({n}): RLlib checks it against the batch's "
+            "env steps"
+        )
+    if args.num_cpus is not None and args.num_cpus < 1:
+        raise ValueError(f"--num-cpus must be an integer >= 1, got {args.num_cpus!r}")
+    if not args.net_arch or any(int(h) < 1 for h in args.net_arch):
+        raise ValueError(f"--net-arch needs layer sizes >= 1, got {list(args.net_arch)}")
+    name = args.run_name
+    if name is not None and (name in ("", ".", "..") or os.path.basename(name) != name):
+        raise ValueError(f"--run-name must be a single folder name inside --out, got {name!r}")
+    if args.resume is not None and not (Path(args.resume) / "rllib_checkpoint.json").is_file():
+        raise FileNotFoundError(f"--resume {args.resume!r} is not an RLlib checkpoint folder")
+
+
+def _n_robots(task: str) -> int:
+    from formation_env.config import TaskConfig
+    from formation_env.training.ppo import task_env_kwargs
+
+    return TaskConfig.from_kwargs(**task_env_kwargs(task)).n_robots
+
+
+def run_directory(args: Args) -> Path:
+    """``OUT/RUN_NAME``, or the resumed run's folder when resuming ``RUN/checkpoints/last``."""
+    if args.resume:
+        ckpt = Path(args.resume).resolve()
+        if ckpt.parent.name == "checkpoints":
+            return ckpt.parent.parent
+    name = args.run_name or f"{args.task}__rllib__s{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
+    return Path(args.out) / name
+
+
+# ---------------------------------------------------------------------------- config
+def env_config(args: Args, pool_seed: int | None = None) -> dict[str, Any]:
+    """The ``env_config`` of :data:`~formation_env.training.rllib_env.MULTI_AGENT_ENV`."""
+    return {
+        "task": args.task,
+        "pool_seed": args.seed if pool_seed is None else pool_seed,
+        "max_cycles": args.train_max_cycles,
+        "reward_weights": {
+            "distance": args.w_distance,
+            "spring": args.w_spring,
+            "tracking": args.w_tracking,
+            "effort": args.w_effort,
+            "collision": args.w_collision,
+        },
+    }
+
+
+def _policy_mapping(agent_id: Any, episode: Any = None, **kwargs: Any) -> str:
+    """Every robot acts with the one shared policy."""
+    return POLICY_ID
+
+
+def build_config(args: Args) -> Any:
+    """The ``PPOConfig`` of the run (new API stack; one RLModule shared by every robot)."""
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+
+    from formation_env.training.rllib_env import MULTI_AGENT_ENV
+
+    n = _n_robots(args.task)
+    batch_env_steps = max(1, args.train_batch_size // n)  # RLlib's batch counts env steps
+    per_runner = max(1, args.num_env_runners) * args.num_envs_per_runner
+    return (
+        PPOConfig()
+        .environment(MULTI_AGENT_ENV, env_config=env_config(args), clip_actions=True)
+        .multi_agent(policies={POLICY_ID}, policy_mapping_fn=_policy_mapping)
+        .env_runners(
+            num_env_runners=args.num_env_runners,
+            num_envs_per_env_runner=args.num_envs_per_runner,
+            rollout_fragment_length=max(1, math.ceil(batch_env_steps / per_runner)),
+        )
+        .training(
+            train_batch_size_per_learner=batch_env_steps,
+            minibatch_size=args.minibatch_size,
+            num_epochs=args.num_epochs,
+            lr=args.learning_rate,
+            gamma=args.gamma,
+            lambda_=args.gae_lambda,
+            clip_param=args.clip_range,
+            entropy_coeff=args.ent_coef,
+            vf_loss_coeff=args.vf_coef,
+            grad_clip=args.max_grad_norm,
+        )
+        .rl_module(
+            model_config=DefaultModelConfig(
+                fcnet_hiddens=list(args.net_arch), fcnet_activation="tanh", vf_share_layers=False
+            )
+        )
+        .debugging(seed=args.seed)
+    )
+
+
+# ---------------------------------------------------------------------------- loop
+@dataclass
+class TrainResult:
+    """What :func:`train` returns.
+
+    Attributes:
+        run_dir: the run's directory.
+        final_path: the final RLlib checkpoint folder.
+        wall_s: wall time of the training iterations in seconds.
+        num_timesteps: robot-steps sampled (cumulative over resumes).
+        iterations: training iterations done (cumulative).
+        history: the periodic evaluations (``robot_steps``, ``success_rate`` ...).
+    """
+
+    run_dir: Path
+    final_path: Path
+    wall_s: float
+    num_timesteps: int
+    iterations: int
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+def _append_csv(path: Path, row: dict[str, Any]) -> None:
+    new = not path.exists()
+    with path.open("a", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(row))
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+
+
+def _save(algo: Any, path: Path, meta: dict[str, Any]) -> Path:
+    """An RLlib checkpoint folder with the task beside it (written last: a folder with the
+    file is complete)."""
+    algo.save_to_path(str(path.resolve()))
+    tmp = path / f".{META_FILE}.part"
+    tmp.write_text(json.dumps(meta, indent=1))
+    os.replace(tmp, path / META_FILE)
+    return path
+
+
+def _read_meta(checkpoint: str | os.PathLike[str]) -> dict[str, Any]:
+    path = Path(checkpoint) / META_FILE
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def _evaluate(algo: Any, args: Args) -> dict[str, float]:
+    """The shared policy on held-out seeds, through the package's evaluation harness."""
+    from formation_env.baselines.evaluate import evaluate
+    from formation_env.training.ppo import task_env_kwargs
+    from formation_env.training.rllib_policy import RLlibPolicy
+
+    module = algo.get_module(POLICY_ID)
+    kwargs = task_env_kwargs(args.task, pool_seed=args.seed + 1)
+    kwargs["reward_weights"] = env_config(args)["reward_weights"]
+    seeds = list(range(args.eval_seed_start, args.eval_seed_start + args.eval_episodes))
+    res = evaluate(lambda env: RLlibPolicy(module, env), kwargs, seeds)
+    keys = ("success_rate", "final_mean_distance", "saturated_spring_error", "mean_return")
+    return {k: float(res.summary[k]) for k in keys}
+
+
+def _counters(result: dict[str, Any]) -> tuple[int, int]:
+    """(robot-steps, env steps) sampled over the algorithm's lifetime (restored on resume)."""
+    runners = result.get("env_runners", {})
+    robot = int(runners.get("num_module_steps_sampled_lifetime", {}).get(POLICY_ID, 0) or 0)
+    env = int(runners.get("num_env_steps_sampled_lifetime", 0) or 0)
+    return robot, env
+
+
+def _robot_return(result: dict[str, Any]) -> float:
+    """Mean per-robot episode return of the iteration's finished episodes (NaN if none)."""
+    per_agent = result.get("env_runners", {}).get("agent_episode_returns_mean", {})
+    return float(np.mean(list(per_agent.values()))) if per_agent else math.nan
+
+
+def train(args: Args) -> TrainResult:
+    """Run (or resume) one RLlib PPO run; write metrics, evaluations and checkpoints."""
+    from formation_env.ray_backend import init_ray
+    from formation_env.training.rllib_env import register_rllib_envs
+
+    validate_args(args)
+    run_dir = run_directory(args)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=1))
+    init_ray(args.address, args.num_cpus)
+    register_rllib_envs()
+    algo = build_config(args).build_algo()
+    if args.resume:
+        algo.restore_from_path(str(Path(args.resume).resolve()))
+    writer = None
+    if args.tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(run_dir / "tb"))
+    meta = {"task": args.task, "env_config": env_config(args), "policy_id": POLICY_ID}
+    history: list[dict[str, float]] = []
+    robot_steps = int(_read_meta(args.resume).get("robot_steps", 0)) if args.resume else 0
+    wall = 0.0
+    try:
+        while robot_steps < args.total_timesteps:
+            t0 = time.perf_counter()
+            result = algo.train()
+            wall += time.perf_counter() - t0
+            robot_steps, env_steps = _counters(result)
+            it = int(algo.iteration)
+            row = {
+                "iteration": it,
+                "robot_steps": robot_steps,
+                "env_steps": env_steps,
+                "robot_return_mean": _robot_return(result),
+                "wall_s": round(wall, 3),
+            }
+            _append_csv(run_dir / "progress.csv", row)
+            if writer is not None:
+                if math.isfinite(row["robot_return_mean"]):
+                    writer.add_scalar(
+                        "rollout/robot_return_mean", row["robot_return_mean"], robot_steps
+                    )
+            if args.progress_bar:
+                print(
+                    f"iter {it}: {robot_steps} robot-steps, return "
+                    f"{row['robot_return_mean']:.2f} per robot, {wall:.0f} s",
+                    flush=True,
+                )
+            last = robot_steps >= args.total_timesteps
+            if args.eval_every and (it % args.eval_every == 0 or last):
+                ev = {"iteration": it, "robot_steps": robot_steps, **_evaluate(algo, args)}
+                history.append(ev)
+                _append_csv(run_dir / "eval.csv", ev)
+                if writer is not None:
+                    for k, v in ev.items():
+                        writer.add_scalar(f"eval/{k}", v, robot_steps)
+            if args.checkpoint_every and it % args.checkpoint_every == 0:
+                _save(algo, run_dir / "checkpoints" / "last", {**meta, "robot_steps": robot_steps})
+        final = _save(algo, run_dir / "final", {**meta, "robot_steps": robot_steps})
+        if args.checkpoint_every:
+            _save(algo, run_dir / "checkpoints" / "last", {**meta, "robot_steps": robot_steps})
+        iterations = int(algo.iteration)
+    finally:
+        if writer is not None:
+            writer.close()
+        algo.stop()
+    return TrainResult(run_dir, final, wall, robot_steps, iterations, history)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m formation_env.training.rllib_ppo``: the flags of ``train --backend rllib``."""
+    import argparse
+
+    from formation_env.commands._io import OneLineArgumentParser, run_guarded
+    from formation_env.commands.train import add_dataclass_arguments, dataclass_from_namespace
+
+    parser = OneLineArgumentParser(
+        prog="python -m formation_env.training.rllib_ppo", description=__doc__
+    )
+    add_dataclass_arguments(parser, Args, field_docs_of=Args)
+
+    def run(ns: argparse.Namespace) -> int:
+        res = train(dataclass_from_namespace(Args, ns))
+        print(f"saved {res.final_path} ({res.num_timesteps} robot-steps, {res.wall_s:.0f} s)")
+        return 0
+
+    return run_guarded(run, parser.parse_args(argv), "python -m formation_env.training.rllib_ppo")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
