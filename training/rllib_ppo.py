@@ -11,7 +11,9 @@ with its metrics, evaluations and checkpoints (:func:`train`).
 Parameter sharing: every robot is an agent of the multi-agent env, and
 ``multi_agent(policies={"shared"}, policy_mapping_fn=...)`` maps all of them to one RLModule,
 which therefore acts for all robots on their local observations and learns from all their
-rewards (the SB3 recipe's inductive bias, the RLlib way).
+rewards (the SB3 recipe's inductive bias, the RLlib way). The reward is the task's own env
+reward; the SB3 recipe's shaping terms and observation features live in its VecEnv adapter
+and are not used here.
 
 Where it runs: by default ``ray.init()`` starts Ray embedded on this machine, nothing to set
 up; ``--address auto`` joins the cluster that ``ray start --head`` (and ``ray start
@@ -108,16 +110,6 @@ class Args:
     """gradient clipping"""
     net_arch: tuple[int, ...] = (64, 64)
     """hidden layers of the actor and of the critic (separate networks)"""
-    w_distance: float = 1.0
-    """reward weight of the distance term"""
-    w_spring: float = 1.0
-    """reward weight of the spring term"""
-    w_tracking: float = 0.0
-    """reward weight of the phase-2 tracking term"""
-    w_effort: float = 0.0
-    """reward weight of the effort term"""
-    w_collision: float = 3.0
-    """reward weight of the collision term"""
     eval_every: int = 10
     """iterations between evaluations on held-out seeds (0: off)"""
     eval_episodes: int = 16
@@ -153,11 +145,6 @@ _POSITIVE = ("learning_rate", "clip_range", "max_grad_norm")
 _NON_NEGATIVE = (
     "ent_coef",
     "vf_coef",
-    "w_distance",
-    "w_spring",
-    "w_tracking",
-    "w_effort",
-    "w_collision",
 )
 
 
@@ -225,18 +212,15 @@ def run_directory(args: Args) -> Path:
 
 # ---------------------------------------------------------------------------- config
 def env_config(args: Args, pool_seed: int | None = None) -> dict[str, Any]:
-    """The ``env_config`` of :data:`~formation_env.training.rllib_env.MULTI_AGENT_ENV`."""
+    """The ``env_config`` of :data:`~formation_env.training.rllib_env.MULTI_AGENT_ENV`.
+
+    The reward is the task's own (the one ``evaluate`` reports as ``mean_return``); only
+    the episode length is the training one.
+    """
     return {
         "task": args.task,
         "pool_seed": args.seed if pool_seed is None else pool_seed,
         "max_cycles": args.train_max_cycles,
-        "reward_weights": {
-            "distance": args.w_distance,
-            "spring": args.w_spring,
-            "tracking": args.w_tracking,
-            "effort": args.w_effort,
-            "collision": args.w_collision,
-        },
     }
 
 
@@ -339,7 +323,6 @@ def _evaluate(algo: Any, args: Args) -> dict[str, float]:
 
     module = algo.get_module(POLICY_ID)
     kwargs = task_env_kwargs(args.task, pool_seed=args.seed + 1)
-    kwargs["reward_weights"] = env_config(args)["reward_weights"]
     seeds = list(range(args.eval_seed_start, args.eval_seed_start + args.eval_episodes))
     res = evaluate(lambda env: RLlibPolicy(module, env), kwargs, seeds)
     keys = ("success_rate", "final_mean_distance", "saturated_spring_error", "mean_return")
