@@ -247,6 +247,9 @@ def build_config(args: Args) -> Any:
             num_env_runners=args.num_env_runners,
             num_envs_per_env_runner=args.num_envs_per_runner,
             rollout_fragment_length=max(1, math.ceil(batch_env_steps / per_runner)),
+            # RLlib drops a runner's samples after 60 s by default: on a loaded machine that
+            # silently loses whole iterations
+            sample_timeout_s=600.0,
         )
         .training(
             train_batch_size_per_learner=batch_env_steps,
@@ -423,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = OneLineArgumentParser(
         prog="python -m formation_env.training.rllib_ppo", description=__doc__
     )
-    add_dataclass_arguments(parser, Args, field_docs_of=Args)
+    add_dataclass_arguments(parser, Args)
 
     def run(ns: argparse.Namespace) -> int:
         res = train(dataclass_from_namespace(Args, ns))
