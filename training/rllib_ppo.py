@@ -52,6 +52,7 @@ __all__ = [
     "build_config",
     "train",
     "TrainResult",
+    "plot_run",
     "main",
 ]
 
@@ -414,6 +415,46 @@ def train(args: Args) -> TrainResult:
             writer.close()
         algo.stop()
     return TrainResult(run_dir, final, wall, robot_steps, iterations, history)
+
+
+def plot_run(run_dir: str | os.PathLike[str], path: str | os.PathLike[str]) -> None:
+    """The learning curve of a run: training return per robot and held-out success.
+
+    Args:
+        run_dir: the run's folder (its ``progress.csv`` and, if evaluated, ``eval.csv``).
+        path: the PNG to write.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def rows(name: str) -> list[dict[str, str]]:
+        f = Path(run_dir) / name
+        if not f.is_file():
+            return []
+        with f.open(newline="") as fh:
+            return list(csv.DictReader(fh))
+
+    progress, evals = rows("progress.csv"), rows("eval.csv")
+    if not progress:
+        raise FileNotFoundError(f"{run_dir} has no progress.csv")
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    x = [int(r["robot_steps"]) / 1e6 for r in progress]
+    ax.plot(x, [float(r["robot_return_mean"]) for r in progress], color="C0", lw=1)
+    ax.set_xlabel("robot-steps (millions)")
+    ax.set_ylabel("training return per robot", color="C0")
+    if evals:
+        right = ax.twinx()
+        ex = [int(r["robot_steps"]) / 1e6 for r in evals]
+        right.plot(ex, [float(r["success_rate"]) for r in evals], "o-", color="C3", ms=3)
+        right.plot(ex, [float(r["final_mean_distance"]) for r in evals], "s--", color="C2", ms=3)
+        right.set_ylabel("held-out: success (o), final distance (s)")
+        right.set_ylim(bottom=0)
+    ax.set_title(f"RLlib PPO: {Path(run_dir).name}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
