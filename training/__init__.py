@@ -9,11 +9,23 @@ Modules (imported lazily, so ``import formation_env.training`` does not pull in 
   fixed.
 - :mod:`formation_env.training.policy`: checkpoint I/O and ``PPOPolicy`` (``ppo:PATH`` in evaluate).
 - :mod:`formation_env.training.callbacks`: progress bar, metrics, periodic evaluation, checkpoints.
+- :mod:`formation_env.training.rllib_ppo`: the RLlib recipe (``formation-env train --backend
+  rllib``; extra ``[rllib]``), with :mod:`~formation_env.training.rllib_env` (the envs for RLlib)
+  and :mod:`~formation_env.training.rllib_policy` (``rllib:PATH`` in evaluate).
 """
 
 from __future__ import annotations
 
-__all__ = ["ppo", "vec_adapter", "supersuit_compat", "policy", "callbacks"]
+__all__ = [
+    "ppo",
+    "vec_adapter",
+    "supersuit_compat",
+    "policy",
+    "callbacks",
+    "rllib_ppo",
+    "rllib_env",
+    "rllib_policy",
+]
 
 
 def __getattr__(name: str) -> object:
