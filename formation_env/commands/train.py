@@ -13,9 +13,14 @@ and the ``--timesteps`` alias, which tyro spells differently (``--flag/--no-flag
 tyro builds its own parser rather than a subparser of ``formation-env``; the 60 lines
 here cost no dependency.
 
+``--backend rllib`` runs the RLlib recipe of :mod:`formation_env.training.rllib_ppo` instead
+(the rllib extra): its own flags (``--num-env-runners``, ``--address`` ...) come from its
+args dataclass the same way, and each recipe refuses the flags that only the other one has.
+
 Example::
 
     formation-env train --task ellipse5 --timesteps 3000000 --seed 0 --out runs/
+    formation-env train --backend rllib --task ellipse5_v1 --num-env-runners 2 --out runs/
 """
 
 from __future__ import annotations
@@ -27,7 +32,14 @@ from typing import Any
 
 from formation_env.commands._io import CommandError
 
-__all__ = ["add_parser", "add_arguments", "args_from_namespace", "run"]
+__all__ = [
+    "add_parser",
+    "add_arguments",
+    "add_dataclass_arguments",
+    "args_from_namespace",
+    "dataclass_from_namespace",
+    "run",
+]
 
 
 def _bool(text: str) -> bool:
