@@ -3,9 +3,10 @@
 Why a module of its own: the harness, ``evaluate``, ``render`` and ``train --resume`` all
 accept the same specs and must parse them alike. A spec names either a policy of this
 package (``analytic``, ``robust``, ``random``, ``zero``) or a checkpoint of a trained one
-(``ppo:PATH``). Checkpoint loaders live in the training package, which builds on this
-one, so they are named here by import path (:data:`PPO_LOADER`) and imported only when a
-spec asks for them: the baselines never import the training code.
+(``ppo:PATH``, ``rllib:PATH``). Checkpoint loaders live in the training package, which
+builds on this one, so they are named here by import path (:data:`PPO_LOADER`,
+:data:`RLLIB_LOADER`) and imported only when a spec asks for them: the baselines never
+import the training code.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any
 __all__ = [
     "POLICY_NAMES",
     "PPO_LOADER",
+    "RLLIB_LOADER",
     "load_policy_spec",
     "policy_factory",
     "policy_label",
@@ -25,6 +27,10 @@ __all__ = [
 
 #: ``module:attribute`` of the class whose ``load(path, env)`` builds a ``ppo:PATH`` policy
 PPO_LOADER = "formation_env.training.policy:PPOPolicy"
+#: ``module:attribute`` of the class that ``(path, env)`` builds an ``rllib:PATH`` policy
+RLLIB_LOADER = "formation_env.training.rllib_policy:RLlibPolicy"
+#: the prefixes of checkpoint specs
+CHECKPOINT_PREFIXES = ("ppo:", "rllib:")
 
 
 def _load_attribute(target: str) -> Any:
@@ -48,7 +54,9 @@ def load_policy_spec(spec: str, env: Any) -> Any:
     Args:
         spec: ``analytic`` (alias ``paper``: the printed law with its errata fixed),
             ``robust`` (the robust phase-1 variant), ``random``, ``zero``, or
-            ``ppo:PATH`` (a PPO checkpoint; needs the training package).
+            ``ppo:PATH`` (a PPO checkpoint; needs the training package) or ``rllib:PATH``
+            (an RLlib checkpoint folder of :mod:`formation_env.training.rllib_ppo`; needs
+            the rllib extra).
         env: the ParallelEnv the policy will act in.
 
     Returns:
@@ -77,6 +85,8 @@ def load_policy_spec(spec: str, env: Any) -> Any:
                 f"({exc})"
             ) from exc
         return ppo_policy.load(path, env)
+    if spec.startswith("rllib:"):
+        return _load_rllib(spec, env)
     name = _ALIASES.get(spec, spec)
     if name == "analytic":
         from formation_env.baselines.analytic import AnalyticPolicy
@@ -99,12 +109,33 @@ def load_policy_spec(spec: str, env: Any) -> Any:
     )
 
 
+def _load_rllib(spec: str, env: Any) -> Any:
+    """``rllib:PATH``: the shared RLModule of an RLlib checkpoint folder (the rllib extra)."""
+    path = spec[len("rllib:") :]
+    if not path:
+        raise ValueError("'rllib:' needs a checkpoint folder, e.g. rllib:runs/RUN/final")
+    try:
+        import ray.rllib  # noqa: F401
+
+        rllib_policy = _load_attribute(RLLIB_LOADER)
+    except ImportError as exc:
+        raise ImportError(
+            f'policy {spec!r} needs RLlib: pip install "formation-env[rllib]" ({exc})'
+        ) from None
+    return rllib_policy(path, env)
+
+
+def _is_checkpoint_spec(spec: str) -> bool:
+    return spec.startswith(CHECKPOINT_PREFIXES)
+
+
 def policy_factory(spec: str) -> Any:
     """``env -> policy`` for a spec (checked now, so a typo fails before any rollout)."""
     name = _ALIASES.get(spec.strip(), spec.strip()) if isinstance(spec, str) else spec
-    if not isinstance(name, str) or not (name in POLICY_NAMES or name.startswith("ppo:")):
+    if not isinstance(name, str) or not (name in POLICY_NAMES or _is_checkpoint_spec(name)):
         raise ValueError(
-            f"unknown policy {spec!r}; known policies: {', '.join(POLICY_NAMES)}, ppo:PATH"
+            f"unknown policy {spec!r}; known policies: {', '.join(POLICY_NAMES)}, ppo:PATH, "
+            "rllib:PATH"
         )
 
     def factory(env: Any) -> Any:
@@ -121,6 +152,9 @@ def policy_label(spec: str) -> str:
         import os
 
         return "ppo:" + os.path.splitext(os.path.basename(spec[4:].rstrip("/\\")))[0]
+    if spec.startswith("rllib:"):  # RUN/final -> rllib:RUN/final (the run names the policy)
+        parts = spec[6:].replace("\\", "/").rstrip("/").split("/")
+        return "rllib:" + "/".join(parts[-2:])
     return _ALIASES.get(spec, spec)
 
 
@@ -139,8 +173,8 @@ def split_policy_specs(values: Sequence[str] | str | None) -> list[str]:
         parts: list[str] = []
         for frag in v.split(","):
             f = frag.strip()
-            known = f in POLICY_NAMES or f in _ALIASES or f.startswith("ppo:")
-            if parts and parts[-1].startswith("ppo:") and not known:
+            known = f in POLICY_NAMES or f in _ALIASES or _is_checkpoint_spec(f)
+            if parts and _is_checkpoint_spec(parts[-1]) and not known:
                 parts[-1] += "," + frag
             elif f:
                 parts.append(f)

@@ -56,26 +56,34 @@ def _optional(conv: Any) -> Any:
 
 
 def add_arguments(
-    parser: argparse.ArgumentParser,
+    parser: Any,
     cls: type,
     aliases: Mapping[str, Sequence[str]] | None = None,
+    *,
+    skip: frozenset[str] = frozenset(),
+    suppress_defaults: bool = False,
 ) -> None:
     """Add one ``--field-name`` flag per field of the dataclass ``cls`` to ``parser``.
 
     Args:
-        parser: the parser (or subparser) to extend.
+        parser: the parser, subparser or argument group to extend.
         cls: the args dataclass; ``bool`` fields take ``true/false``, ``tuple`` fields
             one or more integers, ``X | None`` fields also ``none``.
         aliases: field name -> extra flag spellings (e.g. ``--timesteps``).
+        skip: fields that get no flag (already added by another recipe's dataclass).
+        suppress_defaults: leave flags that are not given out of the namespace, so that
+            a front end with two recipes can tell which of a recipe's flags were given.
     """
     docs = field_docs(cls)
     hints = typing.get_type_hints(cls)
     aliases = aliases or {}
     for f in dataclasses.fields(cls):
+        if f.name in skip:
+            continue
         hint = hints[f.name]
         names = ["--" + f.name.replace("_", "-"), *aliases.get(f.name, ())]
-        default = f.default
-        help_text = f"{docs.get(f.name, '')} (default: {default})"
+        default = argparse.SUPPRESS if suppress_defaults else f.default
+        help_text = f"{docs.get(f.name, '')} (default: {f.default})"
         origin = typing.get_origin(hint)
         args_ = typing.get_args(hint)
         if hint is bool:
