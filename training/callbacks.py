@@ -271,11 +271,12 @@ class PeriodicEvalCallback(BaseCallback):
     def _act(self, obs: NDArray[np.float32]) -> NDArray[Any]:
         from stable_baselines3.common.vec_env import VecNormalize
 
-        from formation_env.training.policy import augment_obs
+        from formation_env.training.policy import augment_obs, central_state_dim, pad_state
 
         env = self.model.get_env()
         if self.extra_features:
             obs = augment_obs(obs)
+        obs = pad_state(obs, central_state_dim(self.meta))
         x = env.normalize_obs(obs) if isinstance(env, VecNormalize) else obs
         actions, _ = self.model.policy.predict(x, deterministic=True)
         return actions

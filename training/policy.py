@@ -38,6 +38,8 @@ __all__ = [
     "write_extras",
     "read_extras",
     "load_ppo",
+    "central_state_dim",
+    "pad_state",
 ]
 
 #: name of the extra zip member with the VecNormalize statistics and the task
@@ -66,6 +68,21 @@ def augment_obs(obs: NDArray[Any]) -> NDArray[np.float32]:
     f = x[..., OBS_INDEX["F"].start]
     extra = np.stack([np.tanh(sd / _FINE), np.tanh(f / _FINE)], axis=-1).astype(np.float32)
     return np.concatenate([x, extra], axis=-1)
+
+
+def central_state_dim(extras: Mapping[str, Any]) -> int:
+    """Size of the swarm-state part of a centralised-critic checkpoint's inputs (0: none)."""
+    return int((extras.get("central_critic") or {}).get("state_dim", 0))
+
+
+def pad_state(obs: NDArray[Any], state_dim: int) -> NDArray[np.float32]:
+    """Append ``state_dim`` zeros to each observation ``(M, D)``: the swarm-state slot of a
+    centralised-critic policy, which only its critic reads (decentralised execution; see
+    :mod:`formation_env.training.central_critic`)."""
+    x = np.asarray(obs, dtype=np.float32)
+    if state_dim <= 0:
+        return x
+    return np.concatenate([x, np.zeros((*x.shape[:-1], state_dim), np.float32)], axis=-1)
 
 
 def shipped_checkpoint_dir() -> Path:
@@ -290,9 +307,12 @@ class PPOPolicy:
         self.deterministic = deterministic
         self.name = f"ppo:{self.path.stem}"
         self.augment = bool(self.extras.get("extra_features", False))
+        #: swarm-state inputs of a centralised critic, filled with zeros (the actor ignores them)
+        self.state_dim = central_state_dim(self.extras)
         obs_dim = int(self.model.observation_space.shape[0]) - (
             len(EXTRA_FEATURES) if self.augment else 0
         )
+        obs_dim -= self.state_dim
         self.obs_dim = obs_dim
         if env is not None and hasattr(env, "possible_agents"):
             space = env.observation_space(env.possible_agents[0])
@@ -329,6 +349,7 @@ class PPOPolicy:
         x = x.reshape(-1, x.shape[-1])
         if self.augment:
             x = augment_obs(x)
+        x = pad_state(x, self.state_dim)
         if self.normalizer is not None:
             x = self.normalizer(x)
         actions, _ = self.model.policy.predict(x, deterministic=self.deterministic)

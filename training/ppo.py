@@ -35,6 +35,7 @@ import numpy as np
 
 __all__ = [
     "Args",
+    "CRITICS",
     "task_env_kwargs",
     "make_env",
     "build_model",
@@ -93,6 +94,11 @@ class Args:
     """early stop of the epochs at this KL (None: off)"""
     net_arch: tuple[int, ...] = (64, 64)
     """hidden layers of the actor and of the critic (separate networks)"""
+    critic: str = "local"
+    """'local' (the critic sees the robot's observation) or 'central' (MAPPO-style: it also
+    sees the swarm state, the actor does not)"""
+    train_sizes: tuple[int, ...] = ()
+    """train on a mix of swarm sizes (robots per swarm, e.g. 3 6 12 24); empty: the task's N"""
     log_std_init: float = -0.5
     """initial log std of the Gaussian actions"""
     norm_obs: bool = True
@@ -109,6 +115,8 @@ class Args:
     """reward weight of the effort term"""
     w_collision: float = 3.0
     """reward weight of the collision term (contacts closer than 2 radii = 0.05)"""
+    w_spacing: float = 1.0
+    """reward weight of the spacing term (the link error along the curve; v1 tasks only)"""
     extra_features: bool = True
     """append fine-scale distance features tanh(d/0.025) to the observation"""
     shape_gather: float = 0.0
@@ -161,6 +169,8 @@ def field_docs(cls: type = Args) -> dict[str, str]:
 
 
 # ---------------------------------------------------------------------------- checks
+#: the critics :func:`build_model` knows
+CRITICS = ("local", "central")
 #: fields that must be integers >= 1
 _AT_LEAST_ONE = (
     "total_timesteps",
@@ -184,6 +194,7 @@ _NON_NEGATIVE = (
     "w_tracking",
     "w_effort",
     "w_collision",
+    "w_spacing",
     "shape_gather",
     "shape_precision",
     "shape_formation",
@@ -239,6 +250,15 @@ def validate_args(args: Args) -> None:
         )
     if not args.net_arch or any(int(h) < 1 for h in args.net_arch):
         raise ValueError(f"--net-arch needs layer sizes >= 1, got {list(args.net_arch)}")
+    if args.critic not in CRITICS:
+        raise ValueError(f"--critic must be one of {list(CRITICS)}, got {args.critic!r}")
+    if any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in args.train_sizes):
+        raise ValueError(f"--train-sizes must be integers >= 1, got {list(args.train_sizes)}")
+    if args.train_sizes and args.critic == "central":
+        raise ValueError(
+            "--critic central needs one swarm size (the swarm state has N·obs_dim + 1 values), "
+            f"got --train-sizes {list(args.train_sizes)}"
+        )
     name = args.run_name
     if name is not None and (
         name in ("", ".", "..")
@@ -301,13 +321,18 @@ def task_env_kwargs(task: str, pool_seed: int = 0) -> dict[str, Any]:
 
 
 def _reward_weights(args: Args) -> dict[str, float]:
-    return {
+    """The env's reward weights; ``spacing`` only on a task with a spacing (v1), whose
+    env would otherwise fall back to weight 0 and train without the spacing signal."""
+    weights = {
         "distance": args.w_distance,
         "spring": args.w_spring,
         "tracking": args.w_tracking,
         "effort": args.w_effort,
         "collision": args.w_collision,
     }
+    if task_env_kwargs(args.task).get("spacing") is not None:
+        weights["spacing"] = args.w_spacing
+    return weights
 
 
 def _jsonable(kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -326,6 +351,7 @@ def make_env(args: Args, seed: int | None = None) -> Any:
     """
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
+    from formation_env.training.mixed_sizes import MixedSizeVecEnv, split_swarms
     from formation_env.training.vec_adapter import FormationSB3VecEnv
 
     kwargs = task_env_kwargs(args.task, pool_seed=args.seed)
@@ -338,16 +364,23 @@ def make_env(args: Args, seed: int | None = None) -> Any:
         "geometric": args.shape_geometric,
         "proximity": args.shape_proximity,
     }
-    venv = FormationSB3VecEnv(
-        num_swarms=args.num_swarms,
-        seed=seed,
-        extra_features=args.extra_features,
-        shaping=shaping,
-        proximity_margin=args.proximity_margin,
-        proximity_potential=args.proximity_potential,
-        gamma=args.gamma,
-        **kwargs,
-    )
+    common = {
+        "extra_features": args.extra_features,
+        "shaping": shaping,
+        "proximity_margin": args.proximity_margin,
+        "proximity_potential": args.proximity_potential,
+        "gamma": args.gamma,
+        "central_state": args.critic == "central",
+    }
+    if args.train_sizes:
+        counts = split_swarms(args.num_swarms, args.train_sizes)
+        parts = [
+            FormationSB3VecEnv(num_swarms=b, **common, **{**kwargs, "n_robots": int(n)})
+            for n, b in zip(args.train_sizes, counts)
+        ]
+        venv: Any = MixedSizeVecEnv(parts, seed=seed)
+    else:
+        venv = FormationSB3VecEnv(num_swarms=args.num_swarms, seed=seed, **common, **kwargs)
     venv = VecMonitor(venv)
     return VecNormalize(
         venv, norm_obs=args.norm_obs, norm_reward=args.norm_reward, gamma=args.gamma, clip_obs=10.0
@@ -374,8 +407,15 @@ def build_model(args: Args, venv: Any, tensorboard_log: str | None = None) -> An
         else ConstantSchedule(args.learning_rate)
     )
     arch = list(args.net_arch)
+    policy: Any = "MlpPolicy"
+    extra_kwargs: dict[str, Any] = {}
+    if args.critic == "central":
+        from formation_env.training.central_critic import CentralCriticPolicy
+
+        policy = CentralCriticPolicy
+        extra_kwargs["local_dim"] = int(venv.get_attr("local_dim", 0)[0])
     return PPO(
-        "MlpPolicy",
+        policy,
         venv,
         learning_rate=lr,
         n_steps=args.n_steps,
@@ -392,6 +432,7 @@ def build_model(args: Args, venv: Any, tensorboard_log: str | None = None) -> An
             "net_arch": {"pi": arch, "vf": arch},
             "activation_fn": torch.nn.Tanh,
             "log_std_init": args.log_std_init,
+            **extra_kwargs,
         },
         tensorboard_log=tensorboard_log,
         seed=args.seed,
@@ -472,6 +513,12 @@ def train(args: Args) -> TrainResult:
 
     # ------------------------------------------------------------ env and model
     venv = make_env(args, seed=args.seed)
+    if args.critic == "central":
+        local_dim = int(venv.get_attr("local_dim", 0)[0])
+        meta["central_critic"] = {
+            "local_dim": local_dim,
+            "state_dim": int(venv.observation_space.shape[0]) - local_dim,
+        }
     tb = str(run_dir / "tb") if args.tensorboard else None
     if resume_path is not None:
         model = PPO.load(resume_path, env=venv, device="cpu", tensorboard_log=tb)

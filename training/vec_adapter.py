@@ -41,6 +41,10 @@ features.
   potential-based shaping ``γΦ(s') − Φ(s)`` with Φ = −Σ_j max(0, 1 − d_ij/m) (which
   leaves the optimal policy unchanged and only warns earlier), otherwise as a plain
   penalty (which changes the optimum towards keeping a margin).
+- ``central_state``: appends the swarm's global state (the PettingZoo env's ``state()``,
+  ``N·obs_dim + 1`` values, the same for all the swarm's slots) to every slot's
+  observation, for the centralised critic of
+  :mod:`formation_env.training.central_critic`; the actor never reads it.
 
 Seeding: ``seed(s)`` (called by ``PPO(seed=s)``) derives one Generator per swarm from
 ``numpy.random.SeedSequence(s)``; each swarm then draws its whole stream of episodes from
@@ -85,6 +89,7 @@ class FormationSB3VecEnv(VecEnv):
         proximity_potential: apply ``proximity`` as potential-based shaping with
             discount ``gamma`` rather than as a plain penalty.
         gamma: the discount of the potential-based form (the PPO discount).
+        central_state: append the swarm state to each observation (see module doc).
         **env_kwargs: task arguments (``shape``, ``n_robots``, ``max_cycles``, ...).
     """
 
@@ -98,6 +103,7 @@ class FormationSB3VecEnv(VecEnv):
         proximity_margin: float = 0.06,
         proximity_potential: bool = False,
         gamma: float = 0.99,
+        central_state: bool = False,
         **env_kwargs: Any,
     ) -> None:
         if config is None:
@@ -114,6 +120,15 @@ class FormationSB3VecEnv(VecEnv):
         if self.extra_features:
             low = np.concatenate([low, -np.ones(len(EXTRA_FEATURES), np.float32)])
             high = np.concatenate([high, np.ones(len(EXTRA_FEATURES), np.float32)])
+        #: size of the local part of an observation (what the actor reads)
+        self.local_dim = int(low.shape[0])
+        self.central_state = bool(central_state)
+        if self.central_state:
+            base_low, base_high = obs_bounds(config)
+            low = np.concatenate([low, np.tile(base_low, self.n_robots), [0.0]]).astype(np.float32)
+            high = np.concatenate([high, np.tile(base_high, self.n_robots), [1.0]]).astype(
+                np.float32
+            )
         self.obs_dim = int(low.shape[0])
         self.shaping = {k: float(v) for k, v in (shaping or {}).items() if float(v) != 0.0}
         unknown = sorted(set(self.shaping) - set(SHAPING_TERMS))
@@ -156,7 +171,11 @@ class FormationSB3VecEnv(VecEnv):
 
     def _obs(self) -> NDArray[np.float32]:
         obs = self.core.obs.reshape(self.num_envs, self.core.obs_dim)
-        return augment_obs(obs) if self.extra_features else obs
+        obs = augment_obs(obs) if self.extra_features else obs
+        if self.central_state:
+            state = np.repeat(self.core.state_vector(), self.n_robots, axis=0)
+            obs = np.concatenate([obs, state], axis=1).astype(np.float32)
+        return obs
 
     def _proximity(self) -> NDArray[np.float64]:
         """−Σ_j max(0, 1 − d_ij/margin) over the other robots, ``(B, N)`` (true distances)."""
