@@ -82,8 +82,9 @@ def test_central_critic_trains_reloads_and_acts_on_local_obs(tmp_path: Path) -> 
     y[0, local:] = 3.0
     pol = res.model.policy
     with torch.no_grad():
-        assert torch.equal(pol.get_distribution(x).distribution.mean,
-                           pol.get_distribution(y).distribution.mean)
+        assert torch.equal(
+            pol.get_distribution(x).distribution.mean, pol.get_distribution(y).distribution.mean
+        )
         assert not torch.equal(pol.predict_values(x), pol.predict_values(y))
     # reloaded from the zip: the same policy class, the same actions as the live model
     env = make_task_env(resolve_task("star6_v1")[1])
@@ -94,8 +95,9 @@ def test_central_critic_trains_reloads_and_acts_on_local_obs(tmp_path: Path) -> 
     stacked = np.stack([obs[a] for a in env.possible_agents])
     got = policy.act_batch(stacked)
     padded = np.concatenate([augment_obs(stacked), np.zeros((6, state), np.float32)], axis=1)
-    want, _ = res.model.policy.predict(res.model.get_env().normalize_obs(padded),
-                                       deterministic=True)
+    want, _ = res.model.policy.predict(
+        res.model.get_env().normalize_obs(padded), deterministic=True
+    )
     np.testing.assert_allclose(got, np.clip(want, -1, 1), rtol=1e-5, atol=1e-6)
 
 
