@@ -56,7 +56,9 @@ def batched_evaluate(
         one the envs and the evaluation harness use),
         ``final_mean_distance``, ``final_max_distance``, ``spring_error`` (at the end),
         ``fraction_in_formation`` (the env's strict in-formation test, at the end),
-        ``min_pair_distance`` and ``mean_reward`` (per robot-step).
+        ``min_pair_distance``, ``mean_reward`` (per robot-step) and, on a task with a
+        spacing, ``spacing_error`` (the final mean link error along the curve, the
+        quantity the success criterion bounds).
     """
     from formation_env.metrics import min_pair_distance
 
@@ -74,6 +76,7 @@ def batched_evaluate(
         min_pair = np.minimum(min_pair, min_pair_distance(core.pos))
     inf = core.in_formation()
     ok = core.success()  # the task's success criterion (formation_env.task.success)
+    spacing = {"spacing_error": float(core.gap_error.mean())} if cfg.spacing is not None else {}
     return {
         "success_rate": float(ok.mean()),
         "final_mean_distance": float(core.curve_dist.mean()),
@@ -82,6 +85,7 @@ def batched_evaluate(
         "spring_error": float(core.spring_error().mean()),
         "fraction_in_formation": float(inf.mean()),
         "mean_reward": total / max(steps, 1),
+        **spacing,
     }
 
 

@@ -129,6 +129,8 @@ class Args:
     """weight of minus the geometric distance to the curve (use with w_distance 0 on stars)"""
     shape_proximity: float = 0.0
     """weight of the 'proximity' term: -sum_j max(0, 1 - d_ij/margin), true distances"""
+    shape_spacing_precision: float = 0.0
+    """weight of the 'spacing_precision' bonus exp(-link error/(tolerance/2)) (v1 tasks)"""
     proximity_margin: float = 0.06
     """distance below which the proximity term is non-zero (success needs > 0.03)"""
     proximity_potential: bool = False
@@ -200,6 +202,7 @@ _NON_NEGATIVE = (
     "shape_formation",
     "shape_geometric",
     "shape_proximity",
+    "shape_spacing_precision",
 )
 
 
@@ -268,7 +271,11 @@ def validate_args(args: Args) -> None:
         or "\\" in name
     ):
         raise ValueError(f"--run-name must be a single folder name inside --out, got {name!r}")
-    task_env_kwargs(args.task)  # an unknown task fails here, listing the known ones
+    task_kwargs = task_env_kwargs(args.task)  # an unknown task fails here, listing them
+    if args.shape_spacing_precision > 0 and task_kwargs.get("spacing") is None:
+        raise ValueError(
+            f"--shape-spacing-precision needs a task with a spacing (a v1 task), got {args.task!r}"
+        )
     if args.resume:
         from formation_env.training.policy import check_checkpoint
 
@@ -363,6 +370,7 @@ def make_env(args: Args, seed: int | None = None) -> Any:
         "formation": args.shape_formation,
         "geometric": args.shape_geometric,
         "proximity": args.shape_proximity,
+        "spacing_precision": args.shape_spacing_precision,
     }
     common = {
         "extra_features": args.extra_features,

@@ -41,6 +41,11 @@ features.
   potential-based shaping ``γΦ(s') − Φ(s)`` with Φ = −Σ_j max(0, 1 − d_ij/m) (which
   leaves the optimal policy unchanged and only warns earlier), otherwise as a plain
   penalty (which changes the optimum towards keeping a margin).
+- ``spacing_precision`` (a shaping term, tasks with a spacing): ``exp(−e/(τ/2))`` of the
+  robot's link error e along the curve, τ the success criterion's link tolerance
+  (10 % of P/N, or 0.04 on a chain). Why: the env's spacing term −e is as flat at
+  e = τ/10 as at 10τ, so PPO settles for links a few τ off; this bonus, like
+  ``precision`` for the curve, pays for the last part of the tolerance the criterion asks.
 - ``central_state``: appends the swarm's global state (the PettingZoo env's ``state()``,
   ``N·obs_dim + 1`` values, the same for all the swarm's slots) to every slot's
   observation, for the centralised critic of
@@ -66,12 +71,20 @@ from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
 from formation_env.metrics import pairwise_distances
 from formation_env.rewards import TERM_NAMES
+from formation_env.task.success import success_criterion
 from formation_env.training.policy import EXTRA_FEATURES, augment_obs
 
 __all__ = ["FormationSB3VecEnv", "SHAPING_TERMS"]
 
 #: the training-only shaping terms (see module doc)
-SHAPING_TERMS: tuple[str, ...] = ("gather", "precision", "formation", "geometric", "proximity")
+SHAPING_TERMS: tuple[str, ...] = (
+    "gather",
+    "precision",
+    "formation",
+    "geometric",
+    "proximity",
+    "spacing_precision",
+)
 
 
 class FormationSB3VecEnv(VecEnv):
@@ -202,6 +215,11 @@ class FormationSB3VecEnv(VecEnv):
             out["geometric"] = -core.curve_dist
         if "formation" in self.shaping:
             out["formation"] = core.in_formation().astype(np.float64)
+        if "spacing_precision" in self.shaping:
+            if self.config.spacing is None:
+                raise ValueError("the spacing_precision shaping term needs a task with a spacing")
+            limit = success_criterion(self.config).gap_limit(core.desired_gap)
+            out["spacing_precision"] = np.exp(-core.gap_error / (0.5 * limit[:, None]))
         if "proximity" in self.shaping:
             phi = self._proximity()
             if self.proximity_potential:
