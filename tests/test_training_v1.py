@@ -141,3 +141,54 @@ def test_spacing_precision_bonus_follows_the_success_tolerance(tmp_path: Path) -
     assert np.all(want <= 1.0)
     with pytest.raises(ValueError, match="needs a task with a spacing"):
         validate_args(tiny_v1_args(tmp_path, task="star6", shape_spacing_precision=1.0))
+
+
+_ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("name", ["ellipse5_v1", "star6_v1", "star6chain_v1"])
+def test_shipped_v1_checkpoint_loads_and_acts(name: str) -> None:
+    path = _ROOT / "training" / "checkpoints" / f"{name}.zip"
+    if not path.is_file():
+        pytest.skip(f"{path.name} not trained yet")
+    from formation_env.baselines.policies import load_policy_spec
+    from formation_env.baselines.tasks import make_env as make_task_env
+    from formation_env.baselines.tasks import resolve_task
+    from formation_env.task.registry import get_task
+    from formation_env.training.policy import read_extras
+
+    assert path.stat().st_size < 600_000
+    extras = read_extras(path)
+    assert extras["vecnormalize"]["norm_obs"] is True
+    assert get_task(extras["task"]).name == name
+    env = make_task_env(resolve_task(name)[1])
+    obs, _ = env.reset(seed=0)
+    policy = load_policy_spec(f"ppo:{name}", env)  # the bare name finds the shipped file
+    act = policy.act(obs)
+    assert set(act) == set(env.possible_agents)
+    assert all(np.all(np.abs(a) <= 1) for a in act.values())
+
+
+def test_cli_evaluates_the_shipped_star6_v1_checkpoint(tmp_path: Path) -> None:
+    path = _ROOT / "training" / "checkpoints" / "star6_v1.zip"
+    if not path.is_file():
+        pytest.skip("star6_v1.zip not trained yet")
+    from formation_env.cli import main
+
+    rc = main(
+        [
+            "evaluate",
+            "--policy",
+            f"ppo:{path}",
+            "--task",
+            "Star6-v1",
+            "--episodes",
+            "1",
+            "--max-cycles",
+            "20",
+            "--out",
+            str(tmp_path),
+            "--no-figures",
+        ]
+    )
+    assert rc == 0

@@ -41,6 +41,8 @@ __all__ = [
     "median_seed",
     "read_curve",
     "plot_curves",
+    "markdown_tables",
+    "nan_to_none",
     "main",
 ]
 
@@ -251,13 +253,14 @@ def markdown_tables(doc: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _nan_to_none(x: Any) -> Any:
+def nan_to_none(x: Any) -> Any:
+    """``NaN`` → ``None`` all through ``x`` (strict JSON has no NaN)."""
     if isinstance(x, float) and not np.isfinite(x):
         return None
     if isinstance(x, dict):
-        return {k: _nan_to_none(v) for k, v in x.items()}
+        return {k: nan_to_none(v) for k, v in x.items()}
     if isinstance(x, list):
-        return [_nan_to_none(v) for v in x]
+        return [nan_to_none(v) for v in x]
     return x
 
 
@@ -306,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
             "median_seed": median_seed(recs),
         }
     tmp = json_path.with_name(".seed_report.json.part")
-    tmp.write_text(json.dumps(_nan_to_none(doc), indent=1))
+    tmp.write_text(json.dumps(nan_to_none(doc), indent=1))
     os.replace(tmp, json_path)
     for task in sorted({k[0] for k in runs}):
         curves = {v: [read_curve(d) for d in s.values()] for (t, v), s in runs.items() if t == task}
