@@ -192,3 +192,29 @@ def test_cli_evaluates_the_shipped_star6_v1_checkpoint(tmp_path: Path) -> None:
         ]
     )
     assert rc == 0
+
+
+def test_seed_stats_mean_iqm_and_intervals() -> None:
+    from formation_env.training.seed_report import median_seed, seed_stats
+
+    st = seed_stats([0.0, 0.9, 0.92, 0.94, 1.0])
+    assert st["n"] == 5
+    assert st["mean"] == pytest.approx(0.752)
+    # the IQM drops a quarter of the mass at each end: the outlying 0.0 counts for little
+    assert st["iqm"] == pytest.approx(0.92, abs=1e-9)
+    assert st["mean_low"] <= st["mean"] <= st["mean_high"]
+    assert st["iqm_low"] <= st["iqm"] <= st["iqm_high"]
+    assert seed_stats([0.5, 0.5, 0.5])["mean_low"] == 0.5  # no spread: a zero-width interval
+    assert seed_stats([float("nan")])["n"] == 0
+    recs = {
+        s: {"success_rate": r, "final_spacing_error": e}
+        for s, r, e in [
+            (0, 0.9, 0.01),
+            (1, 1.0, 0.02),
+            (2, 0.8, 0.01),
+            (3, 0.9, 0.005),
+            (4, 1.0, 0.01),
+        ]
+    }
+    # order: s4 (1.0, .01), s1 (1.0, .02), s3 (.9, .005), s0 (.9, .01), s2 (.8): the middle is s3
+    assert median_seed(recs) == 3

@@ -13,10 +13,11 @@ runs (Agarwal et al., 2021); the intervals are ``scipy.stats.bootstrap``'s perce
 intervals over the training seeds. The checkpoint to ship is the **median** seed's: the
 run whose success (then final spacing error) is the median of the seeds, not the best.
 
-It writes ``OUT/seed_report.json`` (every per-seed record), the learning curves
-``OUT/curves_<task>.png`` (mean ± one standard deviation across seeds of the periodic
-evaluation, against robot-steps and against wall-clock time) and prints the markdown
-tables of ``docs/training.md``.
+A run's held-out evaluation is kept in ``RUN/heldout_eval_<E>.json`` and reused while
+``final.zip`` is unchanged. It writes ``OUT/seed_report.json`` (every per-seed record),
+the learning curves ``OUT/curves_<task>.png`` (mean ± one standard deviation across
+seeds of the periodic evaluation, against robot-steps and against wall-clock time) and
+prints the markdown tables of ``docs/training.md``.
 """
 
 from __future__ import annotations
@@ -295,12 +296,19 @@ def main(argv: list[str] | None = None) -> int:
             doc["reference"][task] = evaluate_run("robust", task, ns.episodes)
         recs: dict[int, dict[str, float]] = {}
         for s, d in seeds.items():
+            cache = d / f"heldout_eval_{ns.episodes}.json"
+            if cache.is_file() and cache.stat().st_mtime >= (d / "final.zip").stat().st_mtime:
+                recs[s] = _none_to_nan(json.loads(cache.read_text()))
+                continue
             rec = evaluate_run(f"ppo:{d / 'final.zip'}", task, ns.episodes)
             extras = read_extras(d / "final.zip")
             rec["train_wall_s"] = float(extras.get("train_wall_s", float("nan")))
             rec["timesteps"] = float(extras.get("num_timesteps", 0))
             rec["run"] = d.name
             recs[s] = rec
+            part = cache.with_name(f".{cache.name}.part")
+            part.write_text(json.dumps(nan_to_none(rec)))
+            os.replace(part, cache)
             print(f"{task} {variant} s{s}: {rec}", flush=True)
         stats = {m: seed_stats([r[m] for r in recs.values()]) for m in REPORT_METRICS}
         doc["groups"][f"{task}/{variant}"] = {
