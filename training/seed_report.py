@@ -44,6 +44,7 @@ __all__ = [
     "plot_curves",
     "markdown_tables",
     "nan_to_none",
+    "fmt_number",
     "main",
 ]
 
@@ -198,6 +199,15 @@ def plot_curves(
     os.replace(tmp, path)
 
 
+def fmt_number(value: float, digits: int) -> str:
+    """``value`` with ``digits`` decimals, or in scientific notation when that would show 0."""
+    if not np.isfinite(value):
+        return "—"
+    if value != 0.0 and abs(value) < 0.5 * 10.0**-digits:
+        return f"{value:.1e}"
+    return f"{value:.{digits}f}"
+
+
 def _fmt(stats: Mapping[str, float], digits: int) -> str:
     if not stats["n"]:
         return "—"
@@ -233,7 +243,7 @@ def markdown_tables(doc: Mapping[str, Any]) -> str:
             + f" | {np.mean(walls):.0f} ({min(walls):.0f}–{max(walls):.0f}) |"
         )
     for task, ref in doc["reference"].items():
-        cells = [f"{ref[m]:.{_DIGITS[m]}f}" if np.isfinite(ref[m]) else "—" for m in REPORT_METRICS]
+        cells = [fmt_number(ref[m], _DIGITS[m]) for m in REPORT_METRICS]
         lines.append(f"| {task} | reference (robust) | — | " + " | ".join(cells) + " | — |")
     rule = " | ".join("---" for _ in REPORT_METRICS)
     lines += [
@@ -245,7 +255,7 @@ def markdown_tables(doc: Mapping[str, Any]) -> str:
         task, variant = key.split("/")
         for s, r in sorted(entry["seeds"].items(), key=lambda kv: int(kv[0])):
             mark = " (shipped, median)" if int(s) == entry["median_seed"] else ""
-            cells = [f"{r[m]:.{_DIGITS[m]}f}" if np.isfinite(r[m]) else "—" for m in REPORT_METRICS]
+            cells = [fmt_number(r[m], _DIGITS[m]) for m in REPORT_METRICS]
             lines.append(
                 f"| {task} | PPO {variant} | {s}{mark} | "
                 + " | ".join(cells)

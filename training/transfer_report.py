@@ -108,6 +108,8 @@ def markdown_table(
     results: Mapping[str, Mapping[str, Mapping[str, float]]], axis: str = "N"
 ) -> str:
     """One row per (task, policy): success, final link error, final distance, closest approach."""
+    from formation_env.training.seed_report import fmt_number
+
     lines = [
         f"| {axis} | policy | success | final link error | final mean distance "
         "| min pair distance |",
@@ -119,9 +121,10 @@ def markdown_table(
             r = by_n.get(str(n))
             if r is None:
                 continue
+            link, dist = r["final_spacing_error"], r["final_mean_distance"]
             lines.append(
-                f"| {n} | {label} | {r['success_rate']:.2f} | {r['final_spacing_error']:.4f} | "
-                f"{r['final_mean_distance']:.4f} | {r['min_pair_distance']:.3f} |"
+                f"| {n} | {label} | {r['success_rate']:.2f} | {fmt_number(link, 4)} | "
+                f"{fmt_number(dist, 4)} | {r['min_pair_distance']:.3f} |"
             )
     return "\n".join(lines)
 
