@@ -178,7 +178,10 @@ def plot_curves(
                 m, s = ys.mean(axis=0), ys.std(axis=0)
                 ax = axes[row, col]
                 (line,) = ax.plot(grid, m, label=f"{label} ({len(runs)} seeds)")
-                ax.fill_between(grid, m - s, m + s, alpha=0.2, color=line.get_color())
+                low, high = m - s, m + s
+                if ykey == "success_rate":  # a rate: the band stays in [0, 1]
+                    low, high = np.clip(low, 0.0, 1.0), np.clip(high, 0.0, 1.0)
+                ax.fill_between(grid, low, high, alpha=0.2, color=line.get_color())
     for row, ykey in enumerate(("success_rate", "spacing_error")):
         for col, xlabel in enumerate(("robot-steps", "wall-clock (s, learn + periodic eval)")):
             ax = axes[row, col]
