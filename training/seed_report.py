@@ -41,6 +41,7 @@ __all__ = [
     "evaluate_run",
     "median_seed",
     "read_curve",
+    "time_to_success",
     "plot_curves",
     "markdown_tables",
     "nan_to_none",
@@ -147,6 +148,20 @@ def median_seed(records: Mapping[int, Mapping[str, float]]) -> int:
     return order[(len(order) - 1) // 2]
 
 
+def time_to_success(curve: Mapping[str, np.ndarray], threshold: float = 0.9) -> dict[str, float]:
+    """Robot-steps and wall-clock seconds (learning and periodic evaluation) at the first
+    periodic evaluation with success ≥ ``threshold`` (``NaN``: never reached).
+
+    Why: steps per second alone rewards a learner that is fast and learns nothing; what a
+    user waits for is a working policy.
+    """
+    ok = np.nonzero(np.asarray(curve.get("success_rate", [])) >= threshold)[0]
+    if ok.size == 0:
+        return {"steps_to_90": float("nan"), "wall_to_90_s": float("nan")}
+    i = int(ok[0])
+    return {"steps_to_90": float(curve["timesteps"][i]), "wall_to_90_s": float(curve["wall_s"][i])}
+
+
 def read_curve(run: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """A run's periodic evaluation (``eval.csv``) as column arrays."""
     with open(Path(run) / "eval.csv", newline="") as fh:
@@ -230,6 +245,11 @@ _DIGITS = {
 }
 
 
+def _to90(rec: Mapping[str, float]) -> str:
+    steps, wall = rec.get("steps_to_90", float("nan")), rec.get("wall_to_90_s", float("nan"))
+    return "never" if not np.isfinite(steps) else f"{steps / 1e6:.1f}M, {wall:.0f}"
+
+
 def markdown_tables(doc: Mapping[str, Any]) -> str:
     """The seed-aggregated table and the per-seed table, in markdown."""
     lines = [
@@ -249,11 +269,9 @@ def markdown_tables(doc: Mapping[str, Any]) -> str:
         cells = [fmt_number(ref[m], _DIGITS[m]) for m in REPORT_METRICS]
         lines.append(f"| {task} | reference (robust) | — | " + " | ".join(cells) + " | — |")
     rule = " | ".join("---" for _ in REPORT_METRICS)
-    lines += [
-        "",
-        "| task | policy | seed | " + " | ".join(REPORT_METRICS) + " | steps | wall (s) |",
-    ]
-    lines.append(f"| --- | --- | --- | {rule} | --- | --- |")
+    head = " | ".join(REPORT_METRICS)
+    lines += ["", f"| task | policy | seed | {head} | steps | wall (s) | to 90 %: steps, s |"]
+    lines.append(f"| --- | --- | --- | {rule} | --- | --- | --- |")
     for key, entry in doc["groups"].items():
         task, variant = key.split("/")
         for s, r in sorted(entry["seeds"].items(), key=lambda kv: int(kv[0])):
@@ -262,7 +280,7 @@ def markdown_tables(doc: Mapping[str, Any]) -> str:
             lines.append(
                 f"| {task} | PPO {variant} | {s}{mark} | "
                 + " | ".join(cells)
-                + f" | {r['timesteps'] / 1e6:.1f}M | {r['train_wall_s']:.0f} |"
+                + f" | {r['timesteps'] / 1e6:.1f}M | {r['train_wall_s']:.0f} | {_to90(r)} |"
             )
     return "\n".join(lines)
 
@@ -312,12 +330,14 @@ def main(argv: list[str] | None = None) -> int:
             cache = d / f"heldout_eval_{ns.episodes}.json"
             if cache.is_file() and cache.stat().st_mtime >= (d / "final.zip").stat().st_mtime:
                 recs[s] = _none_to_nan(json.loads(cache.read_text()))
+                recs[s].update(time_to_success(read_curve(d)))
                 continue
             rec = evaluate_run(f"ppo:{d / 'final.zip'}", task, ns.episodes)
             extras = read_extras(d / "final.zip")
             rec["train_wall_s"] = float(extras.get("train_wall_s", float("nan")))
             rec["timesteps"] = float(extras.get("num_timesteps", 0))
             rec["run"] = d.name
+            rec.update(time_to_success(read_curve(d)))
             recs[s] = rec
             part = cache.with_name(f".{cache.name}.part")
             part.write_text(json.dumps(nan_to_none(rec)))
