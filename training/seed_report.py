@@ -36,6 +36,7 @@ import numpy as np
 __all__ = [
     "REPORT_METRICS",
     "RUN_NAME",
+    "VARIANT_LABELS",
     "seed_stats",
     "find_runs",
     "evaluate_run",
@@ -245,6 +246,18 @@ _DIGITS = {
 }
 
 
+#: display names of the run variants (the middle part of a run folder's name)
+VARIANT_LABELS = {
+    "ppo": "PPO",
+    "mappo": "PPO, centralised critic",
+    "mixed": "PPO, mixed N",
+}
+
+
+def _label(variant: str) -> str:
+    return VARIANT_LABELS.get(variant, f"PPO {variant}")
+
+
 def _to90(rec: Mapping[str, float]) -> str:
     steps, wall = rec.get("steps_to_90", float("nan")), rec.get("wall_to_90_s", float("nan"))
     return "never" if not np.isfinite(steps) else f"{steps / 1e6:.1f}M, {wall:.0f}"
@@ -261,7 +274,7 @@ def markdown_tables(doc: Mapping[str, Any]) -> str:
         cells = [_fmt(entry["stats"][m], _DIGITS[m]) for m in REPORT_METRICS]
         walls = [r["train_wall_s"] for r in entry["seeds"].values()]
         lines.append(
-            f"| {task} | PPO {variant} | {len(entry['seeds'])} | "
+            f"| {task} | {_label(variant)} | {len(entry['seeds'])} | "
             + " | ".join(cells)
             + f" | {np.mean(walls):.0f} ({min(walls):.0f}–{max(walls):.0f}) |"
         )
@@ -278,7 +291,7 @@ def markdown_tables(doc: Mapping[str, Any]) -> str:
             mark = " (shipped, median)" if int(s) == entry["median_seed"] else ""
             cells = [fmt_number(r[m], _DIGITS[m]) for m in REPORT_METRICS]
             lines.append(
-                f"| {task} | PPO {variant} | {s}{mark} | "
+                f"| {task} | {_label(variant)} | {s}{mark} | "
                 + " | ".join(cells)
                 + f" | {r['timesteps'] / 1e6:.1f}M | {r['train_wall_s']:.0f} | {_to90(r)} |"
             )
