@@ -15,8 +15,8 @@ run whose success (then final spacing error) is the median of the seeds, not the
 
 A run's held-out evaluation is kept in ``RUN/heldout_eval_<E>.json`` and reused while
 ``final.zip`` is unchanged. It writes ``OUT/seed_report.json`` (every per-seed record),
-the learning curves ``OUT/curves_<task>.png`` (mean ± one standard deviation across
-seeds of the periodic evaluation, against robot-steps and against wall-clock time) and
+the learning curves ``OUT/curves_<task>.png`` (the periodic evaluation across seeds,
+mean ± one standard deviation, against robot-steps and against wall-clock time) and
 prints the markdown tables of ``docs/training.md``.
 """
 
@@ -176,8 +176,9 @@ def plot_curves(
     title: str,
     reference: Mapping[str, float] | None = None,
 ) -> None:
-    """Success and final spacing error of the periodic evaluation, mean ± 1 std across
-    seeds, against robot-steps and against wall-clock time (one line per variant)."""
+    """Success and final spacing error of the periodic evaluation across seeds (success:
+    mean ± 1 std; the error: geometric mean ×/÷ geometric std, on a log axis), against
+    robot-steps and against wall-clock time (one line per variant)."""
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), constrained_layout=True)
@@ -191,12 +192,15 @@ def plot_curves(
                 if not all(ykey in r for r in runs):
                     continue
                 ys = np.stack([np.interp(grid, r[xkey], r[ykey]) for r in runs])
-                m, s = ys.mean(axis=0), ys.std(axis=0)
                 ax = axes[row, col]
+                if ykey == "success_rate":  # a rate: mean ± std, kept in [0, 1]
+                    m, s = ys.mean(axis=0), ys.std(axis=0)
+                    low, high = np.clip(m - s, 0.0, 1.0), np.clip(m + s, 0.0, 1.0)
+                else:  # an error on a log axis: geometric mean ×/÷ geometric std
+                    logs = np.log(np.maximum(ys, 1e-12))
+                    m = np.exp(logs.mean(axis=0))
+                    low, high = m / np.exp(logs.std(axis=0)), m * np.exp(logs.std(axis=0))
                 (line,) = ax.plot(grid, m, label=f"{label} ({len(runs)} seeds)")
-                low, high = m - s, m + s
-                if ykey == "success_rate":  # a rate: the band stays in [0, 1]
-                    low, high = np.clip(low, 0.0, 1.0), np.clip(high, 0.0, 1.0)
                 ax.fill_between(grid, low, high, alpha=0.2, color=line.get_color())
     for row, ykey in enumerate(("success_rate", "spacing_error")):
         for col, xlabel in enumerate(("robot-steps", "wall-clock (s, learn + periodic eval)")):
@@ -209,6 +213,7 @@ def plot_curves(
                 ax.axhline(reference[ykey], color="k", ls="--", lw=1, label="reference (robust)")
             if row == 1:
                 ax.set_yscale("log")
+                ax.set_ylim(bottom=1e-4)
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(title)
@@ -288,7 +293,7 @@ def markdown_tables(doc: Mapping[str, Any]) -> str:
     for key, entry in doc["groups"].items():
         task, variant = key.split("/")
         for s, r in sorted(entry["seeds"].items(), key=lambda kv: int(kv[0])):
-            mark = " (shipped, median)" if int(s) == entry["median_seed"] else ""
+            mark = " (median)" if int(s) == entry["median_seed"] else ""
             cells = [fmt_number(r[m], _DIGITS[m]) for m in REPORT_METRICS]
             lines.append(
                 f"| {task} | {_label(variant)} | {s}{mark} | "
@@ -371,7 +376,7 @@ def main(argv: list[str] | None = None) -> int:
         plot_curves(
             curves,
             out / f"curves_{task}.png",
-            f"{task}: periodic evaluation, mean ± 1 std across training seeds",
+            f"{task}: periodic evaluation across training seeds (band: ± 1 std)",
             {"success_rate": ref["success_rate"], "spacing_error": ref["final_spacing_error"]},
         )
     print(markdown_tables(doc))
