@@ -41,6 +41,15 @@ features.
   potential-based shaping ``γΦ(s') − Φ(s)`` with Φ = −Σ_j max(0, 1 − d_ij/m) (which
   leaves the optimal policy unchanged and only warns earlier), otherwise as a plain
   penalty (which changes the optimum towards keeping a margin).
+- ``spacing_precision`` (a shaping term, tasks with a spacing): ``exp(−e/(τ/2))`` of the
+  robot's link error e along the curve, τ the success criterion's link tolerance
+  (10 % of P/N, or 0.04 on a chain). Why: the env's spacing term −e is as flat at
+  e = τ/10 as at 10τ, so PPO settles for links a few τ off; this bonus, like
+  ``precision`` for the curve, pays for the last part of the tolerance the criterion asks.
+- ``central_state``: appends the swarm's global state (the PettingZoo env's ``state()``,
+  ``N·obs_dim + 1`` values, the same for all the swarm's slots) to every slot's
+  observation, for the centralised critic of
+  :mod:`formation_env.training.central_critic`; the actor never reads it.
 
 Seeding: ``seed(s)`` (called by ``PPO(seed=s)``) derives one Generator per swarm from
 ``numpy.random.SeedSequence(s)``; each swarm then draws its whole stream of episodes from
@@ -62,12 +71,20 @@ from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
 from formation_env.metrics import pairwise_distances
 from formation_env.rewards import TERM_NAMES
+from formation_env.task.success import success_criterion
 from formation_env.training.policy import EXTRA_FEATURES, augment_obs
 
 __all__ = ["FormationSB3VecEnv", "SHAPING_TERMS"]
 
 #: the training-only shaping terms (see module doc)
-SHAPING_TERMS: tuple[str, ...] = ("gather", "precision", "formation", "geometric", "proximity")
+SHAPING_TERMS: tuple[str, ...] = (
+    "gather",
+    "precision",
+    "formation",
+    "geometric",
+    "proximity",
+    "spacing_precision",
+)
 
 
 class FormationSB3VecEnv(VecEnv):
@@ -85,6 +102,7 @@ class FormationSB3VecEnv(VecEnv):
         proximity_potential: apply ``proximity`` as potential-based shaping with
             discount ``gamma`` rather than as a plain penalty.
         gamma: the discount of the potential-based form (the PPO discount).
+        central_state: append the swarm state to each observation (see module doc).
         **env_kwargs: task arguments (``shape``, ``n_robots``, ``max_cycles``, ...).
     """
 
@@ -98,6 +116,7 @@ class FormationSB3VecEnv(VecEnv):
         proximity_margin: float = 0.06,
         proximity_potential: bool = False,
         gamma: float = 0.99,
+        central_state: bool = False,
         **env_kwargs: Any,
     ) -> None:
         if config is None:
@@ -114,6 +133,15 @@ class FormationSB3VecEnv(VecEnv):
         if self.extra_features:
             low = np.concatenate([low, -np.ones(len(EXTRA_FEATURES), np.float32)])
             high = np.concatenate([high, np.ones(len(EXTRA_FEATURES), np.float32)])
+        #: size of the local part of an observation (what the actor reads)
+        self.local_dim = int(low.shape[0])
+        self.central_state = bool(central_state)
+        if self.central_state:
+            base_low, base_high = obs_bounds(config)
+            low = np.concatenate([low, np.tile(base_low, self.n_robots), [0.0]]).astype(np.float32)
+            high = np.concatenate([high, np.tile(base_high, self.n_robots), [1.0]]).astype(
+                np.float32
+            )
         self.obs_dim = int(low.shape[0])
         self.shaping = {k: float(v) for k, v in (shaping or {}).items() if float(v) != 0.0}
         unknown = sorted(set(self.shaping) - set(SHAPING_TERMS))
@@ -156,7 +184,11 @@ class FormationSB3VecEnv(VecEnv):
 
     def _obs(self) -> NDArray[np.float32]:
         obs = self.core.obs.reshape(self.num_envs, self.core.obs_dim)
-        return augment_obs(obs) if self.extra_features else obs
+        obs = augment_obs(obs) if self.extra_features else obs
+        if self.central_state:
+            state = np.repeat(self.core.state_vector(), self.n_robots, axis=0)
+            obs = np.concatenate([obs, state], axis=1).astype(np.float32)
+        return obs
 
     def _proximity(self) -> NDArray[np.float64]:
         """−Σ_j max(0, 1 − d_ij/margin) over the other robots, ``(B, N)`` (true distances)."""
@@ -183,6 +215,11 @@ class FormationSB3VecEnv(VecEnv):
             out["geometric"] = -core.curve_dist
         if "formation" in self.shaping:
             out["formation"] = core.in_formation().astype(np.float64)
+        if "spacing_precision" in self.shaping:
+            if self.config.spacing is None:
+                raise ValueError("the spacing_precision shaping term needs a task with a spacing")
+            limit = success_criterion(self.config).gap_limit(core.desired_gap)
+            out["spacing_precision"] = np.exp(-core.gap_error / (0.5 * limit[:, None]))
         if "proximity" in self.shaping:
             phi = self._proximity()
             if self.proximity_potential:
