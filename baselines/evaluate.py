@@ -471,6 +471,7 @@ def resolve_seeds(
         ValueError: no episodes, a negative or non-integer seed, or both a list and a
             different ``episodes``.
     """
+
     def _seed(value: Any) -> int:
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
             raise ValueError(f"seeds must be integers, got {value!r}")

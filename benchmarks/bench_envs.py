@@ -202,9 +202,7 @@ def _vmas_scenario() -> Any:
             self.n = int(kwargs.get("n_agents", 5))
             world = World(batch_dim, device, dt=0.05)
             for i in range(self.n):
-                world.add_agent(
-                    Agent(name=f"agent_{i}", collide=False, dynamics=DiffDrive(world))
-                )
+                world.add_agent(Agent(name=f"agent_{i}", collide=False, dynamics=DiffDrive(world)))
             self._nb: torch.Tensor | None = None
             return world
 
@@ -250,6 +248,7 @@ def _vmas_vector(b: int, n: int, seed: int = 0) -> Step:
     env.reset()
     gen = torch.Generator().manual_seed(seed)
     acts = [[torch.rand((b, 2), generator=gen) * 2 - 1 for _ in range(n)] for _ in range(4)]
+
     def step_no_grad(actions: Any) -> None:
         with torch.no_grad():
             env.step(actions)
@@ -274,7 +273,9 @@ def _peak_kb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 """
 
-_RSS_CHILD = _PEAK + """
+_RSS_CHILD = (
+    _PEAK
+    + """
 import sys
 sys.path[:0] = {path!r}
 import numba
@@ -286,11 +287,15 @@ for _ in range({steps}):
     step()
 print(_peak_kb())
 """
+)
 
-_IMPORT_CHILD = _PEAK + """
+_IMPORT_CHILD = (
+    _PEAK
+    + """
 import formation_env
 print(_peak_kb())
 """
+)
 
 
 def _child_rss_mb(n: int | None, steps: int = 0, threads: int = 1) -> float | None:
@@ -304,7 +309,8 @@ def _child_rss_mb(n: int | None, steps: int = 0, threads: int = 1) -> float | No
     memory: about 290-300 MB peak for this child, against about 190 MB from the cache.
     """
     code = (
-        _IMPORT_CHILD if n is None
+        _IMPORT_CHILD
+        if n is None
         else _RSS_CHILD.format(path=list(sys.path), n=n, steps=steps, threads=threads)
     )
     try:
@@ -452,36 +458,53 @@ def format_table(res: dict[str, Any]) -> str:
     add = lines.append
     add(f"{'case':<62s} {'ours':>12s} {'peer':>12s} {'ratio':>8s} {'target':>8s}")
     p = res["parallel6"]
-    add(f"{'PettingZoo N=6 star [env-steps/s] vs mpe2':<62s} {p['ours']:12,.0f} "
-        f"{p.get('mpe2', float('nan')):12,.0f} {_ratio(p['ours'], p.get('mpe2'))} {'>=15x':>8s}")
+    add(
+        f"{'PettingZoo N=6 star [env-steps/s] vs mpe2':<62s} {p['ours']:12,.0f} "
+        f"{p.get('mpe2', float('nan')):12,.0f} {_ratio(p['ours'], p.get('mpe2'))} {'>=15x':>8s}"
+    )
     for r in res["vector"]:
         th = r.get("threads", {})
         name = f"vector env (B={r['B']}, N={r['N']}) [agent-steps/s] vs VMAS"
         name += f" (threads {th.get('ours', '?')}/{th.get('vmas', '-')})"
-        add(f"{name:<62s} {r['ours']:12,.0f} {r.get('vmas', float('nan')):12,.0f} "
-            f"{_ratio(r['ours'], r.get('vmas'))} {'>=1.5x':>8s}")
+        add(
+            f"{name:<62s} {r['ours']:12,.0f} {r.get('vmas', float('nan')):12,.0f} "
+            f"{_ratio(r['ours'], r.get('vmas'))} {'>=1.5x':>8s}"
+        )
     add("")
-    add(f"{'one swarm, N':<14s} {'vector [env-steps/s]':>22s} {'ms/step':>9s} "
-        f"{'PettingZoo [env-steps/s]':>26s}")
+    add(
+        f"{'one swarm, N':<14s} {'vector [env-steps/s]':>22s} {'ms/step':>9s} "
+        f"{'PettingZoo [env-steps/s]':>26s}"
+    )
     for r in res["scaling"]:
-        add(f"{r['N']:<14,d} {1 / r['vector_s']:22,.1f} {r['vector_s'] * 1e3:9.2f} "
-            f"{1 / r['parallel_s']:26,.1f}")
-    add(f"(numba threads {res.get('scaling_threads', '?')}) "
+        add(
+            f"{r['N']:<14,d} {1 / r['vector_s']:22,.1f} {r['vector_s'] * 1e3:9.2f} "
+            f"{1 / r['parallel_s']:26,.1f}"
+        )
+    add(
+        f"(numba threads {res.get('scaling_threads', '?')}) "
         f"t(10,000)/t(1,000) = {res['ratio_10k_1k']:.2f} (target <= 12); "
         f"peak RSS of an N=10,000 process = "
         + (f"{res['rss_mb_10k']:.0f} MB" if res["rss_mb_10k"] else "n/a")
         + " (target < 500 MB)"
-        + (f"; bare `import formation_env` = {res['rss_mb_import']:.0f} MB"
-           if res.get("rss_mb_import") else ""))
+        + (
+            f"; bare `import formation_env` = {res['rss_mb_import']:.0f} MB"
+            if res.get("rss_mb_import")
+            else ""
+        )
+    )
     if res["ip"]:
-        add("IP kernel, F and grad F at degree 14: "
+        add(
+            "IP kernel, F and grad F at degree 14: "
             + ", ".join(f"{n:,d} pts {v / 1e6:.1f} M/s" for n, v in res["ip"].items())
-            + " (target >= 20 M/s)")
+            + " (target >= 20 M/s)"
+        )
     m = res["machine"]
-    add(f"machine: {m['cpus']} CPUs, numba threads {m['numba_threads']}, "
+    add(
+        f"machine: {m['cpus']} CPUs, numba threads {m['numba_threads']}, "
         f"1-min load {m.get('load_avg_1min', float('nan')):.1f}; python {m['python']}, "
         f"numpy {m['numpy']}, numba {m['numba']}, torch {m['torch']}, vmas {m['vmas']}, "
-        f"mpe2 {m['mpe2']}")
+        f"mpe2 {m['mpe2']}"
+    )
     for note in res["notes"]:
         add(f"note: {note}")
     return "\n".join(lines)

@@ -52,8 +52,7 @@ def _naive_monomial(shape: Shape, xy: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return f, np.stack([fu, fv], -1) / scale
 
 
-def run_benchmark(sizes: tuple[int, ...] = (10**3, 10**4, 10**5, 10**6),
-                  repeats: int = 7) -> dict:
+def run_benchmark(sizes: tuple[int, ...] = (10**3, 10**4, 10**5, 10**6), repeats: int = 7) -> dict:
     """Measure and return the figures as a dict (also used by ``formation-env bench``)."""
     shape = get_shape("star")
     ip = shape.implicit
@@ -67,8 +66,14 @@ def run_benchmark(sizes: tuple[int, ...] = (10**3, 10**4, 10**5, 10**6),
             lambda xy=xy: ip_and_gradient_numpy(xy, ip.center, ip.scale, ip.cheb_coeffs), reps
         )
         t_naive = _median_time(lambda xy=xy: _naive_monomial(shape, xy), max(3, reps // 2))
-        rows.append({"points": n, "fast_per_s": n / t_fast, "numpy_cheb_per_s": n / t_np,
-                     "naive_monomial_per_s": n / t_naive})
+        rows.append(
+            {
+                "points": n,
+                "fast_per_s": n / t_fast,
+                "numpy_cheb_per_s": n / t_np,
+                "naive_monomial_per_s": n / t_naive,
+            }
+        )
     phi = np.linspace(0, 2 * np.pi, 1000, endpoint=False)
     r = 1 + 0.2 * np.cos(6 * phi)
     contour = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
@@ -86,12 +91,16 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(res, indent=2))
         return 0
     print(f"IP kernel, degree {res['degree']} (F and ∇F together), median of runs")
-    print(f"{'points':>9s} {'fast [M/s]':>11s} {'numpy cheb':>11s} {'naive mono':>11s} "
-          f"{'fast/naive':>10s}")
+    print(
+        f"{'points':>9s} {'fast [M/s]':>11s} {'numpy cheb':>11s} {'naive mono':>11s} "
+        f"{'fast/naive':>10s}"
+    )
     for r in res["rows"]:
-        print(f"{r['points']:9d} {r['fast_per_s'] / 1e6:11.2f} {r['numpy_cheb_per_s'] / 1e6:11.2f}"
-              f" {r['naive_monomial_per_s'] / 1e6:11.2f}"
-              f" {r['fast_per_s'] / r['naive_monomial_per_s']:9.1f}x")
+        print(
+            f"{r['points']:9d} {r['fast_per_s'] / 1e6:11.2f} {r['numpy_cheb_per_s'] / 1e6:11.2f}"
+            f" {r['naive_monomial_per_s'] / 1e6:11.2f}"
+            f" {r['fast_per_s'] / r['naive_monomial_per_s']:9.1f}x"
+        )
     print(f"fit of a degree-14 shape: {res['fit_seconds'] * 1e3:.1f} ms")
     return 0
 

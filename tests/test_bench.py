@@ -38,15 +38,25 @@ def test_table_reports_ratios_and_missing_peers() -> None:
         "notes": ["vmas not installed: case 2 has no peer (pip install vmas)"],
         "parallel6": {"ours": 20_000.0, "mpe2": 1_000.0},
         "vector": [{"B": 4096, "N": 5, "ours": 3e6, "threads": {"ours": 2}}],
-        "scaling": [{"N": 10, "vector_s": 1e-4, "parallel_s": 5e-5},
-                    {"N": 10_000, "vector_s": 4e-3, "parallel_s": 2e-2}],  # fmt: skip
+        "scaling": [
+            {"N": 10, "vector_s": 1e-4, "parallel_s": 5e-5},
+            {"N": 10_000, "vector_s": 4e-3, "parallel_s": 2e-2},
+        ],  # fmt: skip
         "scaling_threads": 2,
         "ratio_10k_1k": 5.3,
         "rss_mb_10k": 195.0,
         "rss_mb_import": 38.0,
         "ip": {10_000: 3.3e7},
-        "machine": {"cpus": 2, "numba_threads": 2, "python": "3", "numpy": "2", "numba": "0",
-                    "torch": "2", "vmas": None, "mpe2": "1"},  # fmt: skip
+        "machine": {
+            "cpus": 2,
+            "numba_threads": 2,
+            "python": "3",
+            "numpy": "2",
+            "numba": "0",
+            "torch": "2",
+            "vmas": None,
+            "mpe2": "1",
+        },  # fmt: skip
     }
     table = format_table(res)
     assert "20.00x" in table  # PettingZoo ratio

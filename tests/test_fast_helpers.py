@@ -30,8 +30,9 @@ def test_mod_2pi_is_np_mod_bit_for_bit() -> None:
         np.nextafter(two_pi, 10.0), np.nextafter(2.0 * two_pi, 0.0), 5e-324, -5e-324,
         1e300, -1e300, math.pi, -math.pi,
     ])  # fmt: skip
-    x = np.concatenate([edges, rng.uniform(-30.0, 30.0, 100_000),
-                        rng.uniform(0.0, 4.0 * math.pi, 100_000)])
+    x = np.concatenate(
+        [edges, rng.uniform(-30.0, 30.0, 100_000), rng.uniform(0.0, 4.0 * math.pi, 100_000)]
+    )
     got = _apply(mod_2pi, x)
     want = np.mod(x, two_pi)
     # bit for bit, the sign of zero included

@@ -41,8 +41,23 @@ def _query(shape, xy, half):
     out = np.empty((xy.shape[0], 6))
     # a small task buffer, so that the queue is flushed many times
     tasks = np.empty((g.padded.shape[0] + 40, TASK_COLUMNS))
-    closest_block(table.coef, table.h, g.padded, g.spacing, g.origin, g.cell, g.n, g.start,
-                  g.runs, g.certified, xy, 0, xy.shape[0], out, tasks)
+    closest_block(
+        table.coef,
+        table.h,
+        g.padded,
+        g.spacing,
+        g.origin,
+        g.cell,
+        g.n,
+        g.start,
+        g.runs,
+        g.certified,
+        xy,
+        0,
+        xy.shape[0],
+        out,
+        tasks,
+    )
     return out
 
 
@@ -222,8 +237,10 @@ def test_certified_one_step_bound_holds(name: str) -> None:
                   g.origin + (iy + rng.uniform(size=cells.size)) * g.cell], axis=1)  # fmt: skip
     u = p - np.stack([g.origin + (ix + 0.5) * g.cell, g.origin + (iy + 0.5) * g.cell], axis=1)
     c = cert[cells]
-    th0 = c[:, 3] + u[:, 0] * (c[:, 4] + u[:, 0] * c[:, 6] + u[:, 1] * c[:, 7]) + u[:, 1] * (
-        c[:, 5] + u[:, 1] * c[:, 8]
+    th0 = (
+        c[:, 3]
+        + u[:, 0] * (c[:, 4] + u[:, 0] * c[:, 6] + u[:, 1] * c[:, 7])
+        + u[:, 1] * (c[:, 5] + u[:, 1] * c[:, 8])
     )
     th0 = np.clip(th0, c[:, 1], c[:, 2])
 

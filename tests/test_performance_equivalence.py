@@ -61,8 +61,17 @@ def _close(a: np.ndarray, b: np.ndarray, what: str) -> None:
         ({"n_robots": 80, "dynamics": "point"}, 16),  # batched brute force above N = 64
         ({"n_robots": 5}, 500),  # threaded: chunk edges cut swarms
     ],
-    ids=["N6", "N2-point", "N1", "N50-all-terms", "N300-cells", "N120-cells-B2", "N5-B70",
-         "N80-B16-brute", "N5-B500-threads"],
+    ids=[
+        "N6",
+        "N2-point",
+        "N1",
+        "N50-all-terms",
+        "N300-cells",
+        "N120-cells-B2",
+        "N5-B70",
+        "N80-B16-brute",
+        "N5-B500-threads",
+    ],
 )
 def test_fused_step_equals_reference(kwargs: dict, B: int) -> None:
     fast, ref = _pair(kwargs, B)
@@ -73,8 +82,17 @@ def test_fused_step_equals_reference(kwargs: dict, B: int) -> None:
         action = rng.uniform(-1.5, 1.5, (B, fast.N, 2))
         rf = fast.step(action)
         rr = ref.step(action)
-        for name in ("pose", "control", "F", "G", "curve_dist", "curve_point", "tangent",
-                     "target", "phase"):
+        for name in (
+            "pose",
+            "control",
+            "F",
+            "G",
+            "curve_dist",
+            "curve_point",
+            "tangent",
+            "target",
+            "phase",
+        ):
             _close(getattr(fast, name), getattr(ref, name), name)
         dth = np.angle(np.exp(1j * (fast.theta_c - ref.theta_c)))
         _close(dth, np.zeros_like(dth), "theta_c")

@@ -312,8 +312,13 @@ def test_from_file_formats(tmp_path, ext: str) -> None:
 # ---------------------------------------------------------------- bad input
 def _square(m: int = 40) -> np.ndarray:
     t = np.linspace(0, 4, m, endpoint=False)
-    return np.stack([np.clip(np.abs((t + 0.5) % 4 - 2) - 0.5, 0, 1),
-                     np.clip(np.abs((t + 1.5) % 4 - 2) - 0.5, 0, 1)], axis=-1)
+    return np.stack(
+        [
+            np.clip(np.abs((t + 0.5) % 4 - 2) - 0.5, 0, 1),
+            np.clip(np.abs((t + 1.5) % 4 - 2) - 0.5, 0, 1),
+        ],
+        axis=-1,
+    )
 
 
 @pytest.mark.parametrize(
@@ -341,8 +346,9 @@ def test_self_intersecting_contour() -> None:
         Shape.from_points(eight)
 
 
-@pytest.mark.parametrize(("n", "match"), [(0, ">= 1"), (-2, ">= 1"), (30, "contour points"),
-                                          (2.5, "integer")])
+@pytest.mark.parametrize(
+    ("n", "match"), [(0, ">= 1"), (-2, ">= 1"), (30, "contour points"), (2.5, "integer")]
+)
 def test_bad_harmonics(n: object, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         Shape.from_points(_star_contour(40), n)
@@ -422,9 +428,26 @@ def test_unrolled_ip_kernel_equals_the_generic_one_bit_for_bit(m: int) -> None:
     @numba.njit
     def generic(xy, c, f, g):
         s = (d, 64)
-        kernels._block_generic(xy, 0.1, -0.2, 1.0 / 2.5, c, 0, xy.shape[0], f, g, np.empty(s),
-                               np.empty(s), np.empty(s), np.empty(s), np.empty(64),
-                               np.empty(64), np.empty(64), np.empty(64), np.empty(64))
+        kernels._block_generic(
+            xy,
+            0.1,
+            -0.2,
+            1.0 / 2.5,
+            c,
+            0,
+            xy.shape[0],
+            f,
+            g,
+            np.empty(s),
+            np.empty(s),
+            np.empty(s),
+            np.empty(s),
+            np.empty(64),
+            np.empty(64),
+            np.empty(64),
+            np.empty(64),
+            np.empty(64),
+        )
 
     rng = np.random.default_rng(m)
     for _ in range(3):

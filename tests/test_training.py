@@ -91,8 +91,9 @@ def test_smoke_train_save_reload_identical_actions(tmp_path: Path) -> None:
     stacked = np.stack([obs[a] for a in env.possible_agents])
     norm = res.model.get_env().normalize_obs(augment_obs(stacked))
     want, _ = res.model.policy.predict(norm, deterministic=True)
-    np.testing.assert_allclose(np.stack([got[a] for a in env.possible_agents]),
-                               np.clip(want, -1, 1), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        np.stack([got[a] for a in env.possible_agents]), np.clip(want, -1, 1), rtol=1e-5, atol=1e-6
+    )
     # and the batched form (B, N, D) agrees with the dict form
     batched = policy.act_batch(stacked[None])
     np.testing.assert_array_equal(batched[0], np.stack([got[a] for a in env.possible_agents]))
@@ -117,8 +118,7 @@ def test_resume_continues_where_it_stopped(tmp_path: Path) -> None:
     saved = read_extras(ckpt)
     assert saved["num_timesteps"] == 320
     before = _params(first.model)
-    second = train(tiny_args(tmp_path, total_timesteps=640, checkpoint_freq=320,
-                             resume=str(ckpt)))
+    second = train(tiny_args(tmp_path, total_timesteps=640, checkpoint_freq=320, resume=str(ckpt)))
     assert second.run_dir == first.run_dir
     assert second.num_timesteps == 640
     after = _params(second.model)
@@ -131,11 +131,40 @@ def test_resume_continues_where_it_stopped(tmp_path: Path) -> None:
 def test_cli_train(tmp_path: Path) -> None:
     from formation_env.cli import main
 
-    rc = main(["train", "--task", "ellipse5", "--timesteps", "320", "--seed", "1",
-               "--out", str(tmp_path), "--run-name", "cli", "--num-swarms", "4",
-               "--n-steps", "16", "--batch-size", "160", "--train-max-cycles", "24",
-               "--eval-freq", "0", "--checkpoint-freq", "0", "--progress-bar", "false",
-               "--tensorboard", "false", "--net-arch", "32", "32"])
+    rc = main(
+        [
+            "train",
+            "--task",
+            "ellipse5",
+            "--timesteps",
+            "320",
+            "--seed",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--run-name",
+            "cli",
+            "--num-swarms",
+            "4",
+            "--n-steps",
+            "16",
+            "--batch-size",
+            "160",
+            "--train-max-cycles",
+            "24",
+            "--eval-freq",
+            "0",
+            "--checkpoint-freq",
+            "0",
+            "--progress-bar",
+            "false",
+            "--tensorboard",
+            "false",
+            "--net-arch",
+            "32",
+            "32",
+        ]
+    )
     assert rc == 0
     assert (tmp_path / "cli" / "final.zip").is_file()
 
@@ -160,8 +189,16 @@ def test_supersuit_route_trains_with_fixes() -> None:
     assert dones.all()
     assert all(i.get("TimeLimit.truncated") for i in infos)
     assert all("terminal_observation" in i for i in infos)
-    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=48, n_epochs=1, seed=0,
-                device="cpu", policy_kwargs={"net_arch": [16]})
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=16,
+        batch_size=48,
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        policy_kwargs={"net_arch": [16]},
+    )
     model.learn(96)  # PPO(seed=...) no longer crashes, and it trains
     assert model.num_timesteps >= 96
     s0 = make_supersuit_vec_env(formation_env.parallel_env(shape="ellipse", n_robots=3), 2, seed=5)
@@ -170,15 +207,20 @@ def test_supersuit_route_trains_with_fixes() -> None:
 
 
 def test_proximity_shaping_plain_and_potential() -> None:
-    kw = {"shape": "ellipse", "n_robots": 4, "max_cycles": 6, "spawn_positions":
-          ((0.0, 0.0), (0.04, 0.0), (1.0, 1.0), (-1.0, -1.0))}
+    kw = {
+        "shape": "ellipse",
+        "n_robots": 4,
+        "max_cycles": 6,
+        "spawn_positions": ((0.0, 0.0), (0.04, 0.0), (1.0, 1.0), (-1.0, -1.0)),
+    }
     plain = FormationSB3VecEnv(num_swarms=1, seed=0, shaping={"proximity": 1.0}, **kw)
     plain.reset()
     phi0 = plain._proximity()
     # robots 0 and 1 are 0.04 apart: each pays 1 - 0.04/0.06; the others pay nothing
     np.testing.assert_allclose(phi0[0], [-1 / 3, -1 / 3, 0.0, 0.0], atol=1e-9)
-    pot = FormationSB3VecEnv(num_swarms=1, seed=0, shaping={"proximity": 1.0},
-                             proximity_potential=True, gamma=0.9, **kw)
+    pot = FormationSB3VecEnv(
+        num_swarms=1, seed=0, shaping={"proximity": 1.0}, proximity_potential=True, gamma=0.9, **kw
+    )
     pot.reset()
     _, _, _, infos = pot.step(np.zeros((4, 2), dtype=np.float32))
     zero = np.zeros((4, 2), dtype=np.float32)

@@ -20,8 +20,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--quick", action="store_true", help="a short run (fewer rounds and steps)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--plot", default=None,
-                   help="write the log-log scaling plot here (e.g. docs/figures/scaling.png)")
+    p.add_argument(
+        "--plot",
+        default=None,
+        help="write the log-log scaling plot here (e.g. docs/figures/scaling.png)",
+    )
     p.set_defaults(func=run)
 
 
@@ -38,7 +41,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         from benchmarks.bench_envs import run_from_args
     except ImportError:
-        print("formation-env bench needs a source checkout: run it from the repository root "
-              "(the benchmarks/ folder is not installed)", file=sys.stderr)
+        print(
+            "formation-env bench needs a source checkout: run it from the repository root "
+            "(the benchmarks/ folder is not installed)",
+            file=sys.stderr,
+        )
         return 2
     return run_from_args(args)

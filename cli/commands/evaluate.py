@@ -356,9 +356,7 @@ def run(args: argparse.Namespace) -> int:
         }
         print(json.dumps(summary, indent=2))
     else:
-        print(
-            format_table(results, ci=("success_rate",), columns=TERMINAL_COLUMNS), file=log
-        )
+        print(format_table(results, ci=("success_rate",), columns=TERMINAL_COLUMNS), file=log)
         if reproduction:
             print("env vs direct simulation (paper scenarios):", file=log)
             print(reproduction, file=log)

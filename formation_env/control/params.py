@@ -194,9 +194,7 @@ class ControllerParams:
         if self.spacing not in SPACINGS:
             raise ValueError(f"unknown spacing {self.spacing!r}; use one of {SPACINGS}")
         if self.ring_spacing not in SPACINGS:
-            raise ValueError(
-                f"unknown ring_spacing {self.ring_spacing!r}; use one of {SPACINGS}"
-            )
+            raise ValueError(f"unknown ring_spacing {self.ring_spacing!r}; use one of {SPACINGS}")
         if self.phase1_law not in PHASE1_LAWS:
             raise ValueError(f"unknown phase1_law {self.phase1_law!r}; use one of {PHASE1_LAWS}")
         if self.phase2_clock not in ("arc_length", "parameter"):

@@ -238,7 +238,6 @@ _EXTRAPOLATION_TOLERANCE = 1e-13
 
 @numba.njit(cache=True, inline="always")
 def _queue_minima(padded, spacing, g_start, g_runs, cell, px, py, q, tasks, nt):
-
     """Append to ``tasks`` every coarse local minimum of (px, py) that the reference would
     refine (the tests of ``shapes.kernels._closest_range``, on the runs of grid cell
     ``cell``, or on every sample where ``cell`` is −1); returns the new task count."""
@@ -376,8 +375,11 @@ def _certified_one(coef, h, tasks, t):
     d = -g / gp
     e = d * gp
     th1 = th + d
-    ok = ((tasks[t, _T_KAPPA] * (e * e) <= CERTIFIED_THETA_TOLERANCE)
-          & (abs(d) <= tasks[t, _T_MAX_STEP]) & (gp > 0.0))
+    ok = (
+        (tasks[t, _T_KAPPA] * (e * e) <= CERTIFIED_THETA_TOLERANCE)
+        & (abs(d) <= tasks[t, _T_MAX_STEP])
+        & (gp > 0.0)
+    )
     x1 = x + d * (dx + 0.5 * d * (ddx + d * d3x / 3.0))
     y1 = y + d * (dy + 0.5 * d * (ddy + d * d3y / 3.0))
     dx1 = dx + d * (ddx + 0.5 * d * d3x)
@@ -403,7 +405,8 @@ def _solve_certified(coef, h, tasks, t0, t1, out, q0):
                 # from the iterate if it is in the interval (a NaN is not), else the start
                 th = th if lo <= th <= hi else tasks[tk, _T_START]
                 th, dist, x, y, tx, ty = _refine_table(
-                    coef, h, tasks[tk, _T_PX], tasks[tk, _T_PY], lo, hi, th, 30)
+                    coef, h, tasks[tk, _T_PX], tasks[tk, _T_PY], lo, hi, th, 30
+                )
             r = int(tasks[tk, _T_ROBOT]) - q0
             out[r, 0] = th
             out[r, 1] = dist
@@ -431,8 +434,9 @@ def _solve_rows(coef, h, tasks, t0, t1, out, q0):
 
 
 @numba.njit(cache=True)
-def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
-                  xy, q0, q1, out, tasks):
+def closest_block(
+    coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert, xy, q0, q1, out, tasks
+):
     """``out[q − q0] = (θ mod 2π, distance, x, y, x', y')``: the closest curve point of
     robots ``q0 ≤ q < q1`` of ``xy (M, 2)``.
 
@@ -475,9 +479,11 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
                 uy = py - (g_origin + (iy + 0.5) * g_cell)
                 lo = g_cert[cert, 1]
                 hi = g_cert[cert, 2]
-                t0 = (g_cert[cert, 3] + ux * (g_cert[cert, 4] + ux * g_cert[cert, 6]
-                                              + uy * g_cert[cert, 7])
-                      + uy * (g_cert[cert, 5] + uy * g_cert[cert, 8]))
+                t0 = (
+                    g_cert[cert, 3]
+                    + ux * (g_cert[cert, 4] + ux * g_cert[cert, 6] + uy * g_cert[cert, 7])
+                    + uy * (g_cert[cert, 5] + uy * g_cert[cert, 8])
+                )
                 ct -= 1
                 tasks[ct, _T_ROBOT] = q
                 tasks[ct, _T_LO] = lo
@@ -488,8 +494,7 @@ def closest_block(coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_ru
                 tasks[ct, _T_KAPPA] = g_cert[cert, 9]
                 tasks[ct, _T_MAX_STEP] = g_cert[cert, 10]
             else:
-                nt = _queue_minima(padded, spacing, g_start, g_runs, cell, px, py, q, tasks,
-                                   nt)
+                nt = _queue_minima(padded, spacing, g_start, g_runs, cell, px, py, q, tasks, nt)
             q += 1
         # even counts: a copy of the last task, solved twice (the gap holds ≥ 2 rows)
         if nt % 2 == 1:
@@ -515,8 +520,9 @@ def _spacing(coarse):
     spacing = 0.0
     for j in range(m):
         jn = (j + 1) % m
-        spacing = max(spacing, (coarse[jn, 0] - coarse[j, 0]) ** 2
-                      + (coarse[jn, 1] - coarse[j, 1]) ** 2)
+        spacing = max(
+            spacing, (coarse[jn, 0] - coarse[j, 0]) ** 2 + (coarse[jn, 1] - coarse[j, 1]) ** 2
+        )
     return math.sqrt(spacing)
 
 
@@ -566,9 +572,7 @@ def _build_runs(coarse, origin, cell, n, spacing):
 
 
 @numba.njit(cache=True)
-def _certify(a0, c0, coeffs, dense, d1, d2, d3, start, runs, origin, cell, n, m, bounds,
-             size):
-
+def _certify(a0, c0, coeffs, dense, d1, d2, d3, start, runs, origin, cell, n, m, bounds, size):
     """Per cell, whether one refinement suffices, with its interval and start.
 
     A cell qualifies when its candidate samples form one run [a, b] (not the whole curve):
@@ -662,8 +666,9 @@ def _certify(a0, c0, coeffs, dense, d1, d2, d3, start, runs, origin, cell, n, m,
     return out
 
 
-def _add_start_hessian(shape: Any, cert: NDArray[np.float64], origin: float, cell: float,
-                       n: int) -> None:
+def _add_start_hessian(
+    shape: Any, cert: NDArray[np.float64], origin: float, cell: float, n: int
+) -> None:
     """Fill the certified rows' second-order start terms in place.
 
     Why: the linear start leaves θ 5e-6 off (median; 3e-4 at the 99th percentile), so
@@ -721,9 +726,23 @@ def run_grid(shape: Any, half_size: float, cells: int = GRID_CELLS) -> RunGrid:
             np.ascontiguousarray(efd_evaluate(shape.a0, shape.c0, coeffs, theta, o))
             for o in (0, 1, 2, 3)
         )
-        certified = _certify(float(shape.a0), float(shape.c0), coeffs, dense, d1, d2, d3, start,
-                             runs, origin, cell, n, coarse.shape[0], _derivative_bounds(coeffs),
-                             float(shape.size))
+        certified = _certify(
+            float(shape.a0),
+            float(shape.c0),
+            coeffs,
+            dense,
+            d1,
+            d2,
+            d3,
+            start,
+            runs,
+            origin,
+            cell,
+            n,
+            coarse.shape[0],
+            _derivative_bounds(coeffs),
+            float(shape.size),
+        )
         _add_start_hessian(shape, certified, origin, cell, n)
         per[key] = RunGrid(origin, cell, n, start, runs, padded, spacing, certified)
     return per[key]

@@ -79,8 +79,12 @@ PARALLEL_MIN_ROBOTS: int = 2048
 _TASK_ROWS: int = 1024
 
 drop_stale_cache(
-    __file__, "shapes/kernels.py", "shapes/_ip_unrolled.py", "core/closest.py",
-    "core/reductions.py", "core/robot.py",
+    __file__,
+    "shapes/kernels.py",
+    "shapes/_ip_unrolled.py",
+    "core/closest.py",
+    "core/reductions.py",
+    "core/robot.py",
 )
 
 
@@ -94,6 +98,7 @@ _NGEO = 12
 #: columns of the bool buffer ``flags (M, 3)``: the two neighbour masks, in formation
 _NFLAGS = 3
 _EPS = float(np.finfo(np.float64).eps)
+
 
 class FusedOutputs(NamedTuple):
     """Everything one fused step writes, shaped ``(B, N, ...)`` (what :func:`fused_step`
@@ -345,8 +350,9 @@ def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
     j1 = big
     for yy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
         row = base + yy * nx
-        b0, j0, b1, j1 = _scan_select(sorted_xy, order, start[row + xa], start[row + xb + 1],
-                                      q, px, py, b0, j0, b1, j1)
+        b0, j0, b1, j1 = _scan_select(
+            sorted_xy, order, start[row + xa], start[row + xb + 1], q, px, py, b0, j0, b1, j1
+        )
     j0 = j0 if b0 < np.inf else -1
     j1 = j1 if b1 < np.inf else -1
     j0 = j0 - bN if j0 >= 0 else -1
@@ -364,14 +370,26 @@ def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
             if yy == cy - k or yy == cy + k:  # an edge row of the ring: all its cells
                 c0 = row + max(cx - k, 0)
                 c1 = row + min(cx + k, nx - 1)
-                b0, j0, b1, j1 = _scan(sorted_xy, order, start[c0], start[c1 + 1], q, bN,
-                                       px, py, b0, j0, b1, j1)
+                b0, j0, b1, j1 = _scan(
+                    sorted_xy, order, start[c0], start[c1 + 1], q, bN, px, py, b0, j0, b1, j1
+                )
             else:  # an inner row: the ring's two end cells
                 for xx in (cx - k, cx + k):
                     if 0 <= xx < nx:
-                        b0, j0, b1, j1 = _scan(sorted_xy, order, start[row + xx],
-                                               start[row + xx + 1], q, bN, px, py,
-                                               b0, j0, b1, j1)
+                        b0, j0, b1, j1 = _scan(
+                            sorted_xy,
+                            order,
+                            start[row + xx],
+                            start[row + xx + 1],
+                            q,
+                            bN,
+                            px,
+                            py,
+                            b0,
+                            j0,
+                            b1,
+                            j1,
+                        )
         reach = k * h  # no unvisited robot is nearer than this
         if b1 < reach * reach or reach > sense:
             break
@@ -437,12 +455,57 @@ def _nb_brute(xy, N, q0, q1, nbk):
 
 
 @numba.njit(cache=True)
-def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N, P,
-            exists0, exists1, use_cells, meta, start, order, sorted_xy,
-            coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
-            ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-            geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new, q0, q1,
-            gxy, frame, framed):
+def _robots(
+    xy,
+    heading_cs,
+    pose,
+    control,
+    latched_old,
+    phase_old,
+    action,
+    B,
+    N,
+    P,
+    exists0,
+    exists1,
+    use_cells,
+    meta,
+    start,
+    order,
+    sorted_xy,
+    coef,
+    tab_h,
+    padded,
+    spacing,
+    g_origin,
+    g_cell,
+    g_n,
+    g_start,
+    g_runs,
+    g_cert,
+    ip_ox,
+    ip_oy,
+    ip_inv,
+    cheb,
+    center,
+    fscale,
+    low,
+    high,
+    geo,
+    nb_index,
+    nb_f,
+    flags,
+    obs,
+    terms,
+    reward,
+    phase_new,
+    latched_new,
+    q0,
+    q1,
+    gxy,
+    frame,
+    framed,
+):
     # One contiguous range of robots [q0, q1). ``gxy`` holds the
     # positions the geometry is computed at: ``xy`` itself, or with a moving target
     # (``framed``) the positions in each swarm's shape frame, ``frame[b]`` = (cx, cy,
@@ -465,11 +528,44 @@ def _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N,
         _nb_brute(xy, N, q0, q1, nbk)
     for s in range(q0, q1, bs):
         mm = min(bs, q1 - s)
-        _block(gxy[q0:q1], ip_ox, ip_oy, ip_inv, cheb, s - q0, mm, Fb, Gb,
-               tu, dtu, tv, dtv, g, gd, f, fu, fv)
+        _block(
+            gxy[q0:q1],
+            ip_ox,
+            ip_oy,
+            ip_inv,
+            cheb,
+            s - q0,
+            mm,
+            Fb,
+            Gb,
+            tu,
+            dtu,
+            tv,
+            dtv,
+            g,
+            gd,
+            f,
+            fu,
+            fv,
+        )
     cl = np.empty((q1 - q0, 6))
-    closest_block(coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
-                  g_cert, gxy, q0, q1, cl, np.empty((_TASK_ROWS, TASK_COLUMNS)))
+    closest_block(
+        coef,
+        tab_h,
+        padded,
+        spacing,
+        g_origin,
+        g_cell,
+        g_n,
+        g_start,
+        g_runs,
+        g_cert,
+        gxy,
+        q0,
+        q1,
+        cl,
+        np.empty((_TASK_ROWS, TASK_COLUMNS)),
+    )
     sense = P[_P_SENSE]
     d_des = P[_P_DDES]
     sat = P[_P_SAT]
@@ -607,11 +703,52 @@ def _to_frame(xy, frame, N, gxy, q0, q1):
 
 
 @numba.njit(cache=True)
-def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
-                 exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
-                 g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-                 pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase_new,
-                 latched_new, use_cells, means, all_in, frame, framed):
+def _step_serial(
+    pose_old,
+    action,
+    latched_old,
+    phase_old,
+    B,
+    N,
+    P,
+    unicycle,
+    exists0,
+    exists1,
+    coef,
+    tab_h,
+    padded,
+    spacing,
+    g_origin,
+    g_cell,
+    g_n,
+    g_start,
+    g_runs,
+    g_cert,
+    ip_ox,
+    ip_oy,
+    ip_inv,
+    cheb,
+    center,
+    fscale,
+    low,
+    high,
+    pose,
+    control,
+    geo,
+    nb_index,
+    nb_f,
+    flags,
+    obs,
+    terms,
+    reward,
+    phase_new,
+    latched_new,
+    use_cells,
+    means,
+    all_in,
+    frame,
+    framed,
+):
     M = B * N
     xy = np.empty((M, 2))
     heading_cs = np.empty((M, 2))
@@ -627,21 +764,108 @@ def _step_serial(pose_old, action, latched_old, phase_old, B, N, P, unicycle, ex
         start = np.empty(1, dtype=np.int64)
         order = np.empty(1, dtype=np.int64)
         sorted_xy = np.empty((1, 2))
-    _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N, P,
-            exists0, exists1, use_cells, meta, start, order, sorted_xy,
-            coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert,
-            ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-            geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new, 0, M,
-            gxy, frame, framed)
+    _robots(
+        xy,
+        heading_cs,
+        pose,
+        control,
+        latched_old,
+        phase_old,
+        action,
+        B,
+        N,
+        P,
+        exists0,
+        exists1,
+        use_cells,
+        meta,
+        start,
+        order,
+        sorted_xy,
+        coef,
+        tab_h,
+        padded,
+        spacing,
+        g_origin,
+        g_cell,
+        g_n,
+        g_start,
+        g_runs,
+        g_cert,
+        ip_ox,
+        ip_oy,
+        ip_inv,
+        cheb,
+        center,
+        fscale,
+        low,
+        high,
+        geo,
+        nb_index,
+        nb_f,
+        flags,
+        obs,
+        terms,
+        reward,
+        phase_new,
+        latched_new,
+        0,
+        M,
+        gxy,
+        frame,
+        framed,
+    )
     swarm_range(geo[:, 4], geo[:, 11], flags[:, 2], terms, reward, N, 0, B, means, all_in)
 
 
 @numba.njit(cache=True, parallel=True)
-def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, exists0,
-                   exists1, coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start,
-                   g_runs, g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-                   pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase_new,
-                   latched_new, use_cells, means, all_in, nchunks, frame, framed):
+def _step_parallel(
+    pose_old,
+    action,
+    latched_old,
+    phase_old,
+    B,
+    N,
+    P,
+    unicycle,
+    exists0,
+    exists1,
+    coef,
+    tab_h,
+    padded,
+    spacing,
+    g_origin,
+    g_cell,
+    g_n,
+    g_start,
+    g_runs,
+    g_cert,
+    ip_ox,
+    ip_oy,
+    ip_inv,
+    cheb,
+    center,
+    fscale,
+    low,
+    high,
+    pose,
+    control,
+    geo,
+    nb_index,
+    nb_f,
+    flags,
+    obs,
+    terms,
+    reward,
+    phase_new,
+    latched_new,
+    use_cells,
+    means,
+    all_in,
+    nchunks,
+    frame,
+    framed,
+):
     M = B * N
     xy = np.empty((M, 2))
     heading_cs = np.empty((M, 2))
@@ -665,19 +889,63 @@ def _step_parallel(pose_old, action, latched_old, phase_old, B, N, P, unicycle, 
         q0 = ch * per
         q1 = min(M, q0 + per)
         if q0 < q1:
-            _robots(xy, heading_cs, pose, control, latched_old, phase_old, action, B, N, P,
-                    exists0, exists1, use_cells, meta, start, order, sorted_xy,
-                    coef, tab_h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs,
-                    g_cert, ip_ox, ip_oy, ip_inv, cheb, center, fscale, low, high,
-                    geo, nb_index, nb_f, flags, obs, terms, reward, phase_new, latched_new,
-                    q0, q1, gxy, frame, framed)
+            _robots(
+                xy,
+                heading_cs,
+                pose,
+                control,
+                latched_old,
+                phase_old,
+                action,
+                B,
+                N,
+                P,
+                exists0,
+                exists1,
+                use_cells,
+                meta,
+                start,
+                order,
+                sorted_xy,
+                coef,
+                tab_h,
+                padded,
+                spacing,
+                g_origin,
+                g_cell,
+                g_n,
+                g_start,
+                g_runs,
+                g_cert,
+                ip_ox,
+                ip_oy,
+                ip_inv,
+                cheb,
+                center,
+                fscale,
+                low,
+                high,
+                geo,
+                nb_index,
+                nb_f,
+                flags,
+                obs,
+                terms,
+                reward,
+                phase_new,
+                latched_new,
+                q0,
+                q1,
+                gxy,
+                frame,
+                framed,
+            )
     per_swarm = (B + nchunks - 1) // nchunks
     for ch in numba.prange(nchunks):
         b0 = ch * per_swarm
         b1 = min(B, b0 + per_swarm)
         if b0 < b1:
-            swarm_range(geo[:, 4], geo[:, 11], flags[:, 2], terms, reward, N, b0, b1, means,
-                        all_in)
+            swarm_range(geo[:, 4], geo[:, 11], flags[:, 2], terms, reward, N, b0, b1, means, all_in)
 
 
 def uses_cell_list(B: int, N: int) -> bool:
@@ -764,14 +1032,27 @@ def fused_step(
     # the brute force's SIMD lanes are the swarms of one chunk
     use_cells = uses_cell_list(-(-B // nchunks), N)
     args = (
-        np.ascontiguousarray(core.pose).reshape(M, 3), act,
+        np.ascontiguousarray(core.pose).reshape(M, 3),
+        act,
         np.ascontiguousarray(core.latched).reshape(M),
-        np.ascontiguousarray(core.phase).reshape(M), B, N,
+        np.ascontiguousarray(core.phase).reshape(M),
+        B,
+        N,
         *static,
-        pose.reshape(M, 3), control.reshape(M, 2), geo.reshape(M, _NGEO),
-        nb_index.reshape(M, 2), nb_f.reshape(M, 2, 3), flags.reshape(M, _NFLAGS),
-        obs.reshape(M, -1), terms.reshape(5, M), reward.reshape(M), phase.reshape(M),
-        latched.reshape(M), use_cells, means, all_in,
+        pose.reshape(M, 3),
+        control.reshape(M, 2),
+        geo.reshape(M, _NGEO),
+        nb_index.reshape(M, 2),
+        nb_f.reshape(M, 2, 3),
+        flags.reshape(M, _NFLAGS),
+        obs.reshape(M, -1),
+        terms.reshape(5, M),
+        reward.reshape(M),
+        phase.reshape(M),
+        latched.reshape(M),
+        use_cells,
+        means,
+        all_in,
     )
     framed = frame is not None
     fr = np.ascontiguousarray(frame, dtype=np.float64) if framed else _NO_FRAME

@@ -106,7 +106,9 @@ RING_FIELDS: tuple[ObsField, ...] = (
         "far",
     ),
     ObsField(
-        "ring_behind_error", 1, "arc gap from the previous robot to this one minus the desired gap",
+        "ring_behind_error",
+        1,
+        "arc gap from the previous robot to this one minus the desired gap",
         "far",
     ),
     ObsField(

@@ -21,7 +21,6 @@ SWARM_MEAN_COLUMNS: tuple[str, ...] = ("distance", "spring_error", "in_formation
 
 @numba.njit(cache=True)
 def swarm_range(dist, spring_error, in_formation, terms, reward, N, b0, b1, out, all_in):
-
     """Rows ``b0 ≤ b < b1`` of :func:`swarm_means` from per-robot arrays flat over the
     robots (robot i of swarm b at ``b·N + i``): ``dist``, ``spring_error``, ``reward``
     and ``in_formation (M,)``, ``terms (K, M)``. The fused step calls it too, on its own
@@ -83,6 +82,16 @@ def swarm_means(
     flat = np.empty((K, B * N))  # (K, M)
     for k, term in enumerate(terms):
         flat[k] = term.reshape(-1)
-    swarm_range(dist.reshape(-1), spring_error.reshape(-1), in_formation.reshape(-1), flat,
-                reward.reshape(-1), N, 0, B, out, all_in)
+    swarm_range(
+        dist.reshape(-1),
+        spring_error.reshape(-1),
+        in_formation.reshape(-1),
+        flat,
+        reward.reshape(-1),
+        N,
+        0,
+        B,
+        out,
+        all_in,
+    )
     return out, all_in

@@ -603,7 +603,9 @@ class FormationCore:
         self.latched = out.latched
         self._in_formation_cache = out.flags[..., 2]
         self.nb = Neighbors(
-            index=out.nb_index, rel=out.nb_features[..., :2], dist=out.nb_features[..., 2],
+            index=out.nb_index,
+            rel=out.nb_features[..., :2],
+            dist=out.nb_features[..., 2],
             mask=out.flags[..., :2],
         )
         self.obs = out.obs

@@ -243,9 +243,7 @@ def diagnose(shape: Shape, arena: float = 3.0, grid: int = 241) -> dict[str, Any
     flips_x = (np.sign(f[1:, :]) != np.sign(f[:-1, :])) & away[1:, :] & away[:-1, :]
     flips_y = (np.sign(f[:, 1:]) != np.sign(f[:, :-1])) & away[:, 1:] & away[:, :-1]
     crit = critical_points(shape, arena=arena, grid=min(grid, 161))
-    phantom = [
-        c for c in crit if c["distance_to_curve"] > 0.05 * shape.size and abs(c["F"]) < 1e-6
-    ]
+    phantom = [c for c in crit if c["distance_to_curve"] > 0.05 * shape.size and abs(c["F"]) < 1e-6]
     return {
         "name": shape.name,
         "n_harmonics": shape.n_harmonics,

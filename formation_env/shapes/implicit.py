@@ -168,4 +168,3 @@ def build_implicit(
     c = np.where(i + j <= deg, c, 0.0)[: deg + 1, : deg + 1]
     c = c / np.abs(c).max()
     return ImplicitPolynomial(center=center, scale=scale, cheb_coeffs=c, degree=deg)
-

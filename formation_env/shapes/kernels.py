@@ -55,13 +55,13 @@ def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, 
             g_out[start + p, 0] = fu[p] * inv
             g_out[start + p, 1] = fv[p] * inv
     else:
-        _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd,
-                       f, fu, fv)
+        _block_generic(
+            xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv
+        )
 
 
 @numba.njit(cache=True, fastmath={"contract"})
-def _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f,
-                   fu, fv):
+def _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv):
     # "contract" only fuses a multiply and an add into one FMA
     # (+10 % here), and every sum is written so that only one way to fuse exists
     # ((t + t) + 2u·t', not 2t + 2u·t'); nothing is reassociated, so the SIMD body and the
@@ -314,8 +314,9 @@ def _closest_range(a0, c0, coeffs, coarse, p, q0, q1, out_theta, out_dist, d2):
     spacing = 0.0
     for j in range(m):
         jn = (j + 1) % m
-        spacing = max(spacing, (coarse[jn, 0] - coarse[j, 0]) ** 2
-                      + (coarse[jn, 1] - coarse[j, 1]) ** 2)
+        spacing = max(
+            spacing, (coarse[jn, 0] - coarse[j, 0]) ** 2 + (coarse[jn, 1] - coarse[j, 1]) ** 2
+        )
     spacing = math.sqrt(spacing)
     for q in range(q0, q1):
         px = p[q, 0]
@@ -391,8 +392,9 @@ def closest_on_curve(
     co = np.ascontiguousarray(coeffs, dtype=np.float64)
     if n >= PARALLEL_THRESHOLD // 8:
         with parallel_section():
-            _closest_parallel(float(a0), float(c0), co, coarse, p, theta, dist,
-                              numba.get_num_threads())
+            _closest_parallel(
+                float(a0), float(c0), co, coarse, p, theta, dist, numba.get_num_threads()
+            )
     else:
         _closest_serial(float(a0), float(c0), co, coarse, p, theta, dist)
     return theta, dist

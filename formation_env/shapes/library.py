@@ -108,8 +108,12 @@ def rounded_rectangle(
     rc = float(radius)
     if not 0 <= rc <= min(w, h) / 2:
         raise ValueError(f"radius must be in [0, min(width, height)/2], got {radius}")
-    corners = [(w / 2 - rc, h / 2 - rc), (-w / 2 + rc, h / 2 - rc),
-               (-w / 2 + rc, -h / 2 + rc), (w / 2 - rc, -h / 2 + rc)]
+    corners = [
+        (w / 2 - rc, h / 2 - rc),
+        (-w / 2 + rc, h / 2 - rc),
+        (-w / 2 + rc, -h / 2 + rc),
+        (w / 2 - rc, -h / 2 + rc),
+    ]
     pts = []
     for q, (cx, cy) in enumerate(corners):
         a = np.linspace(q * np.pi / 2, (q + 1) * np.pi / 2, 64)
@@ -139,8 +143,15 @@ def blob(scale: float = 1.0, n_harmonics: int = 7) -> Shape:
     """A wavy lake-like outline (non-convex), as traced from an aerial image."""
     s = _positive("scale", scale)
     pts = _radial(
-        lambda phi: s * (1.0 + 0.18 * np.cos(2 * phi + 0.4) + 0.12 * np.sin(3 * phi)
-                         + 0.06 * np.cos(5 * phi + 1.0))
+        lambda phi: (
+            s
+            * (
+                1.0
+                + 0.18 * np.cos(2 * phi + 0.4)
+                + 0.12 * np.sin(3 * phi)
+                + 0.06 * np.cos(5 * phi + 1.0)
+            )
+        )
     )
     return Shape.from_points(pts, n_harmonics, name="blob")
 
@@ -185,8 +196,7 @@ def get_shape(name: str, **params: Any) -> Shape:
     unknown = sorted(set(params) - set(sig.parameters))
     if unknown:
         raise ValueError(
-            f"unknown parameter(s) {unknown} for shape {name!r}; "
-            f"valid: {', '.join(sig.parameters)}"
+            f"unknown parameter(s) {unknown} for shape {name!r}; valid: {', '.join(sig.parameters)}"
         )
     try:
         return _cached(name, tuple(sorted(params.items())))

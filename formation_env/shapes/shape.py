@@ -89,7 +89,9 @@ class Shape:
         self._curve = pts
         self._tree = cKDTree(pts)
         self._coarse = efd_evaluate(  # (256, 2): the coarse pass of `closest`
-            self.a0, self.c0, self.coeffs,
+            self.a0,
+            self.c0,
+            self.coeffs,
             np.arange(_COARSE_SAMPLES) * (2.0 * np.pi / _COARSE_SAMPLES),
         )
         self._ip = self._build_ip()
@@ -112,9 +114,7 @@ class Shape:
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def from_efd(
-        cls, a0: float, c0: float, coeffs: np.ndarray, *, name: str = "custom"
-    ) -> Shape:
+    def from_efd(cls, a0: float, c0: float, coeffs: np.ndarray, *, name: str = "custom") -> Shape:
         """A shape from EFD coefficients ``coeffs: (n, 4)`` = ``[a_k, b_k, c_k, d_k]``."""
         return cls(a0, c0, coeffs, name=name)
 
