@@ -92,11 +92,16 @@ class DynamicResult:
 
 
 def run_dynamic(
-    task: str, seeds: Sequence[int], max_cycles: int | None = None, mode: str = "robust"
+    task: str,
+    seeds: Sequence[int],
+    max_cycles: int | None = None,
+    mode: str = "robust",
+    checkpoint: str | None = None,
 ) -> Trace:
-    """Run the analytic policy on ``task`` for ``seeds``, one batch, and record a trace.
+    """Run a policy on ``task`` for ``seeds``, one batch, and record a trace.
 
-    ``mode`` is its phase-1 law: ``"robust"`` (the reference policy) or ``"paper"``.
+    ``mode`` is the analytic policy's phase-1 law: ``"robust"`` (the reference policy) or
+    ``"paper"``. ``checkpoint`` (a ``ppo:PATH`` spec) runs a trained policy instead.
     """
     from formation_env.baselines.analytic import AnalyticPolicy
     from formation_env.envs.vector_env import FormationVectorEnv
@@ -107,7 +112,14 @@ def run_dynamic(
         kwargs["max_cycles"] = int(max_cycles)
     env = FormationVectorEnv(len(seeds), autoreset_mode="Disabled", **kwargs)
     core = env.core
-    policy = AnalyticPolicy(env, mode)
+    if checkpoint is None:
+        policy = AnalyticPolicy(env, mode)
+    elif checkpoint.startswith("ppo:"):
+        from formation_env.baselines.specs import load_policy_spec
+
+        policy = load_policy_spec(checkpoint, None)  # acts on (B, N, obs) arrays
+    else:
+        raise ValueError(f"checkpoint must be a ppo:PATH spec, got {checkpoint!r}")
     obs, _ = env.reset(seed=[int(s) for s in seeds])
     policy.reset_batch(list(seeds))
     T = env.config.max_cycles + 1
@@ -130,7 +142,7 @@ def run_dynamic(
 
     record(0)
     for k in range(1, T):
-        action = policy.act(obs.reshape(B, N, -1)).reshape(B, -1)
+        action = policy.act_batch(obs.reshape(B, N, -1)).reshape(B, -1)
         obs, _, _, _, _ = env.step(action)
         record(k)
     env.close()
@@ -272,6 +284,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         default="robust",
         help="the phase-1 law: robust (the reference policy) or the paper's",
     )
+    ap.add_argument(
+        "--policy", default=None, help="a ppo:PATH checkpoint instead of the analytic policy"
+    )
     ap.add_argument("--json", default=None, help="write the results to this JSON file")
     ap.add_argument("--figure", default=None, help="plot the errors against time (PNG)")
     args = ap.parse_args(argv)
@@ -283,7 +298,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     traces: dict[str, Trace] = {}
     print(TABLE_HEADER)
     for task in args.tasks:
-        traces[task] = tr = run_dynamic(task, seeds, mode=args.mode)
+        traces[task] = tr = run_dynamic(task, seeds, mode=args.mode, checkpoint=args.policy)
         r = dynamic_metrics(task, tr)
         results.append(asdict(r))
         print(_row(r), flush=True)

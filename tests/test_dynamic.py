@@ -288,3 +288,13 @@ def test_a_moving_vector_env_pickles_and_goes_on_identically():
     w = pickle.loads(pickle.dumps(v))
     for _ in range(3):
         np.testing.assert_array_equal(v.step(act)[0], w.step(act)[0])
+
+
+def test_dynamic_harness_refuses_a_policy_spec_it_cannot_run() -> None:
+    """``--policy`` takes a checkpoint spec; the analytic laws are chosen with ``--mode``."""
+    from formation_env.baselines.dynamic import run_dynamic
+
+    with pytest.raises(ValueError, match="ppo:PATH"):
+        run_dynamic("Moving-v1", [0], max_cycles=2, checkpoint="robust")
+    with pytest.raises(FileNotFoundError, match="no PPO checkpoint"):
+        run_dynamic("Moving-v1", [0], max_cycles=2, checkpoint="ppo:runs/none/missing.zip")
