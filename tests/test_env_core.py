@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from gymnasium.utils import seeding
+from numpy_oracle import oracle_observation, oracle_terms
 
 from formation_env.config import TaskConfig
 from formation_env.core import OBS_DIM, OBS_INDEX, FormationCore, obs_bounds, obs_table_markdown
@@ -247,11 +248,11 @@ def test_fused_kernel_equals_numpy_reference(kwargs):
         core.step(rng.uniform(-1, 1, (3, cfg.n_robots, 2)))
     obs, reward = core.obs.copy(), core.reward.copy()
     terms = {k: v.copy() for k, v in core.terms.items()}
-    core._assemble_numpy()
-    np.testing.assert_allclose(obs, core.obs, rtol=1e-6, atol=1e-6)
-    np.testing.assert_allclose(reward, core.reward, rtol=1e-12, atol=1e-12)
+    want_terms, want_reward = oracle_terms(core)
+    np.testing.assert_allclose(obs, oracle_observation(core), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(reward, want_reward, rtol=1e-12, atol=1e-12)
     for k in terms:
-        np.testing.assert_allclose(terms[k], core.terms[k], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(terms[k], want_terms[k], rtol=1e-12, atol=1e-12)
 
 
 def test_kernel_layout_matches_obs_index():

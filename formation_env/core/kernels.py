@@ -3,8 +3,8 @@
 With one swarm of six robots a numpy step pays ~2 µs per array operation, and assembling
 25 observation entries and five reward terms takes ~40 of them. This kernel does it in
 one pass over the robots, with the per-robot formulas of :mod:`formation_env.core.robot`
-that the fused step uses too; the tests compare it with the numpy oracle
-:meth:`formation_env.core.sim.FormationCore._assemble_numpy`.
+that the fused step uses too; the tests compare it with the numpy oracle of
+``tests/numpy_oracle.py``.
 """
 
 from __future__ import annotations

@@ -5,8 +5,7 @@ reference path's assembly (:mod:`formation_env.core.kernels`) both end a robot's
 writing its observation and its reward terms. Both call the functions here, compiled
 into them (``inline="always"``), so a change to an observation entry or a reward term is
 made in one place and runs on every path. The plain-numpy oracle the tests compare
-against is :meth:`formation_env.core.sim.FormationCore._assemble_numpy` (built from
-:mod:`formation_env.rewards`).
+against is ``tests/numpy_oracle.py`` (built from :mod:`formation_env.rewards`).
 
 A robot's inputs come as named tuples of scalars (:class:`RobotView`,
 :class:`NeighbourSlot`, :class:`AssemblyParams`); numba keeps them in registers, so the

@@ -59,7 +59,6 @@ __all__ = [
     "resolve_shape",
 ]
 
-_TINY = 1e-12
 _MAX_SPAWN_TRIES = 200
 _DENSE_SPAWN_MAX_N = 512
 
@@ -829,72 +828,6 @@ class FormationCore:
             spring_saturation=float(cfg.spring_saturation), radius=float(cfg.limits.radius),
             weights=self._weight_array, low=self.obs_low, high=self.obs_high,
         )  # fmt: skip
-
-    def _assemble_numpy(self) -> None:
-        """The numpy reference of :meth:`_assemble` (same results to rounding)."""
-        self._rewards()
-        self.obs = self._observe()
-
-    def _rewards(self) -> None:
-        cfg = self.config
-        nb = self.nb
-        pos = self.pose[..., :2]
-        self.terms = {
-            "distance": rewards.distance_term(self.F, self._shape_size),
-            "spring": rewards.spring_term(nb.dist, self.N, cfg.d_des, cfg.spring_saturation),
-            "collision": rewards.collision_term(nb.dist, nb.mask, cfg.limits.radius),
-            "effort": rewards.effort_term(self._last_action),
-            "tracking": rewards.tracking_term(pos, self.target),
-        }
-        self.reward = rewards.combine(self.terms, self._weights)
-
-    def _observe(self) -> NDArray[np.float32]:
-        """Assemble the per-robot observations ``(B, N, OBS_DIM)`` from the cache."""
-        B, N = self.B, self.N
-        ix = OBS_INDEX
-        th = self.pose[..., 2]
-        c = np.cos(th)  # (B, N)
-        s = np.sin(th)
-        pos = self.pose[..., :2]
-
-        def rot(v: NDArray[np.float64]) -> NDArray[np.float64]:
-            # world -> robot frame; v (B, N, ..., 2), broadcast c/s over middle axes
-            extra = v.ndim - 3
-            cc = c.reshape(c.shape + (1,) * extra)
-            ss = s.reshape(s.shape + (1,) * extra)
-            x, y = v[..., 0], v[..., 1]
-            return np.stack([cc * x + ss * y, cc * y - ss * x], axis=-1)
-
-        gn = np.sqrt(self.G[..., 0] ** 2 + self.G[..., 1] ** 2)[..., None]
-        gdir = np.where(gn > _TINY, self.G / np.where(gn > _TINY, gn, 1.0), 0.0)
-        tn = np.sqrt(self.tangent[..., 0] ** 2 + self.tangent[..., 1] ** 2)[..., None]
-        tdir = np.where(tn > _TINY, self.tangent / np.where(tn > _TINY, tn, 1.0), 0.0)
-        nb = self.nb
-        mask = nb.mask
-        nb_err = np.where(mask, nb.dist - self.config.d_des, 0.0)  # (B, N, 2)
-        nb_rel = rot(nb.rel)  # (B, N, 2, 2)
-
-        out = np.zeros((B, N, self.obs_dim), dtype=np.float32)  # ring fields: _formation_pass
-        out[..., 0] = c
-        out[..., 1] = s
-        out[..., ix["control"]] = self.control
-        out[..., ix["position"]] = pos - self._center
-        out[..., ix["F"].start] = np.tanh(self.F / self._shape_size)
-        out[..., ix["grad_dir"]] = rot(gdir)
-        out[..., ix["to_curve"]] = rot(self.curve_point - pos)
-        out[..., ix["tangent"]] = rot(tdir)
-        out[..., ix["signed_distance"].start] = np.where(
-            self.F < 0, -self.curve_dist, self.curve_dist
-        )
-        out[..., ix["nb0_rel"]] = nb_rel[:, :, 0]
-        out[..., ix["nb0_error"].start] = nb_err[..., 0]
-        out[..., ix["nb1_rel"]] = nb_rel[:, :, 1]
-        out[..., ix["nb1_error"].start] = nb_err[..., 1]
-        out[..., ix["nb_mask"]] = mask
-        out[..., ix["to_target"]] = rot(self.target - pos)
-        out[..., ix["latched"].start] = self.latched
-        np.clip(out, self.obs_low, self.obs_high, out=out)
-        return out
 
     # ------------------------------------------------------------------ reporting
     def swarm_means(self) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
