@@ -157,18 +157,18 @@ def _cos_small(y):
 
 
 @numba.njit(cache=True)
-def _dynamics(pose, action, P, unicycle, out_pose, out_control, xy, heading_cs, q0, q1):
+def _dynamics(pose, action, step_params, unicycle, out_pose, out_control, xy, heading_cs, q0, q1):
     # Pose bit-identical to dynamics.unicycle_step / point_step;
     # heading_cs (M, 2): cos and sin of the new heading, for the observation
-    dt = P[_P_DT]
-    vmax = P[_P_VMAX]
-    wmax = P[_P_WMAX]
-    lim = P[_P_LIM]
+    dt = step_params[_P_DT]
+    vmax = step_params[_P_VMAX]
+    wmax = step_params[_P_WMAX]
+    lim = step_params[_P_LIM]
     for q in range(q0, q1):
         a0 = min(max(action[q, 0], -1.0), 1.0)
         a1 = min(max(action[q, 1], -1.0), 1.0)
-        u0 = a0 * P[_P_S0]
-        u1 = a1 * P[_P_S1]
+        u0 = a0 * step_params[_P_S0]
+        u1 = a1 * step_params[_P_S1]
         if unicycle:
             v = min(max(u0, -vmax), vmax)
             w = min(max(u1, -wmax), wmax)
@@ -401,8 +401,8 @@ _SWARM_LANES: int = 64
 
 
 @numba.njit(cache=True)
-def _nb_brute(xy, N, q0, q1, nbk):
-    """``nbk[q − q0]``: the two nearest robots of robot q's swarm (local indices, −1 where
+def _nb_brute(xy, N, q0, q1, nb_pair):
+    """``nb_pair[q − q0]``: the two nearest robots of robot q's swarm (local indices, −1 where
     none), for q in [q0, q1), ties to the lower index as the reference.
 
     Why this layout: one robot's search is a chain of dependent selects, and a min-reduction
@@ -450,8 +450,8 @@ def _nb_brute(xy, N, q0, q1, nbk):
             for s in range(g):
                 q = (s0 + s) * N + i
                 if q0 <= q < q1:
-                    nbk[q - q0, 0] = j0[s]
-                    nbk[q - q0, 1] = j1[s]
+                    nb_pair[q - q0, 0] = j0[s]
+                    nb_pair[q - q0, 1] = j1[s]
 
 
 @numba.njit(cache=True)
@@ -465,7 +465,7 @@ def _robots(
     action,
     B,
     N,
-    P,
+    step_params,
     exists0,
     exists1,
     use_cells,
@@ -512,20 +512,20 @@ def _robots(
     # cos φ, sin φ, s); the geometry is then mapped back to the world (see _to_world)
     d = cheb.shape[0]
     bs = 64
-    tu = np.empty((d, bs))
-    dtu = np.empty((d, bs))
-    tv = np.empty((d, bs))
-    dtv = np.empty((d, bs))
+    cheb_u = np.empty((d, bs))
+    dcheb_u = np.empty((d, bs))
+    cheb_v = np.empty((d, bs))
+    dcheb_v = np.empty((d, bs))
     g = np.empty(bs)
     gd = np.empty(bs)
     f = np.empty(bs)
     fu = np.empty(bs)
     fv = np.empty(bs)
-    Fb = np.empty(q1 - q0)
-    Gb = np.empty((q1 - q0, 2))
-    nbk = np.empty((q1 - q0, 2), dtype=np.int64)
+    f_block = np.empty(q1 - q0)
+    grad_block = np.empty((q1 - q0, 2))
+    nb_pair = np.empty((q1 - q0, 2), dtype=np.int64)
     if not use_cells:
-        _nb_brute(xy, N, q0, q1, nbk)
+        _nb_brute(xy, N, q0, q1, nb_pair)
     for s in range(q0, q1, bs):
         mm = min(bs, q1 - s)
         _block(
@@ -536,19 +536,19 @@ def _robots(
             cheb,
             s - q0,
             mm,
-            Fb,
-            Gb,
-            tu,
-            dtu,
-            tv,
-            dtv,
+            f_block,
+            grad_block,
+            cheb_u,
+            dcheb_u,
+            cheb_v,
+            dcheb_v,
             g,
             gd,
             f,
             fu,
             fv,
         )
-    cl = np.empty((q1 - q0, 6))
+    closest_rows = np.empty((q1 - q0, 6))
     closest_block(
         coef,
         tab_h,
@@ -563,18 +563,18 @@ def _robots(
         gxy,
         q0,
         q1,
-        cl,
+        closest_rows,
         np.empty((_TASK_ROWS, TASK_COLUMNS)),
     )
-    sense = P[_P_SENSE]
-    d_des = P[_P_DDES]
-    sat = P[_P_SAT]
-    radius = P[_P_RAD]
-    ctol = P[_P_CTOL]
-    stol = P[_P_STOL]
-    rate_dt = P[_P_RATE_DT]
+    sense = step_params[_P_SENSE]
+    d_des = step_params[_P_DDES]
+    sat = step_params[_P_SAT]
+    radius = step_params[_P_RAD]
+    ctol = step_params[_P_CTOL]
+    stol = step_params[_P_STOL]
+    rate_dt = step_params[_P_RATE_DT]
     params = AssemblyParams(center[0], center[1], fscale, d_des, sat, radius)
-    weights = P[_P_W:]
+    weights = step_params[_P_W:]
     for q in range(q0, q1):
         b = q // N
         i = q - b * N
@@ -584,8 +584,8 @@ def _robots(
         if use_cells:
             k0, k1 = _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense)
         else:
-            k0 = nbk[q - q0, 0]
-            k1 = nbk[q - q0, 1]
+            k0 = nb_pair[q - q0, 0]
+            k1 = nb_pair[q - q0, 1]
         se_sum = 0.0
         se_cnt = 0
         ok_all = True
@@ -617,16 +617,16 @@ def _robots(
             if ex and not (abs(dist - d_des) <= stol):
                 ok_all = False
         # --- F, grad F, closest point, tangent
-        fq = Fb[q - q0]
-        gx = Gb[q - q0, 0]
-        gy = Gb[q - q0, 1]
+        fq = f_block[q - q0]
+        gx = grad_block[q - q0, 0]
+        gy = grad_block[q - q0, 1]
         r = q - q0
-        th_c = cl[r, 0]
-        cdist = cl[r, 1]
-        cpx = cl[r, 2]
-        cpy = cl[r, 3]
-        tx = cl[r, 4]
-        ty = cl[r, 5]
+        th_c = closest_rows[r, 0]
+        cdist = closest_rows[r, 1]
+        cpx = closest_rows[r, 2]
+        cpy = closest_rows[r, 3]
+        tx = closest_rows[r, 4]
+        ty = closest_rows[r, 5]
         if framed:  # the shape frame's results in the world (FramedShape's formulas)
             fc = frame[b, 2]
             fs = frame[b, 3]
@@ -710,7 +710,7 @@ def _step_serial(
     phase_old,
     B,
     N,
-    P,
+    step_params,
     unicycle,
     exists0,
     exists1,
@@ -752,13 +752,13 @@ def _step_serial(
     M = B * N
     xy = np.empty((M, 2))
     heading_cs = np.empty((M, 2))
-    _dynamics(pose_old, action, P, unicycle, pose, control, xy, heading_cs, 0, M)
+    _dynamics(pose_old, action, step_params, unicycle, pose, control, xy, heading_cs, 0, M)
     gxy = xy
     if framed:
         gxy = np.empty((M, 2))
         _to_frame(xy, frame, N, gxy, 0, M)
     if use_cells:
-        meta, start, order, sorted_xy = _build_cells(xy, B, N, P[_P_SENSE])
+        meta, start, order, sorted_xy = _build_cells(xy, B, N, step_params[_P_SENSE])
     else:
         meta = np.empty((1, 6))
         start = np.empty(1, dtype=np.int64)
@@ -774,7 +774,7 @@ def _step_serial(
         action,
         B,
         N,
-        P,
+        step_params,
         exists0,
         exists1,
         use_cells,
@@ -826,7 +826,7 @@ def _step_parallel(
     phase_old,
     B,
     N,
-    P,
+    step_params,
     unicycle,
     exists0,
     exists1,
@@ -875,11 +875,13 @@ def _step_parallel(
         q0 = ch * per
         q1 = min(M, q0 + per)
         if q0 < q1:
-            _dynamics(pose_old, action, P, unicycle, pose, control, xy, heading_cs, q0, q1)
+            _dynamics(
+                pose_old, action, step_params, unicycle, pose, control, xy, heading_cs, q0, q1
+            )
             if framed:
                 _to_frame(xy, frame, N, gxy, q0, q1)
     if use_cells:
-        meta, start, order, sorted_xy = _build_cells(xy, B, N, P[_P_SENSE])
+        meta, start, order, sorted_xy = _build_cells(xy, B, N, step_params[_P_SENSE])
     else:
         meta = np.empty((1, 6))
         start = np.empty(1, dtype=np.int64)
@@ -899,7 +901,7 @@ def _step_parallel(
                 action,
                 B,
                 N,
-                P,
+                step_params,
                 exists0,
                 exists1,
                 use_cells,

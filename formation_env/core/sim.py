@@ -555,14 +555,14 @@ class FormationCore:
         table = curve_table(shape)
         ip = shape._ip
         w = self._weight_array
-        P = np.array([
+        step_params = np.array([
             cfg.dt, cfg.limits.v_max, cfg.limits.w_max, self._scale[0], self._scale[1],
             cfg.arena_half_size, cfg.tracking_rate * cfg.dt, cfg.curve_tolerance, cfg.d_des,
             cfg.spring_saturation, cfg.limits.radius, float(cfg.sensing_radius),
             cfg.spring_tolerance, *w,
         ], dtype=np.float64)  # fmt: skip
         self._fast_static = (
-            P, self._unicycle, bool(self._exists[0]), bool(self._exists[1]),
+            step_params, self._unicycle, bool(self._exists[0]), bool(self._exists[1]),
             table.coef, table.h, grid.padded, grid.spacing, grid.origin, grid.cell, grid.n,
             grid.start, grid.runs, grid.certified, float(ip.center[0]), float(ip.center[1]),
             1.0 / float(ip.scale), _writable(ip.cheb_coeffs),
