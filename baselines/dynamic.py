@@ -298,7 +298,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     traces: dict[str, Trace] = {}
     print(TABLE_HEADER)
     for task in args.tasks:
-        traces[task] = tr = run_dynamic(task, seeds, mode=args.mode, checkpoint=args.policy)
+        try:
+            tr = run_dynamic(task, seeds, mode=args.mode, checkpoint=args.policy)
+        except (ValueError, OSError) as exc:  # an unknown task, a bad or missing checkpoint
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        traces[task] = tr
         r = dynamic_metrics(task, tr)
         results.append(asdict(r))
         print(_row(r), flush=True)

@@ -298,3 +298,11 @@ def test_dynamic_harness_refuses_a_policy_spec_it_cannot_run() -> None:
         run_dynamic("Moving-v1", [0], max_cycles=2, checkpoint="robust")
     with pytest.raises(FileNotFoundError, match="no PPO checkpoint"):
         run_dynamic("Moving-v1", [0], max_cycles=2, checkpoint="ppo:runs/none/missing.zip")
+
+
+def test_dynamic_harness_cli_refuses_a_missing_checkpoint_in_one_line(capsys) -> None:
+    from formation_env.baselines.dynamic import main
+
+    code = main(["--tasks", "Moving-v1", "--episodes", "1", "--policy", "ppo:runs/no/such.zip"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "no PPO checkpoint" in err
