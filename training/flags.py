@@ -14,11 +14,12 @@ import argparse
 import ast
 import dataclasses
 import inspect
+import math
 import typing
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-__all__ = ["field_docs", "add_arguments", "from_namespace"]
+__all__ = ["field_docs", "add_arguments", "from_namespace", "flag_name", "check_ranges"]
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -112,3 +113,39 @@ def from_namespace(ns: argparse.Namespace, cls: type) -> Any:
             value = tuple(value)
         values[f.name] = value
     return cls(**values)
+
+
+def flag_name(field: str) -> str:
+    """The command-line spelling of a field: ``total_timesteps`` -> ``--total-timesteps``."""
+    return "--" + field.replace("_", "-")
+
+
+def check_ranges(
+    args: Any,
+    *,
+    at_least_one: Sequence[str] = (),
+    at_least_zero: Sequence[str] = (),
+    positive: Sequence[str] = (),
+    non_negative: Sequence[str] = (),
+) -> None:
+    """Refuse a recipe's fields outside their ranges, naming the flag and the value.
+
+    Args:
+        args: the args dataclass instance.
+        at_least_one, at_least_zero: integer fields (bools refused) with that lower bound.
+        positive, non_negative: finite number fields, ``> 0`` or ``>= 0``.
+
+    Raises:
+        ValueError: the first field out of its range.
+    """
+    for name in (*at_least_one, *at_least_zero):
+        v = getattr(args, name)
+        low = 1 if name in at_least_one else 0
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise ValueError(f"{flag_name(name)} must be an integer >= {low}, got {v!r}")
+    for name in (*positive, *non_negative):
+        v = getattr(args, name)
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        if not (ok and (v > 0 if name in positive else v >= 0)):
+            bound = "> 0" if name in positive else ">= 0"
+            raise ValueError(f"{flag_name(name)} must be a finite number {bound}, got {v!r}")

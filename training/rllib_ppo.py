@@ -149,7 +149,9 @@ _NON_NEGATIVE = (
 
 
 def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
+    from formation_env.training.flags import flag_name
+
+    return flag_name(name)
 
 
 def validate_args(args: Args) -> None:
@@ -160,17 +162,15 @@ def validate_args(args: Args) -> None:
             run name that is not one folder name.
         FileNotFoundError: ``resume`` names no RLlib checkpoint folder.
     """
-    for name in _AT_LEAST_ONE + _AT_LEAST_ZERO:
-        v = getattr(args, name)
-        low = 1 if name in _AT_LEAST_ONE else 0
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            raise ValueError(f"{_flag(name)} must be an integer >= {low}, got {v!r}")
-    for name in _POSITIVE + _NON_NEGATIVE:
-        v = getattr(args, name)
-        ok = isinstance(v, (int, float)) and math.isfinite(v)
-        if not (ok and (v > 0 if name in _POSITIVE else v >= 0)):
-            bound = "> 0" if name in _POSITIVE else ">= 0"
-            raise ValueError(f"{_flag(name)} must be a finite number {bound}, got {v!r}")
+    from formation_env.training.flags import check_ranges
+
+    check_ranges(
+        args,
+        at_least_one=_AT_LEAST_ONE,
+        at_least_zero=_AT_LEAST_ZERO,
+        positive=_POSITIVE,
+        non_negative=_NON_NEGATIVE,
+    )
     if not (math.isfinite(args.gamma) and 0.0 < args.gamma <= 1.0):
         raise ValueError(f"--gamma must be in (0, 1], got {args.gamma!r}")
     if not (math.isfinite(args.gae_lambda) and 0.0 <= args.gae_lambda <= 1.0):

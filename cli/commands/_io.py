@@ -44,6 +44,7 @@ __all__ = [
     "require_positive",
     "require_finite",
     "preflight_policies",
+    "add_ray_arguments",
     "TRAIN_HINT",
 ]
 
@@ -350,3 +351,19 @@ def _preflight_rllib(spec: str) -> None:
             f'{spec} needs RLlib: pip install "formation-env[rllib]" ({exc})'
         ) from None
     check_rllib_checkpoint(spec[6:])
+
+
+def add_ray_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--workers`` and ``--address``, the flags of every subcommand's ``--backend ray``."""
+    parser.add_argument(
+        "--workers",
+        type=int,
+        metavar="K",
+        help="--backend ray: number of Ray tasks (default: the CPUs of the Ray cluster)",
+    )
+    parser.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="--backend ray: join this Ray cluster ('auto': the one `ray start --head` "
+        "started; default: start Ray on this machine)",
+    )

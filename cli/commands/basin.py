@@ -12,6 +12,7 @@ from typing import Any
 from formation_env.cli.commands._io import (
     CommandError,
     ResultSet,
+    add_ray_arguments,
     check_writable,
     default_out,
     require_positive,
@@ -61,18 +62,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="local: one batched simulation; ray: the starts split over Ray tasks (same "
         "result; needs the rllib extra)",
     )
-    p.add_argument(
-        "--workers",
-        type=int,
-        metavar="K",
-        help="--backend ray: number of Ray tasks (default: the CPUs of the Ray cluster)",
-    )
-    p.add_argument(
-        "--address",
-        metavar="ADDR",
-        help="--backend ray: join this Ray cluster ('auto': the one `ray start --head` "
-        "started; default: start Ray on this machine)",
-    )
+    add_ray_arguments(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
     return p

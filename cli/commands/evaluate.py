@@ -31,6 +31,7 @@ from formation_env.cli.commands._io import (
     TRAIN_HINT,
     CommandError,
     ResultSet,
+    add_ray_arguments,
     check_writable,
     default_out,
     preflight_policies,
@@ -127,18 +128,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "(same records, faster); auto: batch where the policy supports it; ray: the seeds "
         "split over Ray tasks (each auto; same records; needs the rllib extra)",
     )
-    p.add_argument(
-        "--workers",
-        type=int,
-        metavar="K",
-        help="--backend ray: number of Ray tasks (default: the CPUs of the Ray cluster)",
-    )
-    p.add_argument(
-        "--address",
-        metavar="ADDR",
-        help="--backend ray: join this Ray cluster ('auto': the one `ray start --head` "
-        "started; default: start Ray on this machine)",
-    )
+    add_ray_arguments(p)
     p.add_argument(
         "--reproduce",
         action="store_true",
