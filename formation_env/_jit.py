@@ -4,14 +4,18 @@ The task and shape modules are imported by ``import formation_env`` (the registr
 config need them); importing numba there would cost ~40 MB and a second for every user
 who only builds a config. :func:`lazy_njit` wraps a plain Python function so that numba
 compiles it (``cache=True``) the first time it is called.
+
+:func:`njit_variant` compiles one Python body into several kernels (a serial and a
+threaded one), each with its own numba cache entry.
 """
 
 from __future__ import annotations
 
+import types
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["lazy_njit"]
+__all__ = ["lazy_njit", "njit_variant"]
 
 
 def lazy_njit(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -30,3 +34,25 @@ def lazy_njit(fn: Callable[..., Any]) -> Callable[..., Any]:
     call.__doc__ = fn.__doc__
     call.py_func = fn  # type: ignore[attr-defined]
     return call
+
+
+def njit_variant(fn: Callable[..., Any], *, parallel: bool, **options: Any) -> Any:
+    """``fn`` compiled by ``numba.njit(cache=True, parallel=parallel, **options)`` under a
+    name of its own, ``<fn>_parallel`` or ``<fn>_serial``.
+
+    Why: one body written once serves both the serial and the threaded kernel (``prange``
+    is ``range`` without ``parallel``). But numba names a cache entry after the function's
+    qualified name and first line, and its index key does not hold the compile options,
+    so two dispatchers of the *same* function would overwrite, and then load, each other's
+    machine code. A copy of the function under another name keeps their entries apart.
+    """
+    import numba
+
+    suffix = "_parallel" if parallel else "_serial"
+    copy = types.FunctionType(
+        fn.__code__, fn.__globals__, fn.__name__ + suffix, fn.__defaults__, fn.__closure__
+    )
+    copy.__qualname__ = fn.__qualname__ + suffix
+    copy.__doc__ = fn.__doc__
+    copy.__module__ = fn.__module__
+    return numba.njit(cache=True, parallel=parallel, **options)(copy)

@@ -41,23 +41,7 @@ def _query(shape, xy, half):
     out = np.empty((xy.shape[0], 6))
     # a small task buffer, so that the queue is flushed many times
     tasks = np.empty((g.padded.shape[0] + 40, TASK_COLUMNS))
-    closest_block(
-        table.coef,
-        table.h,
-        g.padded,
-        g.spacing,
-        g.origin,
-        g.cell,
-        g.n,
-        g.start,
-        g.runs,
-        g.certified,
-        xy,
-        0,
-        xy.shape[0],
-        out,
-        tasks,
-    )
+    closest_block(table, g, xy, 0, xy.shape[0], out, tasks)
     return out
 
 

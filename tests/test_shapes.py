@@ -426,28 +426,8 @@ def test_unrolled_ip_kernel_equals_the_generic_one_bit_for_bit(m: int) -> None:
     centre, scale = np.array([0.1, -0.2]), 2.5
 
     @numba.njit
-    def generic(xy, c, f, g):
-        s = (d, 64)
-        kernels._block_generic(
-            xy,
-            0.1,
-            -0.2,
-            1.0 / 2.5,
-            c,
-            0,
-            xy.shape[0],
-            f,
-            g,
-            np.empty(s),
-            np.empty(s),
-            np.empty(s),
-            np.empty(s),
-            np.empty(64),
-            np.empty(64),
-            np.empty(64),
-            np.empty(64),
-            np.empty(64),
-        )
+    def generic(xy, ip, f, g):
+        kernels._block_generic(xy, ip, 0, xy.shape[0], f, g, kernels._new_scratch(d))
 
     rng = np.random.default_rng(m)
     for _ in range(3):
@@ -455,7 +435,7 @@ def test_unrolled_ip_kernel_equals_the_generic_one_bit_for_bit(m: int) -> None:
         xy = rng.uniform(-3.0, 3.0, (m, 2))
         f_u, g_u = kernels.ip_and_gradient(xy, centre, scale, c)
         f_g, g_g = np.empty(m), np.empty((m, 2))
-        generic(xy, c, f_g, g_g)
+        generic(xy, kernels.ip_tables(centre, scale, c), f_g, g_g)
         np.testing.assert_array_equal(f_u, f_g)
         np.testing.assert_array_equal(g_u, g_g)
         f_n, g_n = ip_and_gradient_numpy(xy, centre, scale, c)

@@ -434,11 +434,10 @@ def _solve_rows(coef, h, tasks, t0, t1, out, q0):
 
 
 @numba.njit(cache=True)
-def closest_block(
-    coef, h, padded, spacing, g_origin, g_cell, g_n, g_start, g_runs, g_cert, xy, q0, q1, out, tasks
-):
+def closest_block(table, grid, xy, q0, q1, out, tasks):
     """``out[q − q0] = (θ mod 2π, distance, x, y, x', y')``: the closest curve point of
-    robots ``q0 ≤ q < q1`` of ``xy (M, 2)``.
+    robots ``q0 ≤ q < q1`` of ``xy (M, 2)``, on the curve of ``table`` (a
+    :class:`CurveTable`) with the candidates of ``grid`` (a :class:`RunGrid`).
 
     The candidates and tests are the reference's (``shapes.kernels._closest_range``): the
     best coarse sample, then every coarse local minimum within ``√best + spacing``, each
@@ -447,6 +446,16 @@ def closest_block(
     unique minimum of one interval, refined directly without the scan. ``tasks (≥ m + 2,
     TASK_COLUMNS)`` is scratch; a few hundred rows let the solve loop run long.
     """
+    coef = table.coef
+    h = table.h
+    padded = grid.padded
+    spacing = grid.spacing
+    g_origin = grid.origin
+    g_cell = grid.cell
+    g_n = grid.n
+    g_start = grid.start
+    g_runs = grid.runs
+    g_cert = grid.certified
     m = padded.shape[0] - 2
     cap = tasks.shape[0]
     q = q0

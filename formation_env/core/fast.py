@@ -38,9 +38,16 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from formation_env._jit import njit_variant
 from formation_env._numba_cache import drop_stale_cache
 from formation_env._parallel_guard import parallel_section
-from formation_env.core.closest import TASK_COLUMNS, closest_block, table_point
+from formation_env.core.closest import (
+    TASK_COLUMNS,
+    CurveTable,
+    RunGrid,
+    closest_block,
+    table_point,
+)
 from formation_env.core.reductions import swarm_range
 from formation_env.core.robot import (
     AssemblyParams,
@@ -52,7 +59,7 @@ from formation_env.core.robot import (
     write_observation,
 )
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
-from formation_env.shapes.kernels import _block, mod_2pi
+from formation_env.shapes.kernels import IPTables, ip_chunk, mod_2pi
 
 __all__ = [
     "BATCHED_BRUTE_MAX_N",
@@ -61,6 +68,11 @@ __all__ = [
     "PARALLEL_MIN_ROBOTS",
     "fused_step",
     "FusedOutputs",
+    "FusedStatic",
+    "StepLayout",
+    "StepParams",
+    "StepState",
+    "StepWork",
     "GEO_COLUMNS",
     "OUTPUT_POOL_SIZE",
     "uses_cell_list",
@@ -95,6 +107,14 @@ GEO_COLUMNS: dict[str, int] = {
     "tgx": 9, "tgy": 10, "spring_error": 11,
 }  # fmt: skip
 _NGEO = 12
+_GEO_F, _GEO_GX, _GEO_GY = GEO_COLUMNS["F"], GEO_COLUMNS["Gx"], GEO_COLUMNS["Gy"]
+_GEO_THETA, _GEO_DIST = GEO_COLUMNS["theta"], GEO_COLUMNS["dist"]
+_GEO_CPX, _GEO_CPY = GEO_COLUMNS["cpx"], GEO_COLUMNS["cpy"]
+_GEO_TX, _GEO_TY = GEO_COLUMNS["tx"], GEO_COLUMNS["ty"]
+_GEO_TGX, _GEO_TGY = GEO_COLUMNS["tgx"], GEO_COLUMNS["tgy"]
+_GEO_SPRING = GEO_COLUMNS["spring_error"]
+#: columns of ``flags``
+_FLAG_SLOT0, _FLAG_SLOT1, _FLAG_IN_FORMATION = 0, 1, 2
 #: columns of the bool buffer ``flags (M, 3)``: the two neighbour masks, in formation
 _NFLAGS = 3
 _EPS = float(np.finfo(np.float64).eps)
@@ -131,9 +151,107 @@ class FusedOutputs(NamedTuple):
     all_in: NDArray[np.bool_]
 
 
-# indices of the float64 parameter vector
-_P_DT, _P_VMAX, _P_WMAX, _P_S0, _P_S1, _P_LIM, _P_RATE_DT, _P_CTOL = 0, 1, 2, 3, 4, 5, 6, 7
-_P_DDES, _P_SAT, _P_RAD, _P_SENSE, _P_STOL, _P_W = 8, 9, 10, 11, 12, 13  # weights 13..17
+class StepParams(NamedTuple):
+    """The constants of a core's fused step, from its task config and shape (built once by
+    :meth:`FormationCore._fast_static`; the reference path reads the same config fields).
+
+    Attributes:
+        dt: control period; v_max, w_max: the actuator limits.
+        action_scale_0, action_scale_1: action → command (``TaskConfig.action_scale``).
+        arena_half_size: positions are clipped to ``[−h, h]²``.
+        phase_advance: ``tracking_rate · dt``, the phase step of a latched robot.
+        curve_tolerance: a robot this close to the curve latches and may be in formation.
+        d_des, spring_saturation, robot_radius: as in
+            :class:`~formation_env.core.robot.AssemblyParams`.
+        sensing_radius: neighbours beyond it are not sensed.
+        spring_tolerance: an existing link within ``|d − d_des| ≤`` this is in formation.
+        unicycle: the robot model (else point robots).
+        slot0_exists, slot1_exists: whether neighbour slot 0 / 1 exists at this N.
+        weights: ``(5,)`` reward weights in ``rewards.TERM_NAMES`` order.
+        obs_center: ``(2,)`` the shape's centre; shape_size: ``shape.size``.
+        obs_low, obs_high: ``(D,)`` float32 observation bounds.
+    """
+
+    dt: float
+    v_max: float
+    w_max: float
+    action_scale_0: float
+    action_scale_1: float
+    arena_half_size: float
+    phase_advance: float
+    curve_tolerance: float
+    d_des: float
+    spring_saturation: float
+    robot_radius: float
+    sensing_radius: float
+    spring_tolerance: float
+    unicycle: bool
+    slot0_exists: bool
+    slot1_exists: bool
+    weights: NDArray[np.float64]
+    obs_center: NDArray[np.float64]
+    shape_size: float
+    obs_low: NDArray[np.float32]
+    obs_high: NDArray[np.float32]
+
+
+class FusedStatic(NamedTuple):
+    """Everything constant over a core's steps: the step's parameters and the shape's
+    compiled tables (F and ∇F; the closest point's curve table and candidate grid)."""
+
+    params: StepParams
+    ip: IPTables
+    table: CurveTable
+    grid: RunGrid
+
+
+class StepState(NamedTuple):
+    """The inputs of one step, flattened to M = B·N robots (robot q = b·N + i).
+
+    Attributes:
+        pose: ``(M, 3)``; action: ``(M, 2)``; latched: ``(M,)`` bool; phase: ``(M,)``.
+        frame: ``(B, 5)`` each swarm's target frame at the step's end as (cx, cy, cos φ,
+            sin φ, s), read only when :attr:`StepLayout.framed`.
+    """
+
+    pose: NDArray[np.float64]
+    action: NDArray[np.float64]
+    latched: NDArray[np.bool_]
+    phase: NDArray[np.float64]
+    frame: NDArray[np.float64]
+
+
+class StepLayout(NamedTuple):
+    """How a step is laid out: B swarms of N robots, in ``nchunks`` contiguous ranges of
+    robots (one per thread task; 1 for the serial kernel); ``use_cells``: neighbours by
+    the cell list (else brute force); ``framed``: a moving target (geometry in the shape
+    frame, see :func:`_to_frame`)."""
+
+    num_swarms: int
+    num_robots: int
+    nchunks: int
+    use_cells: bool
+    framed: bool
+
+
+class StepWork(NamedTuple):
+    """The step's intermediate arrays, shared by every range of robots.
+
+    Attributes:
+        xy: ``(M, 2)`` positions after the dynamics; heading_cs: ``(M, 2)`` cos and sin of
+            the new heading; geometry_xy: ``(M, 2)`` where the geometry is computed (``xy``
+            itself, or each robot in its swarm's shape frame).
+        cell_meta, cell_start, cell_order, cell_xy: the cell list (:func:`_build_cells`),
+            placeholders when neighbours are found by brute force.
+    """
+
+    xy: NDArray[np.float64]
+    heading_cs: NDArray[np.float64]
+    geometry_xy: NDArray[np.float64]
+    cell_meta: NDArray[np.float64]
+    cell_start: NDArray[np.int64]
+    cell_order: NDArray[np.int64]
+    cell_xy: NDArray[np.float64]
 
 
 #: |y| up to which :func:`_cos_small` is a polynomial (its truncation error there is
@@ -157,19 +275,23 @@ def _cos_small(y):
 
 
 @numba.njit(cache=True)
-def _dynamics(pose, action, step_params, unicycle, out_pose, out_control, xy, heading_cs, q0, q1):
-    # Pose bit-identical to dynamics.unicycle_step / point_step;
-    # heading_cs (M, 2): cos and sin of the new heading, for the observation
-    dt = step_params[_P_DT]
-    vmax = step_params[_P_VMAX]
-    wmax = step_params[_P_WMAX]
-    lim = step_params[_P_LIM]
+def _dynamics(state, params, work, out, q0, q1):
+    # Robots [q0, q1): out.pose and out.control, work.xy and work.heading_cs (the cos and
+    # sin of the new heading, for the observation). Pose bit-identical to
+    # dynamics.unicycle_step / point_step
+    dt = params.dt
+    vmax = params.v_max
+    wmax = params.w_max
+    lim = params.arena_half_size
+    pose = state.pose
+    out_pose = out.pose
+    heading_cs = work.heading_cs
     for q in range(q0, q1):
-        a0 = min(max(action[q, 0], -1.0), 1.0)
-        a1 = min(max(action[q, 1], -1.0), 1.0)
-        u0 = a0 * step_params[_P_S0]
-        u1 = a1 * step_params[_P_S1]
-        if unicycle:
+        a0 = min(max(state.action[q, 0], -1.0), 1.0)
+        a1 = min(max(state.action[q, 1], -1.0), 1.0)
+        u0 = a0 * params.action_scale_0
+        u1 = a1 * params.action_scale_1
+        if params.unicycle:
             v = min(max(u0, -vmax), vmax)
             w = min(max(u1, -wmax), wmax)
             th = pose[q, 2]
@@ -189,8 +311,8 @@ def _dynamics(pose, action, step_params, unicycle, out_pose, out_control, xy, he
             cy = _cos_small(y)
             heading_cs[q, 0] = cm * cy - sm * sy
             heading_cs[q, 1] = sm * cy + cm * sy
-            out_control[q, 0] = a0
-            out_control[q, 1] = a1
+            out.control[q, 0] = a0
+            out.control[q, 1] = a1
         else:
             speed = math.sqrt(u0 * u0 + u1 * u1)
             scale = min(1.0, vmax / max(speed, 1e-300))
@@ -201,14 +323,14 @@ def _dynamics(pose, action, step_params, unicycle, out_pose, out_control, xy, he
             out_pose[q, 2] = 0.0
             heading_cs[q, 0] = 1.0
             heading_cs[q, 1] = 0.0
-            out_control[q, 0] = vx / vmax
-            out_control[q, 1] = vy / vmax
+            out.control[q, 0] = vx / vmax
+            out.control[q, 1] = vy / vmax
         x = min(max(x, -lim), lim)
         yy = min(max(yy, -lim), lim)
         out_pose[q, 0] = x
         out_pose[q, 1] = yy
-        xy[q, 0] = x
-        xy[q, 1] = yy
+        work.xy[q, 0] = x
+        work.xy[q, 1] = yy
 
 
 @numba.njit(cache=True, inline="always")
@@ -455,126 +577,42 @@ def _nb_brute(xy, N, q0, q1, nb_pair):
 
 
 @numba.njit(cache=True)
-def _robots(
-    xy,
-    heading_cs,
-    pose,
-    control,
-    latched_old,
-    phase_old,
-    action,
-    B,
-    N,
-    step_params,
-    exists0,
-    exists1,
-    use_cells,
-    meta,
-    start,
-    order,
-    sorted_xy,
-    coef,
-    tab_h,
-    padded,
-    spacing,
-    g_origin,
-    g_cell,
-    g_n,
-    g_start,
-    g_runs,
-    g_cert,
-    ip_ox,
-    ip_oy,
-    ip_inv,
-    cheb,
-    center,
-    fscale,
-    low,
-    high,
-    geo,
-    nb_index,
-    nb_f,
-    flags,
-    obs,
-    terms,
-    reward,
-    phase_new,
-    latched_new,
-    q0,
-    q1,
-    gxy,
-    frame,
-    framed,
-):
-    # One contiguous range of robots [q0, q1). ``gxy`` holds the
-    # positions the geometry is computed at: ``xy`` itself, or with a moving target
-    # (``framed``) the positions in each swarm's shape frame, ``frame[b]`` = (cx, cy,
-    # cos φ, sin φ, s); the geometry is then mapped back to the world (see _to_world)
-    d = cheb.shape[0]
-    bs = 64
-    cheb_u = np.empty((d, bs))
-    dcheb_u = np.empty((d, bs))
-    cheb_v = np.empty((d, bs))
-    dcheb_v = np.empty((d, bs))
-    g = np.empty(bs)
-    gd = np.empty(bs)
-    f = np.empty(bs)
-    fu = np.empty(bs)
-    fv = np.empty(bs)
+def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
+    # One contiguous range of robots [q0, q1), after the dynamics of every robot. The
+    # geometry is computed at work.geometry_xy: the positions themselves, or with a moving
+    # target (layout.framed) the positions in each swarm's shape frame, state.frame[b] =
+    # (cx, cy, cos φ, sin φ, s); the geometry is then mapped back to the world (_to_world)
+    N = layout.num_robots
+    use_cells = layout.use_cells
+    framed = layout.framed
+    frame = state.frame
+    xy = work.xy
+    gxy = work.geometry_xy
+    geometry = out.geometry
+    nb_features = out.nb_features
+    flags = out.flags
     f_block = np.empty(q1 - q0)
     grad_block = np.empty((q1 - q0, 2))
     nb_pair = np.empty((q1 - q0, 2), dtype=np.int64)
     if not use_cells:
         _nb_brute(xy, N, q0, q1, nb_pair)
-    for s in range(q0, q1, bs):
-        mm = min(bs, q1 - s)
-        _block(
-            gxy[q0:q1],
-            ip_ox,
-            ip_oy,
-            ip_inv,
-            cheb,
-            s - q0,
-            mm,
-            f_block,
-            grad_block,
-            cheb_u,
-            dcheb_u,
-            cheb_v,
-            dcheb_v,
-            g,
-            gd,
-            f,
-            fu,
-            fv,
-        )
+    ip_chunk(gxy[q0:q1], ip, 0, q1 - q0, f_block, grad_block)
     closest_rows = np.empty((q1 - q0, 6))
-    closest_block(
-        coef,
-        tab_h,
-        padded,
-        spacing,
-        g_origin,
-        g_cell,
-        g_n,
-        g_start,
-        g_runs,
-        g_cert,
-        gxy,
-        q0,
-        q1,
-        closest_rows,
-        np.empty((_TASK_ROWS, TASK_COLUMNS)),
+    closest_block(table, grid, gxy, q0, q1, closest_rows, np.empty((_TASK_ROWS, TASK_COLUMNS)))
+    sense = params.sensing_radius
+    d_des = params.d_des
+    ctol = params.curve_tolerance
+    stol = params.spring_tolerance
+    exists0 = params.slot0_exists
+    exists1 = params.slot1_exists
+    assembly = AssemblyParams(
+        params.obs_center[0],
+        params.obs_center[1],
+        params.shape_size,
+        d_des,
+        params.spring_saturation,
+        params.robot_radius,
     )
-    sense = step_params[_P_SENSE]
-    d_des = step_params[_P_DDES]
-    sat = step_params[_P_SAT]
-    radius = step_params[_P_RAD]
-    ctol = step_params[_P_CTOL]
-    stol = step_params[_P_STOL]
-    rate_dt = step_params[_P_RATE_DT]
-    params = AssemblyParams(center[0], center[1], fscale, d_des, sat, radius)
-    weights = step_params[_P_W:]
     for q in range(q0, q1):
         b = q // N
         i = q - b * N
@@ -582,7 +620,9 @@ def _robots(
         y = xy[q, 1]
         # --- neighbours (neighbors.two_nearest)
         if use_cells:
-            k0, k1 = _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense)
+            k0, k1 = _nb_cells(
+                xy, q, b, N, work.cell_meta, work.cell_start, work.cell_order, work.cell_xy, sense
+            )
         else:
             k0 = nb_pair[q - q0, 0]
             k1 = nb_pair[q - q0, 1]
@@ -606,10 +646,10 @@ def _robots(
                 else:
                     rx = 0.0
                     ry = 0.0
-            nb_index[q, slot] = k if m else i
-            nb_f[q, slot, 0] = rx
-            nb_f[q, slot, 1] = ry
-            nb_f[q, slot, 2] = dist
+            out.nb_index[q, slot] = k if m else i
+            nb_features[q, slot, 0] = rx
+            nb_features[q, slot, 1] = ry
+            nb_features[q, slot, 2] = dist
             flags[q, slot] = m
             if m:
                 se_sum += abs(dist - d_des)
@@ -617,10 +657,10 @@ def _robots(
             if ex and not (abs(dist - d_des) <= stol):
                 ok_all = False
         # --- F, grad F, closest point, tangent
-        fq = f_block[q - q0]
-        gx = grad_block[q - q0, 0]
-        gy = grad_block[q - q0, 1]
         r = q - q0
+        fq = f_block[r]
+        gx = grad_block[r, 0]
+        gy = grad_block[r, 1]
         th_c = closest_rows[r, 0]
         cdist = closest_rows[r, 1]
         cpx = closest_rows[r, 2]
@@ -636,47 +676,54 @@ def _robots(
             cpx, cpy = _to_world(frame, b, cpx, cpy)
             tx, ty = (fc * tx - fs * ty) * sc, (fs * tx + fc * ty) * sc
         # --- phase-2 target (FormationCore.step / _latch / _targets)
-        was = latched_old[q]
-        ph = mod_2pi(phase_old[q] + (rate_dt if was else 0.0))
+        was = state.latched[q]
+        ph = mod_2pi(state.phase[q] + (params.phase_advance if was else 0.0))
         lat = was
         if not was and cdist <= ctol:
             ph = th_c
             lat = True
         if lat:
-            tgx, tgy, _, _, _, _ = table_point(coef, tab_h, ph)
+            tgx, tgy, _, _, _, _ = table_point(table.coef, table.h, ph)
             if framed:
                 tgx, tgy = _to_world(frame, b, tgx, tgy)
         else:
             tgx = cpx
             tgy = cpy
-        latched_new[q] = lat
-        flags[q, 2] = (cdist <= ctol) and ok_all
-        geo[q, 0] = fq
-        geo[q, 1] = gx
-        geo[q, 2] = gy
-        geo[q, 3] = th_c
-        geo[q, 4] = cdist
-        geo[q, 5] = cpx
-        geo[q, 6] = cpy
-        geo[q, 7] = tx
-        geo[q, 8] = ty
-        geo[q, 9] = tgx
-        geo[q, 10] = tgy
-        phase_new[q] = ph
-        geo[q, 11] = se_sum / se_cnt if se_cnt > 0 else 0.0
+        out.latched[q] = lat
+        flags[q, _FLAG_IN_FORMATION] = (cdist <= ctol) and ok_all
+        geometry[q, _GEO_F] = fq
+        geometry[q, _GEO_GX] = gx
+        geometry[q, _GEO_GY] = gy
+        geometry[q, _GEO_THETA] = th_c
+        geometry[q, _GEO_DIST] = cdist
+        geometry[q, _GEO_CPX] = cpx
+        geometry[q, _GEO_CPY] = cpy
+        geometry[q, _GEO_TX] = tx
+        geometry[q, _GEO_TY] = ty
+        geometry[q, _GEO_TGX] = tgx
+        geometry[q, _GEO_TGY] = tgy
+        out.phase[q] = ph
+        geometry[q, _GEO_SPRING] = se_sum / se_cnt if se_cnt > 0 else 0.0
         # --- observation and reward terms (core.robot, as on the reference path)
         robot = RobotView(
-            x, y, heading_cs[q, 0], heading_cs[q, 1], control[q, 0], control[q, 1], fq, gx,
-            gy, cpx, cpy, tx, ty, cdist, tgx, tgy, lat,
+            x, y, work.heading_cs[q, 0], work.heading_cs[q, 1], out.control[q, 0],
+            out.control[q, 1], fq, gx, gy, cpx, cpy, tx, ty, cdist, tgx, tgy, lat,
         )  # fmt: skip
-        slot0 = NeighbourSlot(nb_f[q, 0, 0], nb_f[q, 0, 1], nb_f[q, 0, 2], flags[q, 0], exists0)
-        slot1 = NeighbourSlot(nb_f[q, 1, 0], nb_f[q, 1, 1], nb_f[q, 1, 2], flags[q, 1], exists1)
-        write_observation(obs, q, robot, slot0, slot1, params, low, high)
-        aa0 = min(max(action[q, 0], -1.0), 1.0)
-        aa1 = min(max(action[q, 1], -1.0), 1.0)
-        t = reward_terms(robot, slot0, slot1, aa0, aa1, params)
-        store_terms(terms, q, t)
-        reward[q] = weighted_reward(t, weights)
+        slot0 = NeighbourSlot(
+            nb_features[q, 0, 0], nb_features[q, 0, 1], nb_features[q, 0, 2],
+            flags[q, _FLAG_SLOT0], exists0,
+        )  # fmt: skip
+        slot1 = NeighbourSlot(
+            nb_features[q, 1, 0], nb_features[q, 1, 1], nb_features[q, 1, 2],
+            flags[q, _FLAG_SLOT1], exists1,
+        )  # fmt: skip
+        write_observation(out.obs, q, robot, slot0, slot1, assembly, params.obs_low,
+                          params.obs_high)  # fmt: skip
+        aa0 = min(max(state.action[q, 0], -1.0), 1.0)
+        aa1 = min(max(state.action[q, 1], -1.0), 1.0)
+        t = reward_terms(robot, slot0, slot1, aa0, aa1, assembly)
+        store_terms(out.terms, q, t)
+        out.reward[q] = weighted_reward(t, params.weights)
 
 
 @numba.njit(cache=True, inline="always")
@@ -702,252 +749,57 @@ def _to_frame(xy, frame, N, gxy, q0, q1):
         gxy[q, 1] = (fc * dy - fs * dx) / sc
 
 
-@numba.njit(cache=True)
-def _step_serial(
-    pose_old,
-    action,
-    latched_old,
-    phase_old,
-    B,
-    N,
-    step_params,
-    unicycle,
-    exists0,
-    exists1,
-    coef,
-    tab_h,
-    padded,
-    spacing,
-    g_origin,
-    g_cell,
-    g_n,
-    g_start,
-    g_runs,
-    g_cert,
-    ip_ox,
-    ip_oy,
-    ip_inv,
-    cheb,
-    center,
-    fscale,
-    low,
-    high,
-    pose,
-    control,
-    geo,
-    nb_index,
-    nb_f,
-    flags,
-    obs,
-    terms,
-    reward,
-    phase_new,
-    latched_new,
-    use_cells,
-    means,
-    all_in,
-    frame,
-    framed,
-):
+def _step(state, params, ip, table, grid, out, layout):
+    """One step of every robot into ``out`` (a :class:`FusedOutputs` of arrays flattened to
+    M = B·N robots). Compiled twice: the serial kernel (``nchunks`` = 1, where ``prange`` is
+    ``range``) and the threaded one; each range of robots depends only on its own robots'
+    inputs, so both give the same bits."""
+    B = layout.num_swarms
+    N = layout.num_robots
+    nchunks = layout.nchunks
     M = B * N
     xy = np.empty((M, 2))
     heading_cs = np.empty((M, 2))
-    _dynamics(pose_old, action, step_params, unicycle, pose, control, xy, heading_cs, 0, M)
-    gxy = xy
-    if framed:
-        gxy = np.empty((M, 2))
-        _to_frame(xy, frame, N, gxy, 0, M)
-    if use_cells:
-        meta, start, order, sorted_xy = _build_cells(xy, B, N, step_params[_P_SENSE])
-    else:
-        meta = np.empty((1, 6))
-        start = np.empty(1, dtype=np.int64)
-        order = np.empty(1, dtype=np.int64)
-        sorted_xy = np.empty((1, 2))
-    _robots(
-        xy,
-        heading_cs,
-        pose,
-        control,
-        latched_old,
-        phase_old,
-        action,
-        B,
-        N,
-        step_params,
-        exists0,
-        exists1,
-        use_cells,
-        meta,
-        start,
-        order,
-        sorted_xy,
-        coef,
-        tab_h,
-        padded,
-        spacing,
-        g_origin,
-        g_cell,
-        g_n,
-        g_start,
-        g_runs,
-        g_cert,
-        ip_ox,
-        ip_oy,
-        ip_inv,
-        cheb,
-        center,
-        fscale,
-        low,
-        high,
-        geo,
-        nb_index,
-        nb_f,
-        flags,
-        obs,
-        terms,
-        reward,
-        phase_new,
-        latched_new,
-        0,
-        M,
-        gxy,
-        frame,
-        framed,
-    )
-    swarm_range(geo[:, 4], geo[:, 11], flags[:, 2], terms, reward, N, 0, B, means, all_in)
-
-
-@numba.njit(cache=True, parallel=True)
-def _step_parallel(
-    pose_old,
-    action,
-    latched_old,
-    phase_old,
-    B,
-    N,
-    step_params,
-    unicycle,
-    exists0,
-    exists1,
-    coef,
-    tab_h,
-    padded,
-    spacing,
-    g_origin,
-    g_cell,
-    g_n,
-    g_start,
-    g_runs,
-    g_cert,
-    ip_ox,
-    ip_oy,
-    ip_inv,
-    cheb,
-    center,
-    fscale,
-    low,
-    high,
-    pose,
-    control,
-    geo,
-    nb_index,
-    nb_f,
-    flags,
-    obs,
-    terms,
-    reward,
-    phase_new,
-    latched_new,
-    use_cells,
-    means,
-    all_in,
-    nchunks,
-    frame,
-    framed,
-):
-    M = B * N
-    xy = np.empty((M, 2))
-    heading_cs = np.empty((M, 2))
-    gxy = np.empty((M, 2)) if framed else xy
+    gxy = np.empty((M, 2)) if layout.framed else xy
     per = (M + nchunks - 1) // nchunks
+    # (each tuple the threaded loops read is built by one call: numba's parfor lowering
+    # finds a named tuple's class from its single definition)
+    no_meta = np.empty((1, 6))  # cell-list placeholders (brute force, or not built yet)
+    no_start = np.empty(1, dtype=np.int64)
+    no_order = np.empty(1, dtype=np.int64)
+    no_xy = np.empty((1, 2))
+    moved = StepWork(xy, heading_cs, gxy, no_meta, no_start, no_order, no_xy)
     for ch in numba.prange(nchunks):
         q0 = ch * per
         q1 = min(M, q0 + per)
         if q0 < q1:
-            _dynamics(
-                pose_old, action, step_params, unicycle, pose, control, xy, heading_cs, q0, q1
-            )
-            if framed:
-                _to_frame(xy, frame, N, gxy, q0, q1)
-    if use_cells:
-        meta, start, order, sorted_xy = _build_cells(xy, B, N, step_params[_P_SENSE])
+            _dynamics(state, params, moved, out, q0, q1)
+            if layout.framed:
+                _to_frame(xy, state.frame, N, gxy, q0, q1)
+    if layout.use_cells:
+        meta, start, order, sorted_xy = _build_cells(xy, B, N, params.sensing_radius)
     else:
-        meta = np.empty((1, 6))
-        start = np.empty(1, dtype=np.int64)
-        order = np.empty(1, dtype=np.int64)
-        sorted_xy = np.empty((1, 2))
+        meta, start, order, sorted_xy = no_meta, no_start, no_order, no_xy
+    work = StepWork(xy, heading_cs, gxy, meta, start, order, sorted_xy)
     for ch in numba.prange(nchunks):
         q0 = ch * per
         q1 = min(M, q0 + per)
         if q0 < q1:
-            _robots(
-                xy,
-                heading_cs,
-                pose,
-                control,
-                latched_old,
-                phase_old,
-                action,
-                B,
-                N,
-                step_params,
-                exists0,
-                exists1,
-                use_cells,
-                meta,
-                start,
-                order,
-                sorted_xy,
-                coef,
-                tab_h,
-                padded,
-                spacing,
-                g_origin,
-                g_cell,
-                g_n,
-                g_start,
-                g_runs,
-                g_cert,
-                ip_ox,
-                ip_oy,
-                ip_inv,
-                cheb,
-                center,
-                fscale,
-                low,
-                high,
-                geo,
-                nb_index,
-                nb_f,
-                flags,
-                obs,
-                terms,
-                reward,
-                phase_new,
-                latched_new,
-                q0,
-                q1,
-                gxy,
-                frame,
-                framed,
-            )
+            _robots(state, params, ip, table, grid, work, out, layout, q0, q1)
     per_swarm = (B + nchunks - 1) // nchunks
     for ch in numba.prange(nchunks):
         b0 = ch * per_swarm
         b1 = min(B, b0 + per_swarm)
         if b0 < b1:
-            swarm_range(geo[:, 4], geo[:, 11], flags[:, 2], terms, reward, N, b0, b1, means, all_in)
+            swarm_range(
+                out.geometry[:, _GEO_DIST], out.geometry[:, _GEO_SPRING],
+                out.flags[:, _FLAG_IN_FORMATION], out.terms, out.reward, N, b0, b1,
+                out.swarm_means, out.all_in,
+            )  # fmt: skip
+
+
+_step_serial = njit_variant(_step, parallel=False)
+_step_parallel = njit_variant(_step, parallel=True)
 
 
 def uses_cell_list(B: int, N: int) -> bool:
@@ -1011,8 +863,23 @@ def _outputs(core: Any, B: int, N: int, D: int) -> FusedOutputs:
 _NO_FRAME = np.zeros((1, 5))
 
 
+def _flat(outs: FusedOutputs, M: int) -> FusedOutputs:
+    """The same output arrays as views flattened to M = B·N robots (the kernels' layout)."""
+    return outs._replace(
+        pose=outs.pose.reshape(M, 3), control=outs.control.reshape(M, 2),
+        geometry=outs.geometry.reshape(M, _NGEO), nb_index=outs.nb_index.reshape(M, 2),
+        nb_features=outs.nb_features.reshape(M, 2, 3),
+        flags=outs.flags.reshape(M, _NFLAGS), obs=outs.obs.reshape(M, -1),
+        terms=outs.terms.reshape(outs.terms.shape[0], M), reward=outs.reward.reshape(M),
+        phase=outs.phase.reshape(M), latched=outs.latched.reshape(M),
+    )  # fmt: skip
+
+
 def fused_step(
-    core: Any, action: NDArray[np.float64], static: tuple, frame: NDArray[np.float64] | None = None
+    core: Any,
+    action: NDArray[np.float64],
+    static: FusedStatic,
+    frame: NDArray[np.float64] | None = None,
 ) -> FusedOutputs:
     """One step of every robot; returns its :class:`FusedOutputs`, none of which shares
     memory with an array of an earlier step that is still referenced.
@@ -1024,43 +891,29 @@ def fused_step(
     """
     B, N = core.B, core.N
     M = B * N
-    outs = _outputs(core, B, N, static[-1].shape[0])
-    pose, control, geo, nb_index, nb_f, flags, obs, terms, reward, phase, latched = outs[:11]
-    means, all_in = outs.swarm_means, outs.all_in
-    act = np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2)
+    outs = _outputs(core, B, N, static.params.obs_high.shape[0])
     nthreads = numba.get_num_threads()
     parallel = M >= PARALLEL_MIN_ROBOTS and nthreads > 1
     nchunks = max(1, min(4 * nthreads, M // 256)) if parallel else 1
     # the brute force's SIMD lanes are the swarms of one chunk
-    use_cells = uses_cell_list(-(-B // nchunks), N)
-    args = (
-        np.ascontiguousarray(core.pose).reshape(M, 3),
-        act,
-        np.ascontiguousarray(core.latched).reshape(M),
-        np.ascontiguousarray(core.phase).reshape(M),
-        B,
-        N,
-        *static,
-        pose.reshape(M, 3),
-        control.reshape(M, 2),
-        geo.reshape(M, _NGEO),
-        nb_index.reshape(M, 2),
-        nb_f.reshape(M, 2, 3),
-        flags.reshape(M, _NFLAGS),
-        obs.reshape(M, -1),
-        terms.reshape(5, M),
-        reward.reshape(M),
-        phase.reshape(M),
-        latched.reshape(M),
-        use_cells,
-        means,
-        all_in,
+    layout = StepLayout(
+        num_swarms=B,
+        num_robots=N,
+        nchunks=nchunks,
+        use_cells=uses_cell_list(-(-B // nchunks), N),
+        framed=frame is not None,
     )
-    framed = frame is not None
-    fr = np.ascontiguousarray(frame, dtype=np.float64) if framed else _NO_FRAME
+    state = StepState(
+        pose=np.ascontiguousarray(core.pose).reshape(M, 3),
+        action=np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2),
+        latched=np.ascontiguousarray(core.latched).reshape(M),
+        phase=np.ascontiguousarray(core.phase).reshape(M),
+        frame=_NO_FRAME if frame is None else np.ascontiguousarray(frame, dtype=np.float64),
+    )
+    args = (state, static.params, static.ip, static.table, static.grid, _flat(outs, M), layout)
     if parallel:
         with parallel_section():  # workqueue layer: one launch at a time
-            _step_parallel(*args, nchunks, fr, framed)
+            _step_parallel(*args)
     else:
-        _step_serial(*args, fr, framed)
+        _step_serial(*args)
     return outs

@@ -356,7 +356,7 @@ class FormationCore:
         self.reward = np.zeros((B, N))
         self.fast = bool(fast)
         self._fast_key: tuple[Any, Any] | None = None
-        self._fast_static: tuple[Any, ...] = ()
+        self._fast_static: Any = None  # a core.fast.FusedStatic once the fused step runs
         self._output_pool: list[tuple[NDArray[Any], ...]] = []  # see core.fast._outputs
         self._se_cache: NDArray[np.float64] | None = None
         self._in_formation_cache: NDArray[np.bool_] | None = None
@@ -539,9 +539,12 @@ class FormationCore:
         return StepResult(self.obs, self.reward, self.terms, self.t >= cfg.max_cycles)
 
     # ------------------------------------------------------------------ fast path
-    def _static(self) -> tuple[Any, ...]:
-        """Per-core constants of the fused kernel, rebuilt when the shape or config changes."""
+    def _static(self) -> Any:
+        """Per-core constants of the fused kernel (a :class:`~formation_env.core.fast.
+        FusedStatic`), rebuilt when the shape or config changes."""
         from formation_env.core.closest import GRID_CELLS, curve_table, run_grid
+        from formation_env.core.fast import FusedStatic, StepParams
+        from formation_env.shapes.kernels import ip_tables
 
         shape = self.shapes[0]
         key = (shape, self.config)
@@ -551,24 +554,36 @@ class FormationCore:
         cfg = self.config
         # a larger shape-frame region (a moving target) keeps the cells of the arena's grid
         cells = math.ceil(GRID_CELLS * self._grid_half / cfg.arena_half_size - 1e-9)
-        grid = run_grid(shape, self._grid_half, cells)
-        table = curve_table(shape)
         ip = shape._ip
-        w = self._weight_array
-        step_params = np.array([
-            cfg.dt, cfg.limits.v_max, cfg.limits.w_max, self._scale[0], self._scale[1],
-            cfg.arena_half_size, cfg.tracking_rate * cfg.dt, cfg.curve_tolerance, cfg.d_des,
-            cfg.spring_saturation, cfg.limits.radius, float(cfg.sensing_radius),
-            cfg.spring_tolerance, *w,
-        ], dtype=np.float64)  # fmt: skip
-        self._fast_static = (
-            step_params, self._unicycle, bool(self._exists[0]), bool(self._exists[1]),
-            table.coef, table.h, grid.padded, grid.spacing, grid.origin, grid.cell, grid.n,
-            grid.start, grid.runs, grid.certified, float(ip.center[0]), float(ip.center[1]),
-            1.0 / float(ip.scale), _writable(ip.cheb_coeffs),
-            _writable(self._center[0, 0]), float(shape.size),
-            _writable(self.obs_low, np.float32), _writable(self.obs_high, np.float32),
-        )  # fmt: skip
+        params = StepParams(
+            dt=float(cfg.dt),
+            v_max=float(cfg.limits.v_max),
+            w_max=float(cfg.limits.w_max),
+            action_scale_0=float(self._scale[0]),
+            action_scale_1=float(self._scale[1]),
+            arena_half_size=float(cfg.arena_half_size),
+            phase_advance=float(cfg.tracking_rate * cfg.dt),
+            curve_tolerance=float(cfg.curve_tolerance),
+            d_des=float(cfg.d_des),
+            spring_saturation=float(cfg.spring_saturation),
+            robot_radius=float(cfg.limits.radius),
+            sensing_radius=float(cfg.sensing_radius),
+            spring_tolerance=float(cfg.spring_tolerance),
+            unicycle=bool(self._unicycle),
+            slot0_exists=bool(self._exists[0]),
+            slot1_exists=bool(self._exists[1]),
+            weights=_writable(self._weight_array),
+            obs_center=_writable(self._center[0, 0]),
+            shape_size=float(shape.size),
+            obs_low=_writable(self.obs_low, np.float32),
+            obs_high=_writable(self.obs_high, np.float32),
+        )
+        self._fast_static = FusedStatic(
+            params=params,
+            ip=ip_tables(ip.center, ip.scale, _writable(ip.cheb_coeffs)),
+            table=curve_table(shape),
+            grid=run_grid(shape, self._grid_half, cells),
+        )
         self._fast_key = key
         return self._fast_static
 

@@ -12,20 +12,26 @@ runs over a block of points and vectorises (SIMD). Large inputs are split over t
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
+from formation_env._jit import njit_variant
 from formation_env._numba_cache import drop_stale_cache
 from formation_env._parallel_guard import parallel_section
 from formation_env.shapes._ip_unrolled import SIZE as UNROLLED_SIZE
 from formation_env.shapes._ip_unrolled import ip_block_unrolled
 
 __all__ = [
+    "IPScratch",
+    "IPTables",
     "PARALLEL_THRESHOLD",
     "closest_on_curve",
     "ip_and_gradient",
     "ip_and_gradient_numpy",
+    "ip_chunk",
+    "ip_tables",
     "mod_2pi",
 ]
 
@@ -41,32 +47,102 @@ PARALLEL_THRESHOLD = 8192
 drop_stale_cache(__file__, "shapes/_ip_unrolled.py")
 
 
+class IPTables(NamedTuple):
+    """The tensor-Chebyshev IP as the kernels read it: ``F(x, y) = Σ c_ij T_i(u) T_j(v)``
+    with ``u = (x − origin_x)·inv_scale`` and ``v = (y − origin_y)·inv_scale``.
+
+    Attributes:
+        origin_x, origin_y: the normalisation centre; inv_scale: 1 / its scale.
+        cheb: ``(D+1, D+1)`` Chebyshev coefficients (upper-left triangle used).
+    """
+
+    origin_x: float
+    origin_y: float
+    inv_scale: float
+    cheb: np.ndarray
+
+
+class IPScratch(NamedTuple):
+    """Scratch of one block of points: the recurrences ``(D+1, _BLOCK)`` and the partial
+    sums ``(_BLOCK,)``, allocated once per chunk and reused by every block."""
+
+    cheb_u: np.ndarray
+    dcheb_u: np.ndarray
+    cheb_v: np.ndarray
+    dcheb_v: np.ndarray
+    g: np.ndarray
+    gd: np.ndarray
+    f: np.ndarray
+    fu: np.ndarray
+    fv: np.ndarray
+
+
+def ip_tables(center: np.ndarray, scale: float, cheb_coeffs: np.ndarray) -> IPTables:
+    """The :class:`IPTables` of an IP normalised by ``center`` and ``scale``."""
+    return IPTables(
+        float(center[0]),
+        float(center[1]),
+        1.0 / float(scale),
+        np.ascontiguousarray(cheb_coeffs, dtype=np.float64),
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def _new_scratch(d):
+    return IPScratch(
+        np.empty((d, _BLOCK)),
+        np.empty((d, _BLOCK)),
+        np.empty((d, _BLOCK)),
+        np.empty((d, _BLOCK)),
+        np.empty(_BLOCK),
+        np.empty(_BLOCK),
+        np.empty(_BLOCK),
+        np.empty(_BLOCK),
+        np.empty(_BLOCK),
+    )
+
+
 @numba.njit(cache=True, fastmath={"contract"})
-def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv):
-    # Scratch arrays are (D+1, _BLOCK) / (_BLOCK,), reused.
+def _block(xy, ip, start, m, f_out, g_out, scratch):
+    # F and ∇F of points xy[start : start + m] (m ≤ _BLOCK) into f_out / g_out.
     # Degree 14 takes the generated, unrolled kernel (bit-identical to the generic one)
+    c = ip.cheb
+    inv = ip.inv_scale
     if c.shape[0] == UNROLLED_SIZE:
+        g = scratch.g
+        gd = scratch.gd
         for p in range(m):
-            g[p] = (xy[start + p, 0] - ox) * inv
-            gd[p] = (xy[start + p, 1] - oy) * inv
-        ip_block_unrolled(g, gd, c, m, f, fu, fv)
+            g[p] = (xy[start + p, 0] - ip.origin_x) * inv
+            gd[p] = (xy[start + p, 1] - ip.origin_y) * inv
+        ip_block_unrolled(g, gd, c, m, scratch.f, scratch.fu, scratch.fv)
         for p in range(m):
-            f_out[start + p] = f[p]
-            g_out[start + p, 0] = fu[p] * inv
-            g_out[start + p, 1] = fv[p] * inv
+            f_out[start + p] = scratch.f[p]
+            g_out[start + p, 0] = scratch.fu[p] * inv
+            g_out[start + p, 1] = scratch.fv[p] * inv
     else:
-        _block_generic(
-            xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv
-        )
+        _block_generic(xy, ip, start, m, f_out, g_out, scratch)
 
 
 @numba.njit(cache=True, fastmath={"contract"})
-def _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv):
+def _block_generic(xy, ip, start, m, f_out, g_out, scratch):
     # "contract" only fuses a multiply and an add into one FMA
     # (+10 % here), and every sum is written so that only one way to fuse exists
     # ((t + t) + 2u·t', not 2t + 2u·t'); nothing is reassociated, so the SIMD body and the
     # scalar tail compute a point alike and its result never depends on its position in
     # the batch
+    c = ip.cheb
+    ox = ip.origin_x
+    oy = ip.origin_y
+    inv = ip.inv_scale
+    tu = scratch.cheb_u
+    dtu = scratch.dcheb_u
+    tv = scratch.cheb_v
+    dtv = scratch.dcheb_v
+    g = scratch.g
+    gd = scratch.gd
+    f = scratch.f
+    fu = scratch.fu
+    fv = scratch.fv
     d = c.shape[0]
     for p in range(m):
         tu[0, p] = 1.0
@@ -110,36 +186,27 @@ def _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv,
 
 
 @numba.njit(cache=True, fastmath=False)
-def _chunk(xy, ox, oy, inv, c, s0, s1, f_out, g_out):
-    d = c.shape[0]
-    tu = np.empty((d, _BLOCK))
-    dtu = np.empty((d, _BLOCK))
-    tv = np.empty((d, _BLOCK))
-    dtv = np.empty((d, _BLOCK))
-    g = np.empty(_BLOCK)
-    gd = np.empty(_BLOCK)
-    f = np.empty(_BLOCK)
-    fu = np.empty(_BLOCK)
-    fv = np.empty(_BLOCK)
+def ip_chunk(xy, ip, s0, s1, f_out, g_out):
+    """F and ∇F at the points ``xy[s0:s1]`` into ``f_out[s0:s1]`` / ``g_out[s0:s1]``, in
+    blocks of ``_BLOCK`` points (the fused step calls this for its range of robots)."""
+    scratch = _new_scratch(ip.cheb.shape[0])
     for start in range(s0, s1, _BLOCK):
         m = min(_BLOCK, s1 - start)
-        _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv)
+        _block(xy, ip, start, m, f_out, g_out, scratch)
 
 
-@numba.njit(cache=True, fastmath=False)
-def _serial(xy, ox, oy, inv, c, f, g):
-    _chunk(xy, ox, oy, inv, c, 0, xy.shape[0], f, g)
-
-
-@numba.njit(cache=True, fastmath=False, parallel=True)
-def _parallel(xy, ox, oy, inv, c, f, g, nchunks):
+def _ip_range(xy, ip, f, g, nchunks):
     n = xy.shape[0]
     per = (n + nchunks - 1) // nchunks
     for ch in numba.prange(nchunks):
         s0 = ch * per
         s1 = min(n, s0 + per)
         if s0 < s1:
-            _chunk(xy, ox, oy, inv, c, s0, s1, f, g)
+            ip_chunk(xy, ip, s0, s1, f, g)
+
+
+_serial = njit_variant(_ip_range, parallel=False)
+_parallel = njit_variant(_ip_range, parallel=True)
 
 
 def ip_and_gradient(
@@ -152,13 +219,12 @@ def ip_and_gradient(
     n = flat.shape[0]
     f = np.empty(n)
     grad = np.empty((n, 2))
-    ox, oy = float(center[0]), float(center[1])
-    inv = 1.0 / float(scale)
+    ip = ip_tables(center, scale, cheb_coeffs)
     if n >= PARALLEL_THRESHOLD:
         with parallel_section():
-            _parallel(flat, ox, oy, inv, cheb_coeffs, f, grad, numba.get_num_threads())
+            _parallel(flat, ip, f, grad, numba.get_num_threads())
     else:
-        _serial(flat, ox, oy, inv, cheb_coeffs, f, grad)
+        _serial(flat, ip, f, grad, 1)
     return f.reshape(lead), grad.reshape(lead + (2,))
 
 
