@@ -204,10 +204,10 @@ def _refine_table(coef, h, px, py, lo, hi, th, max_iter):
     """``shapes.kernels._refine`` (the same safeguarded Newton and stopping rules, through
     :func:`~formation_env.shapes.kernels._newton_update`) on the table's curve."""
     for _ in range(max_iter):
-        x, y, dx, dy, ddx, ddy = table_point(coef, h, th)
-        done, new, lo, hi, r2 = _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi)
+        at = table_point(coef, h, th)
+        done, new, lo, hi, r2 = _newton_update(at, px, py, th, lo, hi)
         if done:
-            return th, math.sqrt(r2), x, y, dx, dy
+            return th, math.sqrt(r2), at[0], at[1], at[2], at[3]
         th = new
     x, y, dx, dy, _, _ = table_point(coef, h, th)
     return th, math.sqrt((x - px) ** 2 + (y - py) ** 2), x, y, dx, dy
@@ -319,10 +319,10 @@ def _finish(coef, h, tasks, t, th, lo, hi):
     slowly) goes on in the safeguarded loop from there, in its bracket."""
     px = tasks[t, _T_PX]
     py = tasks[t, _T_PY]
-    x, y, dx, dy, ddx, ddy = table_point(coef, h, th)
-    done, new, lo, hi, r2 = _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi)
+    at = table_point(coef, h, th)
+    done, new, lo, hi, r2 = _newton_update(at, px, py, th, lo, hi)
     if done:
-        return th, math.sqrt(r2), x, y, dx, dy
+        return th, math.sqrt(r2), at[0], at[1], at[2], at[3]
     return _refine_table(coef, h, px, py, lo, hi, new, 30)
 
 
@@ -580,8 +580,25 @@ def _build_runs(coarse, origin, cell, n, spacing):
     return counts, runs
 
 
+class _DenseCurve(NamedTuple):
+    """What the certificate reads of a curve: its EFD (``a0``, ``c0``, ``coeffs``, for
+    exact evaluation), the curve and its first three derivatives at ``_CERT_SAMPLES`` even
+    θ (``points``, ``d1``, ``d2``, ``d3``, each ``(S, 2)``), the bounds ``(M1, …, M4)`` on
+    its derivatives and the shape's size."""
+
+    a0: float
+    c0: float
+    coeffs: NDArray[np.float64]
+    points: NDArray[np.float64]
+    d1: NDArray[np.float64]
+    d2: NDArray[np.float64]
+    d3: NDArray[np.float64]
+    bounds: NDArray[np.float64]
+    size: float
+
+
 @numba.njit(cache=True)
-def _certify(a0, c0, coeffs, dense, d1, d2, d3, start, runs, origin, cell, n, m, bounds, size):
+def _certify(curve, grid):
     """Per cell, whether one refinement suffices, with its interval and start.
 
     A cell qualifies when its candidate samples form one run [a, b] (not the whole curve):
@@ -596,7 +613,25 @@ def _certify(a0, c0, coeffs, dense, d1, d2, d3, start, runs, origin, cell, n, m,
     from any start in it. Also stored: θ of the cell centre's closest point and its
     gradient ∂θ/∂p = x'(θ)/g'(θ); :func:`_add_start_hessian` adds the second derivatives,
     and the query starts from that quadratic (error O(cell³)).
+
+    ``curve`` is a :class:`_DenseCurve`; ``grid`` a :class:`RunGrid` whose ``certified``
+    is not read (this builds it).
     """
+    a0 = curve.a0
+    c0 = curve.c0
+    coeffs = curve.coeffs
+    dense = curve.points
+    d1 = curve.d1
+    d2 = curve.d2
+    d3 = curve.d3
+    bounds = curve.bounds
+    size = curve.size
+    start = grid.start
+    runs = grid.runs
+    origin = grid.origin
+    cell = grid.cell
+    n = grid.n
+    m = grid.padded.shape[0] - 2
     nd = dense.shape[0]
     delta = 2.0 * math.pi / nd
     hc = 2.0 * math.pi / m
@@ -735,23 +770,14 @@ def run_grid(shape: Any, half_size: float, cells: int = GRID_CELLS) -> RunGrid:
             np.ascontiguousarray(efd_evaluate(shape.a0, shape.c0, coeffs, theta, o))
             for o in (0, 1, 2, 3)
         )
-        certified = _certify(
-            float(shape.a0),
-            float(shape.c0),
-            coeffs,
-            dense,
-            d1,
-            d2,
-            d3,
-            start,
-            runs,
-            origin,
-            cell,
-            n,
-            coarse.shape[0],
-            _derivative_bounds(coeffs),
-            float(shape.size),
+        curve = _DenseCurve(
+            float(shape.a0), float(shape.c0), coeffs, dense, d1, d2, d3,
+            _derivative_bounds(coeffs), float(shape.size),
+        )  # fmt: skip
+        runs_only = RunGrid(
+            origin, cell, n, start, runs, padded, spacing, np.empty((0, CERT_COLUMNS))
         )
+        certified = _certify(curve, runs_only)
         _add_start_hessian(shape, certified, origin, cell, n)
         per[key] = RunGrid(origin, cell, n, start, runs, padded, spacing, certified)
     return per[key]

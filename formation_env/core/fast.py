@@ -48,7 +48,7 @@ from formation_env.core.closest import (
     closest_block,
     table_point,
 )
-from formation_env.core.reductions import swarm_range
+from formation_env.core.reductions import RobotResults, SwarmMeans, swarm_range
 from formation_env.core.robot import (
     AssemblyParams,
     NeighbourSlot,
@@ -197,12 +197,20 @@ class StepParams(NamedTuple):
 
 class FusedStatic(NamedTuple):
     """Everything constant over a core's steps: the step's parameters and the shape's
-    compiled tables (F and ∇F; the closest point's curve table and candidate grid)."""
+    compiled tables (F and ∇F; the closest point's curve table and candidate grid), and
+    the same four as plain tuples (``fields``, what the kernel receives: see
+    :func:`fused_step`). Build it with :meth:`of`."""
 
     params: StepParams
     ip: IPTables
     table: CurveTable
     grid: RunGrid
+    fields: tuple
+
+    @classmethod
+    def of(cls, params: StepParams, ip: IPTables, table: CurveTable, grid: RunGrid) -> FusedStatic:
+        """The static part of a core's step, with its plain-tuple fields."""
+        return cls(params, ip, table, grid, (tuple(params), tuple(ip), tuple(table), tuple(grid)))
 
 
 class StepState(NamedTuple):
@@ -749,11 +757,26 @@ def _to_frame(xy, frame, N, gxy, q0, q1):
         gxy[q, 1] = (fc * dy - fs * dx) / sc
 
 
-def _step(state, params, ip, table, grid, out, layout):
-    """One step of every robot into ``out`` (a :class:`FusedOutputs` of arrays flattened to
-    M = B·N robots). Compiled twice: the serial kernel (``nchunks`` = 1, where ``prange`` is
-    ``range``) and the threaded one; each range of robots depends only on its own robots'
-    inputs, so both give the same bits."""
+def _step(
+    state_fields, params_fields, ip_fields, table_fields, grid_fields, out_fields, layout_fields
+):
+    """One step of every robot: ``_step(state, params, ip, table, grid, out, layout)``
+    with a :class:`StepState`, :class:`StepParams`, :class:`IPTables`, :class:`CurveTable`,
+    :class:`RunGrid`, :class:`FusedOutputs` (arrays flattened to M = B·N robots, filled
+    here) and :class:`StepLayout`, each passed as the plain tuple of its fields and named
+    again here. Why plain tuples: numba's dispatcher types a named tuple field by field in
+    Python, about 5 µs per step for these seven, and a plain tuple in C.
+
+    Compiled twice: the serial kernel (``nchunks`` = 1, where ``prange`` is ``range``) and
+    the threaded one; each range of robots depends only on its own robots' inputs, so both
+    give the same bits."""
+    state = StepState(*state_fields)
+    params = StepParams(*params_fields)
+    ip = IPTables(*ip_fields)
+    table = CurveTable(*table_fields)
+    grid = RunGrid(*grid_fields)
+    out = FusedOutputs(*out_fields)
+    layout = StepLayout(*layout_fields)
     B = layout.num_swarms
     N = layout.num_robots
     nchunks = layout.nchunks
@@ -787,15 +810,16 @@ def _step(state, params, ip, table, grid, out, layout):
         if q0 < q1:
             _robots(state, params, ip, table, grid, work, out, layout, q0, q1)
     per_swarm = (B + nchunks - 1) // nchunks
+    robots = RobotResults(
+        out.geometry[:, _GEO_DIST], out.geometry[:, _GEO_SPRING],
+        out.flags[:, _FLAG_IN_FORMATION], out.terms, out.reward,
+    )  # fmt: skip
+    means = SwarmMeans(out.swarm_means, out.all_in)
     for ch in numba.prange(nchunks):
         b0 = ch * per_swarm
         b1 = min(B, b0 + per_swarm)
         if b0 < b1:
-            swarm_range(
-                out.geometry[:, _GEO_DIST], out.geometry[:, _GEO_SPRING],
-                out.flags[:, _FLAG_IN_FORMATION], out.terms, out.reward, N, b0, b1,
-                out.swarm_means, out.all_in,
-            )  # fmt: skip
+            swarm_range(robots, N, b0, b1, means)
 
 
 _step_serial = njit_variant(_step, parallel=False)
@@ -829,8 +853,11 @@ def _new_outputs(B: int, N: int, D: int) -> FusedOutputs:
 
 
 def _refcount_when_unused() -> int:
-    """``sys.getrefcount`` of an array held only by a tuple, as :func:`_outputs` reads it."""
-    held = (np.empty(0),)
+    """``sys.getrefcount`` of a pooled array that nothing outside the pool references: held
+    by its set and by the set's flat fields (itself or a view of it), as :func:`_outputs`
+    reads it."""
+    held = (np.empty((1, 1)),)
+    flat = (held[0].reshape(1),)  # noqa: F841 (the view holds a reference)
     return max(sys.getrefcount(a) for a in held)
 
 
@@ -839,8 +866,21 @@ _UNUSED = _refcount_when_unused()
 OUTPUT_POOL_SIZE: int = 3
 
 
-def _outputs(core: Any, B: int, N: int, D: int) -> FusedOutputs:
-    """A set of output arrays that nothing outside the pool references.
+def _flat_fields(outs: FusedOutputs, M: int) -> tuple:
+    """The fields of ``outs`` as the kernel reads them: views flattened to M = B·N robots."""
+    return tuple(outs._replace(
+        pose=outs.pose.reshape(M, 3), control=outs.control.reshape(M, 2),
+        geometry=outs.geometry.reshape(M, _NGEO), nb_index=outs.nb_index.reshape(M, 2),
+        nb_features=outs.nb_features.reshape(M, 2, 3),
+        flags=outs.flags.reshape(M, _NFLAGS), obs=outs.obs.reshape(M, -1),
+        terms=outs.terms.reshape(outs.terms.shape[0], M), reward=outs.reward.reshape(M),
+        phase=outs.phase.reshape(M), latched=outs.latched.reshape(M),
+    ))  # fmt: skip
+
+
+def _outputs(core: Any, B: int, N: int, D: int) -> tuple[FusedOutputs, tuple]:
+    """A set of output arrays that nothing outside the pool references, and its flat
+    fields (:func:`_flat_fields`, made once per set).
 
     Why a pool: a new set is 7.7 MB at (4096, 5), and fresh memory from the allocator
     (returned to the system and faulted in again, or cold in the caches) made the kernel
@@ -849,30 +889,19 @@ def _outputs(core: Any, B: int, N: int, D: int) -> FusedOutputs:
     the pool alone), so no returned array ever shares memory with one that is still alive.
     """
     pool = core._output_pool
-    for outs in pool:
+    for outs, flat in pool:
         # a view counts on the array that owns the memory: pooled arrays always own theirs
         # (unpickled arrays may be views of a buffer, so pickling drops the pool)
         if max(sys.getrefcount(a) for a in outs) == _UNUSED:
-            return outs
+            return outs, flat
     outs = _new_outputs(B, N, D)
+    flat = _flat_fields(outs, B * N)
     if len(pool) < OUTPUT_POOL_SIZE:
-        pool.append(outs)
-    return outs
+        pool.append((outs, flat))
+    return outs, flat
 
 
 _NO_FRAME = np.zeros((1, 5))
-
-
-def _flat(outs: FusedOutputs, M: int) -> FusedOutputs:
-    """The same output arrays as views flattened to M = B·N robots (the kernels' layout)."""
-    return outs._replace(
-        pose=outs.pose.reshape(M, 3), control=outs.control.reshape(M, 2),
-        geometry=outs.geometry.reshape(M, _NGEO), nb_index=outs.nb_index.reshape(M, 2),
-        nb_features=outs.nb_features.reshape(M, 2, 3),
-        flags=outs.flags.reshape(M, _NFLAGS), obs=outs.obs.reshape(M, -1),
-        terms=outs.terms.reshape(outs.terms.shape[0], M), reward=outs.reward.reshape(M),
-        phase=outs.phase.reshape(M), latched=outs.latched.reshape(M),
-    )  # fmt: skip
 
 
 def fused_step(
@@ -891,26 +920,22 @@ def fused_step(
     """
     B, N = core.B, core.N
     M = B * N
-    outs = _outputs(core, B, N, static.params.obs_high.shape[0])
+    outs, out_fields = _outputs(core, B, N, static.params.obs_high.shape[0])
     nthreads = numba.get_num_threads()
     parallel = M >= PARALLEL_MIN_ROBOTS and nthreads > 1
     nchunks = max(1, min(4 * nthreads, M // 256)) if parallel else 1
     # the brute force's SIMD lanes are the swarms of one chunk
-    layout = StepLayout(
-        num_swarms=B,
-        num_robots=N,
-        nchunks=nchunks,
-        use_cells=uses_cell_list(-(-B // nchunks), N),
-        framed=frame is not None,
+    use_cells = uses_cell_list(-(-B // nchunks), N)
+    # plain tuples in the field order of StepState and StepLayout (see _step)
+    state_fields = (
+        np.ascontiguousarray(core.pose).reshape(M, 3),
+        np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2),
+        np.ascontiguousarray(core.latched).reshape(M),
+        np.ascontiguousarray(core.phase).reshape(M),
+        _NO_FRAME if frame is None else np.ascontiguousarray(frame, dtype=np.float64),
     )
-    state = StepState(
-        pose=np.ascontiguousarray(core.pose).reshape(M, 3),
-        action=np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2),
-        latched=np.ascontiguousarray(core.latched).reshape(M),
-        phase=np.ascontiguousarray(core.phase).reshape(M),
-        frame=_NO_FRAME if frame is None else np.ascontiguousarray(frame, dtype=np.float64),
-    )
-    args = (state, static.params, static.ip, static.table, static.grid, _flat(outs, M), layout)
+    layout_fields = (B, N, nchunks, use_cells, frame is not None)
+    args = (state_fields, *static.fields, out_fields, layout_fields)
     if parallel:
         with parallel_section():  # workqueue layer: one launch at a time
             _step_parallel(*args)

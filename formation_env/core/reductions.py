@@ -9,22 +9,45 @@ reads each value once.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SWARM_MEAN_COLUMNS", "swarm_means", "swarm_range"]
+__all__ = ["RobotResults", "SWARM_MEAN_COLUMNS", "SwarmMeans", "swarm_means", "swarm_range"]
 
 #: columns of the ``(B, 9)`` array of :func:`swarm_means`, after the terms
 SWARM_MEAN_COLUMNS: tuple[str, ...] = ("distance", "spring_error", "in_formation", "reward")
 
 
+class RobotResults(NamedTuple):
+    """Per-robot results flat over the robots (robot i of swarm b at ``b·N + i``):
+    ``dist``, ``spring_error``, ``reward`` and ``in_formation`` ``(M,)``, and the K
+    unweighted reward terms ``terms (K, M)``."""
+
+    dist: NDArray[np.float64]
+    spring_error: NDArray[np.float64]
+    in_formation: NDArray[np.bool_]
+    terms: NDArray[np.float64]
+    reward: NDArray[np.float64]
+
+
+class SwarmMeans(NamedTuple):
+    """``means (B, K + 4)``: the K term means, then :data:`SWARM_MEAN_COLUMNS`;
+    ``all_in (B,)``: whether every robot of the swarm is in formation."""
+
+    means: NDArray[np.float64]
+    all_in: NDArray[np.bool_]
+
+
 @numba.njit(cache=True)
-def swarm_range(dist, spring_error, in_formation, terms, reward, N, b0, b1, out, all_in):
-    """Rows ``b0 ≤ b < b1`` of :func:`swarm_means` from per-robot arrays flat over the
-    robots (robot i of swarm b at ``b·N + i``): ``dist``, ``spring_error``, ``reward``
-    and ``in_formation (M,)``, ``terms (K, M)``. The fused step calls it too, on its own
-    output buffers, so the means exist once."""
+def swarm_range(robots, N, b0, b1, out):
+    """Rows ``b0 ≤ b < b1`` of :func:`swarm_means` from ``robots`` (a
+    :class:`RobotResults`) into ``out`` (a :class:`SwarmMeans`). The fused step calls it
+    too, on its own output buffers, so the means exist once."""
+    terms = robots.terms
+    means = out.means
     K = terms.shape[0]
     for b in range(b0, b1):
         base = b * N
@@ -32,7 +55,7 @@ def swarm_range(dist, spring_error, in_formation, terms, reward, N, b0, b1, out,
             acc = 0.0
             for i in range(N):
                 acc += terms[k, base + i]
-            out[b, k] = acc / N
+            means[b, k] = acc / N
         acc_d = 0.0
         acc_s = 0.0
         acc_i = 0.0
@@ -40,16 +63,16 @@ def swarm_range(dist, spring_error, in_formation, terms, reward, N, b0, b1, out,
         every = True
         for i in range(N):
             q = base + i
-            acc_d += dist[q]
-            acc_s += spring_error[q]
-            acc_i += 1.0 if in_formation[q] else 0.0
-            every = every and in_formation[q]
-            acc_r += reward[q]
-        out[b, K] = acc_d / N
-        out[b, K + 1] = acc_s / N
-        out[b, K + 2] = acc_i / N
-        out[b, K + 3] = acc_r / N
-        all_in[b] = every
+            acc_d += robots.dist[q]
+            acc_s += robots.spring_error[q]
+            acc_i += 1.0 if robots.in_formation[q] else 0.0
+            every = every and robots.in_formation[q]
+            acc_r += robots.reward[q]
+        means[b, K] = acc_d / N
+        means[b, K + 1] = acc_s / N
+        means[b, K + 2] = acc_i / N
+        means[b, K + 3] = acc_r / N
+        out.all_in[b] = every
 
 
 def swarm_means(
@@ -82,16 +105,9 @@ def swarm_means(
     flat = np.empty((K, B * N))  # (K, M)
     for k, term in enumerate(terms):
         flat[k] = term.reshape(-1)
-    swarm_range(
-        dist.reshape(-1),
-        spring_error.reshape(-1),
-        in_formation.reshape(-1),
-        flat,
+    robots = RobotResults(
+        dist.reshape(-1), spring_error.reshape(-1), in_formation.reshape(-1), flat,
         reward.reshape(-1),
-        N,
-        0,
-        B,
-        out,
-        all_in,
-    )
+    )  # fmt: skip
+    swarm_range(robots, N, 0, B, SwarmMeans(out, all_in))
     return out, all_in

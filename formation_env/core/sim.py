@@ -357,7 +357,7 @@ class FormationCore:
         self.fast = bool(fast)
         self._fast_key: tuple[Any, Any] | None = None
         self._fast_static: Any = None  # a core.fast.FusedStatic once the fused step runs
-        self._output_pool: list[tuple[NDArray[Any], ...]] = []  # see core.fast._outputs
+        self._output_pool: list[tuple[Any, tuple]] = []  # see core.fast._outputs
         self._se_cache: NDArray[np.float64] | None = None
         self._in_formation_cache: NDArray[np.bool_] | None = None
         self._means_cache: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None
@@ -578,7 +578,7 @@ class FormationCore:
             obs_low=_writable(self.obs_low, np.float32),
             obs_high=_writable(self.obs_high, np.float32),
         )
-        self._fast_static = FusedStatic(
+        self._fast_static = FusedStatic.of(
             params=params,
             ip=ip_tables(ip.center, ip.scale, _writable(ip.cheb_coeffs)),
             table=curve_table(shape),

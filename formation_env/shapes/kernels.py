@@ -290,13 +290,15 @@ def mod_2pi(x):
 
 
 @numba.njit(cache=True, inline="always")
-def _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi):
-    """One step of the safeguarded Newton of :func:`_refine`, given the curve at θ.
+def _newton_update(at, px, py, th, lo, hi):
+    """One step of the safeguarded Newton of :func:`_refine` towards the closest point to
+    ``(px, py)``, given ``at`` = (x, y, x', y', x'', y'') of the curve at θ ∈ [lo, hi].
 
     Returns ``(done, θ_next, lo, hi, ‖r‖²)``; ``done`` means the evaluated θ is the answer.
     Shared by every refinement (the exact curve here, the fused step's Taylor table in
     :mod:`formation_env.core.closest`), so the stopping rules exist once.
     """
+    x, y, dx, dy, ddx, ddy = at
     rx = x - px
     ry = y - py
     r2 = rx * rx + ry * ry
@@ -337,10 +339,10 @@ def _refine(a0, c0, coeffs, px, py, lo, hi, th, max_iter):
     curve is needed.
     """
     for _ in range(max_iter):
-        x, y, dx, dy, ddx, ddy = _efd_point(a0, c0, coeffs, th)
-        done, new, lo, hi, r2 = _newton_update(x, y, dx, dy, ddx, ddy, px, py, th, lo, hi)
+        at = _efd_point(a0, c0, coeffs, th)
+        done, new, lo, hi, r2 = _newton_update(at, px, py, th, lo, hi)
         if done:
-            return th, math.sqrt(r2), x, y, dx, dy
+            return th, math.sqrt(r2), at[0], at[1], at[2], at[3]
         th = new
     x, y, dx, dy, ddx, ddy = _efd_point(a0, c0, coeffs, th)
     return th, math.sqrt((x - px) ** 2 + (y - py) ** 2), x, y, dx, dy
