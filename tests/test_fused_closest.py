@@ -261,3 +261,14 @@ def test_certified_one_step_bound_holds(name: str) -> None:
     assert np.all(np.abs(th1 - root) <= bound + 1e-13)
     # the bound is not vacuous: most starts pass the acceptance test
     assert np.mean(bound <= 1e-11) > 0.5
+
+
+def test_task_columns_each_hold_one_quantity() -> None:
+    """Every named column of the task buffer is its own column inside ``TASK_COLUMNS``: a
+    column shared by two quantities (κ stored where a squared distance is) is one edit away
+    from a row whose reader gets the other one."""
+    from formation_env.core import closest
+
+    columns = {name: getattr(closest, name) for name in dir(closest) if name.startswith("_T_")}
+    assert len(columns) >= 8
+    assert sorted(columns.values()) == list(range(TASK_COLUMNS)), columns

@@ -223,12 +223,14 @@ def _sq(padded, i, px, py):
 #: columns of :attr:`RunGrid.certified`
 CERT_COLUMNS: int = 11
 
-#: columns of the task buffer of :func:`closest_block` (one row per coarse local minimum);
-#: a certified task keeps its cell's κ where the others keep their squared distance
-_T_ROBOT, _T_LO, _T_HI, _T_START, _T_PX, _T_PY, _T_D2 = 0, 1, 2, 3, 4, 5, 6
-_T_KAPPA = _T_D2
-_T_MAX_STEP = 7
-TASK_COLUMNS: int = 8
+#: columns of the task buffer of :func:`closest_block`, one row per refinement: the robot,
+#: its point, the bracket ``[lo, hi]`` and the start θ; a certified task adds its cell's κ
+#: and largest step (:func:`_certified_one`)
+_T_ROBOT, _T_PX, _T_PY, _T_LO, _T_HI, _T_START, _T_KAPPA, _T_MAX_STEP = 0, 1, 2, 3, 4, 5, 6, 7
+#: … and a coarse local minimum before it is queued (:func:`_queue_minima`): its sample
+#: index j and the squared distances at samples j − 1, j, j + 1
+_T_SAMPLE, _T_D2_BEFORE, _T_D2, _T_D2_AFTER = 8, 9, 10, 11
+TASK_COLUMNS: int = 12
 #: the certified one-step answer is accepted when its bound on |θ − root| is at most this
 CERTIFIED_THETA_TOLERANCE: float = 1e-11
 #: … and its step δ so small that extrapolating the point and tangent over it leaves
@@ -263,10 +265,10 @@ def _queue_minima(padded, spacing, g_start, g_runs, cell, px, py, q, tasks, nt):
             dp = _sq(padded, j + 2, px, py)
             best = min(best, dj)
             if dj <= dm and dj <= dp:
-                tasks[nt, _T_LO] = j
-                tasks[nt, _T_HI] = dm
-                tasks[nt, _T_START] = dp
+                tasks[nt, _T_SAMPLE] = j
+                tasks[nt, _T_D2_BEFORE] = dm
                 tasks[nt, _T_D2] = dj
+                tasks[nt, _T_D2_AFTER] = dp
                 nt += 1
             dm = dj
             dj = dp
@@ -278,15 +280,14 @@ def _queue_minima(padded, spacing, g_start, g_runs, cell, px, py, q, tasks, nt):
     for t in range(n0, nt):
         dj = tasks[t, _T_D2]
         if dj <= margin2:
-            th0 = int(tasks[t, _T_LO]) * hc
-            start = _parabola_start(th0, hc, tasks[t, _T_HI], dj, tasks[t, _T_START])
+            th0 = int(tasks[t, _T_SAMPLE]) * hc
+            start = _parabola_start(th0, hc, tasks[t, _T_D2_BEFORE], dj, tasks[t, _T_D2_AFTER])
             tasks[kept, _T_ROBOT] = q
             tasks[kept, _T_LO] = th0 - hc
             tasks[kept, _T_HI] = th0 + hc
             tasks[kept, _T_START] = start
             tasks[kept, _T_PX] = px
             tasks[kept, _T_PY] = py
-            tasks[kept, _T_D2] = dj
             kept += 1
     return kept
 
