@@ -91,3 +91,10 @@ def test_the_step_path_is_named() -> None:
     reference = FormationCore(TaskConfig(n_robots=3), 1, fast=False)
     assert shared.step_path == "fused" and "step_path='fused'" in repr(shared)
     assert reference.step_path == "reference"
+
+
+def test_no_two_library_modules_share_a_file_name() -> None:
+    """Two ``kernels.py`` with different jobs make every mention of "kernels.py" ambiguous;
+    each module's file name says what it holds, once in the package."""
+    names = [p.name for p in (ROOT / "formation_env").rglob("*.py") if p.name != "__init__.py"]
+    assert sorted({n for n in names if names.count(n) > 1}) == []

@@ -214,7 +214,7 @@ def test_every_cached_kernel_uses_the_package_locator() -> None:
         import formation_env
         assert "numba" not in __import__("sys").modules  # a bare import stays light
         bad, seen = [], 0
-        for mod in ("core.kernels", "core.reductions", "core.closest", "core.fast",
+        for mod in ("core.assembly", "core.reductions", "core.closest", "core.fast",
                     "shapes.kernels", "shapes._ip_unrolled"):
             m = importlib.import_module("formation_env." + mod)
             for name in dir(m):

@@ -1,7 +1,7 @@
 """One robot's observation and reward terms: the formulas, once, for both step paths.
 
 Why a module of its own: the fused step (:mod:`formation_env.core.fast`) and the
-reference path's assembly (:mod:`formation_env.core.kernels`) both end a robot's step by
+reference path's assembly (:mod:`formation_env.core.assembly`) both end a robot's step by
 writing its observation and its reward terms. Both call the functions here, compiled
 into them (``inline="always"``), so a change to an observation entry or a reward term is
 made in one place and runs on every path. The plain-numpy oracle the tests compare

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from formation_env import metrics, rewards
 from formation_env.config import TaskConfig
-from formation_env.core.kernels import (
+from formation_env.core.assembly import (
     AssemblyConstants,
     AssemblyInputs,
     AssemblyOutputs,
@@ -683,7 +683,7 @@ class FormationCore:
     def _frame_fields(self) -> None:
         """The frame's velocity at each robot's closest curve point (world, and in the
         robot frame as the observation's ``frame_velocity``)."""
-        from formation_env.core.kernels import frame_fields
+        from formation_env.core.assembly import frame_fields
 
         p = self.frame_pose
         j = OBS_INDEX["frame_velocity"].start
