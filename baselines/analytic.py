@@ -290,8 +290,8 @@ class AnalyticPolicy(ArrayPolicy):
             if self._schedule.moves:
                 frame_velocity = decode_frame_velocity(obs)
         self._state, cmd = controller_step(
-            shape, self.params, self._state, own, rel, mask, self.dt, self.dynamics, ring,
-            frame_velocity,
+            shape, self.params, self._state, own, rel, mask, self.dt, self.dynamics,
+            ring=ring, frame_velocity=frame_velocity,
         )  # fmt: skip  # cmd: (B, N, 2) physical units
         return np.clip(cmd / self._scale, -1.0, 1.0).astype(np.float32)
 

@@ -12,9 +12,11 @@ import pytest
 
 from formation_env.control import (
     ControllerParams,
+    ControllerState,
     controller_step,
     desired_spacing,
     init_controller_state,
+    point_law,
 )
 from formation_env.control.coordination import (
     chain_springs,
@@ -293,7 +295,7 @@ def test_samson_lyapunov_decay_for_moving_reference() -> None:
         th_r = W * t + np.pi / 2
         e = tracking_errors(pose, pr, np.array(th_r))
         vs.append(0.5 * (e[0] ** 2 + e[1] ** 2) + e[2] ** 2 / (2 * kl))
-        u = samson_control(e, np.array(R * W), np.array(W), k1, k2, kl)
+        u = samson_control(e, np.array(R * W), np.array(W), k1=k1, k2=k2, k_lat=kl)
         pose = unicycle_step(pose, u, dt, None, None)
     vs = np.array(vs)
     assert vs[-1] < 1e-6 * vs[0]
@@ -380,3 +382,45 @@ def test_controller_step_rejects_a_fuzzy_neighbor_mask() -> None:
         fuzzy[0, 0, 0] = bad
         with pytest.raises(ValueError, match="neighbor_mask must be boolean"):
             controller_step(CIRCLE, p, state, x, nb.rel, fuzzy, 0.05)
+
+
+# ----------------------------------------------------------------------------- signatures
+
+
+def test_point_law_returns_state_then_velocity_like_controller_step() -> None:
+    """``point_law`` answers ``(state, velocity)`` in the order of ``controller_step``, and
+    the step for point robots is that velocity (no feed-forward, no separation cap)."""
+    p = ControllerParams(point_separation=False)
+    x = np.array([[[1.3, 0.2], [-0.4, 1.1], [0.1, -1.5]]])
+    nb = two_nearest(x)
+    state = init_controller_state(x, p, CIRCLE)
+    st, u = point_law(
+        CIRCLE, p, state, pos=x, neighbor_rel=nb.rel, neighbor_mask=nb.mask, dt=0.05,
+        v_limit=p.v_max,
+    )  # fmt: skip
+    assert isinstance(st, ControllerState)
+    assert u.shape == (1, 3, 2)
+    st_step, u_step = controller_step(CIRCLE, p, state, x, nb.rel, nb.mask, 0.05)
+    np.testing.assert_array_equal(u, u_step)
+    np.testing.assert_array_equal(st.in_phase2, st_step.in_phase2)
+    with pytest.raises(TypeError):
+        point_law(CIRCLE, p, state, x, nb.rel, nb.mask, 0.05, p.v_max)  # type: ignore[misc]
+
+
+def test_no_control_function_takes_a_long_positional_list() -> None:
+    """Beyond eight positional parameters (those of ``controller_step``: shape, params,
+    state, own, rel, mask, dt, dynamics) the rest are keyword-only, so two floats or two
+    masks cannot be swapped silently."""
+    import ast
+    from pathlib import Path
+
+    import formation_env.control as control
+
+    long = []
+    for path in sorted(Path(control.__file__).parent.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef):
+                positional = node.args.posonlyargs + node.args.args
+                if len(positional) > 8:
+                    long.append(f"{path.name}:{node.name} ({len(positional)})")
+    assert long == []

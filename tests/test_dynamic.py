@@ -250,7 +250,7 @@ def test_controller_refuses_a_frame_velocity_of_the_wrong_shape():
     with pytest.raises(ValueError, match="frame_velocity must have shape"):
         controller_step(get_shape("star"), params, st, poses,
                         np.zeros((1, 2, 2, 2)), np.zeros((1, 2, 2), bool), 0.05, "unicycle",
-                        None, np.zeros((2, 2)))  # fmt: skip
+                        frame_velocity=np.zeros((2, 2)))  # fmt: skip
 
 
 @pytest.mark.parametrize("task", ["switch_v1", "moving_v1", "breathing_v1"])

@@ -203,6 +203,7 @@ def point_law(
     shape: Any,
     params: ControllerParams,
     state: ControllerState,
+    *,
     pos: NDArray[np.float64],
     neighbor_rel: NDArray[np.float64],
     neighbor_mask: NDArray[np.bool_],
@@ -210,8 +211,12 @@ def point_law(
     v_limit: float,
     time_scale: NDArray[np.float64] | None = None,
     ring: RingInputs | None = None,
-) -> tuple[NDArray[np.float64], ControllerState]:
+) -> tuple[ControllerState, NDArray[np.float64]]:
     """The point-particle controller, eq. (16)-(31), at positions ``pos``.
+
+    Everything after ``state`` is keyword-only: the law is evaluated at the robots (point)
+    or at their virtual particles (unicycle) with different limits, and names keep the
+    two calls apart.
 
     Args:
         shape: the formation shape.
@@ -228,8 +233,9 @@ def point_law(
         ring: the ring links, required by ``phase2_coupling="ring"``.
 
     Returns:
-        ``(velocity (B, N, 2), state)``: the state with updated phase flags, parameters,
-        robust latches and spring lengths (time, filter and reference untouched).
+        ``(state, velocity (B, N, 2))``, in the order of :func:`controller_step`: the state
+        with updated phase flags, parameters, robust latches and spring lengths (time,
+        filter and reference untouched).
     """
     B, N = pos.shape[:2]
     lam = params.lam
@@ -259,10 +265,10 @@ def point_law(
         state.d_des,
         k,
         params.sensing_factor * state.d_des,
-        params.damping,
-        state.prev_dist,
-        dt,
-        params.spring_model,
+        damping=params.damping,
+        prev_dist=state.prev_dist,
+        dt=dt,
+        model=params.spring_model,
     )
 
     # --- phase 1, eq. (25) (paper or robust) ------------------------------------------
@@ -277,16 +283,16 @@ def point_law(
             u_ip,
             gnorm,
             p1,
-            state.fallback,
-            state.check_dist,
-            state.step % every == 0,
-            lam,
-            v_limit,
-            every * dt,
-            params.robust_grad_min,
-            params.robust_cos_min,
-            params.robust_progress,
-            2.0 * params.switch_distance,
+            fallback=state.fallback,
+            check_dist=state.check_dist,
+            check_now=state.step % every == 0,
+            lam=lam,
+            v_max=v_limit,
+            window=every * dt,
+            grad_min=params.robust_grad_min,
+            cos_min=params.robust_cos_min,
+            progress=params.robust_progress,
+            far_distance=2.0 * params.switch_distance,
         )
     else:
         u_form1 = u_ip
@@ -315,9 +321,9 @@ def point_law(
                 ring.ahead_error[in_p2],
                 ring.behind_error[in_p2],
                 ring.head[in_p2],
-                params.ring_spacing,
-                params.ring_gain,
-                params.ring_max_extra,
+                spacing=params.ring_spacing,
+                gain=params.ring_gain,
+                max_extra=params.ring_max_extra,
             )  # (M,) units/s along the curve
             rate = arc_rate / np.maximum(speed, 1e-12)
             rel2 = neighbor_rel[in_p2]
@@ -327,12 +333,12 @@ def point_law(
             # springs only push: the ring law does the spacing along the curve
             u_t, _ = curve_spring_velocity(
                 rel2, act2, dist2, state.d_des, k2, t_hat,
-                np.zeros(act2.shape, dtype=bool), params.spring_model,
+                neighbor_on_curve=np.zeros(act2.shape, dtype=bool), model=params.spring_model,
             )  # fmt: skip
             rate = rate + tangent_rate(tangent, u_t)
-            v2 = phase2_velocity(shape, ph, rate, p2_pos, lam, dt)
+            v2 = phase2_velocity(shape, ph, rate, p2_pos, lam=lam, dt=dt)
             v2 = v2 + compressed_normal_velocity(
-                rel2, act2, dist2, state.d_des, k2, t_hat, params.spring_model
+                rel2, act2, dist2, state.d_des, k2, t_hat, model=params.spring_model
             )
         elif params.phase2_coupling == "parameter":
             rel2 = neighbor_rel[in_p2]  # (M, 2, 2)
@@ -344,15 +350,16 @@ def point_law(
             est_n = np.abs(Fn) / np.sqrt(np.sum(Gn * Gn, axis=-1) + params.grad_eps**2)
             on_curve = est_n <= 2.0 * params.switch_distance
             u_t, _ = curve_spring_velocity(
-                rel2, act2, dist2, state.d_des, k2, t_hat, on_curve, params.spring_model
-            )
+                rel2, act2, dist2, state.d_des, k2, t_hat,
+                neighbor_on_curve=on_curve, model=params.spring_model,
+            )  # fmt: skip
             rate = rate + tangent_rate(tangent, u_t)
-            v2 = phase2_velocity(shape, ph, rate, p2_pos, lam, dt)
+            v2 = phase2_velocity(shape, ph, rate, p2_pos, lam=lam, dt=dt)
             v2 = v2 + compressed_normal_velocity(
-                rel2, act2, dist2, state.d_des, k2, t_hat, params.spring_model
+                rel2, act2, dist2, state.d_des, k2, t_hat, model=params.spring_model
             )
         else:  # the printed law: eq. (31) plus the full spring force, eq. (17)
-            v2 = phase2_velocity(shape, ph, rate, p2_pos, lam, dt) + u_coord[in_p2]
+            v2 = phase2_velocity(shape, ph, rate, p2_pos, lam=lam, dt=dt) + u_coord[in_p2]
         u[in_p2] = v2
         scale = 1.0 if time_scale is None else time_scale[in_p2]
         phase[in_p2] = ph + rate * dt * scale
@@ -365,7 +372,7 @@ def point_law(
         check_dist=check_dist,
         prev_dist=np.where(neighbor_mask, dist, np.nan),
     )
-    return u, new_state
+    return new_state, u
 
 
 def _separation_monitor(
@@ -450,6 +457,7 @@ def controller_step(
     neighbor_mask: ArrayLike,
     dt: float,
     dynamics: Dynamics = "point",
+    *,
     ring: RingInputs | None = None,
     frame_velocity: ArrayLike | None = None,
 ) -> tuple[ControllerState, NDArray[np.float64]]:
@@ -514,7 +522,10 @@ def controller_step(
         )
 
     if dynamics == "point":
-        u, st = point_law(shape, params, state, own_arr, rel, mask, dt, params.v_max, None, ring)
+        st, u = point_law(
+            shape, params, state, pos=own_arr, neighbor_rel=rel, neighbor_mask=mask, dt=dt,
+            v_limit=params.v_max, ring=ring,
+        )  # fmt: skip
         if fv is not None:  # a moving target: its motion is fed forward
             u = saturate_speed(u + fv, params.v_max)
         if params.point_separation:
@@ -532,7 +543,7 @@ def controller_step(
         errors = tracking_errors(own_arr, filt_pos, tracked_heading(theta_r, u2r, dt))
     else:  # the raw particle with the filtered heading, as eq. (12) reads literally
         errors = tracking_errors(own_arr, p_r, theta_r)
-    cmd = samson_control(errors, u1r, u2r, params.k1, params.k2, params.k_lat)
+    cmd = samson_control(errors, u1r, u2r, k1=params.k1, k2=params.k2, k_lat=params.k_lat)
     cmd = saturate_unicycle(cmd, params.v_max, params.w_max)
     if params.safety_distance > 0.0:
         cmd = _separation_monitor(cmd, own_arr[..., 2], rel, mask, params)
@@ -545,7 +556,10 @@ def controller_step(
         e = np.linalg.norm(own_arr[..., :2] - ref, axis=-1)  # (B, N)
         span = params.governor_max - params.governor_min
         g = np.clip((params.governor_max - e) / span, 0.0, 1.0)
-    v_ref, st = point_law(shape, params, state, p_r, rel, mask, dt, params.ref_v_max, g, ring)
+    st, v_ref = point_law(
+        shape, params, state, pos=p_r, neighbor_rel=rel, neighbor_mask=mask, dt=dt,
+        v_limit=params.ref_v_max, time_scale=g, ring=ring,
+    )  # fmt: skip
     if g is not None:
         v_ref = v_ref * g[..., None]
     if fv is not None:  # the particle moves with the target frame; the governor only

@@ -107,6 +107,7 @@ def spring_velocity(
     d_des: float,
     k: NDArray[np.float64] | float,
     cutoff: float,
+    *,
     damping: float = 0.0,
     prev_dist: NDArray[np.float64] | None = None,
     dt: float | None = None,
@@ -187,6 +188,7 @@ def curve_spring_velocity(
     d_des: float,
     k: NDArray[np.float64] | float,
     t_hat: NDArray[np.float64],
+    *,
     neighbor_on_curve: NDArray[np.bool_] | None = None,
     model: str = "linear",
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
@@ -230,6 +232,7 @@ def compressed_normal_velocity(
     d_des: float,
     k: NDArray[np.float64] | float,
     t_hat: NDArray[np.float64],
+    *,
     model: str = "linear",
 ) -> NDArray[np.float64]:
     """Normal part of the *compressed* springs of robots on the curve.

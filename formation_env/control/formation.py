@@ -107,6 +107,7 @@ def ring_speed(
     ahead_error: NDArray[np.float64],
     behind_error: NDArray[np.float64],
     head: NDArray[np.bool_],
+    *,
     spacing: str,
     gain: float,
     max_extra: float,
@@ -151,6 +152,7 @@ def phase2_velocity(
     phase: NDArray[np.float64],
     phase_rate: NDArray[np.float64],
     pos: NDArray[np.float64],
+    *,
     lam: float,
     dt: float,
 ) -> NDArray[np.float64]:
@@ -178,6 +180,7 @@ def robust_phase1(
     u_ip: NDArray[np.float64],
     grad_norm: NDArray[np.float64],
     active: NDArray[np.bool_],
+    *,
     fallback: NDArray[np.bool_],
     check_dist: NDArray[np.float64],
     check_now: bool,
@@ -190,6 +193,9 @@ def robust_phase1(
     far_distance: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
     """Robust phase-1 law: IP while it behaves, closest-point direction where it does not.
+
+    The latches and the thresholds are keyword-only: eight numbers and flags in a row are
+    easy to pass in the wrong order.
 
     Args:
         shape: the formation shape.

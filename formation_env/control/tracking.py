@@ -148,6 +148,7 @@ def samson_control(
     errors: NDArray[np.float64],
     u1r: NDArray[np.float64],
     u2r: NDArray[np.float64],
+    *,
     k1: float,
     k2: float,
     k_lat: float,
