@@ -5,8 +5,7 @@ evaluation also needs quantities of a whole episode — when the formation was r
 how many collisions happened, how hard the actuators worked — and the confidence
 intervals of the aggregates. They are pure, batch-first functions here: time series are
 ``(B, T, N, ·)`` (B episodes, T samples, N robots), and every function calls the
-instantaneous metrics of :mod:`formation_env.metrics` / :mod:`formation_env.rewards`
-instead of re-deriving them.
+instantaneous metrics of :mod:`formation_env.metrics` instead of re-deriving them.
 """
 
 from __future__ import annotations
@@ -17,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from formation_env import metrics, rewards
+from formation_env import metrics
 
 __all__ = [
     "settle_index",
@@ -228,13 +227,13 @@ def saturated_fraction(actions: ArrayLike, dynamics: str, tol: float = 1e-6) -> 
 def control_effort(actions: ArrayLike) -> NDArray[np.float64]:
     """Mean over steps and robots of the mean squared normalised action, ``(B,)``.
 
-    This is minus the env's ``effort`` reward term (:func:`formation_env.rewards.
-    effort_term`), so effort means the same thing in training and evaluation.
+    This is minus the env's ``effort`` reward term (:func:`formation_env.metrics.
+    action_effort`), so effort means the same thing in training and evaluation.
     """
     a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)  # (B, T, N, 2)
     if a.shape[1] == 0:
         return np.zeros(a.shape[0])
-    return -rewards.effort_term(a).mean(axis=(1, 2))
+    return metrics.action_effort(a).mean(axis=(1, 2))
 
 
 def mean_ci(values: ArrayLike, confidence: float = 0.95) -> tuple[float, float, float, int]:

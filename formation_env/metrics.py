@@ -24,6 +24,7 @@ __all__ = [
     "signed_distance_to_curve",
     "spring_error",
     "spring_error_saturated",
+    "action_effort",
     "pairwise_distances",
     "min_pair_distance",
     "collision_count",
@@ -95,6 +96,18 @@ def spring_error_saturated(
     d = np.asarray(nb_dist, dtype=np.float64)
     err = np.minimum(np.abs(d - d_des), saturation)
     return err * neighbor_exists(n_robots)
+
+
+def action_effort(action: ArrayLike) -> NDArray[np.float64]:
+    """The mean squared normalised action ``½(a₀² + a₁²)``, ``(...)`` from ``(..., 2)``.
+
+    Minus the env's ``effort`` reward term, whose compiled form
+    (:func:`formation_env.core.robot.reward_terms`) is tested against this function, so
+    effort means one thing in training and in evaluation. The action is taken as given:
+    the env and the evaluation clip it to [−1, 1] first.
+    """
+    a = np.asarray(action, dtype=np.float64)
+    return 0.5 * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1])
 
 
 def pairwise_distances(pos: ArrayLike) -> NDArray[np.float64]:

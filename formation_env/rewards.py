@@ -1,11 +1,15 @@
-"""Per-robot reward terms: pure, batch-first functions returning ``(B, N)`` arrays.
+"""The per-robot reward terms: their names, what they mean, and how the envs report them.
 
-Every term is ≤ 0 and bounded, so a weighted sum (:func:`combine`) stays well scaled for
-any weights. The environments compute all terms every step and report them unweighted: the
-PettingZoo env as flat numbers ``infos[agent]["reward_<term>"]`` (:data:`TERM_INFO_KEYS`;
-:func:`terms_from_info` gives them back as a dict), the Gymnasium envs as the dict
-``info["reward_terms"]``; ``reward = Σ_k weight_k · term_k``
-(:class:`formation_env.config.RewardWeights`), so a weight of 0 switches a term off.
+The five per-robot terms below are computed, compiled, by
+:func:`formation_env.core.robot.reward_terms` on both step paths (the tests check it
+against a plain-numpy oracle); ``spacing``, which needs the whole swarm's order along the
+curve, is :func:`spacing_term` here. Every term is ≤ 0 and bounded, so a weighted sum
+stays well scaled for any weights. The environments compute all terms every step and
+report them unweighted: the PettingZoo env as flat numbers
+``infos[agent]["reward_<term>"]`` (:data:`TERM_INFO_KEYS`; :func:`terms_from_info` gives
+them back as a dict), the Gymnasium envs as the dict ``info["reward_terms"]``;
+``reward = Σ_k weight_k · term_k`` (:class:`formation_env.config.RewardWeights`), so a
+weight of 0 switches a term off.
 
 Terms (units of length unless stated):
 
@@ -23,7 +27,8 @@ Terms (units of length unless stated):
 ``collision``
     ``−`` the number (0, 1, 2) of the two nearest neighbours closer than two radii.
 ``effort``
-    ``−mean(a²)`` of the normalised action a ∈ [−1, 1]² (dimensionless).
+    ``−mean(a²)`` of the normalised action a ∈ [−1, 1]² (dimensionless; minus
+    :func:`formation_env.metrics.action_effort`, which the evaluation reports).
 ``tracking``
     ``−‖p − p*‖`` to the phase-2 EFD target p* of eq. (26)–(27) once the robot has
     latched it, else the distance to the closest curve point (continuous at the latch).
@@ -41,21 +46,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from formation_env.metrics import spring_error_saturated
-
 __all__ = [
     "TERM_NAMES",
     "TERM_INFO_KEYS",
     "info_key",
     "terms_from_info",
-    "distance_term",
-    "spring_term",
-    "collision_term",
-    "effort_term",
-    "tracking_term",
     "spacing_term",
     "term_names",
-    "combine",
 ]
 
 #: the reward terms in reporting order; the keys of ``RewardWeights.as_dict()``
@@ -89,56 +86,6 @@ def terms_from_info(info: Mapping[str, object]) -> dict[str, float]:
     return {k: float(info[info_key(k)]) for k in names}  # type: ignore[arg-type]
 
 
-def distance_term(F: ArrayLike, scale: ArrayLike) -> NDArray[np.float64]:
-    """``−scale·log(1 + |F|/scale)``, ``(B, N)``: the log-compressed algebraic distance."""
-    F = np.asarray(F, dtype=np.float64)
-    return -scale * np.log1p(np.abs(F) / scale)
-
-
-def spring_term(
-    nb_dist: ArrayLike, n_robots: int, d_des: float, saturation: float
-) -> NDArray[np.float64]:
-    """Minus the mean saturated spring error over the existing neighbour slots, ``(B, N)``."""
-    err = spring_error_saturated(nb_dist, n_robots, d_des, saturation)  # (B, N, 2)
-    n_slots = min(max(n_robots - 1, 0), 2)
-    if n_slots == 0:
-        return np.zeros(err.shape[:-1])
-    return -err.sum(axis=-1) / n_slots
-
-
-def collision_term(nb_dist: ArrayLike, nb_mask: ArrayLike, radius: float) -> NDArray[np.float64]:
-    """Minus the number of the two nearest neighbours in body contact, ``(B, N)``."""
-    d = np.asarray(nb_dist, dtype=np.float64)
-    hit = np.asarray(nb_mask, dtype=bool) & (d < 2.0 * radius)
-    return 0.0 - hit.sum(axis=-1).astype(np.float64)
-
-
-def effort_term(action: ArrayLike) -> NDArray[np.float64]:
-    """Minus the mean squared normalised action, ``(B, N)`` from actions ``(B, N, 2)``."""
-    a = np.asarray(action, dtype=np.float64)
-    return 0.0 - 0.5 * (a[..., 0] ** 2 + a[..., 1] ** 2)
-
-
-def tracking_term(pos: ArrayLike, target: ArrayLike) -> NDArray[np.float64]:
-    """Minus the distance to the tracking target, ``(B, N)``."""
-    diff = np.asarray(target, dtype=np.float64) - np.asarray(pos, dtype=np.float64)
-    return -np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
-
-
 def spacing_term(gap_error: ArrayLike) -> NDArray[np.float64]:
     """Minus the link error along the curve, ``(B, N)``."""
     return 0.0 - np.asarray(gap_error, dtype=np.float64)
-
-
-def combine(terms: Mapping[str, NDArray], weights: Mapping[str, float]) -> NDArray[np.float64]:
-    """``Σ weight · term`` over the terms with a non-zero weight, ``(B, N)``."""
-    total: NDArray[np.float64] | None = None
-    for name, term in terms.items():
-        w = float(weights.get(name, 0.0))
-        if w == 0.0:
-            continue
-        total = w * term if total is None else total + w * term
-    if total is None:
-        first = next(iter(terms.values()))
-        return np.zeros(np.shape(first))
-    return total

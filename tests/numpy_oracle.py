@@ -3,22 +3,32 @@
 Why in the tests: the running code writes a robot's observation and rewards once, in
 compiled form (:mod:`formation_env.core.robot`, inlined into the fused step and the
 reference path). This module recomputes them from a core's cached geometry with plain
-numpy and :mod:`formation_env.rewards`, the slow and obviously-right way, so that the
+numpy (the reward terms are at its end), the slow and obviously-right way, so that the
 compiled formulas have an independent computation to be checked against. Nothing in the
 package runs it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from formation_env import rewards
 from formation_env.core.layout import OBS_INDEX
+from formation_env.metrics import spring_error_saturated
 
-__all__ = ["oracle_terms", "oracle_observation"]
+__all__ = [
+    "oracle_terms",
+    "oracle_observation",
+    "distance_term",
+    "spring_term",
+    "collision_term",
+    "effort_term",
+    "tracking_term",
+    "combine",
+]
 
 _TINY = 1e-12
 
@@ -29,13 +39,13 @@ def oracle_terms(core: Any) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.
     nb = core.nb
     pos = core.pose[..., :2]
     terms = {
-        "distance": rewards.distance_term(core.F, core._shape_size),
-        "spring": rewards.spring_term(nb.dist, core.N, cfg.d_des, cfg.spring_saturation),
-        "collision": rewards.collision_term(nb.dist, nb.mask, cfg.limits.radius),
-        "effort": rewards.effort_term(core._last_action),
-        "tracking": rewards.tracking_term(pos, core.target),
+        "distance": distance_term(core.F, core._shape_size),
+        "spring": spring_term(nb.dist, core.N, cfg.d_des, cfg.spring_saturation),
+        "collision": collision_term(nb.dist, nb.mask, cfg.limits.radius),
+        "effort": effort_term(core._last_action),
+        "tracking": tracking_term(pos, core.target),
     }
-    return terms, rewards.combine(terms, core._weights)
+    return terms, combine(terms, core._weights)
 
 
 def oracle_observation(core: Any) -> NDArray[np.float32]:
@@ -84,3 +94,58 @@ def oracle_observation(core: Any) -> NDArray[np.float32]:
     out[..., ix["latched"].start] = core.latched
     np.clip(out, core.obs_low, core.obs_high, out=out)
     return out
+
+
+# ----------------------------------------------------------------------------- reward terms
+# The five reward terms of :mod:`formation_env.rewards`, batch-first in plain numpy: the
+# oracle of the compiled ``formation_env.core.robot.reward_terms`` (which is what runs).
+
+
+def distance_term(F: ArrayLike, scale: ArrayLike) -> NDArray[np.float64]:
+    """``−scale·log(1 + |F|/scale)``, ``(B, N)``: the log-compressed algebraic distance."""
+    F = np.asarray(F, dtype=np.float64)
+    return -scale * np.log1p(np.abs(F) / scale)
+
+
+def spring_term(
+    nb_dist: ArrayLike, n_robots: int, d_des: float, saturation: float
+) -> NDArray[np.float64]:
+    """Minus the mean saturated spring error over the existing neighbour slots, ``(B, N)``."""
+    err = spring_error_saturated(nb_dist, n_robots, d_des, saturation)  # (B, N, 2)
+    n_slots = min(max(n_robots - 1, 0), 2)
+    if n_slots == 0:
+        return np.zeros(err.shape[:-1])
+    return -err.sum(axis=-1) / n_slots
+
+
+def collision_term(nb_dist: ArrayLike, nb_mask: ArrayLike, radius: float) -> NDArray[np.float64]:
+    """Minus the number of the two nearest neighbours in body contact, ``(B, N)``."""
+    d = np.asarray(nb_dist, dtype=np.float64)
+    hit = np.asarray(nb_mask, dtype=bool) & (d < 2.0 * radius)
+    return 0.0 - hit.sum(axis=-1).astype(np.float64)
+
+
+def effort_term(action: ArrayLike) -> NDArray[np.float64]:
+    """Minus the mean squared normalised action, ``(B, N)`` from actions ``(B, N, 2)``."""
+    a = np.asarray(action, dtype=np.float64)
+    return 0.0 - 0.5 * (a[..., 0] ** 2 + a[..., 1] ** 2)
+
+
+def tracking_term(pos: ArrayLike, target: ArrayLike) -> NDArray[np.float64]:
+    """Minus the distance to the tracking target, ``(B, N)``."""
+    diff = np.asarray(target, dtype=np.float64) - np.asarray(pos, dtype=np.float64)
+    return -np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+
+
+def combine(terms: Mapping[str, NDArray], weights: Mapping[str, float]) -> NDArray[np.float64]:
+    """``Σ weight · term`` over the terms with a non-zero weight, ``(B, N)``."""
+    total: NDArray[np.float64] | None = None
+    for name, term in terms.items():
+        w = float(weights.get(name, 0.0))
+        if w == 0.0:
+            continue
+        total = w * term if total is None else total + w * term
+    if total is None:
+        first = next(iter(terms.values()))
+        return np.zeros(np.shape(first))
+    return total

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import gymnasium as gym
+import numba
 import numpy as np
 import pytest
 
@@ -16,6 +17,15 @@ from formation_env.config import (
     SpawnRegion,
     TaskConfig,
     UnknownArgumentError,
+)
+from formation_env.core.robot import (
+    REWARD_TERM_COUNT,
+    AssemblyParams,
+    NeighbourSlot,
+    RobotView,
+    reward_terms,
+    store_terms,
+    weighted_reward,
 )
 from formation_env.dynamics import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
@@ -119,39 +129,108 @@ def test_spawn_region_validation():
 
 
 # ---------------------------------------------------------------- rewards
+# The closed forms test the compiled per-robot terms, the code that runs on both step paths.
+
+
+@numba.njit
+def _compiled_terms(F, size, dist, sensed, exists, action, pos, target, d_des, sat, radius):
+    # F (M,), dist/sensed/action/pos/target (M, 2), exists (2,) -> terms (5, M)
+    params = AssemblyParams(0.0, 0.0, size, d_des, sat, radius)
+    out = np.empty((REWARD_TERM_COUNT, F.shape[0]))
+    for q in range(F.shape[0]):
+        robot = RobotView(
+            pos[q, 0], pos[q, 1], 1.0, 0.0, 0.0, 0.0, F[q], 1.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+            0.0, target[q, 0], target[q, 1], True,
+        )  # fmt: skip
+        slot0 = NeighbourSlot(0.0, 0.0, dist[q, 0], sensed[q, 0], exists[0])
+        slot1 = NeighbourSlot(0.0, 0.0, dist[q, 1], sensed[q, 1], exists[1])
+        store_terms(out, q, reward_terms(robot, slot0, slot1, action[q, 0], action[q, 1], params))
+    return out
+
+
+def _terms(
+    *,
+    F: object = None,
+    dist: object = None,
+    sensed: object = None,
+    n_robots: int = 3,
+    action: object = None,
+    pos: object = None,
+    target: object = None,
+    size: float = 1.0,
+    d_des: float = 0.1,
+    saturation: float = 0.4,
+    radius: float = 0.025,
+) -> dict[str, np.ndarray]:
+    """The compiled terms of M robots, by name; inputs not given are zeros (no neighbour)."""
+    given = [np.asarray(v) for v in (F, dist, sensed, action, pos, target) if v is not None]
+    M = given[0].shape[0]
+    zeros2 = np.zeros((M, 2))
+    out = _compiled_terms(
+        np.zeros(M) if F is None else np.asarray(F, dtype=np.float64),
+        size,
+        np.full((M, 2), NO_NEIGHBOR_DISTANCE) if dist is None else np.asarray(dist, float),
+        np.zeros((M, 2), bool) if sensed is None else np.asarray(sensed, bool),
+        metrics.neighbor_exists(n_robots),
+        zeros2 if action is None else np.asarray(action, float),
+        zeros2 if pos is None else np.asarray(pos, float),
+        zeros2 if target is None else np.asarray(target, float),
+        d_des,
+        saturation,
+        radius,
+    )
+    return dict(zip(rewards.TERM_NAMES, out, strict=True))
+
+
 def test_distance_term_matches_algebraic_distance_near_curve_and_never_flat():
-    F = np.array([[0.0, 1e-3, -1e-3, 1.0, 1e7]])
-    r = rewards.distance_term(F, 1.0)
-    assert r[0, 0] == 0.0
-    np.testing.assert_allclose(r[0, 1:3], -1e-3, rtol=1e-3)
-    assert np.all(np.diff(r[0, [0, 1, 3, 4]]) < 0)  # strictly decreasing in |F|
-    assert r[0, 4] > -20.0  # logarithmic, bounded far away
+    r = _terms(F=[0.0, 1e-3, -1e-3, 1.0, 1e7])["distance"]
+    assert r[0] == 0.0
+    np.testing.assert_allclose(r[1:3], -1e-3, rtol=1e-3)
+    assert np.all(np.diff(r[[0, 1, 3, 4]]) < 0)  # strictly decreasing in |F|
+    assert r[4] > -20.0  # logarithmic, bounded far away
 
 
 def test_spring_term_saturates_and_ignores_missing_slots():
     d_des, sat = 0.1, 0.4
-    dist = np.array([[[0.1, 0.1], [0.2, NO_NEIGHBOR_DISTANCE], [NO_NEIGHBOR_DISTANCE] * 2]])
-    r = rewards.spring_term(dist, 6, d_des, sat)
-    np.testing.assert_allclose(r, [[0.0, -(0.1 + 0.4) / 2, -0.4]])
+    dist = np.array([[0.1, 0.1], [0.2, NO_NEIGHBOR_DISTANCE], [NO_NEIGHBOR_DISTANCE] * 2])
+    r = _terms(dist=dist, n_robots=6, d_des=d_des, saturation=sat)["spring"]
+    np.testing.assert_allclose(r, [0.0, -(0.1 + 0.4) / 2, -0.4])
     # N = 2: only slot 0 exists; N = 1: no spring at all
-    r2 = rewards.spring_term(dist[:, :2], 2, d_des, sat)
-    np.testing.assert_allclose(r2, [[0.0, -0.1]])
-    assert rewards.spring_term(dist[:, :1], 1, d_des, sat).tolist() == [[0.0]]
+    r2 = _terms(dist=dist[:2], n_robots=2, d_des=d_des, saturation=sat)["spring"]
+    np.testing.assert_allclose(r2, [0.0, -0.1])
+    r1 = _terms(dist=dist[:1], n_robots=1, d_des=d_des, saturation=sat)["spring"]
+    assert r1.tolist() == [0.0]
 
 
-def test_other_terms_and_combine():
-    dist = np.array([[[0.01, 0.3], [0.04, 0.06]]])
-    mask = np.array([[[True, True], [True, False]]])
-    np.testing.assert_array_equal(rewards.collision_term(dist, mask, 0.025), [[-1.0, -1.0]])
-    a = np.array([[[1.0, 0.0], [1.0, -1.0]]])
-    np.testing.assert_allclose(rewards.effort_term(a), [[-0.5, -1.0]])
-    pos = np.zeros((1, 2, 2))
-    tgt = np.array([[[3.0, 4.0], [0.0, 0.0]]])
-    np.testing.assert_allclose(rewards.tracking_term(pos, tgt), [[-5.0, 0.0]])
-    terms = {"distance": np.ones((1, 2)), "spring": 2 * np.ones((1, 2))}
-    np.testing.assert_allclose(rewards.combine(terms, {"distance": 0.5, "spring": 0.0}), 0.5)
-    np.testing.assert_allclose(rewards.combine(terms, {}), 0.0)
+def test_collision_effort_and_tracking_terms():
+    dist = np.array([[0.01, 0.3], [0.04, 0.06]])
+    sensed = np.array([[True, True], [True, False]])
+    r = _terms(dist=dist, sensed=sensed, radius=0.025)["collision"]
+    np.testing.assert_array_equal(r, [-1.0, -1.0])
+    a = np.array([[1.0, 0.0], [1.0, -1.0]])
+    np.testing.assert_allclose(_terms(action=a)["effort"], [-0.5, -1.0])
+    tgt = np.array([[3.0, 4.0], [0.0, 0.0]])
+    np.testing.assert_allclose(_terms(pos=np.zeros((2, 2)), target=tgt)["tracking"], [-5.0, 0.0])
     assert rewards.TERM_NAMES + (rewards.SPACING_TERM,) == tuple(RewardWeights().as_dict())
+
+
+def test_effort_of_the_evaluation_is_minus_the_compiled_effort_term():
+    """``metrics.action_effort`` (the evaluation's effort) and the reward's compiled effort
+    term are one formula, bit for bit."""
+    a = np.random.default_rng(0).uniform(-1.0, 1.0, (64, 2))
+    np.testing.assert_array_equal(_terms(action=a)["effort"], -metrics.action_effort(a))
+
+
+@numba.njit
+def _weighted(terms, weights):
+    return weighted_reward((terms[0], terms[1], terms[2], terms[3], terms[4]), weights)
+
+
+def test_weighted_reward_sums_the_weighted_terms_in_order():
+    weights = np.array([0.5, 0.0, 2.0, 0.0, 1.0])
+    got = _weighted(np.array([1.0, 2.0, -1.0, 7.0, -0.25]), weights)
+    assert got == 0.5 * 1.0 + 2.0 * -1.0 + 1.0 * -0.25
+    assert _weighted(np.array([1.0, 2.0, -1.0, 7.0, -0.25]), np.zeros(5)) == 0.0
 
 
 # ---------------------------------------------------------------- metrics

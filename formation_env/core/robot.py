@@ -5,7 +5,7 @@ reference path's assembly (:mod:`formation_env.core.assembly`) both end a robot'
 writing its observation and its reward terms. Both call the functions here, compiled
 into them (``inline="always"``), so a change to an observation entry or a reward term is
 made in one place and runs on every path. The plain-numpy oracle the tests compare
-against is ``tests/numpy_oracle.py`` (built from :mod:`formation_env.rewards`).
+against is ``tests/numpy_oracle.py``.
 
 A robot's inputs come as named tuples of scalars (:class:`RobotView`,
 :class:`NeighbourSlot`, :class:`AssemblyParams`); numba keeps them in registers, so the
@@ -218,7 +218,7 @@ def store_terms(terms, q, t):
 
 @numba.njit(cache=True, inline="always")
 def reward_terms(robot, slot0, slot1, action0, action1, params):
-    """The five unweighted reward terms of one robot (:mod:`formation_env.rewards`):
+    """The five unweighted reward terms of one robot (defined in :mod:`formation_env.rewards`):
     distance ``−s·log1p(|F|/s)``, spring ``−mean over existing slots of min(|d − d_des|,
     cap)``, collision ``−contacts``, effort ``−½‖a‖²`` of the clipped action, tracking
     ``−‖target − x‖``."""
