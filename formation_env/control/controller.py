@@ -385,8 +385,8 @@ def _separation_monitor(
     """Speed-and-separation monitoring of a unicycle (ours): slow down towards a neighbour.
 
     The spring law keeps the *virtual particles* apart, but a unicycle that has to turn
-    around drives along its own heading and can cut across a neighbour (measured: minimum
-    distance 0.007-0.010 in 5 of 48 random five- and six-robot starts). Where a sensed
+    around drives along its own heading and can cut across a neighbour (docs/paper.md,
+    unicycles that start in a tight group). Where a sensed
     neighbour lies ahead in the direction of motion (positive cosine) and closer than
     ``safety_distance``, ``u1`` is scaled by ``(d − safety_stop) / (safety_distance −
     safety_stop)``, clipped to [0, 1]; turning is never limited.

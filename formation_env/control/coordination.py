@@ -19,8 +19,8 @@ Choices made here (see :class:`~formation_env.control.params.ControllerParams`):
       ``k (d − d_des) d_des / d``, identical to first order at ``d = d_des`` (same
       equilibrium and stiffness) but growing towards contact. Section 4.1 notes that the
       linear model "makes sense if the deflection is small"; at large compression it is too
-      weak to keep robots apart against the pull of λ = 3 (measured: 0.027 minimum
-      distance in 3 of 24 six-robot starts, docs/paper.md). The factor is capped at 10
+      weak to keep robots apart against the pull of λ = 3 (docs/paper.md, linear
+      springs). The factor is capped at 10
       (``d ≥ d_des / 10``).
     * Optional damping acts on the rate of change of the spring length, estimated by a
       backward difference of the previous step's length in the same slot.
@@ -160,8 +160,8 @@ def chain_springs(
 
     With two-nearest-neighbour springs, the end robot of an open chain is also tied to the
     robot two places away; its force balance ``(g − d_des) + (2g − d_des) = 0`` compresses
-    the whole chain to ``g = 2/3 · d_des`` (measured: mean spring error 0.033 on the
-    ellipse). On the curve a robot's natural neighbours are the adjacent ones, so when both
+    the whole chain to ``g = 2/3 · d_des`` (docs/paper.md, two-nearest-neighbour springs).
+    On the curve a robot's natural neighbours are the adjacent ones, so when both
     sensed neighbours lie on the same side (same sign of ``t̂ · rel``) the farther spring is
     dropped. Interior robots, and every robot of a closed ring, are unaffected.
 

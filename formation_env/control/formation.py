@@ -8,11 +8,11 @@ pseudo-inverse ``u = −λ F ∇F / (‖∇F‖² + ε²)`` (identical where ‖
 everywhere, 0 at a critical point), then saturate the speed.
 
 The printed law has traps: F can have local extrema off the curve, where the flow stops
-(errata, measured basin 37-90 % on hard shapes). The *robust* mode (ours) keeps the IP law
-while it behaves and falls back, per robot and latched until the robot reaches the curve,
-to the geometric law ``u = λ (x*(θ_c) − p)`` towards the closest curve point
-``θ_c = shape.closest(p)`` — the same exponential decay, but of the true distance, which has
-no spurious minima. A robot falls back when
+(errata; each shape's basin is in docs/paper.md, the basin study). The *robust* mode
+(ours) keeps the IP law while it behaves and falls back, per robot and latched until the
+robot reaches the curve, to the geometric law ``u = λ (x*(θ_c) − p)`` towards the
+closest curve point ``θ_c = shape.closest(p)`` — the same exponential decay, but of the
+true distance, which has no spurious minima. A robot falls back when
 
 * ``‖∇F‖`` is below ``robust_grad_min`` (near a critical point: the IP direction is noise);
 * at a periodic cross-check (every ``robust_check_every`` steps, so ``closest`` is not

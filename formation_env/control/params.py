@@ -47,8 +47,8 @@ class ControllerParams:
             a first-order signed distance). Ours: 0.25.
         sensing_factor: springs are switched off beyond ``sensing_factor · d_des`` (the
             paper's unspecified threshold, section 4.1). Ours: 3, so that a chain whose
-            gaps opened to ~2 d_des while landing still pulls itself together (at 1.5 the
-            six-robot star split into pieces that never rejoined, measured).
+            gaps opened to ~2 d_des while landing still pulls itself together (at 1.5 it
+            can split for good: docs/paper.md, the cut-off).
         spring_model: ``"linear"`` is eq. (18); ``"barrier"`` (ours, default) stiffens a
             compressed spring by ``d_des / d`` (see :mod:`formation_env.control.coordination`).
         damping: optional damping gain on the rate of change of each spring's length
@@ -83,7 +83,7 @@ class ControllerParams:
             even where the EFD is not arc-length exact (the library ellipse is the classic
             (a cos θ, b sin θ)). ``"parameter"``: ``φ̇_i = ω`` in the EFD's own parameter;
             on the ellipse the chain then breathes with ‖x*'‖ and the springs lag
-            (0.009 mean spring error instead of 0.0001, measured).
+            (docs/paper.md, ω in eq. (26)).
         phase1_law: ``"paper"``: eq. (25), regularised and saturated. ``"robust"`` (ours):
             the same law while it behaves, and the EFD closest-point direction where it
             stalls or is trapped (see :mod:`formation_env.control.formation`).
@@ -98,8 +98,8 @@ class ControllerParams:
         track_reference: ``"filtered"`` (default): the unicycle tracks the filtered
             particle with a half-sample heading lead (see
             :mod:`formation_env.control.tracking`). ``"raw"``: the raw particle with the
-            filtered heading, eq. (12) read literally (steady lateral error ≈ 0.05 on a
-            unit circle, measured).
+            filtered heading, eq. (12) read literally, which leaves a steady lateral
+            error on every bend (docs/paper.md, tracking the raw particle).
         eta: η of the low-pass filter, eq. (10). Paper: 0.8 ≤ η ≤ 0.95; ours 0.8 (least lag).
         k1: Samson's longitudinal gain, eq. (15). Ours: 3.
         k2: Samson's heading gain, eq. (15). Ours: 4.
@@ -110,20 +110,20 @@ class ControllerParams:
         u2r_max: clamp of the feed-forward angular rate u2r from eq. (9). Ours: 2·w_max.
         ring_spacing: the spacing of the ring law: ``"even"`` or ``"fixed"`` (set from the
             task by the reference policy).
-        ring_gain: k of the ring law, 1/s. Ours: 4 (2 forms a 12-robot chain on the star
-            about 20 % slower; 1 misses chains in 60 s, measured in docs/formation.md).
+        ring_gain: k of the ring law, 1/s. Ours: 4: lower gains form long chains more
+            slowly (docs/formation.md, Ablation).
         ring_max_extra: the ring law's largest speed above the common ω·L/2π along the
             curve. Ours: 0.45 units/s, so the top speed 0.64 stays under ``ref_v_max``.
         point_separation: point robots only (ours, on for the formation tasks): the speed
             towards a sensed neighbour is capped at ``(d − safety_stop) / (2·dt)``, a
-            discrete-time barrier. Without it, 24 point robots came closer than 0.03 in
-            up to 16 % of the starts while their phase-1 flows converged (measured).
+            discrete-time barrier. Without it, many point robots converging onto the curve
+            come too close (docs/formation.md, the ring law's parameters).
         governor: unicycles only (ours): a reference governor slows the virtual particle
             (and its phase-2 clock) while the robot lags it: the particle runs at full speed
             while the tracking error is below ``governor_min`` and stops at
             ``governor_max``, linearly between. Without it, robots that start with random
-            headings turn around in a tight group and come too close (minimum distance
-            0.016-0.024 in 12 of 48 starts, measured).
+            headings turn around in a tight group and come too close (docs/paper.md,
+            unicycles that start in a tight group).
         governor_min: tracking error up to which the reference runs at full speed. Ours: 0.02.
         governor_max: tracking error at which the reference waits. Ours: 0.1.
         safety_distance: unicycles only (ours): speed-and-separation monitoring slows

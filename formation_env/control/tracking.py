@@ -19,16 +19,16 @@ reference's velocity and acceleration are not known in closed form, so, as in th
    With ``V = (e1² + e2²)/2 + e3²/(2 k_lat)`` one gets ``V̇ = −k1 e1² − (k2/k_lat) e3² ≤ 0``
    while the reference keeps moving.
 
-Which reference the robot tracks (our reading, measured): the robot tracks the *filtered*
+Which reference the robot tracks (our reading): the robot tracks the *filtered*
 particle ``(p_f, θ_r, u1r, u2r)``, whose pose and inputs all come from one signal and so
 satisfy the nonholonomic model (8), as Samson's theorem requires. Comparing the robot with
 the raw ``p_r`` instead mixes a position with a heading that lags it by the filter's delay
 ``τ = η T / (1 − η)``; on a curve of curvature κ that inconsistency leaves a steady
-lateral error ``e2 ≈ k2 κ τ / k_lat`` (0.05 on a unit circle at η = 0.8, measured), too
-large for the 0.05 acceptance. The filtered path itself cuts corners by only
-``R (Ω τ)² / 2`` (0.002 on that circle). The backward difference of eq. (11) is the
+lateral error ``e2 ≈ k2 κ τ / k_lat``, as large as the acceptance bound on a unit
+circle (docs/paper.md, tracking the raw particle). The filtered path itself cuts corners
+by only ``R (Ω τ)² / 2``. The backward difference of eq. (11) is the
 derivative half a sample earlier, so the tracked heading is advanced by ``u2r · T / 2``
-(:func:`tracked_heading`); with both corrections the circle's steady errors are < 1e-4.
+(:func:`tracked_heading`), which removes the steady error that the delay left.
 """
 
 from __future__ import annotations

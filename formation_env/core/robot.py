@@ -218,7 +218,7 @@ def store_terms(terms, q, t):
 
 @numba.njit(cache=True, inline="always")
 def reward_terms(robot, slot0, slot1, action0, action1, params):
-    """The five unweighted reward terms of one robot (defined in :mod:`formation_env.rewards`):
+    """The five unweighted reward terms of one robot (described in :mod:`formation_env.rewards`):
     distance ``−s·log1p(|F|/s)``, spring ``−mean over existing slots of min(|d − d_des|,
     cap)``, collision ``−contacts``, effort ``−½‖a‖²`` of the clipped action, tracking
     ``−‖target − x‖``."""
