@@ -42,8 +42,11 @@ drop_stale_cache(__file__, "shapes/_ip_unrolled.py")
 
 
 @numba.njit(cache=True, fastmath={"contract"})
-def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv):
-    # Scratch arrays are (D+1, _BLOCK) / (_BLOCK,), reused.
+def _block(
+    xy, ox, oy, inv, c, start, m, f_out, g_out, cheb_u, dcheb_u, cheb_v, dcheb_v, g, gd, f, fu, fv
+):
+    # Scratch arrays are (D+1, _BLOCK) / (_BLOCK,), reused: cheb_u[k, p] = T_k(u_p) and
+    # dcheb_u[k, p] = T_k'(u_p), the Chebyshev polynomials of the scaled x (cheb_v: of y).
     # Degree 14 takes the generated, unrolled kernel (bit-identical to the generic one)
     if c.shape[0] == UNROLLED_SIZE:
         for p in range(m):
@@ -56,12 +59,31 @@ def _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, 
             g_out[start + p, 1] = fv[p] * inv
     else:
         _block_generic(
-            xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv
+            xy,
+            ox,
+            oy,
+            inv,
+            c,
+            start,
+            m,
+            f_out,
+            g_out,
+            cheb_u,
+            dcheb_u,
+            cheb_v,
+            dcheb_v,
+            g,
+            gd,
+            f,
+            fu,
+            fv,
         )
 
 
 @numba.njit(cache=True, fastmath={"contract"})
-def _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv):
+def _block_generic(
+    xy, ox, oy, inv, c, start, m, f_out, g_out, cheb_u, dcheb_u, cheb_v, dcheb_v, g, gd, f, fu, fv
+):
     # "contract" only fuses a multiply and an add into one FMA
     # (+10 % here), and every sum is written so that only one way to fuse exists
     # ((t + t) + 2u·t', not 2t + 2u·t'); nothing is reassociated, so the SIMD body and the
@@ -69,23 +91,27 @@ def _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv,
     # the batch
     d = c.shape[0]
     for p in range(m):
-        tu[0, p] = 1.0
-        dtu[0, p] = 0.0
-        tv[0, p] = 1.0
-        dtv[0, p] = 0.0
+        cheb_u[0, p] = 1.0
+        dcheb_u[0, p] = 0.0
+        cheb_v[0, p] = 1.0
+        dcheb_v[0, p] = 0.0
         if d > 1:
-            tu[1, p] = (xy[start + p, 0] - ox) * inv
-            dtu[1, p] = 1.0
-            tv[1, p] = (xy[start + p, 1] - oy) * inv
-            dtv[1, p] = 1.0
+            cheb_u[1, p] = (xy[start + p, 0] - ox) * inv
+            dcheb_u[1, p] = 1.0
+            cheb_v[1, p] = (xy[start + p, 1] - oy) * inv
+            dcheb_v[1, p] = 1.0
     for k in range(2, d):
         for p in range(m):
-            u2 = 2.0 * tu[1, p]
-            v2 = 2.0 * tv[1, p]
-            tu[k, p] = u2 * tu[k - 1, p] - tu[k - 2, p]
-            dtu[k, p] = (tu[k - 1, p] + tu[k - 1, p]) + u2 * dtu[k - 1, p] - dtu[k - 2, p]
-            tv[k, p] = v2 * tv[k - 1, p] - tv[k - 2, p]
-            dtv[k, p] = (tv[k - 1, p] + tv[k - 1, p]) + v2 * dtv[k - 1, p] - dtv[k - 2, p]
+            u2 = 2.0 * cheb_u[1, p]
+            v2 = 2.0 * cheb_v[1, p]
+            cheb_u[k, p] = u2 * cheb_u[k - 1, p] - cheb_u[k - 2, p]
+            dcheb_u[k, p] = (
+                (cheb_u[k - 1, p] + cheb_u[k - 1, p]) + u2 * dcheb_u[k - 1, p] - dcheb_u[k - 2, p]
+            )
+            cheb_v[k, p] = v2 * cheb_v[k - 1, p] - cheb_v[k - 2, p]
+            dcheb_v[k, p] = (
+                (cheb_v[k - 1, p] + cheb_v[k - 1, p]) + v2 * dcheb_v[k - 1, p] - dcheb_v[k - 2, p]
+            )
     for p in range(m):
         f[p] = 0.0
         fu[p] = 0.0
@@ -97,12 +123,12 @@ def _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv,
         for j in range(d - i):
             cij = c[i, j]
             for p in range(m):
-                g[p] += cij * tv[j, p]
-                gd[p] += cij * dtv[j, p]
+                g[p] += cij * cheb_v[j, p]
+                gd[p] += cij * dcheb_v[j, p]
         for p in range(m):
-            f[p] += tu[i, p] * g[p]
-            fu[p] += dtu[i, p] * g[p]
-            fv[p] += tu[i, p] * gd[p]
+            f[p] += cheb_u[i, p] * g[p]
+            fu[p] += dcheb_u[i, p] * g[p]
+            fv[p] += cheb_u[i, p] * gd[p]
     for p in range(m):
         f_out[start + p] = f[p]
         g_out[start + p, 0] = fu[p] * inv
@@ -112,10 +138,10 @@ def _block_generic(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv,
 @numba.njit(cache=True, fastmath=False)
 def _chunk(xy, ox, oy, inv, c, s0, s1, f_out, g_out):
     d = c.shape[0]
-    tu = np.empty((d, _BLOCK))
-    dtu = np.empty((d, _BLOCK))
-    tv = np.empty((d, _BLOCK))
-    dtv = np.empty((d, _BLOCK))
+    cheb_u = np.empty((d, _BLOCK))
+    dcheb_u = np.empty((d, _BLOCK))
+    cheb_v = np.empty((d, _BLOCK))
+    dcheb_v = np.empty((d, _BLOCK))
     g = np.empty(_BLOCK)
     gd = np.empty(_BLOCK)
     f = np.empty(_BLOCK)
@@ -123,7 +149,26 @@ def _chunk(xy, ox, oy, inv, c, s0, s1, f_out, g_out):
     fv = np.empty(_BLOCK)
     for start in range(s0, s1, _BLOCK):
         m = min(_BLOCK, s1 - start)
-        _block(xy, ox, oy, inv, c, start, m, f_out, g_out, tu, dtu, tv, dtv, g, gd, f, fu, fv)
+        _block(
+            xy,
+            ox,
+            oy,
+            inv,
+            c,
+            start,
+            m,
+            f_out,
+            g_out,
+            cheb_u,
+            dcheb_u,
+            cheb_v,
+            dcheb_v,
+            g,
+            gd,
+            f,
+            fu,
+            fv,
+        )
 
 
 @numba.njit(cache=True, fastmath=False)
