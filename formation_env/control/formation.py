@@ -8,11 +8,11 @@ pseudo-inverse ``u = −λ F ∇F / (‖∇F‖² + ε²)`` (identical where ‖
 everywhere, 0 at a critical point), then saturate the speed.
 
 The printed law has traps: F can have local extrema off the curve, where the flow stops
-(errata, measured basin 37-90 % on hard shapes). The *robust* mode (ours) keeps the IP law
-while it behaves and falls back, per robot and latched until the robot reaches the curve,
-to the geometric law ``u = λ (x*(θ_c) − p)`` towards the closest curve point
-``θ_c = shape.closest(p)`` — the same exponential decay, but of the true distance, which has
-no spurious minima. A robot falls back when
+(errata; each shape's basin is in docs/paper.md, the basin study). The *robust* mode
+(ours) keeps the IP law while it behaves and falls back, per robot and latched until the
+robot reaches the curve, to the geometric law ``u = λ (x*(θ_c) − p)`` towards the
+closest curve point ``θ_c = shape.closest(p)`` — the same exponential decay, but of the
+true distance, which has no spurious minima. A robot falls back when
 
 * ``‖∇F‖`` is below ``robust_grad_min`` (near a critical point: the IP direction is noise);
 * at a periodic cross-check (every ``robust_check_every`` steps, so ``closest`` is not
@@ -107,6 +107,7 @@ def ring_speed(
     ahead_error: NDArray[np.float64],
     behind_error: NDArray[np.float64],
     head: NDArray[np.bool_],
+    *,
     spacing: str,
     gain: float,
     max_extra: float,
@@ -151,6 +152,7 @@ def phase2_velocity(
     phase: NDArray[np.float64],
     phase_rate: NDArray[np.float64],
     pos: NDArray[np.float64],
+    *,
     lam: float,
     dt: float,
 ) -> NDArray[np.float64]:
@@ -178,6 +180,7 @@ def robust_phase1(
     u_ip: NDArray[np.float64],
     grad_norm: NDArray[np.float64],
     active: NDArray[np.bool_],
+    *,
     fallback: NDArray[np.bool_],
     check_dist: NDArray[np.float64],
     check_now: bool,
@@ -190,6 +193,9 @@ def robust_phase1(
     far_distance: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
     """Robust phase-1 law: IP while it behaves, closest-point direction where it does not.
+
+    The latches and the thresholds are keyword-only: eight numbers and flags in a row are
+    easy to pass in the wrong order.
 
     Args:
         shape: the formation shape.

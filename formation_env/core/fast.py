@@ -10,7 +10,7 @@ Every per-robot result depends on that robot's inputs (and its own swarm) only: 
 vectorised across robots with reassociated arithmetic, so swarm b of a batch equals a
 single swarm bit for bit. The formulas are those of :mod:`formation_env.dynamics`,
 :mod:`formation_env.neighbors`, :mod:`formation_env.shapes.kernels` and
-:mod:`formation_env.core.kernels`; ``tests/test_performance_equivalence.py`` checks this
+:mod:`formation_env.core.assembly`; ``tests/test_performance_equivalence.py`` checks this
 module against the numpy reference path of the core to 1e-9.
 
 Two algorithmic changes, both exact:

@@ -4,7 +4,7 @@ Every environment API (PettingZoo, Gymnasium, the native vector env) runs this c
 they only pack its arrays into their own containers. The step runs on one of two paths,
 named by :attr:`FormationCore.step_path`: the fused numba pass of
 :mod:`formation_env.core.fast`, or the reference path (numpy dynamics and geometry, then
-the compiled assembly of :mod:`formation_env.core.kernels`); the equivalence tests hold
+the compiled assembly of :mod:`formation_env.core.assembly`); the equivalence tests hold
 them equal. The formation pass after the per-robot step is shared by both.
 
 State (all float64 unless stated)::
@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from formation_env import metrics, rewards
 from formation_env.config import TaskConfig
-from formation_env.core.kernels import (
+from formation_env.core.assembly import (
     AssemblyConstants,
     AssemblyInputs,
     AssemblyOutputs,
@@ -381,7 +381,7 @@ class FormationCore:
         """Which implementation :meth:`step` runs: ``"fused"`` (one numba pass per robot,
         :mod:`formation_env.core.fast`; every swarm shares one shape and ``fast`` is on) or
         ``"reference"`` (numpy dynamics and geometry, then the compiled assembly of
-        :mod:`formation_env.core.kernels`; with a ``shape_sampler``, swarms of a schedule
+        :mod:`formation_env.core.assembly`; with a ``shape_sampler``, swarms of a schedule
         on different shapes, or ``fast=False``).
         The equivalence tests hold the two equal."""
         if not self.fast:
@@ -698,7 +698,7 @@ class FormationCore:
     def _frame_fields(self) -> None:
         """The frame's velocity at each robot's closest curve point (world, and in the
         robot frame as the observation's ``frame_velocity``)."""
-        from formation_env.core.kernels import frame_fields
+        from formation_env.core.assembly import frame_fields
 
         p = self.frame_pose
         j = OBS_INDEX["frame_velocity"].start

@@ -134,10 +134,10 @@ def _block_generic(xy, ip, start, m, f_out, g_out, scratch):
     ox = ip.origin_x
     oy = ip.origin_y
     inv = ip.inv_scale
-    tu = scratch.cheb_u
-    dtu = scratch.dcheb_u
-    tv = scratch.cheb_v
-    dtv = scratch.dcheb_v
+    cheb_u = scratch.cheb_u
+    dcheb_u = scratch.dcheb_u
+    cheb_v = scratch.cheb_v
+    dcheb_v = scratch.dcheb_v
     g = scratch.g
     gd = scratch.gd
     f = scratch.f
@@ -145,23 +145,27 @@ def _block_generic(xy, ip, start, m, f_out, g_out, scratch):
     fv = scratch.fv
     d = c.shape[0]
     for p in range(m):
-        tu[0, p] = 1.0
-        dtu[0, p] = 0.0
-        tv[0, p] = 1.0
-        dtv[0, p] = 0.0
+        cheb_u[0, p] = 1.0
+        dcheb_u[0, p] = 0.0
+        cheb_v[0, p] = 1.0
+        dcheb_v[0, p] = 0.0
         if d > 1:
-            tu[1, p] = (xy[start + p, 0] - ox) * inv
-            dtu[1, p] = 1.0
-            tv[1, p] = (xy[start + p, 1] - oy) * inv
-            dtv[1, p] = 1.0
+            cheb_u[1, p] = (xy[start + p, 0] - ox) * inv
+            dcheb_u[1, p] = 1.0
+            cheb_v[1, p] = (xy[start + p, 1] - oy) * inv
+            dcheb_v[1, p] = 1.0
     for k in range(2, d):
         for p in range(m):
-            u2 = 2.0 * tu[1, p]
-            v2 = 2.0 * tv[1, p]
-            tu[k, p] = u2 * tu[k - 1, p] - tu[k - 2, p]
-            dtu[k, p] = (tu[k - 1, p] + tu[k - 1, p]) + u2 * dtu[k - 1, p] - dtu[k - 2, p]
-            tv[k, p] = v2 * tv[k - 1, p] - tv[k - 2, p]
-            dtv[k, p] = (tv[k - 1, p] + tv[k - 1, p]) + v2 * dtv[k - 1, p] - dtv[k - 2, p]
+            u2 = 2.0 * cheb_u[1, p]
+            v2 = 2.0 * cheb_v[1, p]
+            cheb_u[k, p] = u2 * cheb_u[k - 1, p] - cheb_u[k - 2, p]
+            dcheb_u[k, p] = (
+                (cheb_u[k - 1, p] + cheb_u[k - 1, p]) + u2 * dcheb_u[k - 1, p] - dcheb_u[k - 2, p]
+            )
+            cheb_v[k, p] = v2 * cheb_v[k - 1, p] - cheb_v[k - 2, p]
+            dcheb_v[k, p] = (
+                (cheb_v[k - 1, p] + cheb_v[k - 1, p]) + v2 * dcheb_v[k - 1, p] - dcheb_v[k - 2, p]
+            )
     for p in range(m):
         f[p] = 0.0
         fu[p] = 0.0
@@ -173,12 +177,12 @@ def _block_generic(xy, ip, start, m, f_out, g_out, scratch):
         for j in range(d - i):
             cij = c[i, j]
             for p in range(m):
-                g[p] += cij * tv[j, p]
-                gd[p] += cij * dtv[j, p]
+                g[p] += cij * cheb_v[j, p]
+                gd[p] += cij * dcheb_v[j, p]
         for p in range(m):
-            f[p] += tu[i, p] * g[p]
-            fu[p] += dtu[i, p] * g[p]
-            fv[p] += tu[i, p] * gd[p]
+            f[p] += cheb_u[i, p] * g[p]
+            fu[p] += dcheb_u[i, p] * g[p]
+            fv[p] += cheb_u[i, p] * gd[p]
     for p in range(m):
         f_out[start + p] = f[p]
         g_out[start + p, 0] = fu[p] * inv
