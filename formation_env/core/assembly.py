@@ -26,7 +26,15 @@ from formation_env.core.robot import (
     write_observation,
 )
 
-__all__ = ["AssemblyInputs", "AssemblyConstants", "AssemblyOutputs", "assemble", "frame_fields"]
+__all__ = [
+    "AssemblyConstants",
+    "AssemblyInputs",
+    "AssemblyOutputs",
+    "FrameMotion",
+    "ObsColumns",
+    "assemble",
+    "frame_fields",
+]
 
 
 class AssemblyInputs(NamedTuple):
@@ -132,23 +140,42 @@ def assemble(inputs: AssemblyInputs, constants: AssemblyConstants, out: Assembly
     )
 
 
+class FrameMotion(NamedTuple):
+    """Each swarm's moving target frame at the step's end: translation ``center (B, 2)``,
+    its ``velocity (B, 2)``, ``angular_rate (B,)`` φ̇ and ``relative_scale_rate (B,)``
+    ṡ/s."""
+
+    center: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    angular_rate: NDArray[np.float64]
+    relative_scale_rate: NDArray[np.float64]
+
+
+class ObsColumns(NamedTuple):
+    """Two columns of the observation ``obs (B, N, D)`` float32 to write, from
+    ``column``, clipped to ``low`` / ``high`` ``(2,)`` float32."""
+
+    obs: NDArray[np.float32]
+    column: int
+    low: NDArray[np.float32]
+    high: NDArray[np.float32]
+
+
 @numba.njit(cache=True)
-def frame_fields(
-    pose,  # (B, N, 3)
-    curve_point,  # (B, N, 2)
-    center,  # (B, 2) the frame's translation c
-    velocity,  # (B, 2) ċ
-    rate,  # (B,) φ̇
-    scale_rate,  # (B,) ṡ / s
-    low,  # (2,) float32
-    high,  # (2,) float32
-    world,  # out (B, N, 2) float64
-    obs,  # out (B, N, D) float32, columns j, j + 1
-    j,
-):  # compiled; covered through FormationCore
+def frame_fields(pose, curve_point, motion, world, target):
     """The moving frame's velocity at each robot's curve point, ``ċ + φ̇·J(x − c) +
-    (ṡ/s)(x − c)``, in the world and (clipped) in the robot frame as the observation's
-    ``frame_velocity`` (one pass instead of ~15 numpy operations)."""
+    (ṡ/s)(x − c)``, into ``world (B, N, 2)`` and, in the robot frame and clipped, into the
+    observation's ``frame_velocity`` (``target``, an :class:`ObsColumns`), from ``pose
+    (B, N, 3)``, ``curve_point (B, N, 2)`` and ``motion`` (a :class:`FrameMotion`); one
+    pass instead of ~15 numpy operations."""
+    center = motion.center
+    velocity = motion.velocity
+    rate = motion.angular_rate
+    scale_rate = motion.relative_scale_rate
+    obs = target.obs
+    j = target.column
+    low = target.low
+    high = target.high
     B, N = curve_point.shape[:2]
     for b in range(B):
         for i in range(N):

@@ -698,17 +698,26 @@ class FormationCore:
     def _frame_fields(self) -> None:
         """The frame's velocity at each robot's closest curve point (world, and in the
         robot frame as the observation's ``frame_velocity``)."""
-        from formation_env.core.assembly import frame_fields
+        from formation_env.core.assembly import FrameMotion, ObsColumns, frame_fields
 
         p = self.frame_pose
         j = OBS_INDEX["frame_velocity"].start
         self.frame_velocity = np.empty((self.B, self.N, 2))
+        motion = FrameMotion(
+            center=np.ascontiguousarray(p.center),
+            velocity=np.ascontiguousarray(p.velocity),
+            angular_rate=np.ascontiguousarray(p.angular_rate),
+            relative_scale_rate=np.ascontiguousarray(p.scale_rate / p.scale),
+        )
+        target = ObsColumns(
+            obs=self.obs,
+            column=j,
+            low=_writable(self.obs_low[j : j + 2], np.float32),
+            high=_writable(self.obs_high[j : j + 2], np.float32),
+        )
         frame_fields(
-            np.ascontiguousarray(self.pose), np.ascontiguousarray(self.curve_point),
-            np.ascontiguousarray(p.center), np.ascontiguousarray(p.velocity),
-            np.ascontiguousarray(p.angular_rate), p.scale_rate / p.scale,
-            _writable(self.obs_low[j : j + 2], np.float32),
-            _writable(self.obs_high[j : j + 2], np.float32), self.frame_velocity, self.obs, j,
+            np.ascontiguousarray(self.pose), np.ascontiguousarray(self.curve_point), motion,
+            self.frame_velocity, target,
         )  # fmt: skip
 
     # ------------------------------------------------------------------ internals

@@ -27,6 +27,7 @@ __all__ = [
     "IPScratch",
     "IPTables",
     "PARALLEL_THRESHOLD",
+    "EFDCurve",
     "closest_on_curve",
     "ip_and_gradient",
     "ip_and_gradient_numpy",
@@ -378,10 +379,25 @@ def _coarse_pass(coarse, px, py, d2):
     return best
 
 
-@numba.njit(cache=True)
-def _closest_range(a0, c0, coeffs, coarse, p, q0, q1, out_theta, out_dist, d2):
+class EFDCurve(NamedTuple):
+    """An EFD curve as the closest-point search reads it: ``a0``, ``c0`` and ``coeffs``
+    ``(H, 4)`` (exact evaluation), and ``coarse`` ``(K, 2)``, its points at ``2πj/K``."""
 
+    a0: float
+    c0: float
+    coeffs: np.ndarray
+    coarse: np.ndarray
+
+
+@numba.njit(cache=True)
+def _closest_range(curve, p, q0, q1, out_theta, out_dist):
+    # points p[q0:q1]: see closest_on_curve
+    a0 = curve.a0
+    c0 = curve.c0
+    coeffs = curve.coeffs
+    coarse = curve.coarse
     m = coarse.shape[0]
+    d2 = np.empty(m)
     h = 2.0 * math.pi / m
     spacing = 0.0
     for j in range(m):
@@ -428,23 +444,18 @@ def _closest_range(a0, c0, coeffs, coarse, p, q0, q1, out_theta, out_dist, d2):
         out_dist[q] = bd
 
 
-@numba.njit(cache=True)
-def _closest_serial(a0, c0, coeffs, coarse, p, out_theta, out_dist):
-    d2 = np.empty(coarse.shape[0])
-    _closest_range(a0, c0, coeffs, coarse, p, 0, p.shape[0], out_theta, out_dist, d2)
-
-
-@numba.njit(cache=True, parallel=True)
-def _closest_parallel(a0, c0, coeffs, coarse, p, out_theta, out_dist, nchunks):
-
+def _closest_ranges(curve, p, out_theta, out_dist, nchunks):
     n = p.shape[0]
     per = (n + nchunks - 1) // nchunks
     for ch in numba.prange(nchunks):
         q0 = ch * per
         q1 = min(n, q0 + per)
         if q0 < q1:
-            d2 = np.empty(coarse.shape[0])
-            _closest_range(a0, c0, coeffs, coarse, p, q0, q1, out_theta, out_dist, d2)
+            _closest_range(curve, p, q0, q1, out_theta, out_dist)
+
+
+_closest_serial = njit_variant(_closest_ranges, parallel=False)
+_closest_parallel = njit_variant(_closest_ranges, parallel=True)
 
 
 def closest_on_curve(
@@ -461,12 +472,10 @@ def closest_on_curve(
     n = p.shape[0]
     theta = np.empty(n)
     dist = np.empty(n)
-    co = np.ascontiguousarray(coeffs, dtype=np.float64)
+    curve = EFDCurve(float(a0), float(c0), np.ascontiguousarray(coeffs, dtype=np.float64), coarse)
     if n >= PARALLEL_THRESHOLD // 8:
         with parallel_section():
-            _closest_parallel(
-                float(a0), float(c0), co, coarse, p, theta, dist, numba.get_num_threads()
-            )
+            _closest_parallel(curve, p, theta, dist, numba.get_num_threads())
     else:
-        _closest_serial(float(a0), float(c0), co, coarse, p, theta, dist)
+        _closest_serial(curve, p, theta, dist, 1)
     return theta, dist
