@@ -20,6 +20,7 @@ from formation_env.core.robot import (
     AssemblyParams,
     NeighbourSlot,
     RobotView,
+    advance_phase,
     reward_terms,
     store_terms,
     weighted_reward,
@@ -32,6 +33,7 @@ __all__ = [
     "AssemblyOutputs",
     "FrameMotion",
     "ObsColumns",
+    "advance_phases",
     "assemble",
     "frame_fields",
 ]
@@ -138,6 +140,23 @@ def assemble(inputs: AssemblyInputs, constants: AssemblyConstants, out: Assembly
     _assemble(
         inputs, constants, out.obs.reshape(M, -1), out.terms.reshape(5, M), out.reward.reshape(M)
     )
+
+
+@numba.njit(cache=True)
+def advance_phases(latched, phase, curve_distance, theta, phase_advance, curve_tolerance):
+    """Every robot's phase-2 latch after a step, ``(phase, latched)`` ``(B, N)``, from the
+    arrays before it (:func:`~formation_env.core.robot.advance_phase`, as in the fused
+    step)."""
+    B, N = phase.shape
+    new_phase = np.empty((B, N))
+    new_latched = np.empty((B, N), dtype=np.bool_)
+    for b in range(B):
+        for i in range(N):
+            new_phase[b, i], new_latched[b, i] = advance_phase(
+                latched[b, i], phase[b, i], phase_advance, curve_distance[b, i],
+                curve_tolerance, theta[b, i],
+            )  # fmt: skip
+    return new_phase, new_latched
 
 
 class FrameMotion(NamedTuple):

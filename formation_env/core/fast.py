@@ -53,6 +53,7 @@ from formation_env.core.robot import (
     AssemblyParams,
     NeighbourSlot,
     RobotView,
+    advance_phase,
     reward_terms,
     store_terms,
     weighted_reward,
@@ -684,12 +685,9 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
             cpx, cpy = _to_world(frame, b, cpx, cpy)
             tx, ty = (fc * tx - fs * ty) * sc, (fs * tx + fc * ty) * sc
         # --- phase-2 target (FormationCore.step / _latch / _targets)
-        was = state.latched[q]
-        ph = mod_2pi(state.phase[q] + (params.phase_advance if was else 0.0))
-        lat = was
-        if not was and cdist <= ctol:
-            ph = th_c
-            lat = True
+        ph, lat = advance_phase(
+            state.latched[q], state.phase[q], params.phase_advance, cdist, ctol, th_c
+        )
         if lat:
             tgx, tgy, _, _, _, _ = table_point(table.coef, table.h, ph)
             if framed:

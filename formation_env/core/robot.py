@@ -1,11 +1,12 @@
-"""One robot's observation and reward terms: the formulas, once, for both step paths.
+"""One robot's phase latch, observation and reward terms: the formulas, once, for both
+step paths.
 
 Why a module of its own: the fused step (:mod:`formation_env.core.fast`) and the
-reference path's assembly (:mod:`formation_env.core.assembly`) both end a robot's step by
-writing its observation and its reward terms. Both call the functions here, compiled
-into them (``inline="always"``), so a change to an observation entry or a reward term is
-made in one place and runs on every path. The plain-numpy oracle the tests compare
-against is ``tests/numpy_oracle.py``.
+reference path (:mod:`formation_env.core.assembly`) both advance a robot's phase-2 latch
+and end its step by writing its observation and its reward terms. Both call the
+functions here, compiled into them (``inline="always"``), so a change to the latch, an
+observation entry or a reward term is made in one place and runs on every path. The
+plain-numpy oracle the tests compare against is ``tests/numpy_oracle.py``.
 
 A robot's inputs come as named tuples of scalars (:class:`RobotView`,
 :class:`NeighbourSlot`, :class:`AssemblyParams`); numba keeps them in registers, so the
@@ -21,8 +22,10 @@ from typing import NamedTuple
 import numba
 
 from formation_env.core.layout import OBS_INDEX
+from formation_env.shapes.kernels import mod_2pi
 
 __all__ = [
+    "advance_phase",
     "RobotView",
     "NeighbourSlot",
     "AssemblyParams",
@@ -131,6 +134,21 @@ class AssemblyParams(NamedTuple):
     d_des: float
     spring_saturation: float
     radius: float
+
+
+@numba.njit(cache=True, inline="always")
+def advance_phase(was_latched, phase, phase_advance, curve_distance, curve_tolerance, theta):
+    """One step of a robot's phase-2 latch: ``(phase, latched)`` after the step.
+
+    A latched robot's target phase advances by ``phase_advance`` (ω·dt, wrapped to
+    [0, 2π)); an unlatched robot latches once its distance to the curve is within
+    ``curve_tolerance``, with the phase of its closest curve point ``theta``. The target
+    is then the curve point at that phase (else the closest point).
+    """
+    advanced = mod_2pi(phase + (phase_advance if was_latched else 0.0))
+    if not was_latched and curve_distance <= curve_tolerance:
+        return theta, True
+    return advanced, was_latched
 
 
 @numba.njit(cache=True, inline="always")

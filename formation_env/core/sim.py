@@ -39,6 +39,7 @@ from formation_env.core.assembly import (
     AssemblyConstants,
     AssemblyInputs,
     AssemblyOutputs,
+    advance_phases,
     assemble,
 )
 from formation_env.core.layout import OBS_INDEX, obs_bounds, obs_dim
@@ -529,10 +530,10 @@ class FormationCore:
         self._last_action = a
         self.t += 1
         self._geometry()
-        self.phase = np.mod(
-            self.phase + np.where(self.latched, cfg.tracking_rate * cfg.dt, 0.0), 2 * np.pi
-        )
-        self._latch(~self.latched & (self.curve_dist <= cfg.curve_tolerance))
+        self.phase, self.latched = advance_phases(
+            self.latched, self.phase, self.curve_dist, self.theta_c,
+            float(cfg.tracking_rate * cfg.dt), float(cfg.curve_tolerance),
+        )  # fmt: skip
         self._targets()
         self._assemble()
         self._formation_pass()
