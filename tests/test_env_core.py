@@ -312,3 +312,17 @@ def test_fused_step_means_equal_swarm_means(shape_bn):
     core.reset([np.random.default_rng(9 + s) for s in range(B)], np.array([0]))
     assert core._means_cache is None
     np.testing.assert_allclose(core.mean_reward(), core.reward.mean(axis=1), rtol=1e-13)
+
+
+def test_advance_phase_latches_within_tolerance_and_then_advances_and_wraps() -> None:
+    """The phase-2 latch of both step paths against its closed form."""
+    from formation_env.core.assembly import advance_phases
+
+    two_pi = 2.0 * np.pi
+    latched = np.array([[True, True, False, False, False]])
+    phase = np.array([[1.0, two_pi - 0.05, 0.0, 0.0, 0.0]])
+    dist = np.array([[0.5, 0.5, 0.01, 0.02, 0.03]])  # tolerance 0.02 below
+    theta = np.array([[9.0, 9.0, 2.5, 3.5, 4.5]])
+    got_phase, got_latched = advance_phases(latched, phase, dist, theta, 0.1, 0.02)
+    np.testing.assert_array_equal(got_latched, [[True, True, True, True, False]])
+    np.testing.assert_allclose(got_phase, [[1.1, 0.05, 2.5, 3.5, 0.0]], atol=1e-12)
