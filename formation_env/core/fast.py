@@ -74,7 +74,12 @@ __all__ = [
     "StepParams",
     "StepState",
     "StepWork",
+    "FLAG_IN_FORMATION",
+    "FLAG_SLOT0",
+    "FLAG_SLOT1",
     "GEO_COLUMNS",
+    "GeometryViews",
+    "geometry_views",
     "OUTPUT_POOL_SIZE",
     "uses_cell_list",
 ]
@@ -101,7 +106,7 @@ drop_stale_cache(
 )
 
 
-#: columns of the float64 geometry buffer ``geo (M, len)`` the kernel fills (the phase
+#: columns of the float64 geometry buffer ``geometry (M, len)`` the kernel fills (the phase
 #: and the latch go to arrays of their own: the next step reads them, contiguous)
 GEO_COLUMNS: dict[str, int] = {
     "F": 0, "Gx": 1, "Gy": 2, "theta": 3, "dist": 4, "cpx": 5, "cpy": 6, "tx": 7, "ty": 8,
@@ -115,7 +120,39 @@ _GEO_TX, _GEO_TY = GEO_COLUMNS["tx"], GEO_COLUMNS["ty"]
 _GEO_TGX, _GEO_TGY = GEO_COLUMNS["tgx"], GEO_COLUMNS["tgy"]
 _GEO_SPRING = GEO_COLUMNS["spring_error"]
 #: columns of ``flags``
-_FLAG_SLOT0, _FLAG_SLOT1, _FLAG_IN_FORMATION = 0, 1, 2
+FLAG_SLOT0, FLAG_SLOT1, FLAG_IN_FORMATION = 0, 1, 2
+
+
+class GeometryViews(NamedTuple):
+    """Named views of a step's geometry buffer ``(B, N, len(GEO_COLUMNS))`` (no copies):
+    ``F (B, N)``, ``G (B, N, 2)`` ∇F, ``theta`` and ``distance`` of the closest curve
+    point, ``curve_point`` and ``tangent`` ``(B, N, 2)`` there, the tracking ``target``
+    ``(B, N, 2)`` and each robot's mean ``spring_error (B, N)``."""
+
+    F: NDArray[np.float64]
+    G: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    distance: NDArray[np.float64]
+    curve_point: NDArray[np.float64]
+    tangent: NDArray[np.float64]
+    target: NDArray[np.float64]
+    spring_error: NDArray[np.float64]
+
+
+def geometry_views(geometry: NDArray[np.float64]) -> GeometryViews:
+    """The :class:`GeometryViews` of a geometry buffer, by :data:`GEO_COLUMNS`."""
+    return GeometryViews(
+        F=geometry[..., _GEO_F],
+        G=geometry[..., _GEO_GX : _GEO_GY + 1],
+        theta=geometry[..., _GEO_THETA],
+        distance=geometry[..., _GEO_DIST],
+        curve_point=geometry[..., _GEO_CPX : _GEO_CPY + 1],
+        tangent=geometry[..., _GEO_TX : _GEO_TY + 1],
+        target=geometry[..., _GEO_TGX : _GEO_TGY + 1],
+        spring_error=geometry[..., _GEO_SPRING],
+    )
+
+
 #: columns of the bool buffer ``flags (M, 3)``: the two neighbour masks, in formation
 _NFLAGS = 3
 _EPS = float(np.finfo(np.float64).eps)
@@ -696,7 +733,7 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
             tgx = cpx
             tgy = cpy
         out.latched[q] = lat
-        flags[q, _FLAG_IN_FORMATION] = (cdist <= ctol) and ok_all
+        flags[q, FLAG_IN_FORMATION] = (cdist <= ctol) and ok_all
         geometry[q, _GEO_F] = fq
         geometry[q, _GEO_GX] = gx
         geometry[q, _GEO_GY] = gy
@@ -717,11 +754,11 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
         )  # fmt: skip
         slot0 = NeighbourSlot(
             nb_features[q, 0, 0], nb_features[q, 0, 1], nb_features[q, 0, 2],
-            flags[q, _FLAG_SLOT0], exists0,
+            flags[q, FLAG_SLOT0], exists0,
         )  # fmt: skip
         slot1 = NeighbourSlot(
             nb_features[q, 1, 0], nb_features[q, 1, 1], nb_features[q, 1, 2],
-            flags[q, _FLAG_SLOT1], exists1,
+            flags[q, FLAG_SLOT1], exists1,
         )  # fmt: skip
         write_observation(out.obs, q, robot, slot0, slot1, assembly, params.obs_low,
                           params.obs_high)  # fmt: skip
@@ -810,7 +847,7 @@ def _step(
     per_swarm = (B + nchunks - 1) // nchunks
     robots = RobotResults(
         out.geometry[:, _GEO_DIST], out.geometry[:, _GEO_SPRING],
-        out.flags[:, _FLAG_IN_FORMATION], out.terms, out.reward,
+        out.flags[:, FLAG_IN_FORMATION], out.terms, out.reward,
     )  # fmt: skip
     means = SwarmMeans(out.swarm_means, out.all_in)
     for ch in numba.prange(nchunks):

@@ -591,7 +591,13 @@ class FormationCore:
     def _step_fast(self, action: NDArray[np.float64]) -> StepResult:
         """The fused kernel's step. No exposed array shares memory with one of an earlier
         step that is still referenced (output buffers are reused only once unreferenced)."""
-        from formation_env.core.fast import fused_step
+        from formation_env.core.fast import (
+            FLAG_IN_FORMATION,
+            FLAG_SLOT0,
+            FLAG_SLOT1,
+            fused_step,
+            geometry_views,
+        )
 
         frame = None
         if self._dynamic:
@@ -599,29 +605,29 @@ class FormationCore:
             frame = np.stack([p.center[:, 0], p.center[:, 1], np.cos(p.angle), np.sin(p.angle),
                               p.scale], axis=1)  # fmt: skip
         out = fused_step(self, action, self._static(), frame)
-        geo = out.geometry
+        geometry = geometry_views(out.geometry)
         self._means_cache = (out.swarm_means, out.all_in)
         self.pose = out.pose
         self.control = out.control
         # a unicycle's control is its clipped action (the reference path shares it too)
         self._last_action = out.control if self._unicycle else np.clip(action, -1.0, 1.0)
         self.t += 1
-        self.F = geo[..., 0]
-        self.G = geo[..., 1:3]
-        self.theta_c = geo[..., 3]
-        self.curve_dist = geo[..., 4]
-        self.curve_point = geo[..., 5:7]
-        self.tangent = geo[..., 7:9]
-        self.target = geo[..., 9:11]
+        self.F = geometry.F
+        self.G = geometry.G
+        self.theta_c = geometry.theta
+        self.curve_dist = geometry.distance
+        self.curve_point = geometry.curve_point
+        self.tangent = geometry.tangent
+        self.target = geometry.target
         self.phase = out.phase
-        self._se_cache = geo[..., 11]
+        self._se_cache = geometry.spring_error
         self.latched = out.latched
-        self._in_formation_cache = out.flags[..., 2]
+        self._in_formation_cache = out.flags[..., FLAG_IN_FORMATION]
         self.nb = Neighbors(
             index=out.nb_index,
             rel=out.nb_features[..., :2],
             dist=out.nb_features[..., 2],
-            mask=out.flags[..., :2],
+            mask=out.flags[..., FLAG_SLOT0 : FLAG_SLOT1 + 1],
         )
         self.obs = out.obs
         self.terms = dict(zip(rewards.TERM_NAMES, out.terms))
