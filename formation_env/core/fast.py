@@ -191,7 +191,7 @@ class FusedOutputs(NamedTuple):
 
 class StepParams(NamedTuple):
     """The constants of a core's fused step, from its task config and shape (built once by
-    :meth:`FormationCore._fast_static`; the reference path reads the same config fields).
+    :meth:`FormationCore._fused_constants`; the reference path reads the same config fields).
 
     Attributes:
         dt: control period; v_max, w_max: the actuator limits.
@@ -948,7 +948,7 @@ def fused_step(
     """One step of every robot; returns its :class:`FusedOutputs`, none of which shares
     memory with an array of an earlier step that is still referenced.
 
-    ``static`` holds the per-core constants prepared once (:meth:`FormationCore._fast_static`).
+    ``static`` holds the per-core constants prepared once (:meth:`FormationCore._fused_constants`).
     ``frame`` ``(B, 5)``, each swarm's target frame at the step's end as (cx, cy, cos φ,
     sin φ, s), maps the geometry into the shape frame and back (a moving target; every
     swarm's target is then the same shape); ``None`` for a target at rest.

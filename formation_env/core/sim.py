@@ -356,8 +356,8 @@ class FormationCore:
         self.formed_run = np.zeros(B, dtype=np.int64)
         self.reward = np.zeros((B, N))
         self.fast = bool(fast)
-        self._fast_key: tuple[Any, Any] | None = None
-        self._fast_static: Any = None  # a core.fast.FusedStatic once the fused step runs
+        self._fused_key: tuple[Any, Any] | None = None
+        self._fused_static: Any = None  # a core.fast.FusedStatic once the fused step runs
         self._output_pool: list[tuple[Any, tuple]] = []  # see core.fast._outputs
         self._se_cache: NDArray[np.float64] | None = None
         self._in_formation_cache: NDArray[np.bool_] | None = None
@@ -540,7 +540,7 @@ class FormationCore:
         return StepResult(self.obs, self.reward, self.terms, self.t >= cfg.max_cycles)
 
     # ------------------------------------------------------------------ fast path
-    def _static(self) -> Any:
+    def _fused_constants(self) -> Any:
         """Per-core constants of the fused kernel (a :class:`~formation_env.core.fast.
         FusedStatic`), rebuilt when the shape or config changes."""
         from formation_env.core.closest import GRID_CELLS, curve_table, run_grid
@@ -549,9 +549,9 @@ class FormationCore:
 
         shape = self.shapes[0]
         key = (shape, self.config)
-        fk = self._fast_key
+        fk = self._fused_key
         if fk is not None and fk[0] is shape and fk[1] is self.config:
-            return self._fast_static
+            return self._fused_static
         cfg = self.config
         # a larger shape-frame region (a moving target) keeps the cells of the arena's grid
         cells = math.ceil(GRID_CELLS * self._grid_half / cfg.arena_half_size - 1e-9)
@@ -579,14 +579,14 @@ class FormationCore:
             obs_low=_writable(self.obs_low, np.float32),
             obs_high=_writable(self.obs_high, np.float32),
         )
-        self._fast_static = FusedStatic.of(
+        self._fused_static = FusedStatic.of(
             params=params,
             ip=ip_tables(ip.center, ip.scale, _writable(ip.cheb_coeffs)),
             table=curve_table(shape),
             grid=run_grid(shape, self._grid_half, cells),
         )
-        self._fast_key = key
-        return self._fast_static
+        self._fused_key = key
+        return self._fused_static
 
     def _step_fast(self, action: NDArray[np.float64]) -> StepResult:
         """The fused kernel's step. No exposed array shares memory with one of an earlier
@@ -604,7 +604,7 @@ class FormationCore:
             p = self.frame_pose
             frame = np.stack([p.center[:, 0], p.center[:, 1], np.cos(p.angle), np.sin(p.angle),
                               p.scale], axis=1)  # fmt: skip
-        out = fused_step(self, action, self._static(), frame)
+        out = fused_step(self, action, self._fused_constants(), frame)
         geometry = geometry_views(out.geometry)
         self._means_cache = (out.swarm_means, out.all_in)
         self.pose = out.pose
