@@ -2,8 +2,15 @@
 
 Every environment, the analytic controller, the paper reproduction and the benchmarks step
 robots through these functions, so that there is exactly one definition of the motion
-models. All functions accept arbitrary leading batch dimensions (typically ``(B, N)``: B
-swarms of N robots) and never loop in Python.
+models. The formulas are written once, as compiled per-robot functions
+(:func:`unicycle_update`, :func:`point_update`, :func:`clip_unicycle`,
+:func:`scale_point_velocity`, :func:`wrap_heading`); the fused step compiles them in
+(``inline="always"``), and the public array functions (:func:`unicycle_step`,
+:func:`point_step`, ...) validate their input and run them in one compiled loop over the
+flattened robots. So every path computes the same bits, and none loops in Python. The
+array functions accept arbitrary leading batch dimensions (typically ``(B, N)``: B swarms
+of N robots). The plain-numpy formulas survive as the test oracle
+(``tests/numpy_oracle.py``).
 
 Point particle, eq. (16)
     ``ṗ = v``. With the velocity held constant over a control period (zero-order hold),
@@ -34,14 +41,25 @@ Default control period and limits (our choice, the paper gives none)
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+# the cache locator must be installed before a kernel is decorated (see _numba_cache)
+from formation_env import _numba_cache  # noqa: F401
 
 __all__ = [
     "DEFAULT_DT",
     "DEFAULT_V_MAX",
     "DEFAULT_W_MAX",
+    "UnicycleUpdate",
+    "unicycle_update",
+    "point_update",
+    "clip_unicycle",
+    "scale_point_velocity",
+    "wrap_heading",
     "wrap_angle",
     "saturate_speed",
     "saturate_unicycle",
@@ -56,6 +74,147 @@ DEFAULT_DT: float = 0.05
 DEFAULT_V_MAX: float = 1.0
 #: maximum angular rate of a unicycle in rad/s
 DEFAULT_W_MAX: float = 3.0
+
+_TWO_PI = 2.0 * math.pi
+_EPS = float(np.finfo(np.float64).eps)
+#: |y| up to which :func:`_cos_small` is a polynomial (its truncation error there is
+#: below 1e-20)
+_SMALL_ANGLE = 0.5
+_COS_TAYLOR = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(9))
+
+
+class UnicycleUpdate(NamedTuple):
+    """One unicycle after one period (what :func:`unicycle_update` returns).
+
+    Attributes:
+        x, y: the new position.
+        theta: the new heading, wrapped to (−π, π].
+        cos_theta, sin_theta: its cosine and sine (angle addition from the integration's
+            own sines, equal to ``cos θ``, ``sin θ`` up to round-off), for an observation.
+    """
+
+    x: float
+    y: float
+    theta: float
+    cos_theta: float
+    sin_theta: float
+
+
+@numba.njit(cache=True, inline="always")
+def _cos_small(y):
+    """cos y: its Taylor polynomial to y¹⁶ for |y| ≤ 0.5, else libm. Why: the half-turn of
+    a step is small, and the new heading's cosine and sine then follow from the dynamics'
+    own sines by angle addition instead of two more libm calls."""
+    if abs(y) > _SMALL_ANGLE:
+        return math.cos(y)
+    z = y * y
+    acc = _COS_TAYLOR[8]
+    for k in range(7, -1, -1):
+        acc = _COS_TAYLOR[k] + z * acc
+    return acc
+
+
+@numba.njit(cache=True, inline="always")
+def wrap_heading(a):
+    """One angle wrapped to (−π, π] as ``π − ((π − a) mod 2π)``: π and −π map to π."""
+    return math.pi - np.mod(math.pi - a, _TWO_PI)
+
+
+@numba.njit(cache=True, inline="always")
+def clip_unicycle(u1, u2, v_max, w_max):
+    """One unicycle's inputs clipped to the box ``|u1| ≤ v_max, |u2| ≤ w_max`` (``inf`` =
+    no limit); returns ``(u1, u2)``."""
+    return min(max(u1, -v_max), v_max), min(max(u2, -w_max), w_max)
+
+
+@numba.njit(cache=True, inline="always")
+def scale_point_velocity(vx, vy, v_max):
+    """One velocity scaled down to the speed ``v_max`` (``inf`` = no limit), its direction
+    kept; returns ``(vx, vy)``. A zero velocity stays zero (no 0/0)."""
+    speed = math.sqrt(vx * vx + vy * vy)
+    scale = min(1.0, v_max / max(speed, 1e-300))
+    return vx * scale, vy * scale
+
+
+@numba.njit(cache=True, inline="always")
+def point_update(x, y, vx, vy, dt):
+    """One point particle, eq. (16), after ``dt`` with the velocity held (exact); returns
+    the new ``(x, y)``."""
+    return x + dt * vx, y + dt * vy
+
+
+@numba.njit(cache=True, inline="always")
+def unicycle_update(x, y, theta, v, w, dt):
+    """One unicycle, eq. (6), after ``dt`` with the inputs ``(v, w)`` held: the exact arc
+    ``p + v·dt·sinc(w·dt/2)·(cos, sin)(θ + w·dt/2)``; returns an :class:`UnicycleUpdate`.
+
+    The sinc is evaluated as ``np.sinc(half / π)`` computes it (so the numpy formula of the
+    oracle gives the same bits), with a tiny argument for ``w = 0`` instead of 0/0."""
+    half = 0.5 * w * dt
+    z = math.pi * (half / math.pi)
+    if z == 0.0:
+        z = _EPS
+    sz = math.sin(z)
+    chord = v * dt * (sz / z)
+    mid = theta + half
+    cm = math.cos(mid)
+    sm = math.sin(mid)
+    # the new heading is mid + z up to round-off (and a whole turn)
+    cz = _cos_small(z)
+    return UnicycleUpdate(
+        x + chord * cm,
+        y + chord * sm,
+        wrap_heading(theta + w * dt),
+        cm * cz - sm * sz,
+        sm * cz + cm * sz,
+    )
+
+
+@numba.njit(cache=True)
+def _wrap_rows(a, out):
+    for q in range(a.shape[0]):
+        out[q] = wrap_heading(a[q])
+
+
+@numba.njit(cache=True)
+def _scale_rows(vel, v_max, out):
+    for q in range(vel.shape[0]):
+        vx, vy = scale_point_velocity(vel[q, 0], vel[q, 1], v_max)
+        out[q, 0] = vx
+        out[q, 1] = vy
+
+
+@numba.njit(cache=True)
+def _clip_rows(u, v_max, w_max, out):
+    for q in range(u.shape[0]):
+        v, w = clip_unicycle(u[q, 0], u[q, 1], v_max, w_max)
+        out[q, 0] = v
+        out[q, 1] = w
+
+
+@numba.njit(cache=True)
+def _point_rows(pos, vel, dt, v_max, out):
+    for q in range(pos.shape[0]):
+        vx, vy = scale_point_velocity(vel[q, 0], vel[q, 1], v_max)
+        x, y = point_update(pos[q, 0], pos[q, 1], vx, vy, dt)
+        out[q, 0] = x
+        out[q, 1] = y
+
+
+@numba.njit(cache=True)
+def _unicycle_rows(pose, u, dt, v_max, w_max, out):
+    for q in range(pose.shape[0]):
+        v, w = clip_unicycle(u[q, 0], u[q, 1], v_max, w_max)
+        r = unicycle_update(pose[q, 0], pose[q, 1], pose[q, 2], v, w, dt)
+        out[q, 0] = r.x
+        out[q, 1] = r.y
+        out[q, 2] = r.theta
+
+
+def _rows(arr: NDArray[np.float64], shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """``arr`` broadcast to ``shape`` as contiguous rows ``(-1, shape[-1])`` for a kernel."""
+    full = np.ascontiguousarray(np.broadcast_to(arr, shape))
+    return full.reshape(-1, shape[-1])
 
 
 def _as_float_array(x: ArrayLike, name: str) -> NDArray[np.float64]:
@@ -96,8 +255,9 @@ def wrap_angle(a: ArrayLike) -> NDArray[np.float64]:
         interval is half-open on the left as documented in the architecture.
     """
     a = _as_float_array(a, "angle")
-    # (-pi, pi]: -((-a + pi) mod 2pi - pi) maps pi -> pi and -pi -> pi
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    out = np.empty(a.shape)
+    _wrap_rows(np.ascontiguousarray(a).reshape(-1), out.reshape(-1))
+    return out if a.ndim else out[()]
 
 
 def saturate_speed(vel: ArrayLike, v_max: float | None) -> NDArray[np.float64]:
@@ -117,11 +277,9 @@ def saturate_speed(vel: ArrayLike, v_max: float | None) -> NDArray[np.float64]:
     if vel.ndim < 1 or vel.shape[-1] != 2:
         raise ValueError(f"vel must have shape (..., 2), got {vel.shape}")
     vmax = _check_limit(v_max, "v_max")
-    if math.isinf(vmax):
-        return vel.copy()
-    speed = np.sqrt(np.sum(vel * vel, axis=-1, keepdims=True))  # (..., 1)
-    scale = np.minimum(1.0, vmax / np.maximum(speed, 1e-300))
-    return vel * scale
+    out = np.empty(vel.shape)
+    _scale_rows(_rows(vel, vel.shape), vmax, out.reshape(-1, 2))
+    return out
 
 
 def saturate_unicycle(
@@ -145,9 +303,8 @@ def saturate_unicycle(
         raise ValueError(f"u must have shape (..., 2), got {u.shape}")
     vmax = _check_limit(v_max, "v_max")
     wmax = _check_limit(w_max, "w_max")
-    out = np.empty_like(u)
-    out[..., 0] = np.clip(u[..., 0], -vmax, vmax)
-    out[..., 1] = np.clip(u[..., 1], -wmax, wmax)
+    out = np.empty(u.shape)
+    _clip_rows(_rows(u, u.shape), vmax, wmax, out.reshape(-1, 2))
     return out
 
 
@@ -169,11 +326,17 @@ def point_step(
     if pos.ndim < 1 or pos.shape[-1] != 2:
         raise ValueError(f"pos must have shape (..., 2), got {pos.shape}")
     dt = _check_dt(dt)
-    v = saturate_speed(vel, v_max)
+    vel = _as_float_array(vel, "vel")
+    if vel.ndim < 1 or vel.shape[-1] != 2:
+        raise ValueError(f"vel must have shape (..., 2), got {vel.shape}")
+    vmax = _check_limit(v_max, "v_max")
     try:
-        return pos + dt * v
+        shape = np.broadcast_shapes(pos.shape, vel.shape)
     except ValueError as exc:
-        raise ValueError(f"vel shape {v.shape} does not broadcast to pos {pos.shape}") from exc
+        raise ValueError(f"vel shape {vel.shape} does not broadcast to pos {pos.shape}") from exc
+    out = np.empty(shape)
+    _point_rows(_rows(pos, shape), _rows(vel, shape), dt, vmax, out.reshape(-1, 2))
+    return out
 
 
 def _check_pose_u(pose: ArrayLike, u: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -211,19 +374,12 @@ def unicycle_step(
     """
     pose, u = _check_pose_u(pose, u)
     dt = _check_dt(dt)
-    u = saturate_unicycle(u, v_max, w_max)
-    v = u[..., 0]
-    w = u[..., 1]
-    th = pose[..., 2]
-    half = 0.5 * w * dt
-    # chord length of the arc: v·dt·sin(half)/half; np.sinc(x) = sin(πx)/(πx)
-    chord = v * dt * np.sinc(half / np.pi)
-    mid = th + half
-    shape = np.broadcast_shapes(pose.shape, u.shape[:-1] + (3,))
-    out = np.empty(shape, dtype=np.float64)
-    out[..., 0] = pose[..., 0] + chord * np.cos(mid)
-    out[..., 1] = pose[..., 1] + chord * np.sin(mid)
-    out[..., 2] = wrap_angle(th + w * dt)
+    vmax = _check_limit(v_max, "v_max")
+    wmax = _check_limit(w_max, "w_max")
+    lead = np.broadcast_shapes(pose.shape[:-1], u.shape[:-1])
+    out = np.empty(lead + (3,))
+    rows = (_rows(pose, lead + (3,)), _rows(u, lead + (2,)))
+    _unicycle_rows(*rows, dt, vmax, wmax, out.reshape(-1, 3))
     return out
 
 

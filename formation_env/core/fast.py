@@ -51,6 +51,15 @@ from formation_env.core.robot import (
     weighted_reward,
     write_observation,
 )
+from formation_env.neighbor_search import (
+    BATCHED_BRUTE_MAX_N,
+    BATCHED_BRUTE_MIN_SWARMS,
+    CELL_LIST_MIN_N,
+    _build_cells,
+    _nb_brute,
+    _nb_cells,
+    uses_cell_list,
+)
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
 from formation_env.shapes.kernels import _block, mod_2pi
 
@@ -66,13 +75,6 @@ __all__ = [
     "uses_cell_list",
 ]
 
-#: swarms of at least this many robots use the cell list for neighbours when the batch
-#: has fewer than :data:`BATCHED_BRUTE_MIN_SWARMS` swarms (brute force below)
-CELL_LIST_MIN_N: int = 64
-#: from this many swarms on, the brute force runs in SIMD over swarms (:func:`_nb_brute`)
-BATCHED_BRUTE_MIN_SWARMS: int = 16
-#: ... and it stays faster than the cell list below this many robots per swarm
-BATCHED_BRUTE_MAX_N: int = 320
 #: below this many robots in total the serial kernel runs (thread start-up dominates)
 PARALLEL_MIN_ROBOTS: int = 2048
 #: rows of the closest-point task buffer (refinements solved per pass)
@@ -209,249 +211,6 @@ def _dynamics(pose, action, step_params, unicycle, out_pose, out_control, xy, he
         out_pose[q, 1] = yy
         xy[q, 0] = x
         xy[q, 1] = yy
-
-
-@numba.njit(cache=True, inline="always")
-def _offer(d2, j, b0, j0, b1, j1):
-    """Insert candidate (d2, j) into the sorted pair; ties go to the lower index."""
-    if d2 < b0 or (d2 == b0 and j < j0):
-        return d2, j, b0, j0
-    if d2 < b1 or (d2 == b1 and j < j1):
-        return b0, j0, d2, j
-    return b0, j0, b1, j1
-
-
-@numba.njit(cache=True)
-def _build_cells(xy, B, N, sense):
-    """Per-swarm cell lists: (per-swarm grid (x0, y0, h, nx, ny, offset), CSR offsets of
-    the cells, robots sorted by cell, their coordinates in that order)."""
-    meta = np.empty((B, 6))
-    offs = np.empty(B + 1, dtype=np.int64)
-    offs[0] = 0
-    for b in range(B):
-        x0 = 1e300
-        y0 = 1e300
-        x1 = -1e300
-        y1 = -1e300
-        for i in range(N):
-            q = b * N + i
-            x0 = min(x0, xy[q, 0])
-            y0 = min(y0, xy[q, 1])
-            x1 = max(x1, xy[q, 0])
-            y1 = max(y1, xy[q, 1])
-        wx = max(x1 - x0, 1e-9)
-        wy = max(y1 - y0, 1e-9)
-        h = math.sqrt(wx * wy / (0.5 * N))  # about two robots per cell
-        h = max(h, 1e-9)
-        if sense < 1e300:
-            h = min(h, max(sense, 1e-9) * 4.0)
-        nx = min(int(wx / h) + 1, 4 * N)
-        ny = min(int(wy / h) + 1, 4 * N)
-        h = max(wx / nx, wy / ny) * (1.0 + 1e-12)
-        if h <= 0.0:
-            h = 1e-9
-        meta[b, 0] = x0
-        meta[b, 1] = y0
-        meta[b, 2] = h
-        meta[b, 3] = nx
-        meta[b, 4] = ny
-        meta[b, 5] = offs[b]
-        offs[b + 1] = offs[b] + nx * ny
-    total = offs[B]
-    start = np.zeros(total + 1, dtype=np.int64)
-    cell_of = np.empty(B * N, dtype=np.int64)
-    for b in range(B):
-        x0 = meta[b, 0]
-        y0 = meta[b, 1]
-        h = meta[b, 2]
-        nx = int(meta[b, 3])
-        ny = int(meta[b, 4])
-        base = offs[b]
-        for i in range(N):
-            q = b * N + i
-            cx = min(int((xy[q, 0] - x0) / h), nx - 1)
-            cy = min(int((xy[q, 1] - y0) / h), ny - 1)
-            c = base + cy * nx + cx
-            cell_of[q] = c
-            start[c + 1] += 1
-    for c in range(total):
-        start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    order = np.empty(B * N, dtype=np.int64)
-    sorted_xy = np.empty((B * N, 2))
-    for q in range(B * N):  # increasing q: robots of a cell stay in index order
-        c = cell_of[q]
-        order[fill[c]] = q
-        sorted_xy[fill[c], 0] = xy[q, 0]
-        sorted_xy[fill[c], 1] = xy[q, 1]
-        fill[c] += 1
-    return meta, start, order, sorted_xy
-
-
-@numba.njit(cache=True, inline="always")
-def _scan(sorted_xy, order, t0, t1, q, bN, px, py, b0, j0, b1, j1):
-    """Offer the robots ``sorted_xy[t0:t1]`` (contiguous, cell order) to the pair."""
-    for t in range(t0, t1):
-        r = order[t]
-        if r == q:
-            continue
-        dx = sorted_xy[t, 0] - px
-        dy = sorted_xy[t, 1] - py
-        b0, j0, b1, j1 = _offer(dx * dx + dy * dy, r - bN, b0, j0, b1, j1)
-    return b0, j0, b1, j1
-
-
-@numba.njit(cache=True, inline="always")
-def _scan_select(sorted_xy, order, t0, t1, q, px, py, b0, j0, b1, j1):
-    """Offer robots ``sorted_xy[t0:t1]`` (self excluded) to the nearest pair, ordered by
-    (squared distance, robot index) as the reference. Why selects, not ``_offer``'s
-    early returns: which candidate improves the pair is unpredictable, and the
-    mispredicted jumps cost ~10 ns per candidate; the selects become conditional moves."""
-    for t in range(t0, t1):
-        r = order[t]
-        dx = sorted_xy[t, 0] - px
-        dy = sorted_xy[t, 1] - py
-        d = dx * dx + dy * dy
-        d = np.inf if r == q else d
-        lt0 = d < b0 or (d == b0 and r < j0)
-        lt1 = d < b1 or (d == b1 and r < j1)
-        nb1 = b0 if lt0 else (d if lt1 else b1)
-        nj1 = j0 if lt0 else (r if lt1 else j1)
-        b0 = d if lt0 else b0
-        j0 = r if lt0 else j0
-        b1 = nb1
-        j1 = nj1
-    return b0, j0, b1, j1
-
-
-@numba.njit(cache=True, inline="always")
-def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
-
-    px = xy[q, 0]
-    py = xy[q, 1]
-    x0 = meta[b, 0]
-    y0 = meta[b, 1]
-    h = meta[b, 2]
-    nx = int(meta[b, 3])
-    ny = int(meta[b, 4])
-    base = int(meta[b, 5])
-    cx = min(int((px - x0) / h), nx - 1)
-    cy = min(int((py - y0) / h), ny - 1)
-    bN = b * N
-    # rings 0 and 1 at once: in each of the three rows, the cells cx − 1 … cx + 1 are
-    # consecutive, so their robots are one contiguous range of the cell-sorted arrays,
-    # scanned with conditional moves (self enters as +inf and is dropped below)
-    xa = max(cx - 1, 0)
-    xb = min(cx + 1, nx - 1)
-    big = 1 << 62
-    b0 = np.inf
-    b1 = np.inf
-    j0 = big
-    j1 = big
-    for yy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
-        row = base + yy * nx
-        b0, j0, b1, j1 = _scan_select(
-            sorted_xy, order, start[row + xa], start[row + xb + 1], q, px, py, b0, j0, b1, j1
-        )
-    j0 = j0 if b0 < np.inf else -1
-    j1 = j1 if b1 < np.inf else -1
-    j0 = j0 - bN if j0 >= 0 else -1
-    j1 = j1 - bN if j1 >= 0 else -1
-    # no unvisited robot is nearer than the block's edge (≥ h away); farther rings only
-    # where the pair is not yet certain (sparse swarms)
-    if b1 < h * h or h > sense:
-        return j0, j1
-    kmax = max(nx, ny)
-    for k in range(2, kmax + 1):
-        lo_y = max(cy - k, 0)
-        hi_y = min(cy + k, ny - 1)
-        for yy in range(lo_y, hi_y + 1):
-            row = base + yy * nx
-            if yy == cy - k or yy == cy + k:  # an edge row of the ring: all its cells
-                c0 = row + max(cx - k, 0)
-                c1 = row + min(cx + k, nx - 1)
-                b0, j0, b1, j1 = _scan(
-                    sorted_xy, order, start[c0], start[c1 + 1], q, bN, px, py, b0, j0, b1, j1
-                )
-            else:  # an inner row: the ring's two end cells
-                for xx in (cx - k, cx + k):
-                    if 0 <= xx < nx:
-                        b0, j0, b1, j1 = _scan(
-                            sorted_xy,
-                            order,
-                            start[row + xx],
-                            start[row + xx + 1],
-                            q,
-                            bN,
-                            px,
-                            py,
-                            b0,
-                            j0,
-                            b1,
-                            j1,
-                        )
-        reach = k * h  # no unvisited robot is nearer than this
-        if b1 < reach * reach or reach > sense:
-            break
-    return j0, j1
-
-
-#: swarms whose brute-force neighbour search shares one pass (the SIMD lanes)
-_SWARM_LANES: int = 64
-
-
-@numba.njit(cache=True)
-def _nb_brute(xy, N, q0, q1, nb_pair):
-    """``nb_pair[q − q0]``: the two nearest robots of robot q's swarm (local indices, −1 where
-    none), for q in [q0, q1), ties to the lower index as the reference.
-
-    Why this layout: one robot's search is a chain of dependent selects, and a min-reduction
-    plus a scan mispredicts its exit (~34 ns per robot at N = 5, ~190 at N = 50). Here
-    the lanes are up to 64 *swarms*: robot i of every swarm is offered candidate j at once,
-    from coordinates transposed to ``(N, lanes)``, so the select chain runs in SIMD over
-    swarms (~4 ns per robot at N = 5, ~30 at N = 50). Each lane does exactly the scalar
-    arithmetic of the reference, candidates in increasing j with a strict ``<``, so a lane
-    keeps the lower index on ties and no result depends on the other lanes."""
-    L = _SWARM_LANES
-    X = np.empty((N, L))
-    Y = np.empty((N, L))
-    b0 = np.empty(L)
-    b1 = np.empty(L)
-    j0 = np.empty(L, dtype=np.int64)
-    j1 = np.empty(L, dtype=np.int64)
-    s_end = (q1 - 1) // N + 1
-    for s0 in range(q0 // N, s_end, L):
-        g = min(L, s_end - s0)
-        for j in range(N):
-            for s in range(g):
-                X[j, s] = xy[(s0 + s) * N + j, 0]
-                Y[j, s] = xy[(s0 + s) * N + j, 1]
-        for i in range(N):
-            for s in range(g):
-                b0[s] = np.inf
-                b1[s] = np.inf
-                j0[s] = -1
-                j1[s] = -1
-            for j in range(N):
-                if j == i:
-                    continue
-                for s in range(g):
-                    dx = X[j, s] - X[i, s]
-                    dy = Y[j, s] - Y[i, s]
-                    d = dx * dx + dy * dy
-                    lt0 = d < b0[s]
-                    lt1 = d < b1[s]
-                    nb1 = b0[s] if lt0 else (d if lt1 else b1[s])
-                    nj1 = j0[s] if lt0 else (j if lt1 else j1[s])
-                    b0[s] = d if lt0 else b0[s]
-                    j0[s] = j if lt0 else j0[s]
-                    b1[s] = nb1
-                    j1[s] = nj1
-            for s in range(g):
-                q = (s0 + s) * N + i
-                if q0 <= q < q1:
-                    nb_pair[q - q0, 0] = j0[s]
-                    nb_pair[q - q0, 1] = j1[s]
 
 
 @numba.njit(cache=True)
@@ -948,19 +707,6 @@ def _step_parallel(
         b1 = min(B, b0 + per_swarm)
         if b0 < b1:
             swarm_range(geo[:, 4], geo[:, 11], flags[:, 2], terms, reward, N, b0, b1, means, all_in)
-
-
-def uses_cell_list(B: int, N: int) -> bool:
-    """Whether the fused step finds neighbours with the cell list (else brute force), for
-    B swarms per thread chunk of N robots each.
-
-    The brute force is SIMD over swarms, so it needs enough of them; the cell list wins
-    for a few large swarms. The crossovers behind the thresholds are tabulated in
-    ``docs/performance.md`` ("Neighbour search crossovers").
-    """
-    if N < CELL_LIST_MIN_N:
-        return False
-    return B < BATCHED_BRUTE_MIN_SWARMS or N >= BATCHED_BRUTE_MAX_N
 
 
 def _new_outputs(B: int, N: int, D: int) -> FusedOutputs:
