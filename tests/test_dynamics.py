@@ -135,11 +135,11 @@ def _reference_two_nearest(pos: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("n", [3, 6, 60, 250])
-def test_two_nearest_brute_and_kdtree_agree(n: int) -> None:
+def test_two_nearest_brute_and_cells_agree(n: int) -> None:
     rng = np.random.default_rng(n)
     pos = rng.uniform(-2, 2, (3, n, 2))
     ref = _reference_two_nearest(pos)
-    for method in ("brute", "kdtree", "auto"):
+    for method in ("brute", "cells", "auto"):
         nb = two_nearest(pos, method=method)
         assert nb.index.shape == (3, n, 2) and nb.index.dtype == np.int64
         assert np.allclose(nb.dist, ref)
@@ -162,7 +162,7 @@ def test_two_nearest_ties_go_to_the_lower_index(n: int) -> None:
     d = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
     d[:, np.arange(n), np.arange(n)] = np.inf
     want = np.stack([np.lexsort((np.arange(n), row))[:2] for sw in d for row in sw])
-    for method in ("brute", "kdtree"):
+    for method in ("brute", "cells"):
         got = two_nearest(pos, method=method).index.reshape(-1, 2)
         np.testing.assert_array_equal(got, want, err_msg=method)
 
@@ -185,7 +185,7 @@ def test_two_nearest_sensing_radius_and_coincidence() -> None:
     assert nb.dist[0, 0, 1] == NO_NEIGHBOR_DISTANCE and np.all(nb.rel[0, 0, 1] == 0)
     assert not nb.mask[0, 2].any()
     same = np.zeros((1, 5, 2))
-    for method in ("brute", "kdtree"):
+    for method in ("brute", "cells"):
         nb = two_nearest(same, method=method)
         assert np.all(np.isfinite(nb.rel)) and np.all(nb.dist == 0) and nb.mask.all()
         assert np.all(nb.index != np.arange(5)[None, :, None])
@@ -202,6 +202,9 @@ def test_two_nearest_bad_input(pos: np.ndarray) -> None:
 def test_two_nearest_bad_options() -> None:
     with pytest.raises(ValueError, match="method"):
         two_nearest(np.zeros((1, 3, 2)), method="octree")  # type: ignore[arg-type]
+    with pytest.deprecated_call(match="cells"):
+        old = two_nearest(np.eye(3, 2)[None], method="kdtree")
+    np.testing.assert_array_equal(old.index, two_nearest(np.eye(3, 2)[None]).index)
     with pytest.raises(ValueError, match="sensing_radius"):
         two_nearest(np.zeros((1, 3, 2)), sensing_radius=-1.0)
 
@@ -217,7 +220,7 @@ def test_two_nearest_property(n: int, seed: int, cluster: bool) -> None:
     pos = rng.uniform(-1, 1, (2, n, 2))
     if cluster and n >= 2:
         pos[:, 1] = pos[:, 0]  # coinciding robots
-    for method in ("brute", "kdtree"):
+    for method in ("brute", "cells"):
         nb = two_nearest(pos, method=method)
         assert np.all(np.isfinite(nb.rel)) and np.all(np.isfinite(nb.dist))
         assert np.all(nb.mask.sum(axis=-1) == min(n - 1, 2))

@@ -7,9 +7,9 @@ import math
 import numba
 import numpy as np
 import pytest
+from numpy_oracle import oracle_brute_pairs
 
 from formation_env.core.fast import _SMALL_ANGLE, _cos_small, _nb_brute, uses_cell_list
-from formation_env.neighbors import _brute
 from formation_env.shapes.kernels import mod_2pi
 
 
@@ -57,7 +57,7 @@ def test_swarm_simd_brute_force_equals_the_reference(N: int) -> None:
         pos[::3] = lattice + rng.integers(-3, 4, (len(pos[::3]), 1, 2))  # shifted lattices
         xy = np.ascontiguousarray(pos.reshape(B * N, 2))
         if N >= 3:
-            want = _brute(pos)[0].reshape(B * N, 2)
+            want = oracle_brute_pairs(pos).reshape(B * N, 2)
         else:
             want = np.full((B * N, 2), -1)
             if N == 2:

@@ -214,8 +214,9 @@ def test_every_cached_kernel_uses_the_package_locator() -> None:
         import formation_env
         assert "numba" not in __import__("sys").modules  # a bare import stays light
         bad, seen = [], 0
-        for mod in ("core.kernels", "core.reductions", "core.closest", "core.fast",
-                    "shapes.kernels", "shapes._ip_unrolled"):
+        for mod in ("dynamics", "neighbor_search", "neighbors", "core.kernels",
+                    "core.reductions", "core.closest", "core.fast", "shapes.kernels",
+                    "shapes._ip_unrolled"):
             m = importlib.import_module("formation_env." + mod)
             for name in dir(m):
                 impl = getattr(getattr(getattr(m, name), "_cache", None), "_impl", None)
