@@ -49,6 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 
 # the cache locator must be installed before a kernel is decorated (see _numba_cache)
 from formation_env import _numba_cache  # noqa: F401
+from formation_env.angles import mod_2pi
 
 __all__ = [
     "DEFAULT_DT",
@@ -75,7 +76,6 @@ DEFAULT_V_MAX: float = 1.0
 #: maximum angular rate of a unicycle in rad/s
 DEFAULT_W_MAX: float = 3.0
 
-_TWO_PI = 2.0 * math.pi
 _EPS = float(np.finfo(np.float64).eps)
 #: |y| up to which :func:`_cos_small` is a polynomial (its truncation error there is
 #: below 1e-20)
@@ -117,7 +117,7 @@ def _cos_small(y):
 @numba.njit(cache=True, inline="always")
 def wrap_heading(a):
     """One angle wrapped to (−π, π] as ``π − ((π − a) mod 2π)``: π and −π map to π."""
-    return math.pi - np.mod(math.pi - a, _TWO_PI)
+    return math.pi - mod_2pi(math.pi - a)
 
 
 @numba.njit(cache=True, inline="always")

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from numpy_oracle import oracle_brute_pairs
 
-from formation_env.core.fast import _SMALL_ANGLE, _cos_small, _nb_brute, uses_cell_list
+from formation_env.core.fast import _nb_brute, uses_cell_list
+from formation_env.dynamics import _SMALL_ANGLE, _cos_small
 from formation_env.shapes.kernels import mod_2pi
 
 

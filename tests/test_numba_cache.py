@@ -1,8 +1,8 @@
 """The numba cache and threading guards, each in a subprocess on a copy of the package.
 
 A small probe module is added to the copy: a cached kernel that inlines
-``shapes/kernels.py::mod_2pi`` from another module, exactly as the fused step does, but
-cheap to compile.
+``angles.py::mod_2pi`` (through ``shapes/kernels.py``) from another module, exactly as the
+fused step does, but cheap to compile.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ def _run(
 
 
 def _edit_mod_2pi(root: Path) -> None:
-    path = root / "formation_env" / "shapes" / "kernels.py"
+    path = root / "formation_env" / "angles.py"
     path.chmod(path.stat().st_mode | stat.S_IWUSR)
     text = path.read_text()
     old = "    if 0.0 < x < _TWO_PI:\n        return x\n"
@@ -214,7 +214,7 @@ def test_every_cached_kernel_uses_the_package_locator() -> None:
         import formation_env
         assert "numba" not in __import__("sys").modules  # a bare import stays light
         bad, seen = [], 0
-        for mod in ("dynamics", "neighbor_search", "neighbors", "core.kernels",
+        for mod in ("dynamics", "angles", "neighbor_search", "neighbors", "core.kernels",
                     "core.reductions", "core.closest", "core.fast", "shapes.kernels",
                     "shapes._ip_unrolled"):
             m = importlib.import_module("formation_env." + mod)

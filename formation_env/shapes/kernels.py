@@ -18,6 +18,7 @@ import numpy as np
 
 from formation_env._numba_cache import drop_stale_cache
 from formation_env._parallel_guard import parallel_section
+from formation_env.angles import mod_2pi
 from formation_env.shapes._ip_unrolled import SIZE as UNROLLED_SIZE
 from formation_env.shapes._ip_unrolled import ip_block_unrolled
 
@@ -31,8 +32,6 @@ __all__ = [
 
 _BLOCK = 64
 _EPS = float(np.finfo(np.float64).eps)
-_TWO_PI = 2.0 * math.pi
-_FOUR_PI = 4.0 * math.pi
 #: below this many points the serial kernel is used: thread start-up would dominate
 #: (the two-thread speed-ups are in docs/performance.md, "IP kernel threads")
 PARALLEL_THRESHOLD = 8192
@@ -203,24 +202,6 @@ def _efd_point(a0, c0, coeffs, th):
         ddx -= k * k * (a * ck + b * sk)
         ddy -= k * k * (c * ck + d * sk)
     return x, y, dx, dy, ddx, ddy
-
-
-@numba.njit(cache=True, inline="always")
-def mod_2pi(x):
-    """``np.mod(x, 2π)`` (and Python's ``x % 2π``) bit for bit, without the libm ``fmod``
-    call where the answer is exact anyway. Why: the wraps of the heading, the phase and
-    the closest θ cost ~15 ns each through ``fmod``, and their arguments almost always
-    lie in [0, 4π) (an unlatched robot's phase stays 0). On (0, 2π) the floor-mod is x
-    itself; ±0 give +0; on [2π, 4π) it is x − 2π, which is exact (Sterbenz:
-    2π ≤ x ≤ 2·2π), as is ``fmod``'s result there. Negative and larger arguments take
-    ``np.mod``."""
-    if 0.0 < x < _TWO_PI:
-        return x
-    if x == 0.0:
-        return 0.0
-    if _TWO_PI <= x < _FOUR_PI:
-        return x - _TWO_PI
-    return np.mod(x, _TWO_PI)
 
 
 @numba.njit(cache=True, inline="always")
