@@ -26,6 +26,9 @@ def warmup(*, parallel: bool = False) -> float:
     """
     from formation_env.config import TaskConfig
     from formation_env.core.sim import FormationCore
+    from formation_env.dynamics import point_step, unicycle_step
+    from formation_env.neighbor_search import CELL_LIST_MIN_N
+    from formation_env.neighbors import two_nearest
 
     t0 = time.perf_counter()
     cases = [("unicycle", 1, 6), ("point", 1, 6)]
@@ -35,4 +38,8 @@ def warmup(*, parallel: bool = False) -> float:
         core = FormationCore(TaskConfig(dynamics=dynamics, n_robots=n), swarms)
         core.reset([np.random.default_rng(i) for i in range(swarms)])
         core.step(np.zeros((swarms, n, 2)))
+    # the array dynamics and both neighbour searches (reference path, analytic controller)
+    unicycle_step(np.zeros((1, 3)), np.zeros((1, 2)))
+    point_step(np.zeros((1, 2)), np.zeros((1, 2)))
+    two_nearest(np.zeros((1, CELL_LIST_MIN_N, 2)), method="cells")
     return time.perf_counter() - t0
