@@ -83,3 +83,16 @@ def test_nearest_pairs_marks_missing_robots() -> None:
     for cells in (False, True):
         np.testing.assert_array_equal(nearest_pairs(xy, 2, math.inf, cells), [[1, -1], [0, -1]] * 2)
         np.testing.assert_array_equal(nearest_pairs(xy, 4, math.inf, cells), [[-1, -1]] * 4)
+
+
+def test_cell_list_on_degenerate_swarms() -> None:
+    """Swarms the grid cannot spread: every robot on one point, all on a line, two tight
+    clusters far apart (most cells empty)."""
+    rng = np.random.default_rng(4)
+    line = np.stack([rng.uniform(-5.0, 5.0, 200), np.full(200, 0.5)], axis=-1)
+    far = rng.normal(0.0, 1e-3, (200, 2))
+    far[100:] += 1e3
+    for pos in (np.full((1, 100, 2), 0.25), line[None], far[None]):
+        for radius in (math.inf, 1e-3, 0.0):
+            want = oracle_two_nearest(pos, radius)
+            _assert_same(two_nearest(pos, radius, method="cells"), want, f"r={radius}")
