@@ -328,18 +328,25 @@ class SensedSlot(NamedTuple):
 
 
 @numba.njit(cache=True, inline="always")
-def sensed_slot(xy, q, base, k, radius):
-    """Robot q's view of its neighbour ``k`` (local index, −1 = none) of the swarm whose
-    first row is ``base``: offset and distance where ``k`` lies within ``radius``."""
+def sensed_slot(xy, base, k, px, py, radius):
+    """The view of a robot at ``(px, py)`` of its neighbour ``k`` (local index, −1 = none)
+    of the swarm whose first row of ``xy`` is ``base``: offset and distance where ``k``
+    lies within ``radius``."""
+    sensed = False
     rx = 0.0
     ry = 0.0
+    dist = NO_NEIGHBOR_DISTANCE
     if k >= 0:
-        rx = xy[base + k, 0] - xy[q, 0]
-        ry = xy[base + k, 1] - xy[q, 1]
+        rx = xy[base + k, 0] - px
+        ry = xy[base + k, 1] - py
         dd = math.sqrt(rx * rx + ry * ry)
         if dd <= radius:
-            return SensedSlot(True, rx, ry, dd)
-    return SensedSlot(False, 0.0, 0.0, NO_NEIGHBOR_DISTANCE)
+            sensed = True
+            dist = dd
+        else:
+            rx = 0.0
+            ry = 0.0
+    return SensedSlot(sensed, rx, ry, dist)
 
 
 @numba.njit(cache=True)

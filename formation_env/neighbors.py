@@ -72,7 +72,7 @@ def _sense(xy, pairs, N, radius, index, rel, dist, mask):
     for q in range(xy.shape[0]):
         own = q % N
         for slot in range(2):
-            seen = sensed_slot(xy, q, q - own, pairs[q, slot], radius)
+            seen = sensed_slot(xy, q - own, pairs[q, slot], xy[q, 0], xy[q, 1], radius)
             index[q, slot] = pairs[q, slot] if seen.sensed else own
             rel[q, slot, 0] = seen.rx
             rel[q, slot, 1] = seen.ry
