@@ -39,7 +39,6 @@ __all__ = [
     "COLD_START_SECONDS",
     "announce_if_cold",
     "dependency_hash",
-    "drop_stale_cache",
     "install",
     "is_cached",
 ]
@@ -285,15 +284,6 @@ def announce_if_cold(dispatcher: Any) -> None:
         COLD_START_SECONDS,
         where,
     )
-
-
-def drop_stale_cache(module_file: str, *dependencies: str) -> None:
-    """Kept for the modules that call it; :func:`install` makes it unnecessary.
-
-    Staleness is now decided by the freshness stamp of :class:`PackageCacheLocator`,
-    which covers every cache directory (not only ``__pycache__``).
-    """
-    del module_file, dependencies
 
 
 install()

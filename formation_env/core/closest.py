@@ -42,7 +42,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_env._fma import fma
-from formation_env._numba_cache import drop_stale_cache
 from formation_env.shapes.efd import efd_evaluate
 from formation_env.shapes.kernels import (
     _efd_point,
@@ -76,8 +75,6 @@ _INV_TWO_PI = 1.0 / (2.0 * math.pi)
 #: curve samples on which the convexity certificate of a cell is checked
 _CERT_SAMPLES = 8192
 _MAX_SEGMENTS = 1 << 16
-
-drop_stale_cache(__file__, "shapes/kernels.py")
 
 
 class CurveTable(NamedTuple):

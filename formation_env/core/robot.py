@@ -21,8 +21,8 @@ from typing import NamedTuple
 
 import numba
 
+from formation_env.angles import mod_2pi
 from formation_env.core.layout import OBS_INDEX
-from formation_env.shapes.kernels import mod_2pi
 
 __all__ = [
     "advance_phase",
