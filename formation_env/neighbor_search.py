@@ -35,6 +35,7 @@ from formation_env import _numba_cache  # noqa: F401
 __all__ = [
     "BATCHED_BRUTE_MAX_N",
     "BATCHED_BRUTE_MIN_SWARMS",
+    "CellList",
     "CELL_LIST_MIN_N",
     "NO_NEIGHBOR_DISTANCE",
     "SensedSlot",
@@ -66,10 +67,26 @@ def _offer(d2, j, b0, j0, b1, j1):
     return b0, j0, b1, j1
 
 
+class CellList(NamedTuple):
+    """Per-swarm cell lists of B swarms of N robots (what :func:`_build_cells` returns).
+
+    Attributes:
+        meta: ``(B, 6)`` each swarm's grid: origin x0, y0, cell size h, nx, ny and the
+            index of its first cell.
+        start: ``(C + 1,)`` CSR offsets of the C cells of all swarms into ``order``.
+        order: ``(B·N,)`` the robots sorted by cell (robots of a cell in index order).
+        xy: ``(B·N, 2)`` their coordinates in that order.
+    """
+
+    meta: NDArray[np.float64]
+    start: NDArray[np.int64]
+    order: NDArray[np.int64]
+    xy: NDArray[np.float64]
+
+
 @numba.njit(cache=True)
 def _build_cells(xy, B, N, sense):
-    """Per-swarm cell lists: (per-swarm grid (x0, y0, h, nx, ny, offset), CSR offsets of
-    the cells, robots sorted by cell, their coordinates in that order)."""
+    """The :class:`CellList` of positions ``xy (B·N, 2)``, about two robots per cell."""
     meta = np.empty((B, 6))
     offs = np.empty(B + 1, dtype=np.int64)
     offs[0] = 0
@@ -130,12 +147,16 @@ def _build_cells(xy, B, N, sense):
         sorted_xy[fill[c], 0] = xy[q, 0]
         sorted_xy[fill[c], 1] = xy[q, 1]
         fill[c] += 1
-    return meta, start, order, sorted_xy
+    return CellList(meta, start, order, sorted_xy)
 
 
 @numba.njit(cache=True, inline="always")
-def _scan(sorted_xy, order, t0, t1, q, bN, px, py, b0, j0, b1, j1):
-    """Offer the robots ``sorted_xy[t0:t1]`` (contiguous, cell order) to the pair."""
+def _scan(cells, t0, t1, q, bN, px, py, pair):
+    """Offer the robots ``cells.xy[t0:t1]`` (contiguous, cell order) to the nearest
+    ``pair`` = (d0², j0, d1², j1) of robot q at ``(px, py)``; returns the new pair."""
+    b0, j0, b1, j1 = pair
+    order = cells.order
+    sorted_xy = cells.xy
     for t in range(t0, t1):
         r = order[t]
         if r == q:
@@ -147,11 +168,14 @@ def _scan(sorted_xy, order, t0, t1, q, bN, px, py, b0, j0, b1, j1):
 
 
 @numba.njit(cache=True, inline="always")
-def _scan_select(sorted_xy, order, t0, t1, q, px, py, b0, j0, b1, j1):
-    """Offer robots ``sorted_xy[t0:t1]`` (self excluded) to the nearest pair, ordered by
+def _scan_select(cells, t0, t1, q, px, py, pair):
+    """Offer robots ``cells.xy[t0:t1]`` (self excluded) to the nearest ``pair``, ordered by
     (squared distance, robot index) as the reference. Why selects, not ``_offer``'s
     early returns: which candidate improves the pair is unpredictable, and the
     mispredicted jumps cost ~10 ns per candidate; the selects become conditional moves."""
+    b0, j0, b1, j1 = pair
+    order = cells.order
+    sorted_xy = cells.xy
     for t in range(t0, t1):
         r = order[t]
         dx = sorted_xy[t, 0] - px
@@ -170,8 +194,12 @@ def _scan_select(sorted_xy, order, t0, t1, q, px, py, b0, j0, b1, j1):
 
 
 @numba.njit(cache=True, inline="always")
-def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
-
+def _nb_cells(xy, q, b, N, cells, sense):
+    """The two nearest of robot q (swarm b, N robots a swarm; local indices, −1 where
+    none) by the cell list ``cells``: its 3×3 block of cells, then rings while the pair is
+    not certain and the ring lies within the sensing radius."""
+    start = cells.start
+    meta = cells.meta
     px = xy[q, 0]
     py = xy[q, 1]
     x0 = meta[b, 0]
@@ -189,15 +217,11 @@ def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
     xa = max(cx - 1, 0)
     xb = min(cx + 1, nx - 1)
     big = 1 << 62
-    b0 = np.inf
-    b1 = np.inf
-    j0 = big
-    j1 = big
+    pair = (np.inf, big, np.inf, big)
     for yy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
         row = base + yy * nx
-        b0, j0, b1, j1 = _scan_select(
-            sorted_xy, order, start[row + xa], start[row + xb + 1], q, px, py, b0, j0, b1, j1
-        )
+        pair = _scan_select(cells, start[row + xa], start[row + xb + 1], q, px, py, pair)
+    b0, j0, b1, j1 = pair
     j0 = j0 if b0 < np.inf else -1
     j1 = j1 if b1 < np.inf else -1
     j0 = j0 - bN if j0 >= 0 else -1
@@ -206,6 +230,7 @@ def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
     # where the pair is not yet certain (sparse swarms)
     if b1 < h * h or h > sense:
         return j0, j1
+    pair = (b0, j0, b1, j1)
     kmax = max(nx, ny)
     for k in range(2, kmax + 1):
         lo_y = max(cy - k, 0)
@@ -215,26 +240,14 @@ def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
             if yy == cy - k or yy == cy + k:  # an edge row of the ring: all its cells
                 c0 = row + max(cx - k, 0)
                 c1 = row + min(cx + k, nx - 1)
-                b0, j0, b1, j1 = _scan(
-                    sorted_xy, order, start[c0], start[c1 + 1], q, bN, px, py, b0, j0, b1, j1
-                )
+                pair = _scan(cells, start[c0], start[c1 + 1], q, bN, px, py, pair)
             else:  # an inner row: the ring's two end cells
                 for xx in (cx - k, cx + k):
                     if 0 <= xx < nx:
-                        b0, j0, b1, j1 = _scan(
-                            sorted_xy,
-                            order,
-                            start[row + xx],
-                            start[row + xx + 1],
-                            q,
-                            bN,
-                            px,
-                            py,
-                            b0,
-                            j0,
-                            b1,
-                            j1,
+                        pair = _scan(
+                            cells, start[row + xx], start[row + xx + 1], q, bN, px, py, pair
                         )
+        b0, j0, b1, j1 = pair
         reach = k * h  # no unvisited robot is nearer than this
         if b1 < reach * reach or reach > sense:
             break
@@ -352,9 +365,9 @@ def sensed_slot(xy, base, k, px, py, radius):
 @numba.njit(cache=True)
 def _cells_pairs(xy, B, N, sense, out):
     """``out[q]``: the two nearest of every robot q by the cell list (local indices)."""
-    meta, start, order, sorted_xy = _build_cells(xy, B, N, sense)
+    cells = _build_cells(xy, B, N, sense)
     for q in range(B * N):
-        k0, k1 = _nb_cells(xy, q, q // N, N, meta, start, order, sorted_xy, sense)
+        k0, k1 = _nb_cells(xy, q, q // N, N, cells, sense)
         out[q, 0] = k0
         out[q, 1] = k1
 

@@ -256,3 +256,40 @@ def test_task_columns_each_hold_one_quantity() -> None:
     columns = {name: getattr(closest, name) for name in dir(closest) if name.startswith("_T_")}
     assert len(columns) >= 8
     assert sorted(columns.values()) == list(range(TASK_COLUMNS)), columns
+    minima = {name: getattr(closest, name) for name in dir(closest) if name.startswith("_M_")}
+    minima.pop("_M_COLUMNS")
+    assert sorted(minima.values()) == list(range(closest._M_COLUMNS)), minima
+
+
+def test_a_curve_with_more_samples_than_the_task_buffer_holds_is_refused() -> None:
+    from formation_env.core.fast import FusedStatic
+
+    shape = get_shape("circle")
+    grid = run_grid(shape, 2.6)
+    big = grid._replace(padded=np.zeros((1030, 2)))
+    with pytest.raises(ValueError, match="at most 1021 coarse samples per curve, got 1028"):
+        FusedStatic.of(None, None, curve_table(shape), big)  # type: ignore[arg-type]
+
+
+def test_points_at_the_centre_of_a_circle_fit_the_task_buffer() -> None:
+    """At the centre of a circle every coarse sample is about equally far, so most of the
+    256 samples are local minima within the margin (194 here), not at most half of them.
+    Such a robot's refinements must fit the task buffer whatever is queued before it:
+    they once ran past its end, into whatever memory followed. The buffer here is a view
+    of a larger array whose tail must stay untouched."""
+    shape = get_shape("circle")
+    table = curve_table(shape)
+    grid = run_grid(shape, 2.6)
+    centre = np.asarray(shape.center, dtype=np.float64)
+    # 130 robots outside the grid (one refinement each) fill the queue, then three at the
+    # centre, then points on and near the curve (certified cells among them)
+    far = np.stack([5.0 + 0.01 * np.arange(130), np.full(130, 0.3)], axis=1)
+    near = np.random.default_rng(0).uniform(-1.3, 1.3, (40, 2))
+    xy = np.ascontiguousarray(np.concatenate([far, np.repeat(centre[None], 3, 0), near]))
+    rows = grid.padded.shape[0] + 40
+    buffer = np.full((rows + 256, TASK_COLUMNS), -7.0)
+    out = np.empty((xy.shape[0], 6))
+    closest_block(table, grid, xy, 0, xy.shape[0], out, buffer[:rows])
+    assert np.all(buffer[rows:] == -7.0), "tasks were written past the end of the buffer"
+    theta, dist = shape.closest(xy)
+    np.testing.assert_allclose(out[:, 1], dist, rtol=0, atol=1e-9)

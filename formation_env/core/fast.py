@@ -66,6 +66,7 @@ from formation_env.neighbor_search import (
     BATCHED_BRUTE_MAX_N,
     BATCHED_BRUTE_MIN_SWARMS,
     CELL_LIST_MIN_N,
+    CellList,
     _build_cells,
     _nb_brute,
     _nb_cells,
@@ -242,7 +243,18 @@ class FusedStatic(NamedTuple):
 
     @classmethod
     def of(cls, params: StepParams, ip: IPTables, table: CurveTable, grid: RunGrid) -> FusedStatic:
-        """The static part of a core's step, with its plain-tuple fields."""
+        """The static part of a core's step, with its plain-tuple fields.
+
+        Raises:
+            ValueError: if the closest point's task buffer cannot hold one robot's
+                refinements (one per coarse sample at worst, plus two).
+        """
+        samples = grid.padded.shape[0] - 2
+        if samples + 3 > _TASK_ROWS:
+            raise ValueError(
+                f"the fused step's closest point handles at most {_TASK_ROWS - 3} coarse "
+                f"samples per curve, got {samples}"
+            )
         return cls(params, ip, table, grid, (tuple(params), tuple(ip), tuple(table), tuple(grid)))
 
 
@@ -353,6 +365,7 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
     geometry = out.geometry
     nb_features = out.nb_features
     flags = out.flags
+    cells = CellList(work.cell_meta, work.cell_start, work.cell_order, work.cell_xy)
     f_block = np.empty(q1 - q0)
     grad_block = np.empty((q1 - q0, 2))
     nb_pair = np.empty((q1 - q0, 2), dtype=np.int64)
@@ -382,9 +395,7 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
         y = xy[q, 1]
         # --- neighbours (neighbors.two_nearest)
         if use_cells:
-            k0, k1 = _nb_cells(
-                xy, q, b, N, work.cell_meta, work.cell_start, work.cell_order, work.cell_xy, sense
-            )
+            k0, k1 = _nb_cells(xy, q, b, N, cells, sense)
         else:
             k0 = nb_pair[q - q0, 0]
             k1 = nb_pair[q - q0, 1]
