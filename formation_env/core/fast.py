@@ -316,15 +316,23 @@ def _dynamics(state, params, work, out, q0, q1):
     vmax = params.v_max
     wmax = params.w_max
     lim = params.arena_half_size
+    scale0 = params.action_scale_0
+    scale1 = params.action_scale_1
+    unicycle = params.unicycle
+    # (arrays read from the tuples once, outside the loop: each read of a tuple's array
+    # is a reference-count increment and decrement)
     pose = state.pose
+    action = state.action
     out_pose = out.pose
+    control = out.control
     heading_cs = work.heading_cs
+    xy = work.xy
     for q in range(q0, q1):
-        a0 = min(max(state.action[q, 0], -1.0), 1.0)
-        a1 = min(max(state.action[q, 1], -1.0), 1.0)
-        u0 = a0 * params.action_scale_0
-        u1 = a1 * params.action_scale_1
-        if params.unicycle:
+        a0 = min(max(action[q, 0], -1.0), 1.0)
+        a1 = min(max(action[q, 1], -1.0), 1.0)
+        u0 = a0 * scale0
+        u1 = a1 * scale1
+        if unicycle:
             v, w = clip_unicycle(u0, u1, vmax, wmax)
             moved = unicycle_update(pose[q, 0], pose[q, 1], pose[q, 2], v, w, dt)
             x = moved.x
@@ -332,22 +340,22 @@ def _dynamics(state, params, work, out, q0, q1):
             out_pose[q, 2] = moved.theta
             heading_cs[q, 0] = moved.cos_theta
             heading_cs[q, 1] = moved.sin_theta
-            out.control[q, 0] = a0
-            out.control[q, 1] = a1
+            control[q, 0] = a0
+            control[q, 1] = a1
         else:
             vx, vy = scale_point_velocity(u0, u1, vmax)
             x, yy = point_update(pose[q, 0], pose[q, 1], vx, vy, dt)
             out_pose[q, 2] = 0.0
             heading_cs[q, 0] = 1.0
             heading_cs[q, 1] = 0.0
-            out.control[q, 0] = vx / vmax
-            out.control[q, 1] = vy / vmax
+            control[q, 0] = vx / vmax
+            control[q, 1] = vy / vmax
         x = min(max(x, -lim), lim)
         yy = min(max(yy, -lim), lim)
         out_pose[q, 0] = x
         out_pose[q, 1] = yy
-        work.xy[q, 0] = x
-        work.xy[q, 1] = yy
+        xy[q, 0] = x
+        xy[q, 1] = yy
 
 
 @numba.njit(cache=True)
@@ -365,6 +373,23 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
     geometry = out.geometry
     nb_features = out.nb_features
     flags = out.flags
+    nb_index = out.nb_index
+    control = out.control
+    obs = out.obs
+    terms = out.terms
+    reward = out.reward
+    phase_new = out.phase
+    latched_new = out.latched
+    phase_old = state.phase
+    latched_old = state.latched
+    action = state.action
+    heading_cs = work.heading_cs
+    coef = table.coef
+    tab_h = table.h
+    weights = params.weights
+    obs_low = params.obs_low
+    obs_high = params.obs_high
+    phase_advance = params.phase_advance
     cells = CellList(work.cell_meta, work.cell_start, work.cell_order, work.cell_xy)
     f_block = np.empty(q1 - q0)
     grad_block = np.empty((q1 - q0, 2))
@@ -419,7 +444,7 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
                 else:
                     rx = 0.0
                     ry = 0.0
-            out.nb_index[q, slot] = k if m else i
+            nb_index[q, slot] = k if m else i
             nb_features[q, slot, 0] = rx
             nb_features[q, slot, 1] = ry
             nb_features[q, slot, 2] = dist
@@ -449,17 +474,15 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
             cpx, cpy = _to_world(frame, b, cpx, cpy)
             tx, ty = (fc * tx - fs * ty) * sc, (fs * tx + fc * ty) * sc
         # --- phase-2 target (FormationCore.step / _latch / _targets)
-        ph, lat = advance_phase(
-            state.latched[q], state.phase[q], params.phase_advance, cdist, ctol, th_c
-        )
+        ph, lat = advance_phase(latched_old[q], phase_old[q], phase_advance, cdist, ctol, th_c)
         if lat:
-            tgx, tgy, _, _, _, _ = table_point(table.coef, table.h, ph)
+            tgx, tgy, _, _, _, _ = table_point(coef, tab_h, ph)
             if framed:
                 tgx, tgy = _to_world(frame, b, tgx, tgy)
         else:
             tgx = cpx
             tgy = cpy
-        out.latched[q] = lat
+        latched_new[q] = lat
         flags[q, FLAG_IN_FORMATION] = (cdist <= ctol) and ok_all
         geometry[q, _GEO_F] = fq
         geometry[q, _GEO_GX] = gx
@@ -472,12 +495,12 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
         geometry[q, _GEO_TY] = ty
         geometry[q, _GEO_TGX] = tgx
         geometry[q, _GEO_TGY] = tgy
-        out.phase[q] = ph
+        phase_new[q] = ph
         geometry[q, _GEO_SPRING] = se_sum / se_cnt if se_cnt > 0 else 0.0
         # --- observation and reward terms (core.robot, as on the reference path)
         robot = RobotView(
-            x, y, work.heading_cs[q, 0], work.heading_cs[q, 1], out.control[q, 0],
-            out.control[q, 1], fq, gx, gy, cpx, cpy, tx, ty, cdist, tgx, tgy, lat,
+            x, y, heading_cs[q, 0], heading_cs[q, 1], control[q, 0], control[q, 1], fq, gx,
+            gy, cpx, cpy, tx, ty, cdist, tgx, tgy, lat,
         )  # fmt: skip
         slot0 = NeighbourSlot(
             nb_features[q, 0, 0], nb_features[q, 0, 1], nb_features[q, 0, 2],
@@ -487,13 +510,12 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
             nb_features[q, 1, 0], nb_features[q, 1, 1], nb_features[q, 1, 2],
             flags[q, FLAG_SLOT1], exists1,
         )  # fmt: skip
-        write_observation(out.obs, q, robot, slot0, slot1, assembly, params.obs_low,
-                          params.obs_high)  # fmt: skip
-        aa0 = min(max(state.action[q, 0], -1.0), 1.0)
-        aa1 = min(max(state.action[q, 1], -1.0), 1.0)
+        write_observation(obs, q, robot, slot0, slot1, assembly, obs_low, obs_high)
+        aa0 = min(max(action[q, 0], -1.0), 1.0)
+        aa1 = min(max(action[q, 1], -1.0), 1.0)
         t = reward_terms(robot, slot0, slot1, aa0, aa1, assembly)
-        store_terms(out.terms, q, t)
-        out.reward[q] = weighted_reward(t, params.weights)
+        store_terms(terms, q, t)
+        reward[q] = weighted_reward(t, weights)
 
 
 @numba.njit(cache=True, inline="always")
