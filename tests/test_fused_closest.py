@@ -256,9 +256,6 @@ def test_task_columns_each_hold_one_quantity() -> None:
     columns = {name: getattr(closest, name) for name in dir(closest) if name.startswith("_T_")}
     assert len(columns) >= 8
     assert sorted(columns.values()) == list(range(TASK_COLUMNS)), columns
-    minima = {name: getattr(closest, name) for name in dir(closest) if name.startswith("_M_")}
-    minima.pop("_M_COLUMNS")
-    assert sorted(minima.values()) == list(range(closest._M_COLUMNS)), minima
 
 
 def test_a_curve_with_more_samples_than_the_task_buffer_holds_is_refused() -> None:

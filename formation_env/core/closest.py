@@ -224,11 +224,10 @@ CERT_COLUMNS: int = 11
 #: its point, the bracket ``[lo, hi]`` and the start θ; a certified task adds its cell's κ
 #: and largest step (:func:`_certified_one`)
 _T_ROBOT, _T_PX, _T_PY, _T_LO, _T_HI, _T_START, _T_KAPPA, _T_MAX_STEP = 0, 1, 2, 3, 4, 5, 6, 7
-TASK_COLUMNS: int = 8
-#: columns of the buffer of one robot's coarse local minima (:func:`_find_minima`): the
-#: sample index j and the squared distances at samples j − 1, j, j + 1
-_M_SAMPLE, _M_D2_BEFORE, _M_D2, _M_D2_AFTER = 0, 1, 2, 3
-_M_COLUMNS = 4
+#: … and a coarse local minimum before it is queued (:func:`_queue_minima`): its sample
+#: index j and the squared distances at samples j − 1, j, j + 1
+_T_SAMPLE, _T_D2_BEFORE, _T_D2, _T_D2_AFTER = 8, 9, 10, 11
+TASK_COLUMNS: int = 12
 #: the certified one-step answer is accepted when its bound on |θ − root| is at most this
 CERTIFIED_THETA_TOLERANCE: float = 1e-11
 #: … and its step δ so small that extrapolating the point and tangent over it leaves
@@ -237,71 +236,67 @@ _EXTRAPOLATION_TOLERANCE = 1e-13
 
 
 @numba.njit(cache=True, inline="always")
-def _find_minima(grid, cell, px, py, minima):
-    """The coarse local minima of (px, py) that the reference would refine (the tests of
-    ``shapes.kernels._closest_range``, on the runs of grid cell ``cell``, or on every sample
-    where ``cell`` is −1) into ``minima`` rows ``[0, count)``, in sample order; returns
-    ``(count, margin²)``: only the minima within the margin are refined.
+def _samples_scanned(g_start, g_runs, cell, m):
+    """How many coarse samples :func:`_queue_minima` scans for a point in grid cell
+    ``cell`` (all ``m`` outside the grid): a bound on its local minima, so on its rows."""
+    if cell < 0:
+        return m
+    count = 0
+    for r in range(g_start[cell], g_start[cell + 1]):
+        count += g_runs[r, 1] - g_runs[r, 0] + 1
+    return count
 
-    ``minima`` needs a row per sample: with ties (a point at the centre of a circle, where
-    every sample is equally far), most samples are local minima."""
-    padded = grid.padded
+
+@numba.njit(cache=True, inline="always")
+def _queue_minima(padded, spacing, g_start, g_runs, cell, px, py, q, tasks, nt):
+    """Append to ``tasks`` every coarse local minimum of (px, py) that the reference would
+    refine (the tests of ``shapes.kernels._closest_range``, on the runs of grid cell
+    ``cell``, or on every sample where ``cell`` is −1); returns the new task count."""
     m = padded.shape[0] - 2
+    hc = 2.0 * math.pi / m
     inside = cell >= 0
     if inside:
-        r0 = grid.start[cell]
-        r1 = grid.start[cell + 1]
+        r0 = g_start[cell]
+        r1 = g_start[cell + 1]
     else:  # outside the grid: every sample, as one run
         r0 = 0
         r1 = 1
-    # one pass: the best sample, and every local minimum (j, three squared distances);
-    # local minima are few, so the test is rarely true
+    # one pass: the best sample, and every local minimum as a tentative row holding only
+    # (j, three squared distances); local minima are few, so the test is rarely true
     best = 1e300
-    count = 0
+    n0 = nt
     for r in range(r0, r1):
-        lo = grid.runs[r, 0] if inside else 0
-        hi = grid.runs[r, 1] if inside else m - 1
+        lo = g_runs[r, 0] if inside else 0
+        hi = g_runs[r, 1] if inside else m - 1
         dm = _sq(padded, lo, px, py)
         dj = _sq(padded, lo + 1, px, py)
         for j in range(lo, hi + 1):
             dp = _sq(padded, j + 2, px, py)
             best = min(best, dj)
             if dj <= dm and dj <= dp:
-                minima[count, _M_SAMPLE] = j
-                minima[count, _M_D2_BEFORE] = dm
-                minima[count, _M_D2] = dj
-                minima[count, _M_D2_AFTER] = dp
-                count += 1
+                tasks[nt, _T_SAMPLE] = j
+                tasks[nt, _T_D2_BEFORE] = dm
+                tasks[nt, _T_D2] = dj
+                tasks[nt, _T_D2_AFTER] = dp
+                nt += 1
             dm = dj
             dj = dp
-    margin = math.sqrt(best) + grid.spacing  # the reference's margin
-    return count, margin * margin
-
-
-@numba.njit(cache=True, inline="always")
-def _queue_minima(minima, count, margin2, q, px, py, tasks, nt, hc):
-    """Append to ``tasks`` from row ``nt``, in sample order, a refinement of each of the
-    ``count`` minima within ``margin2``; returns the new task count."""
-    for t in range(count):
-        dj = minima[t, _M_D2]
+    # queue, in order, the minima within √best + spacing (the reference's margin); row
+    # ``kept`` ≤ t is written only after row t is read
+    margin = math.sqrt(best) + spacing
+    margin2 = margin * margin
+    kept = n0
+    for t in range(n0, nt):
+        dj = tasks[t, _T_D2]
         if dj <= margin2:
-            th0 = int(minima[t, _M_SAMPLE]) * hc
-            start = _parabola_start(th0, hc, minima[t, _M_D2_BEFORE], dj, minima[t, _M_D2_AFTER])
-            tasks[nt, _T_ROBOT] = q
-            tasks[nt, _T_LO] = th0 - hc
-            tasks[nt, _T_HI] = th0 + hc
-            tasks[nt, _T_START] = start
-            tasks[nt, _T_PX] = px
-            tasks[nt, _T_PY] = py
-            nt += 1
-    return nt
-
-
-@numba.njit(cache=True, inline="always")
-def _count_within(minima, count, margin2):
-    kept = 0
-    for t in range(count):
-        if minima[t, _M_D2] <= margin2:
+            th0 = int(tasks[t, _T_SAMPLE]) * hc
+            start = _parabola_start(th0, hc, tasks[t, _T_D2_BEFORE], dj, tasks[t, _T_D2_AFTER])
+            tasks[kept, _T_ROBOT] = q
+            tasks[kept, _T_LO] = th0 - hc
+            tasks[kept, _T_HI] = th0 + hc
+            tasks[kept, _T_START] = start
+            tasks[kept, _T_PX] = px
+            tasks[kept, _T_PY] = py
             kept += 1
     return kept
 
@@ -459,99 +454,91 @@ def closest_block(table, grid, xy, q0, q1, out, tasks):
     refined in ``θ_j ± h`` from the vertex of its parabola; the nearest wins, ties to the
     lower sample. In a *certified* cell (``g_cert``, see :func:`_certify`) the answer is the
     unique minimum of one interval, refined directly without the scan. ``tasks (≥ m + 3,
-    TASK_COLUMNS)`` is scratch (m coarse samples: one robot may need a refinement per
-    sample); a few hundred rows let the solve loop run long.
+    TASK_COLUMNS)`` is scratch (m coarse samples: a robot may need a row per sample); a
+    few hundred rows let the solve loop run long.
     """
+    coef = table.coef
+    h = table.h
+    padded = grid.padded
+    spacing = grid.spacing
     g_origin = grid.origin
     g_cell = grid.cell
     g_n = grid.n
+    g_start = grid.start
+    g_runs = grid.runs
     g_cert = grid.certified
-    m = grid.padded.shape[0] - 2
-    hc = 2.0 * math.pi / m
+    m = padded.shape[0] - 2
     cap = tasks.shape[0]
-    minima = np.empty((m, _M_COLUMNS))
-    # tasks of uncertified robots fill rows [0, nt), those of certified ones [ct, cap);
-    # robots [qs, q) are queued. A robot's tasks are queued together once they fit (with
-    # the two rows that make both counts even), else the queue is solved first
-    nt = 0
-    ct = cap
-    qs = q0
-    for q in range(q0, q1):
-        out[q - q0, 1] = 1e300
-        px = xy[q, 0]
-        py = xy[q, 1]
-        fx = (px - g_origin) / g_cell
-        fy = (py - g_origin) / g_cell
-        cell = -1
-        ix = 0
-        iy = 0
-        if 0.0 <= fx < g_n and 0.0 <= fy < g_n:
-            ix = int(fx)
-            iy = int(fy)
-            cell = iy * g_n + ix
-        cert = cell if cell >= 0 and g_cert[cell, 0] != 0.0 else -1
-        count = 0
-        margin2 = 0.0
-        if cert >= 0:
-            need = 1
-        else:
-            count, margin2 = _find_minima(grid, cell, px, py, minima)
-            need = _count_within(minima, count, margin2)
-        if nt + need + 2 > ct:
-            _solve_queue(table, tasks, nt, ct, out, q0, qs, q)
-            nt = 0
-            ct = cap
-            qs = q
-        if cert >= 0:
-            # one interval holds the global minimum and the distance is convex on it
-            # for every point of the cell: one Newton step (_certified_one), started
-            # from the centre's θ moved along its second-order Taylor expansion
-            ux = px - (g_origin + (ix + 0.5) * g_cell)
-            uy = py - (g_origin + (iy + 0.5) * g_cell)
-            lo = g_cert[cert, 1]
-            hi = g_cert[cert, 2]
-            t0 = (
-                g_cert[cert, 3]
-                + ux * (g_cert[cert, 4] + ux * g_cert[cert, 6] + uy * g_cert[cert, 7])
-                + uy * (g_cert[cert, 5] + uy * g_cert[cert, 8])
-            )
+    q = q0
+    while q < q1:
+        # queue the refinements of as many robots as fit, then solve them in one pass;
+        # tasks of uncertified robots fill rows [0, nt), those of certified ones [ct, cap)
+        nt = 0
+        ct = cap
+        qs = q
+        while q < q1:
+            px = xy[q, 0]
+            py = xy[q, 1]
+            fx = (px - g_origin) / g_cell
+            fy = (py - g_origin) / g_cell
+            cell = -1
+            ix = 0
+            iy = 0
+            if 0.0 <= fx < g_n and 0.0 <= fy < g_n:
+                ix = int(fx)
+                iy = int(fy)
+                cell = iy * g_n + ix
+            cert = cell if cell >= 0 and g_cert[cell, 0] != 0.0 else -1
+            # the rows robot q may take: one if certified, else one per sample it scans
+            # (with ties, at the centre of a circle, most samples are local minima), and
+            # the two that make both counts even
+            need = 1 if cert >= 0 else _samples_scanned(g_start, g_runs, cell, m)
+            if nt + need + 2 > ct:
+                if nt == 0 and ct == cap:
+                    raise ValueError("closest_block: the task buffer is too small")
+                break
+            out[q - q0, 1] = 1e300
+            if cert >= 0:
+                # one interval holds the global minimum and the distance is convex on it
+                # for every point of the cell: one Newton step (_certified_one), started
+                # from the centre's θ moved along its second-order Taylor expansion
+                ux = px - (g_origin + (ix + 0.5) * g_cell)
+                uy = py - (g_origin + (iy + 0.5) * g_cell)
+                lo = g_cert[cert, 1]
+                hi = g_cert[cert, 2]
+                t0 = (
+                    g_cert[cert, 3]
+                    + ux * (g_cert[cert, 4] + ux * g_cert[cert, 6] + uy * g_cert[cert, 7])
+                    + uy * (g_cert[cert, 5] + uy * g_cert[cert, 8])
+                )
+                ct -= 1
+                tasks[ct, _T_ROBOT] = q
+                tasks[ct, _T_LO] = lo
+                tasks[ct, _T_HI] = hi
+                tasks[ct, _T_START] = min(max(t0, lo), hi)
+                tasks[ct, _T_PX] = px
+                tasks[ct, _T_PY] = py
+                tasks[ct, _T_KAPPA] = g_cert[cert, 9]
+                tasks[ct, _T_MAX_STEP] = g_cert[cert, 10]
+            else:
+                nt = _queue_minima(padded, spacing, g_start, g_runs, cell, px, py, q, tasks, nt)
+            q += 1
+        # even counts: a copy of the last task, solved twice (the gap holds ≥ 2 rows)
+        if nt % 2 == 1:
+            for col in range(TASK_COLUMNS):
+                tasks[nt, col] = tasks[nt - 1, col]
+        if (cap - ct) % 2 == 1:
             ct -= 1
-            tasks[ct, _T_ROBOT] = q
-            tasks[ct, _T_LO] = lo
-            tasks[ct, _T_HI] = hi
-            tasks[ct, _T_START] = min(max(t0, lo), hi)
-            tasks[ct, _T_PX] = px
-            tasks[ct, _T_PY] = py
-            tasks[ct, _T_KAPPA] = g_cert[cert, 9]
-            tasks[ct, _T_MAX_STEP] = g_cert[cert, 10]
-        else:
-            nt = _queue_minima(minima, count, margin2, q, px, py, tasks, nt, hc)
-    _solve_queue(table, tasks, nt, ct, out, q0, qs, q1)
-
-
-@numba.njit(cache=True, inline="always")
-def _solve_queue(table, tasks, nt, ct, out, q0, qs, q1):
-    """Solve the queued tasks (rows ``[0, nt)`` and ``[ct, cap)``) of robots ``[qs, q1)``
-    and finish their rows of ``out``."""
-    coef = table.coef
-    h = table.h
-    cap = tasks.shape[0]
-    # even counts: a copy of the last task, solved twice (the gap holds ≥ 2 rows)
-    if nt % 2 == 1:
-        for col in range(TASK_COLUMNS):
-            tasks[nt, col] = tasks[nt - 1, col]
-    if (cap - ct) % 2 == 1:
-        ct -= 1
-        for col in range(TASK_COLUMNS):
-            tasks[ct, col] = tasks[ct + 1, col]
-    # a robot's tasks are in sample order: ties go to the first
-    _solve_rows(coef, h, tasks, 0, nt + nt % 2, out, q0)
-    _solve_certified(coef, h, tasks, ct, cap, out, q0)
-    for k in range(qs - q0, q1 - q0):
-        if out[k, 1] == 1e300:  # the best sample always qualifies
-            out[k, 0] = 0.0
-            out[k, 2], out[k, 3], out[k, 4], out[k, 5], _, _ = table_point(coef, h, 0.0)
-        out[k, 0] = mod_2pi(out[k, 0])
+            for col in range(TASK_COLUMNS):
+                tasks[ct, col] = tasks[ct + 1, col]
+        # a robot's tasks are in sample order: ties go to the first
+        _solve_rows(coef, h, tasks, 0, nt + nt % 2, out, q0)
+        _solve_certified(coef, h, tasks, ct, cap, out, q0)
+        for k in range(qs - q0, q - q0):
+            if out[k, 1] == 1e300:  # the best sample always qualifies
+                out[k, 0] = 0.0
+                out[k, 2], out[k, 3], out[k, 4], out[k, 5], _, _ = table_point(coef, h, 0.0)
+            out[k, 0] = mod_2pi(out[k, 0])
 
 
 @numba.njit(cache=True)

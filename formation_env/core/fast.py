@@ -541,73 +541,80 @@ def _to_frame(xy, frame, N, gxy, q0, q1):
         gxy[q, 1] = (fc * dy - fs * dx) / sc
 
 
-def _step(
-    state_fields, params_fields, ip_fields, table_fields, grid_fields, out_fields, layout_fields
-):
-    """One step of every robot: ``_step(state, params, ip, table, grid, out, layout)``
-    with a :class:`StepState`, :class:`StepParams`, :class:`IPTables`, :class:`CurveTable`,
-    :class:`RunGrid`, :class:`FusedOutputs` (arrays flattened to M = B·N robots, filled
-    here) and :class:`StepLayout`, each passed as the plain tuple of its fields and named
-    again here. Why plain tuples: numba's dispatcher types a named tuple field by field in
-    Python, about 5 µs per step for these seven, and a plain tuple in C.
+def _step_kernel(threaded: bool) -> Any:
+    """The body of the fused step, for the threaded or the serial kernel (``threaded`` is
+    a constant of the compiled code)."""
 
-    Compiled twice: the serial kernel (``nchunks`` = 1, where ``prange`` is ``range``) and
-    the threaded one; each range of robots depends only on its own robots' inputs, so both
-    give the same bits."""
-    state = StepState(*state_fields)
-    params = StepParams(*params_fields)
-    ip = IPTables(*ip_fields)
-    table = CurveTable(*table_fields)
-    grid = RunGrid(*grid_fields)
-    out = FusedOutputs(*out_fields)
-    layout = StepLayout(*layout_fields)
-    B = layout.num_swarms
-    N = layout.num_robots
-    nchunks = layout.nchunks
-    M = B * N
-    xy = np.empty((M, 2))
-    heading_cs = np.empty((M, 2))
-    gxy = np.empty((M, 2)) if layout.framed else xy
-    per = (M + nchunks - 1) // nchunks
-    # (each tuple the threaded loops read is built by one call: numba's parfor lowering
-    # finds a named tuple's class from its single definition)
-    no_meta = np.empty((1, 6))  # cell-list placeholders (brute force, or not built yet)
-    no_start = np.empty(1, dtype=np.int64)
-    no_order = np.empty(1, dtype=np.int64)
-    no_xy = np.empty((1, 2))
-    moved = StepWork(xy, heading_cs, gxy, no_meta, no_start, no_order, no_xy)
-    for ch in numba.prange(nchunks):
-        q0 = ch * per
-        q1 = min(M, q0 + per)
-        if q0 < q1:
-            _dynamics(state, params, moved, out, q0, q1)
-            if layout.framed:
-                _to_frame(xy, state.frame, N, gxy, q0, q1)
-    if layout.use_cells:
-        meta, start, order, sorted_xy = _build_cells(xy, B, N, params.sensing_radius)
-    else:
-        meta, start, order, sorted_xy = no_meta, no_start, no_order, no_xy
-    work = StepWork(xy, heading_cs, gxy, meta, start, order, sorted_xy)
-    for ch in numba.prange(nchunks):
-        q0 = ch * per
-        q1 = min(M, q0 + per)
-        if q0 < q1:
-            _robots(state, params, ip, table, grid, work, out, layout, q0, q1)
-    per_swarm = (B + nchunks - 1) // nchunks
-    robots = RobotResults(
-        out.geometry[:, _GEO_DIST], out.geometry[:, _GEO_SPRING],
-        out.flags[:, FLAG_IN_FORMATION], out.terms, out.reward,
-    )  # fmt: skip
-    means = SwarmMeans(out.swarm_means, out.all_in)
-    for ch in numba.prange(nchunks):
-        b0 = ch * per_swarm
-        b1 = min(B, b0 + per_swarm)
-        if b0 < b1:
-            swarm_range(robots, N, b0, b1, means)
+    def _step(
+        state_fields, params_fields, ip_fields, table_fields, grid_fields, out_fields, layout_fields
+    ):
+        """One step of every robot: ``_step(state, params, ip, table, grid, out, layout)``
+        with a :class:`StepState`, :class:`StepParams`, :class:`IPTables`, :class:`CurveTable`,
+        :class:`RunGrid`, :class:`FusedOutputs` (arrays flattened to M = B·N robots, filled
+        here) and :class:`StepLayout`, each passed as the plain tuple of its fields and named
+        again here. Why plain tuples: numba's dispatcher types a named tuple field by field in
+        Python, about 5 µs per step for these seven, and a plain tuple in C.
+
+        Compiled twice from this one body: the threaded kernel, and the serial one, where
+        ``prange`` is ``range`` and ``nchunks`` is the constant 1 (so that the compiler sees
+        the one range [0, M); a run-time 1 costs about 5 % at (4096, 5)). Each range of
+        robots depends only on its own robots' inputs, so both give the same bits."""
+        state = StepState(*state_fields)
+        params = StepParams(*params_fields)
+        ip = IPTables(*ip_fields)
+        table = CurveTable(*table_fields)
+        grid = RunGrid(*grid_fields)
+        out = FusedOutputs(*out_fields)
+        layout = StepLayout(*layout_fields)
+        B = layout.num_swarms
+        N = layout.num_robots
+        nchunks = layout.nchunks if threaded else 1
+        M = B * N
+        xy = np.empty((M, 2))
+        heading_cs = np.empty((M, 2))
+        gxy = np.empty((M, 2)) if layout.framed else xy
+        per = (M + nchunks - 1) // nchunks
+        # (each tuple the threaded loops read is built by one call: numba's parfor lowering
+        # finds a named tuple's class from its single definition)
+        no_meta = np.empty((1, 6))  # cell-list placeholders (brute force, or not built yet)
+        no_start = np.empty(1, dtype=np.int64)
+        no_order = np.empty(1, dtype=np.int64)
+        no_xy = np.empty((1, 2))
+        moved = StepWork(xy, heading_cs, gxy, no_meta, no_start, no_order, no_xy)
+        for ch in numba.prange(nchunks):
+            q0 = ch * per
+            q1 = min(M, q0 + per)
+            if q0 < q1:
+                _dynamics(state, params, moved, out, q0, q1)
+                if layout.framed:
+                    _to_frame(xy, state.frame, N, gxy, q0, q1)
+        if layout.use_cells:
+            meta, start, order, sorted_xy = _build_cells(xy, B, N, params.sensing_radius)
+        else:
+            meta, start, order, sorted_xy = no_meta, no_start, no_order, no_xy
+        work = StepWork(xy, heading_cs, gxy, meta, start, order, sorted_xy)
+        for ch in numba.prange(nchunks):
+            q0 = ch * per
+            q1 = min(M, q0 + per)
+            if q0 < q1:
+                _robots(state, params, ip, table, grid, work, out, layout, q0, q1)
+        per_swarm = (B + nchunks - 1) // nchunks
+        robots = RobotResults(
+            out.geometry[:, _GEO_DIST], out.geometry[:, _GEO_SPRING],
+            out.flags[:, FLAG_IN_FORMATION], out.terms, out.reward,
+        )  # fmt: skip
+        means = SwarmMeans(out.swarm_means, out.all_in)
+        for ch in numba.prange(nchunks):
+            b0 = ch * per_swarm
+            b1 = min(B, b0 + per_swarm)
+            if b0 < b1:
+                swarm_range(robots, N, b0, b1, means)
+
+    return _step
 
 
-_step_serial = njit_variant(_step, parallel=False)
-_step_parallel = njit_variant(_step, parallel=True)
+_step_serial = njit_variant(_step_kernel(False), parallel=False)
+_step_parallel = njit_variant(_step_kernel(True), parallel=True)
 
 
 def _new_outputs(B: int, N: int, D: int) -> FusedOutputs:
