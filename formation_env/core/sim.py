@@ -42,6 +42,15 @@ from formation_env.core.assembly import (
     advance_phases,
     assemble,
 )
+from formation_env.core.fast import (
+    FLAG_IN_FORMATION,
+    FLAG_SLOT0,
+    FLAG_SLOT1,
+    FusedStatic,
+    StepParams,
+    fused_step,
+    geometry_views,
+)
 from formation_env.core.layout import OBS_INDEX, obs_bounds, obs_dim
 from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
@@ -544,7 +553,6 @@ class FormationCore:
         """Per-core constants of the fused kernel (a :class:`~formation_env.core.fast.
         FusedStatic`), rebuilt when the shape or config changes."""
         from formation_env.core.closest import GRID_CELLS, curve_table, run_grid
-        from formation_env.core.fast import FusedStatic, StepParams
         from formation_env.shapes.kernels import ip_tables
 
         shape = self.shapes[0]
@@ -591,14 +599,6 @@ class FormationCore:
     def _step_fast(self, action: NDArray[np.float64]) -> StepResult:
         """The fused kernel's step. No exposed array shares memory with one of an earlier
         step that is still referenced (output buffers are reused only once unreferenced)."""
-        from formation_env.core.fast import (
-            FLAG_IN_FORMATION,
-            FLAG_SLOT0,
-            FLAG_SLOT1,
-            fused_step,
-            geometry_views,
-        )
-
         frame = None
         if self._dynamic:
             p = self.frame_pose
