@@ -151,12 +151,11 @@ def _build_cells(xy, B, N, sense):
 
 
 @numba.njit(cache=True, inline="always")
-def _scan(cells, t0, t1, q, bN, px, py, pair):
-    """Offer the robots ``cells.xy[t0:t1]`` (contiguous, cell order) to the nearest
-    ``pair`` = (d0², j0, d1², j1) of robot q at ``(px, py)``; returns the new pair."""
+def _scan(sorted_xy, order, t0, t1, q, bN, px, py, pair):
+    """Offer the robots ``sorted_xy[t0:t1]`` (contiguous, cell order; see
+    :class:`CellList`) to the nearest ``pair`` = (d0², j0, d1², j1) of robot q at
+    ``(px, py)``; returns the new pair."""
     b0, j0, b1, j1 = pair
-    order = cells.order
-    sorted_xy = cells.xy
     for t in range(t0, t1):
         r = order[t]
         if r == q:
@@ -168,14 +167,12 @@ def _scan(cells, t0, t1, q, bN, px, py, pair):
 
 
 @numba.njit(cache=True, inline="always")
-def _scan_select(cells, t0, t1, q, px, py, pair):
-    """Offer robots ``cells.xy[t0:t1]`` (self excluded) to the nearest ``pair``, ordered by
+def _scan_select(sorted_xy, order, t0, t1, q, px, py, pair):
+    """Offer robots ``sorted_xy[t0:t1]`` (self excluded) to the nearest ``pair``, ordered by
     (squared distance, robot index) as the reference. Why selects, not ``_offer``'s
     early returns: which candidate improves the pair is unpredictable, and the
     mispredicted jumps cost ~10 ns per candidate; the selects become conditional moves."""
     b0, j0, b1, j1 = pair
-    order = cells.order
-    sorted_xy = cells.xy
     for t in range(t0, t1):
         r = order[t]
         dx = sorted_xy[t, 0] - px
@@ -194,12 +191,12 @@ def _scan_select(cells, t0, t1, q, px, py, pair):
 
 
 @numba.njit(cache=True, inline="always")
-def _nb_cells(xy, q, b, N, cells, sense):
+def _nb_cells(xy, q, b, N, meta, start, order, sorted_xy, sense):
     """The two nearest of robot q (swarm b, N robots a swarm; local indices, −1 where
-    none) by the cell list ``cells``: its 3×3 block of cells, then rings while the pair is
-    not certain and the ring lies within the sensing radius."""
-    start = cells.start
-    meta = cells.meta
+    none) by the cell list ``(meta, start, order, sorted_xy)`` (the fields of a
+    :class:`CellList`, passed apart: read from the tuple for every robot, they cost 13 %
+    of the step): its 3×3 block of cells, then rings while the pair is not certain and
+    the ring lies within the sensing radius."""
     px = xy[q, 0]
     py = xy[q, 1]
     x0 = meta[b, 0]
@@ -220,7 +217,7 @@ def _nb_cells(xy, q, b, N, cells, sense):
     pair = (np.inf, big, np.inf, big)
     for yy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
         row = base + yy * nx
-        pair = _scan_select(cells, start[row + xa], start[row + xb + 1], q, px, py, pair)
+        pair = _scan_select(sorted_xy, order, start[row + xa], start[row + xb + 1], q, px, py, pair)
     b0, j0, b1, j1 = pair
     j0 = j0 if b0 < np.inf else -1
     j1 = j1 if b1 < np.inf else -1
@@ -240,13 +237,14 @@ def _nb_cells(xy, q, b, N, cells, sense):
             if yy == cy - k or yy == cy + k:  # an edge row of the ring: all its cells
                 c0 = row + max(cx - k, 0)
                 c1 = row + min(cx + k, nx - 1)
-                pair = _scan(cells, start[c0], start[c1 + 1], q, bN, px, py, pair)
+                pair = _scan(sorted_xy, order, start[c0], start[c1 + 1], q, bN, px, py, pair)
             else:  # an inner row: the ring's two end cells
                 for xx in (cx - k, cx + k):
                     if 0 <= xx < nx:
                         pair = _scan(
-                            cells, start[row + xx], start[row + xx + 1], q, bN, px, py, pair
-                        )
+                            sorted_xy, order, start[row + xx], start[row + xx + 1], q, bN,
+                            px, py, pair,
+                        )  # fmt: skip
         b0, j0, b1, j1 = pair
         reach = k * h  # no unvisited robot is nearer than this
         if b1 < reach * reach or reach > sense:
@@ -365,9 +363,9 @@ def sensed_slot(xy, base, k, px, py, radius):
 @numba.njit(cache=True)
 def _cells_pairs(xy, B, N, sense, out):
     """``out[q]``: the two nearest of every robot q by the cell list (local indices)."""
-    cells = _build_cells(xy, B, N, sense)
+    meta, start, order, sorted_xy = _build_cells(xy, B, N, sense)
     for q in range(B * N):
-        k0, k1 = _nb_cells(xy, q, q // N, N, cells, sense)
+        k0, k1 = _nb_cells(xy, q, q // N, N, meta, start, order, sorted_xy, sense)
         out[q, 0] = k0
         out[q, 1] = k1
 

@@ -101,36 +101,55 @@ class AssemblyOutputs(NamedTuple):
 
 @numba.njit(cache=True)
 def _assemble(inp, const, obs, terms, reward):
-    # obs (M, D), terms (5, M), reward (M,) with M = B·N, robot q = b·N + i
-    B, N = inp.F.shape
+    # obs (M, D), terms (5, M), reward (M,) with M = B·N, robot q = b·N + i. The arrays
+    # are read from the tuples once, outside the loops (a read per robot costs)
+    pose = inp.pose
+    control = inp.control
+    action = inp.action
+    center = inp.center
+    shape_size = inp.shape_size
+    F = inp.F
+    G = inp.G
+    curve_point = inp.curve_point
+    tangent = inp.tangent
+    curve_distance = inp.curve_distance
+    nb_rel = inp.nb_rel
+    nb_dist = inp.nb_dist
+    nb_mask = inp.nb_mask
+    target = inp.target
+    latched = inp.latched
+    exists0 = const.exists[0]
+    exists1 = const.exists[1]
+    low = const.low
+    high = const.high
+    weights = const.weights
+    B, N = F.shape
     for b in range(B):
         params = AssemblyParams(
-            inp.center[b, 0, 0], inp.center[b, 0, 1], inp.shape_size[b, 0], const.d_des,
+            center[b, 0, 0], center[b, 0, 1], shape_size[b, 0], const.d_des,
             const.spring_saturation, const.radius,
         )  # fmt: skip
         for i in range(N):
             q = b * N + i
-            th = inp.pose[b, i, 2]
+            th = pose[b, i, 2]
             robot = RobotView(
-                inp.pose[b, i, 0], inp.pose[b, i, 1], math.cos(th), math.sin(th),
-                inp.control[b, i, 0], inp.control[b, i, 1], inp.F[b, i], inp.G[b, i, 0],
-                inp.G[b, i, 1], inp.curve_point[b, i, 0], inp.curve_point[b, i, 1],
-                inp.tangent[b, i, 0], inp.tangent[b, i, 1], inp.curve_distance[b, i],
-                inp.target[b, i, 0], inp.target[b, i, 1], inp.latched[b, i],
+                pose[b, i, 0], pose[b, i, 1], math.cos(th), math.sin(th), control[b, i, 0],
+                control[b, i, 1], F[b, i], G[b, i, 0], G[b, i, 1], curve_point[b, i, 0],
+                curve_point[b, i, 1], tangent[b, i, 0], tangent[b, i, 1],
+                curve_distance[b, i], target[b, i, 0], target[b, i, 1], latched[b, i],
             )  # fmt: skip
             slot0 = NeighbourSlot(
-                inp.nb_rel[b, i, 0, 0], inp.nb_rel[b, i, 0, 1], inp.nb_dist[b, i, 0],
-                inp.nb_mask[b, i, 0], const.exists[0],
+                nb_rel[b, i, 0, 0], nb_rel[b, i, 0, 1], nb_dist[b, i, 0], nb_mask[b, i, 0],
+                exists0,
             )  # fmt: skip
             slot1 = NeighbourSlot(
-                inp.nb_rel[b, i, 1, 0], inp.nb_rel[b, i, 1, 1], inp.nb_dist[b, i, 1],
-                inp.nb_mask[b, i, 1], const.exists[1],
+                nb_rel[b, i, 1, 0], nb_rel[b, i, 1, 1], nb_dist[b, i, 1], nb_mask[b, i, 1],
+                exists1,
             )  # fmt: skip
-            write_observation(obs, q, robot, slot0, slot1, params, const.low, const.high)
-            t = reward_terms(robot, slot0, slot1, inp.action[b, i, 0], inp.action[b, i, 1],
-                             params)  # fmt: skip
+            write_observation(obs, q, robot, slot0, slot1, params, low, high)
+            t = reward_terms(robot, slot0, slot1, action[b, i, 0], action[b, i, 1], params)
             store_terms(terms, q, t)
-            reward[q] = weighted_reward(t, const.weights)
+            reward[q] = weighted_reward(t, weights)
 
 
 def assemble(inputs: AssemblyInputs, constants: AssemblyConstants, out: AssemblyOutputs) -> None:

@@ -66,7 +66,6 @@ from formation_env.neighbor_search import (
     BATCHED_BRUTE_MAX_N,
     BATCHED_BRUTE_MIN_SWARMS,
     CELL_LIST_MIN_N,
-    CellList,
     _build_cells,
     _nb_brute,
     _nb_cells,
@@ -390,7 +389,10 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
     obs_low = params.obs_low
     obs_high = params.obs_high
     phase_advance = params.phase_advance
-    cells = CellList(work.cell_meta, work.cell_start, work.cell_order, work.cell_xy)
+    cell_meta = work.cell_meta
+    cell_start = work.cell_start
+    cell_order = work.cell_order
+    cell_xy = work.cell_xy
     f_block = np.empty(q1 - q0)
     grad_block = np.empty((q1 - q0, 2))
     nb_pair = np.empty((q1 - q0, 2), dtype=np.int64)
@@ -420,7 +422,7 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
         y = xy[q, 1]
         # --- neighbours (neighbors.two_nearest)
         if use_cells:
-            k0, k1 = _nb_cells(xy, q, b, N, cells, sense)
+            k0, k1 = _nb_cells(xy, q, b, N, cell_meta, cell_start, cell_order, cell_xy, sense)
         else:
             k0 = nb_pair[q - q0, 0]
             k1 = nb_pair[q - q0, 1]

@@ -47,7 +47,12 @@ def swarm_range(robots, N, b0, b1, out):
     :class:`RobotResults`) into ``out`` (a :class:`SwarmMeans`). The fused step calls it
     too, on its own output buffers, so the means exist once."""
     terms = robots.terms
+    dist = robots.dist
+    spring_error = robots.spring_error
+    in_formation = robots.in_formation
+    reward = robots.reward
     means = out.means
+    all_in = out.all_in
     K = terms.shape[0]
     for b in range(b0, b1):
         base = b * N
@@ -63,16 +68,16 @@ def swarm_range(robots, N, b0, b1, out):
         every = True
         for i in range(N):
             q = base + i
-            acc_d += robots.dist[q]
-            acc_s += robots.spring_error[q]
-            acc_i += 1.0 if robots.in_formation[q] else 0.0
-            every = every and robots.in_formation[q]
-            acc_r += robots.reward[q]
+            acc_d += dist[q]
+            acc_s += spring_error[q]
+            acc_i += 1.0 if in_formation[q] else 0.0
+            every = every and in_formation[q]
+            acc_r += reward[q]
         means[b, K] = acc_d / N
         means[b, K + 1] = acc_s / N
         means[b, K + 2] = acc_i / N
         means[b, K + 3] = acc_r / N
-        out.all_in[b] = every
+        all_in[b] = every
 
 
 def swarm_means(
