@@ -429,6 +429,8 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
         se_sum = 0.0
         se_cnt = 0
         ok_all = True
+        # each slot as the range sensor reports it: neighbor_search.sensed_slot's formula,
+        # written out here because calling it slows this loop (docs/performance.md)
         for slot in range(2):
             k = k0 if slot == 0 else k1
             ex = exists0 if slot == 0 else exists1
