@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from formation_env.dynamics import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
+from formation_env.limits import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
 from formation_env.task.schedule import FormationSchedule
 from formation_env.task.spacing import SPACINGS
 
@@ -94,7 +94,7 @@ class RobotLimits:
 
     Attributes:
         v_max: linear speed limit (units/s). Unicycles: ``|u1| ≤ v_max``; points:
-            ``‖v‖ ≤ v_max``. Default :data:`formation_env.dynamics.DEFAULT_V_MAX`.
+            ``‖v‖ ≤ v_max``. Default :data:`formation_env.limits.DEFAULT_V_MAX`.
         w_max: angular rate limit of a unicycle (rad/s), ``|u2| ≤ w_max``.
         radius: body radius, used for collisions and drawing. The paper asks that
             d_des be no less than the distance between two robot centres in contact,

@@ -25,17 +25,9 @@ Unicycle, eq. (6)
     which is exact, smooth and free of the 0/0 at ``u2 → 0`` (where it reduces to the
     straight line). The heading is wrapped to (−π, π].
 
-Default control period and limits (our choice, the paper gives none)
-    ``DEFAULT_DT = 0.05 s``: the fastest closed-loop rate of the controller is λ = 3 1/s
-    (eq. (20), (28)) and the Samson gains are of the same order, so λ·dt = 0.15 keeps the
-    sampled loop well inside its stability region and the filter of eq. (10) with η ≈ 0.9
-    has a time constant of ≈ 0.5 s ≫ dt. 40 s of simulation is then 800 steps.
-    ``DEFAULT_V_MAX = 1.0``: shapes are about unit size (architecture), so a robot crosses
-    a shape in about 2 s, and the paper's start (2.5, −2) reaches the curve in a few
-    seconds, as in Fig. 5 and Fig. 8.
-    ``DEFAULT_W_MAX = 3.0 rad/s``: lets a unicycle at full speed turn on a radius of
-    v_max/w_max ≈ 0.33, smaller than the features of the 7-harmonic star, i.e. the
-    curvature of the formation curves is feasible with margin.
+Default control period and limits
+    :data:`DEFAULT_DT`, :data:`DEFAULT_V_MAX`, :data:`DEFAULT_W_MAX`, from
+    :mod:`formation_env.limits` (where their reasons are).
 """
 
 from __future__ import annotations
@@ -50,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 # the cache locator must be installed before a kernel is decorated (see _numba_cache)
 from formation_env import _numba_cache  # noqa: F401
 from formation_env.angles import mod_2pi
+from formation_env.limits import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
 
 __all__ = [
     "DEFAULT_DT",
@@ -69,12 +62,6 @@ __all__ = [
     "unicycle_rk4_step",
 ]
 
-#: control / integration period in seconds (our choice, see module docstring)
-DEFAULT_DT: float = 0.05
-#: maximum linear speed (units of shape size per second) for both robot models
-DEFAULT_V_MAX: float = 1.0
-#: maximum angular rate of a unicycle in rad/s
-DEFAULT_W_MAX: float = 3.0
 
 _EPS = float(np.finfo(np.float64).eps)
 #: |y| up to which :func:`_cos_small` is a polynomial (its truncation error there is

@@ -10,6 +10,8 @@ are read from the source (every ``import`` statement, also those inside function
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -98,3 +100,14 @@ def test_no_two_library_modules_share_a_file_name() -> None:
     each module's file name says what it holds, once in the package."""
     names = [p.name for p in (ROOT / "formation_env").rglob("*.py") if p.name != "__init__.py"]
     assert sorted({n for n in names if names.count(n) > 1}) == []
+
+
+def test_building_a_task_config_does_not_load_numba() -> None:
+    """The config takes its defaults from `formation_env.limits`, not from the compiled
+    dynamics: building a config must not cost numba's import (about 40 MB, 0.2 s)."""
+    code = (
+        "import sys; from formation_env.config import TaskConfig; TaskConfig(); "
+        "assert 'numba' not in sys.modules, 'numba was imported'"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr

@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import Any, Literal
 
-from formation_env.dynamics import DEFAULT_V_MAX, DEFAULT_W_MAX
+from formation_env.limits import DEFAULT_V_MAX, DEFAULT_W_MAX
 
 __all__ = [
     "ControllerParams",
@@ -56,9 +56,9 @@ class ControllerParams:
         grad_eps: ε of the regularised minimum-norm solution of eq. (25):
             ``u = −λ F ∇F / (‖∇F‖² + ε²)``. Ours: 1e-2 (gradient is ~1 on the curve).
         v_max: speed limit of the point-particle law and of the robots' linear actuator
-            (|u1| of a unicycle). Ours: :data:`~formation_env.dynamics.DEFAULT_V_MAX`.
+            (|u1| of a unicycle). Ours: :data:`~formation_env.limits.DEFAULT_V_MAX`.
         w_max: angular-rate limit of a unicycle.
-            Ours: :data:`~formation_env.dynamics.DEFAULT_W_MAX`.
+            Ours: :data:`~formation_env.limits.DEFAULT_W_MAX`.
         ref_v_max: speed limit of the *virtual reference particle* of a unicycle (section
             4.4). Below ``v_max`` so the real robot can catch up with it. Ours: 0.7.
         switch_distance: a robot enters phase 2 once its distance to the curve (from
