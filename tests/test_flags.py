@@ -67,3 +67,35 @@ def test_ranges_are_refused_naming_flag_and_value(args: _Args, message: str) -> 
     with pytest.raises(ValueError, match=message.replace("(", r"\(")):
         check_ranges(args, at_least_one=("steps",), positive=("rate",))
     check_ranges(_Args(), at_least_one=("steps",), positive=("rate",))  # the defaults pass
+
+
+@dataclass
+class _Base:
+    gamma: float = 0.98
+    """discount"""
+
+
+@dataclass
+class _Run(_Base):
+    task: str = "ellipse5"
+    """task name"""
+
+
+def test_inherited_fields_keep_their_docs_and_follow_the_own_ones() -> None:
+    assert field_docs(_Run) == {"gamma": "discount", "task": "task name"}
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, _Run)
+    flags = [a.option_strings[0] for a in parser._actions if a.option_strings[0] != "-h"]
+    assert flags == ["--task", "--gamma"]
+    assert from_namespace(parser.parse_args(["--gamma", "0.9"]), _Run) == _Run(gamma=0.9)
+
+
+def test_both_recipes_share_one_definition_of_the_ppo_hyperparameters() -> None:
+    import dataclasses
+
+    from formation_env.training import ppo
+    from formation_env.training.hyperparameters import PPOHyperparameters
+
+    shared = {f.name: f.default for f in dataclasses.fields(PPOHyperparameters)}
+    assert issubclass(ppo.Args, PPOHyperparameters)
+    assert {k: getattr(ppo.Args(), k) for k in shared} == shared

@@ -23,20 +23,32 @@ __all__ = ["field_docs", "add_arguments", "from_namespace", "flag_name", "check_
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """The docstring under each dataclass field (for ``--help``), read from the source."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body  # type: ignore[attr-defined]
+    """The docstring under each dataclass field (for ``--help``), read from the source of
+    ``cls`` and of the dataclasses it inherits from (a subclass's own text wins)."""
     docs: dict[str, str] = {}
-    for node, nxt in zip(body, body[1:]):
-        if (
-            isinstance(node, ast.AnnAssign)
-            and isinstance(node.target, ast.Name)
-            and isinstance(nxt, ast.Expr)
-            and isinstance(nxt.value, ast.Constant)
-            and isinstance(nxt.value.value, str)
-        ):
-            docs[node.target.id] = nxt.value.value.strip()
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        tree = ast.parse(inspect.getsource(klass))
+        body = tree.body[0].body  # type: ignore[attr-defined]
+        for node, nxt in zip(body, body[1:]):
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and isinstance(nxt, ast.Expr)
+                and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)
+            ):
+                docs[node.target.id] = nxt.value.value.strip()
     return docs
+
+
+def _fields_own_first(cls: type) -> list[dataclasses.Field[Any]]:
+    """The fields of ``cls``, its own first and then the inherited ones (``dataclasses``
+    puts a base class's fields first; ``--help`` should start with the run's own)."""
+    own = set(cls.__dict__.get("__annotations__", {}))
+    fields = dataclasses.fields(cls)
+    return [f for f in fields if f.name in own] + [f for f in fields if f.name not in own]
 
 
 def _bool(text: str) -> bool:
@@ -78,7 +90,7 @@ def add_arguments(
     docs = field_docs(cls)
     hints = typing.get_type_hints(cls)
     aliases = aliases or {}
-    for f in dataclasses.fields(cls):
+    for f in _fields_own_first(cls):
         if f.name in skip:
             continue
         hint = hints[f.name]

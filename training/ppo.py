@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from formation_env.training.hyperparameters import PPOHyperparameters
+
 __all__ = [
     "Args",
     "CRITICS",
@@ -44,7 +46,7 @@ __all__ = [
 
 
 @dataclass
-class Args:
+class Args(PPOHyperparameters):
     """Arguments of one PPO run (every field is a ``--flag`` of ``formation-env train``)."""
 
     task: str = "ellipse5"
@@ -73,22 +75,8 @@ class Args:
     """Adam step size (annealed linearly to 0 when anneal_lr)"""
     anneal_lr: bool = True
     """decay the learning rate linearly over the run"""
-    gamma: float = 0.98
-    """discount (0.98 = a 2.5 s horizon at dt = 0.05)"""
-    gae_lambda: float = 0.95
-    """GAE lambda"""
-    clip_range: float = 0.2
-    """PPO clip range"""
-    ent_coef: float = 0.0
-    """entropy bonus"""
-    vf_coef: float = 0.5
-    """value loss weight"""
-    max_grad_norm: float = 0.5
-    """gradient clipping"""
     target_kl: float | None = None
     """early stop of the epochs at this KL (None: off)"""
-    net_arch: tuple[int, ...] = (64, 64)
-    """hidden layers of the actor and of the critic (separate networks)"""
     critic: str = "local"
     """'local' (the critic sees the robot's observation) or 'central' (MAPPO-style: it also
     sees the swarm state, the actor does not)"""

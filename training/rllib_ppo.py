@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from formation_env.training.hyperparameters import PPOHyperparameters
+
 __all__ = [
     "Args",
     "POLICY_ID",
@@ -62,7 +64,7 @@ META_FILE = "formation_env.json"
 
 
 @dataclass
-class Args:
+class Args(PPOHyperparameters):
     """Arguments of one RLlib PPO run (every field is a flag of ``formation-env train
     --backend rllib``)."""
 
@@ -96,20 +98,6 @@ class Args:
     """PPO epochs per iteration"""
     learning_rate: float = 1e-3
     """Adam step size"""
-    gamma: float = 0.98
-    """discount (0.98 = a 2.5 s horizon at dt = 0.05)"""
-    gae_lambda: float = 0.95
-    """GAE lambda"""
-    clip_range: float = 0.2
-    """PPO clip range"""
-    ent_coef: float = 0.0
-    """entropy bonus"""
-    vf_coef: float = 0.5
-    """value loss weight"""
-    max_grad_norm: float = 0.5
-    """gradient clipping"""
-    net_arch: tuple[int, ...] = (64, 64)
-    """hidden layers of the actor and of the critic (separate networks)"""
     eval_every: int = 10
     """iterations between evaluations on held-out seeds (0: off)"""
     eval_episodes: int = 16
