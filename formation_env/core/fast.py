@@ -708,16 +708,19 @@ def fused_step(
     nchunks = max(1, min(4 * nthreads, M // 256)) if parallel else 1
     # the brute force's SIMD lanes are the swarms of one chunk
     use_cells = uses_cell_list(-(-B // nchunks), N)
-    # plain tuples in the field order of StepState and StepLayout (see _step)
-    state_fields = (
-        np.ascontiguousarray(core.pose).reshape(M, 3),
-        np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2),
-        np.ascontiguousarray(core.latched).reshape(M),
-        np.ascontiguousarray(core.phase).reshape(M),
-        _NO_FRAME if frame is None else np.ascontiguousarray(frame, dtype=np.float64),
+    state = StepState(
+        pose=np.ascontiguousarray(core.pose).reshape(M, 3),
+        action=np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2),
+        latched=np.ascontiguousarray(core.latched).reshape(M),
+        phase=np.ascontiguousarray(core.phase).reshape(M),
+        frame=_NO_FRAME if frame is None else np.ascontiguousarray(frame, dtype=np.float64),
     )
-    layout_fields = (B, N, nchunks, use_cells, frame is not None)
-    args = (state_fields, *static.fields, out_fields, layout_fields)
+    layout = StepLayout(
+        num_swarms=B, num_robots=N, nchunks=nchunks, use_cells=use_cells,
+        framed=frame is not None,
+    )  # fmt: skip
+    # named where they are built, plain tuples across the dispatcher (see _step)
+    args = (tuple(state), *static.fields, out_fields, tuple(layout))
     if parallel:
         with parallel_section():  # workqueue layer: one launch at a time
             _step_parallel(*args)
