@@ -71,9 +71,7 @@ def test_rllib_ppo_trains_checkpoints_resumes_and_evaluates(local_ray, tmp_path)
 
 def test_plain_id_in_rllib_env_runners_and_ray_tasks(local_ray):
     import gymnasium
-    from ray.rllib.algorithms.ppo import PPOConfig
-
-    from formation_env.training.rllib_env import register_rllib_envs
+    from rllib_smoke import sampled_steps_of_one_iteration
 
     @ray.remote
     def make_here() -> tuple[int, ...]:
@@ -84,16 +82,4 @@ def test_plain_id_in_rllib_env_runners_and_ray_tasks(local_ray):
         == gymnasium.make("formation_env/Ellipse5-v0").observation_space.shape
     )
 
-    register_rllib_envs()
-    config = (
-        PPOConfig()
-        .environment("formation_env/Ellipse5-v0", env_config={"max_cycles": 50})
-        .env_runners(num_env_runners=1)
-        .training(train_batch_size_per_learner=100, minibatch_size=50, num_epochs=1)
-    )
-    algo = config.build_algo()
-    try:
-        result = algo.train()
-    finally:
-        algo.stop()
-    assert result["env_runners"]["num_env_steps_sampled_lifetime"] >= 100
+    assert sampled_steps_of_one_iteration("formation_env/Ellipse5-v0") >= 100

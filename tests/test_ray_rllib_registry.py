@@ -20,20 +20,6 @@ def users_own_ray():
 
 
 def test_plain_id_in_env_runners_through_rllib_registry(users_own_ray):
-    from ray.rllib.algorithms.ppo import PPOConfig
+    from rllib_smoke import sampled_steps_of_one_iteration
 
-    from formation_env.training.rllib_env import register_rllib_envs
-
-    register_rllib_envs()
-    config = (
-        PPOConfig()
-        .environment("formation_env/Star6-v1", env_config={"max_cycles": 50})
-        .env_runners(num_env_runners=1)
-        .training(train_batch_size_per_learner=100, minibatch_size=50, num_epochs=1)
-    )
-    algo = config.build_algo()
-    try:
-        result = algo.train()
-    finally:
-        algo.stop()
-    assert result["env_runners"]["num_env_steps_sampled_lifetime"] >= 100
+    assert sampled_steps_of_one_iteration("formation_env/Star6-v1") >= 100

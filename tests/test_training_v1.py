@@ -4,7 +4,6 @@ mix of swarm sizes, and a checkpoint trained at N = 6 acting at N = 24."""
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +12,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 torch = pytest.importorskip("torch")
 
+from tiny_runs import tiny_args  # noqa: E402
+
 from formation_env.training.ppo import Args, make_env, train, validate_args  # noqa: E402
 
 torch.set_num_threads(1)
@@ -20,24 +21,8 @@ torch.set_num_threads(1)
 
 def tiny_v1_args(tmp_path: Path, **changes: object) -> Args:
     """A run of a few seconds on Star6-v1: 4 swarms of 6 robots, 16-step rollouts."""
-    base = Args(
-        task="Star6-v1",
-        total_timesteps=768,
-        seed=5,
-        out=str(tmp_path),
-        run_name="tiny",
-        num_swarms=4,
-        train_max_cycles=24,
-        n_steps=16,
-        batch_size=192,
-        n_epochs=2,
-        eval_freq=0,
-        checkpoint_freq=0,
-        progress_bar=False,
-        tensorboard=False,
-        anneal_lr=False,
-    )
-    return dataclasses.replace(base, **changes)
+    v1 = {"task": "Star6-v1", "total_timesteps": 768, "seed": 5, "batch_size": 192}
+    return tiny_args(tmp_path, **{**v1, **changes})
 
 
 def _inner(venv: object) -> object:
