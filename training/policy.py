@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from formation_env.training.inference import forward_in_fixed_chunks
+
 __all__ = [
     "NORMALIZATION_MEMBER",
     "EXTRA_FEATURES",
@@ -342,7 +344,9 @@ class PPOPolicy:
     def act_batch(self, obs: NDArray[Any]) -> NDArray[np.float32]:
         """Actions ``(..., 2)`` for raw per-robot observations ``(..., OBS_DIM)``.
 
-        Every robot of every swarm goes through the shared actor in one forward pass.
+        Every robot of every swarm goes through the shared actor, in blocks of one fixed
+        height (:func:`~formation_env.training.inference.forward_in_fixed_chunks`), so that a
+        robot's action does not depend on how many robots share the batch.
         """
         x = np.asarray(obs, dtype=np.float32)
         lead = x.shape[:-1]
@@ -352,7 +356,11 @@ class PPOPolicy:
         x = pad_state(x, self.state_dim)
         if self.normalizer is not None:
             x = self.normalizer(x)
-        actions, _ = self.model.policy.predict(x, deterministic=self.deterministic)
+
+        def predict(block: NDArray[np.float32]) -> NDArray[np.float32]:
+            return self.model.policy.predict(block, deterministic=self.deterministic)[0]
+
+        actions = forward_in_fixed_chunks(predict, x)
         return np.clip(actions, -1.0, 1.0).astype(np.float32).reshape(*lead, 2)
 
     def act(self, observations: Any) -> Any:

@@ -6,8 +6,9 @@
 
 Actions are deterministic: the mean of the module's Gaussian (the first half of its
 ``action_dist_inputs``), clipped to [-1, 1] as the env runners clip them (``clip_actions``).
-The module acts on each robot's local observation, so one forward pass serves every robot of
-every swarm, and the policy implements the harness's batched protocol (all seeds at once).
+The module acts on each robot's local observation, so one shared forward (in blocks of one
+fixed height, see :mod:`formation_env.training.inference`) serves every robot of every
+swarm, and the policy implements the harness's batched protocol (all seeds at once).
 Only the RLModule is loaded (no Ray, no env runners): evaluation starts in a second.
 """
 
@@ -22,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_env.baselines.policies import ArrayPolicy
+from formation_env.training.inference import forward_in_fixed_chunks
 
 __all__ = ["RLlibPolicy", "module_path", "check_rllib_checkpoint"]
 
@@ -84,9 +86,12 @@ class RLlibPolicy(ArrayPolicy):
         import torch
 
         B, N, D = obs.shape
-        flat = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32).reshape(B * N, D))
-        with torch.no_grad():
-            out = self.module.forward_inference({"obs": flat})
-        inputs = out["action_dist_inputs"].numpy()
+
+        def dist_inputs(block: NDArray[np.float32]) -> NDArray[np.float32]:
+            with torch.no_grad():
+                out = self.module.forward_inference({"obs": torch.from_numpy(block)})
+            return out["action_dist_inputs"].numpy()
+
+        inputs = forward_in_fixed_chunks(dist_inputs, np.reshape(obs, (B * N, D)))
         mean = inputs[:, : inputs.shape[1] // 2]
         return np.clip(mean, -1.0, 1.0).astype(np.float32).reshape(B, N, -1)
