@@ -178,64 +178,109 @@ def check_shape_fits(shape: Any, config: TaskConfig) -> Any:
     return shape
 
 
-#: seconds between the frame poses at which a schedule's targets are checked against the arena
+#: seconds between the frame poses at which the shape-frame image of the arena is sampled
+#: for the closest-point grid (:func:`_shape_frame_reach`; coverage only, not a check)
 _FIT_CHECK_STEP = 0.25
+#: the largest half-size of that grid, in arena half-sizes (1024 cells a side, ~100 MB):
+#: a robot outside it takes the full search, so a bound costs speed, never correctness
+_GRID_HALF_MAX = 4.0
 
 
 def check_schedule_fits(shapes: Sequence[Any], config: TaskConfig) -> None:
-    """Refuse a schedule whose targets leave the arena at some time of the episode, or
-    shrink below what the swarm can form (:func:`check_shape_fits` for a moving target).
+    """Refuse a schedule that the episode cannot run as given, naming the time and the
+    numbers: a ``shape_index`` or ``pose_fn`` whose answer is not valid at some time
+    (:meth:`FormationSchedule.index_at`, :meth:`FrameMotion.pose`), a target that leaves
+    the arena (less the static tasks' margin) or shrinks below what the swarm can form
+    (:func:`check_shape_fits` for a moving target), or a curve that moves faster than the
+    ``frame_velocity`` observation's bound (it would be clipped silently).
 
-    Every shape is checked at every frame pose of the episode (sampled every
-    :data:`_FIT_CHECK_STEP` s), whether or not it is the target then: a conservative test,
-    and one that does not depend on how the schedule switches.
+    Why it is exact: the core evaluates a schedule only at its swarms' step times k·dt,
+    k = 0 .. ``max_cycles`` (:func:`~formation_env.task.schedule.step_times`), and every
+    one of them is checked, so no motion, however fast, slips between the samples. At
+    each, the curve's reach and speed are maximised over its convex hull
+    (:class:`~formation_env.task.schedule.CurveHull`), exact up to the curve's sampling
+    (half an arc between 4096 samples, added, so the check never accepts a curve that
+    leaves). Every shape is checked at every pose, whether or not it is the target then: a
+    conservative test, and one that does not depend on how the schedule switches. The
+    poses are taken in chunks (:data:`~formation_env.task.schedule.STEP_CHUNK`), so the
+    memory does not grow with the episode's length; the time does, about 1 s per 10⁶
+    steps of a moving target.
     """
+    from formation_env.task.schedule import curve_hull, curve_reach, curve_speed, step_times
+
     schedule = config.schedule
     a = config.arena_half_size
     margin = ARENA_MARGIN_D_DES * config.d_des
-    times = np.arange(0.0, config.episode_seconds + _FIT_CHECK_STEP, _FIT_CHECK_STEP)
-    pose = schedule.pose_at(times)
     least = max(config.d_des, config.curve_tolerance)
-    for shape in shapes:
-        if schedule.motion is None:
+    if schedule.motion is None:
+        for shape in shapes:
             check_shape_fits(shape, config)
+    else:  # the bound of the frame_velocity observation (a moving task has that field)
+        fastest = float(obs_bounds(config)[1][OBS_INDEX["frame_velocity"].start])
+    hulls = [] if schedule.motion is None else [curve_hull(shape) for shape in shapes]
+    for times in step_times(config.max_cycles, config.dt):
+        if schedule.shape_index is not None:
+            schedule.index_at(times)  # refuses a bad index at the first time it occurs
+        if schedule.motion is None:
             continue
-        framed = FramedShape(shape, pose.center[:, None, :], pose.angle[:, None],
-                             pose.scale[:, None])  # fmt: skip
-        pts = framed.sample(256)  # (T, 256, 2)
-        reach = np.max(np.abs(pts), axis=(1, 2))  # (T,)
-        worst = int(np.argmax(reach))
-        if reach[worst] > a - margin:
-            raise ValueError(
-                f"shape {shape.name!r} of the schedule reaches {reach[worst]:.4g} from the "
-                f"origin at t = {times[worst]:g} s, outside the arena [-{a:g}, {a:g}]² less a "
-                f"margin of {margin:g}: shorten the path, shrink the scale or enlarge the arena"
-            )
-        smallest = float(np.min(pose.scale)) * float(shape.size)
-        if smallest < least:
-            raise ValueError(
-                f"shape {shape.name!r} of the schedule shrinks to size {smallest:.4g}, below "
-                f"max(d_des, curve_tolerance) = {least:g}: robots spaced d_des apart cannot "
-                "form it"
-            )
+        pose = schedule.pose_at(times)
+        for shape, hull in zip(shapes, hulls):
+            reach = curve_reach(hull, pose)
+            worst = int(np.argmax(reach))
+            if reach[worst] > a - margin:
+                raise ValueError(
+                    f"shape {shape.name!r} of the schedule reaches {reach[worst]:.4g} from the "
+                    f"origin at t = {times[worst]:g} s, outside the arena [-{a:g}, {a:g}]² less "
+                    f"a margin of {margin:g}: shorten the path, shrink the scale or enlarge "
+                    "the arena"
+                )
+            size = pose.scale * float(shape.size)
+            worst = int(np.argmin(size))
+            if size[worst] < least:
+                raise ValueError(
+                    f"shape {shape.name!r} of the schedule shrinks to size {size[worst]:.4g} "
+                    f"at t = {times[worst]:g} s, below max(d_des, curve_tolerance) = "
+                    f"{least:g}: robots spaced d_des apart cannot form it"
+                )
+            speed = curve_speed(hull, pose, fastest)
+            worst = int(np.argmax(speed))
+            if speed[worst] > fastest:
+                raise ValueError(
+                    f"shape {shape.name!r} of the schedule moves at {speed[worst]:.4g} units/s "
+                    f"at t = {times[worst]:g} s, faster than the frame_velocity observation's "
+                    f"bound {fastest:g}, which would clip it: slow the "
+                    "path, the turn or the scaling"
+                )
 
 
 def _shape_frame_reach(config: TaskConfig) -> float:
     """The largest coordinate of a robot in the shape frame over the episode (positions
     stay in the arena, so the corners of its image bound them), with a 5 % margin for the
-    motion between the sampled poses; the arena's half size where the image is no larger.
+    motion between the sampled poses; the arena's half size where the image is no larger,
+    and at most :data:`_GRID_HALF_MAX` arena half-sizes.
 
     Why: the fused step's closest-point grid must cover where the robots can be in the
     shape frame, or the robots outside it take the full search (several times slower).
+    The cap: a tiny scale or a far path would make the grid grow as 1/s² (gigabytes);
+    beyond it the rare robots take the full search. The poses are sampled every
+    :data:`_FIT_CHECK_STEP` s in chunks, so the memory does not grow with the episode.
     """
+    from formation_env.task.schedule import STEP_CHUNK
+
     a = config.arena_half_size
-    times = np.arange(0.0, config.episode_seconds + _FIT_CHECK_STEP, _FIT_CHECK_STEP)
-    pose = config.schedule.pose_at(times)
     corners = np.array([[a, a], [-a, a], [-a, -a], [a, -a]], dtype=np.float64)
-    framed = FramedShape(None, pose.center[:, None, :], pose.angle[:, None],
-                         pose.scale[:, None])  # fmt: skip
-    reach = float(np.max(np.abs(framed.to_shape_frame(corners[None, :, :]))))
-    return a if reach <= a * (1.0 + 1e-12) else 1.05 * reach  # the arena's own grid at rest
+    count = math.ceil((config.episode_seconds + _FIT_CHECK_STEP) / _FIT_CHECK_STEP)
+    reach = 0.0
+    for i0 in range(0, count, STEP_CHUNK):
+        # i·0.25 is exact: bit for bit np.arange(0, T + 0.25, 0.25), in pieces
+        times = np.arange(i0, min(i0 + STEP_CHUNK, count), dtype=np.float64) * _FIT_CHECK_STEP
+        pose = config.schedule.pose_at(times)
+        framed = FramedShape(None, pose.center[:, None, :], pose.angle[:, None],
+                             pose.scale[:, None])  # fmt: skip
+        reach = max(reach, float(np.max(np.abs(framed.to_shape_frame(corners[None, :, :])))))
+    if reach <= a * (1.0 + 1e-12):
+        return a  # the arena's own grid at rest
+    return min(1.05 * reach, _GRID_HALF_MAX * a)
 
 
 def _announce_compilation() -> None:
@@ -668,14 +713,20 @@ class FormationCore:
         that does not move or switch (the view of the drawings)."""
         if not self._dynamic:
             return None
-        times = np.arange(0.0, self.config.episode_seconds + 1.0, 1.0)
-        pose = self.schedule.pose_at(times)
-        pts = [
-            FramedShape(s, pose.center[:, None, :], pose.angle[:, None], pose.scale[:, None])
-            .sample(90).reshape(-1, 2)
-            for s in self._plan
-        ]  # fmt: skip
-        return np.concatenate(pts, axis=0)
+        from formation_env.task.schedule import STEP_CHUNK
+
+        # the corners of the box of the framed curves (a view needs no more), poses every
+        # second taken in chunks, so the memory does not grow with the episode
+        count = math.ceil(self.config.episode_seconds + 1.0)  # np.arange's count
+        lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+        for i0 in range(0, count, STEP_CHUNK // 128):
+            times = np.arange(i0, min(i0 + STEP_CHUNK // 128, count), dtype=np.float64)
+            pose = self.schedule.pose_at(times)
+            for s in self._plan:
+                pts = FramedShape(s, pose.center[:, None, :], pose.angle[:, None],
+                                  pose.scale[:, None]).sample(90).reshape(-1, 2)  # fmt: skip
+                lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
+        return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
 
     def _framed(self, shape: Any, rows: Any) -> FramedShape:
         """``shape`` under the frame poses of the swarms ``rows``, shaped to broadcast

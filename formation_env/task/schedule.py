@@ -22,7 +22,7 @@ functions for the environments to pickle.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -122,6 +122,57 @@ def _real(name: str, value: Any, *, positive: bool = False, nonneg: bool = False
     return v
 
 
+#: the shape of each field of a :class:`FramePose` for T times (``None`` stands for T)
+_POSE_SHAPES: dict[str, tuple[int | None, ...]] = {
+    "center": (None, 2),
+    "angle": (None,),
+    "scale": (None,),
+    "velocity": (None, 2),
+    "angular_rate": (None,),
+    "scale_rate": (None,),
+}
+
+
+def _checked_pose(out: Any, t: NDArray[np.float64]) -> FramePose:
+    """``pose_fn``'s answer for the times ``t (T,)`` as a :class:`FramePose`, or a
+    ``ValueError`` naming the field, the time and the value.
+
+    Why every field and every time: the centre, angle and scale place the target, and the
+    rates are fed forward into the observation, so a NaN in any of them (or an array of
+    the wrong shape, which numpy would broadcast or fail on far from here) would give NaN
+    or quietly wrong observations and rewards.
+    """
+    n = t.size
+    if not isinstance(out, tuple) or len(out) != len(FramePose._fields):
+        raise ValueError(
+            f"pose_fn must return a FramePose (six arrays: {', '.join(FramePose._fields)}), "
+            f"got {type(out).__name__}"
+        )
+    fields = []
+    for name, value in zip(FramePose._fields, out):
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"pose_fn returned a non-numeric {name}: {value!r}") from exc
+        want = tuple(n if d is None else d for d in _POSE_SHAPES[name])
+        if arr.shape != want:
+            raise ValueError(
+                f"pose_fn returned {name} of shape {arr.shape} for {n} times, want {want}"
+            )
+        bad = ~np.isfinite(arr.reshape(n, -1)).all(axis=1)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(
+                f"pose_fn returned a non-finite {name} {arr[i].tolist()} at t = {t[i]:g} s"
+            )
+        fields.append(arr)
+    pose = FramePose(*fields)
+    if not np.all(pose.scale > 0.0):
+        i = int(np.argmin(pose.scale))
+        raise ValueError(f"pose_fn returned a scale {pose.scale[i]:g} <= 0 at t = {t[i]:g} s")
+    return pose
+
+
 @dataclass(frozen=True)
 class FrameMotion:
     """The pose of the shape frame over time.
@@ -157,11 +208,30 @@ class FrameMotion:
             pts = _check_pairs("waypoints", self.waypoints)
             if len(pts) < 3:
                 raise ValueError(f"a closed path needs at least 3 waypoints, got {len(pts)}")
+            closed = np.asarray(pts + pts[:1])
+            repeat = np.nonzero(np.all(closed[1:] == closed[:-1], axis=1))[0]
+            if repeat.size:
+                # a zero chord has no knot of its own in the spline (and the path closes
+                # itself: the last waypoint must not repeat the first)
+                i = int(repeat[0])
+                j = (i + 1) % len(pts)
+                raise ValueError(
+                    f"waypoints {i} and {j} are the same point {pts[i]}: give each waypoint "
+                    "once (the path closes itself from the last back to the first)"
+                )
             set_(self, "waypoints", pts)
         set_(self, "speed", _real("speed", self.speed, nonneg=True))
+        if self.waypoints is None and self.speed != 0.0 and self.pose_fn is None:
+            # a speed with no path would be ignored: the frame would stay put silently
+            raise ValueError(
+                f"speed={self.speed:g} needs waypoints (a path to run along), got waypoints=None"
+            )
         set_(self, "angle", _real("angle", self.angle))
         set_(self, "rotation_rate", _real("rotation_rate", self.rotation_rate))
-        lo, hi = (_real("scale_range", v, positive=True) for v in self.scale_range)
+        rng = self.scale_range
+        if isinstance(rng, (str, bytes)) or not isinstance(rng, Sequence) or len(rng) != 2:
+            raise ValueError(f"scale_range must be a pair (low, high), got {rng!r}")
+        lo, hi = (_real("scale_range", v, positive=True) for v in rng)
         if lo > hi:
             raise ValueError(f"scale_range must be (low, high) with low <= high, got {(lo, hi)}")
         set_(self, "scale_range", (lo, hi))
@@ -180,15 +250,7 @@ class FrameMotion:
         """The frame's pose and rates at ``times`` (seconds), each ``(T, ...)``."""
         t = np.atleast_1d(np.asarray(times, dtype=np.float64))
         if self.pose_fn is not None:
-            out = FramePose(*(np.asarray(a, dtype=np.float64) for a in self.pose_fn(t)))
-            if out.center.shape != (t.size, 2) or out.scale.shape != (t.size,):
-                raise ValueError(
-                    f"pose_fn must return centers (T, 2) and angles/scales (T,) for T = "
-                    f"{t.size} times, got centers {out.center.shape}, scales {out.scale.shape}"
-                )
-            if not np.all(out.scale > 0):
-                raise ValueError(f"pose_fn returned a scale <= 0: {out.scale.min():g}")
-            return out
+            return _checked_pose(self.pose_fn(t), t)
         n = t.size
         path = self._path()
         if path is None or self.speed == 0.0:
@@ -242,7 +304,10 @@ class FormationSchedule:
         set_(self, "shapes", tuple(shapes))
         if self.shape_index is not None and not callable(self.shape_index):
             raise ValueError("shape_index must be a callable times -> index into shapes")
-        times = tuple(_real("switch time", t, nonneg=True) for t in self.switch_times)
+        raw = self.switch_times
+        if isinstance(raw, (str, bytes)) or not isinstance(raw, Sequence):
+            raise ValueError(f"switch_times must be a sequence of seconds, got {raw!r}")
+        times = tuple(_real("switch time", t, nonneg=True) for t in raw)
         if self.shape_index is None and len(times) != len(shapes) - 1:
             raise ValueError(
                 f"{len(shapes)} shapes need {len(shapes) - 1} switch times, got {len(times)}"
@@ -282,16 +347,43 @@ class FormationSchedule:
         """
         t = np.atleast_1d(np.asarray(times, dtype=np.float64))
         if self.shape_index is not None:
-            k = np.asarray(self.shape_index(t)).astype(np.int64).reshape(t.shape)
-            if k.size and (k.min() < 0 or k.max() >= len(self.shapes)):
-                raise ValueError(
-                    f"shape_index returned {int(k.min())}..{int(k.max())}, outside the "
-                    f"{len(self.shapes)} shapes"
-                )
-            return k
+            return self._checked_index(self.shape_index(t), t)
         return np.searchsorted(np.asarray(self.switch_times), t + 1e-9, side="right").astype(
             np.int64
         )
+
+    def _checked_index(self, value: Any, t: NDArray[np.float64]) -> NDArray[np.int64]:
+        """``shape_index``'s answer for the times ``t (T,)``: integers into :attr:`shapes`,
+        or a ``ValueError`` naming the time and the value.
+
+        Why not a cast: ``astype(int)`` would truncate 0.9 to 0 and turn NaN into an
+        arbitrary index, a target the schedule never asked for.
+        """
+        k = np.asarray(value)
+        if k.shape != t.shape:
+            raise ValueError(
+                f"shape_index returned shape {k.shape} for {t.size} times, want {t.shape}"
+            )
+        if k.dtype == np.bool_ or not np.issubdtype(k.dtype, np.number):
+            raise ValueError(f"shape_index must return integers, got dtype {k.dtype}")
+        if not np.issubdtype(k.dtype, np.integer):
+            kf = k.astype(np.float64)
+            bad = ~np.isfinite(kf) | (kf != np.round(kf))
+            if bad.any():
+                i = int(np.argmax(bad))
+                raise ValueError(
+                    f"shape_index returned {kf[i].item()!r} at t = {t[i]:g} s: not an integer "
+                    f"index into the {len(self.shapes)} shapes"
+                )
+            k = kf
+        out_of_range = (k < 0) | (k >= len(self.shapes))
+        if out_of_range.any():
+            i = int(np.argmax(out_of_range))
+            raise ValueError(
+                f"shape_index returned {k[i].item()!r} at t = {t[i]:g} s, outside the "
+                f"{len(self.shapes)} shapes (0..{len(self.shapes) - 1})"
+            )
+        return k.astype(np.int64)
 
     def pose_at(self, times: ArrayLike) -> FramePose:
         """The frame's pose and rates at ``times`` (identity at rest without a motion)."""
@@ -426,3 +518,139 @@ class FramedShape:
             [self.v[..., 0] - self.w * dy + k * dx, self.v[..., 1] + self.w * dx + k * dy],
             axis=-1,
         )
+
+
+# ---------------------------------------------------------------------- checking a schedule
+#: poses evaluated at once when a whole episode is checked: memory stays bounded (a few MB)
+#: however long the episode
+STEP_CHUNK = 1 << 16
+
+#: points on a shape's curve whose convex hull stands for the curve in the checks below
+_HULL_SAMPLES = 4096
+
+
+def step_times(
+    max_cycles: int, dt: float, chunk: int = STEP_CHUNK
+) -> Iterator[NDArray[np.float64]]:
+    """Every time at which an episode evaluates its schedule, ``k·dt`` for k = 0 ..
+    ``max_cycles``, in chunks of at most ``chunk``.
+
+    Why these times: a swarm's clock is its integer step count, and the core evaluates the
+    target at ``steps * dt`` only (the reset at k = 0, each step's end up to the
+    truncation at ``max_cycles``), so a check over them is exact for the episode, however
+    fast the motion; the chunks keep its memory independent of the episode's length.
+    The values are bit for bit those of the core (a float64 step count times dt).
+    """
+    for k0 in range(0, int(max_cycles) + 1, chunk):
+        k1 = min(k0 + chunk, int(max_cycles) + 1)
+        yield np.arange(k0, k1, dtype=np.float64) * dt
+
+
+class CurveHull(NamedTuple):
+    """The convex hull of a shape's curve, for exact extreme values under any frame pose.
+
+    Why a hull: the quantities the schedule is checked on (a coordinate of a curve point,
+    the speed of a material point ``|ċ + (ṡ·I + s·φ̇·J)·R(φ)·p|``) are convex in the
+    shape-frame point p, so their largest value over the curve is taken at a vertex of the
+    hull of its samples; a vertex is found by a binary search over the edge normals, so a
+    pose costs O(log V) instead of one evaluation per curve point.
+
+    Attributes:
+        vertices: ``(V, 2)`` counter-clockwise, in the shape's frame.
+        normal_angles: ``(V,)`` the outward normal angle of edge i (vertex i to i + 1),
+            increasing from ``normal_angles[0]`` over one turn.
+        radius: the largest ``|p|`` on the curve samples.
+        slack: how far the curve can get beyond its samples in any direction (half the
+            largest arc between two samples, in the shape's units): every bound below
+            adds ``s·slack``.
+    """
+
+    vertices: NDArray[np.float64]
+    normal_angles: NDArray[np.float64]
+    radius: float
+    slack: float
+
+
+def curve_hull(shape: Any, n: int = _HULL_SAMPLES) -> CurveHull:
+    """The :class:`CurveHull` of ``shape``'s curve sampled at ``n`` equal parameter steps.
+
+    A linear function of the point is 1-Lipschitz along the arc, so its largest value on
+    the curve exceeds that on the samples by at most half the longest arc between two
+    samples (:attr:`CurveHull.slack`): the bounds are exact to that.
+    """
+    from scipy.spatial import ConvexHull
+
+    theta = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    pts = np.asarray(shape.efd(theta), dtype=np.float64)
+    try:
+        arc = np.asarray(shape.arc_length(theta), dtype=np.float64)
+        gaps = np.diff(np.concatenate([arc, [float(shape.perimeter)]]))
+        longest = float(np.max(np.mod(gaps, float(shape.perimeter))))
+    except AttributeError:  # a shape without an arc table: the chords, a close lower bound
+        longest = 1.01 * float(np.max(np.linalg.norm(np.roll(pts, -1, 0) - pts, axis=1)))
+    v = pts[ConvexHull(pts).vertices]  # counter-clockwise in 2-D
+    edge = np.roll(v, -1, axis=0) - v
+    normal = np.arctan2(edge[:, 1], edge[:, 0]) - 0.5 * np.pi
+    normal = normal[0] + np.mod(normal - normal[0], 2.0 * np.pi)
+    normal[1:] = np.maximum.accumulate(normal[1:])  # rounding only: one turn, increasing
+    radius = float(np.max(np.linalg.norm(pts, axis=1)))
+    return CurveHull(v, normal, radius, 0.5 * longest)
+
+
+def support(hull: CurveHull, alpha: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``max_p p·(cos α, sin α)`` over the hull's vertices, for angles ``alpha (...)``.
+
+    Vertex i is the farthest in the directions between the normals of edges i − 1 and i;
+    its neighbours are evaluated too, so rounding at an edge normal cannot pick a wrong
+    vertex (the true one is among the three).
+    """
+    g = hull.normal_angles
+    a = g[0] + np.mod(alpha - g[0], 2.0 * np.pi)
+    i = np.searchsorted(g, a, side="left")
+    v = hull.vertices
+    n = len(v)
+    c, s = np.cos(alpha), np.sin(alpha)
+    best = np.full(np.shape(alpha), -np.inf)
+    for d in (-1, 0, 1):
+        p = v[(i + d) % n]
+        best = np.maximum(best, p[..., 0] * c + p[..., 1] * s)
+    return best
+
+
+def curve_reach(hull: CurveHull, pose: FramePose) -> NDArray[np.float64]:
+    """``max |x|_∞`` over the framed curve ``c + s·R(φ)·p`` at each pose, ``(T,)``.
+
+    The largest coordinate in the direction u is ``u·c + s·h(R(φ)ᵀu)`` with h the
+    support function of the curve, for u = ±e_x, ±e_y (R(φ)ᵀu has the angle β − φ).
+    Exact for the curve to within ``s·slack``, which is added: never an underestimate.
+    """
+    best = np.full(pose.scale.shape, -np.inf)
+    for beta, coord, sign in ((0.0, 0, 1.0), (0.5, 1, 1.0), (1.0, 0, -1.0), (1.5, 1, -1.0)):
+        h = support(hull, beta * np.pi - pose.angle)
+        best = np.maximum(best, sign * pose.center[:, coord] + pose.scale * h)
+    return best + pose.scale * hull.slack
+
+
+def curve_speed(hull: CurveHull, pose: FramePose, limit: float) -> NDArray[np.float64]:
+    """The largest speed of a material point of the framed curve at each pose, ``(T,)``:
+    ``max_p |ċ + (ṡ·I + s·φ̇·J)·R(φ)·p|``, the ``frame_velocity`` observation at the curve
+    (never an underestimate: ``slack`` times the linear part's norm is added).
+
+    The triangle inequality ``|ċ| + k·radius`` (k = |ṡ·I + s·φ̇·J|) bounds it cheaply; the
+    poses where that bound exceeds ``limit`` are evaluated exactly over the hull's
+    vertices, so the answer is exact wherever it matters and O(1) a pose elsewhere.
+    """
+    k = np.hypot(pose.scale_rate, pose.scale * pose.angular_rate)
+    out = np.hypot(pose.velocity[:, 0], pose.velocity[:, 1]) + k * (hull.radius + hull.slack)
+    v = hull.vertices
+    rows = np.nonzero(out > limit)[0]
+    for j0 in range(0, rows.size, 256):  # (256, V) at a time: bounded memory
+        j = rows[j0 : j0 + 256]
+        c, s = np.cos(pose.angle[j])[:, None], np.sin(pose.angle[j])[:, None]
+        x = c * v[None, :, 0] - s * v[None, :, 1]  # R(φ)·p
+        y = s * v[None, :, 0] + c * v[None, :, 1]
+        ds, w = pose.scale_rate[j, None], (pose.scale * pose.angular_rate)[j, None]
+        vx = pose.velocity[j, 0, None] + ds * x - w * y
+        vy = pose.velocity[j, 1, None] + ds * y + w * x
+        out[j] = np.max(np.hypot(vx, vy), axis=1) + k[j] * hull.slack
+    return out
