@@ -17,9 +17,16 @@ from typing import Any
 import numpy as np
 
 from formation_env.shapes.efd import resample_by_arc_length
-from formation_env.shapes.shape import Shape
+from formation_env.shapes.shape import MAX_HARMONICS, Shape
 
-__all__ = ["get_shape", "list_shapes", "load_shape", "random_shape", "shape_builders"]
+__all__ = [
+    "check_random_shape_params",
+    "get_shape",
+    "list_shapes",
+    "load_shape",
+    "random_shape",
+    "shape_builders",
+]
 
 _CONTOUR_POINTS = 1024
 
@@ -252,6 +259,34 @@ def _load_file(path: str, params: dict[str, Any]) -> Shape:
     return shape
 
 
+def check_random_shape_params(n_harmonics: Any, roughness: Any) -> tuple[int, float]:
+    """``(n_harmonics, roughness)`` of :func:`random_shape`, checked, as ``(int, float)``.
+
+    Why a separate check: a value out of range made every draw fail inside the retry
+    loop, which then blamed the roughness after 50 draws; a :class:`ShapePool` only draws
+    on first use, so it accepted such values until an episode needed a shape.
+
+    Raises:
+        ValueError: ``n_harmonics`` not an integer in ``1 .. MAX_HARMONICS`` (1 gives the
+            unit circle), or ``roughness`` not a number in the open interval (0, 1).
+    """
+    if (
+        isinstance(n_harmonics, bool)
+        or not isinstance(n_harmonics, (int, np.integer))
+        or not 1 <= n_harmonics <= MAX_HARMONICS
+    ):
+        raise ValueError(
+            f"n_harmonics must be an integer in 1..{MAX_HARMONICS}, got {n_harmonics!r}"
+        )
+    if (
+        isinstance(roughness, bool)
+        or not isinstance(roughness, (int, float, np.integer, np.floating))
+        or not 0.0 < float(roughness) < 1.0
+    ):
+        raise ValueError(f"roughness must be a number in (0, 1), got {roughness!r}")
+    return int(n_harmonics), float(roughness)
+
+
 def random_shape(
     rng: np.random.Generator, n_harmonics: int = 7, roughness: float = 0.25, max_tries: int = 50
 ) -> Shape:
@@ -264,8 +299,7 @@ def random_shape(
     """
     if not isinstance(rng, np.random.Generator):
         raise ValueError("rng must be a numpy.random.Generator (e.g. env.np_random)")
-    if not 0 < roughness < 1:
-        raise ValueError(f"roughness must be in (0, 1), got {roughness}")
+    n_harmonics, roughness = check_random_shape_params(n_harmonics, roughness)
     k = np.arange(2, n_harmonics + 1)
     phi = np.linspace(0.0, 2.0 * np.pi, _CONTOUR_POINTS, endpoint=False)
     for _ in range(max_tries):

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from formation_env.shapes.library import random_shape
+from formation_env.shapes.library import check_random_shape_params, random_shape
 from formation_env.shapes.shape import Shape
 
 __all__ = ["DEFAULT_POOL_SIZE", "ShapePool", "default_pool", "sample_from_default_pool"]
@@ -34,8 +34,12 @@ class ShapePool:
     Args:
         size: number of shapes (≥ 1).
         seed: the pool's seed; shape ``i`` comes from ``default_rng([seed, i])``.
-        n_harmonics: harmonics of each shape (as :func:`random_shape`).
-        roughness: radial roughness (as :func:`random_shape`).
+        n_harmonics: harmonics of each shape (as :func:`random_shape`), an integer in
+            ``1 .. MAX_HARMONICS``.
+        roughness: radial roughness (as :func:`random_shape`), in (0, 1).
+
+    Raises:
+        ValueError: a parameter out of range, at construction.
 
     ``pool(rng)`` draws one index from ``rng`` and returns that shape: use the pool as a
     ``shape_sampler``. It pickles as its parameters (an unpickled pool rebuilds lazily).
@@ -55,8 +59,8 @@ class ShapePool:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
         self.size = int(size)
         self.seed = int(seed)
-        self.n_harmonics = int(n_harmonics)
-        self.roughness = float(roughness)
+        # checked here, not at the first draw: a pool is built long before it is drawn from
+        self.n_harmonics, self.roughness = check_random_shape_params(n_harmonics, roughness)
         self._shapes: dict[int, Shape] = {}
         self._lock = threading.Lock()
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from functools import cached_property
 from typing import Any
 
@@ -148,8 +149,12 @@ class Shape:
             )
         if n_harmonics > MAX_HARMONICS:
             raise ValueError(f"n_harmonics must be <= {MAX_HARMONICS}, got {n_harmonics}")
-        if not (math.isfinite(harmonic_tol) and harmonic_tol >= 0):
-            raise ValueError(f"harmonic_tol must be finite and >= 0, got {harmonic_tol}")
+        if (
+            isinstance(harmonic_tol, bool)
+            or not isinstance(harmonic_tol, (int, float, np.integer, np.floating))
+            or not (math.isfinite(harmonic_tol) and harmonic_tol >= 0)
+        ):
+            raise ValueError(f"harmonic_tol must be a finite number >= 0, got {harmonic_tol!r}")
         a0, c0, coeffs = fit_efd(pts, int(n_harmonics), DEFAULT_RESAMPLE)
         size = 0.5 * float(np.linalg.norm(np.ptp(pts, axis=0)))
         amp = np.sqrt((coeffs**2).sum(axis=1))
@@ -160,7 +165,13 @@ class Shape:
     def from_file(
         cls, path: str | os.PathLike[str], n_harmonics: int = 7, *, name: str | None = None
     ) -> Shape:
-        """Read a contour (x, y per row) from ``.csv``, ``.npy`` or whitespace text."""
+        """Read a contour (x, y per row) from ``.csv``, ``.npy`` or whitespace text.
+
+        Text files may start with a UTF-8 byte-order mark (Excel's "CSV UTF-8") and one
+        header row whose fields are all non-numeric (``x,y``); ``#`` starts a comment.
+        Any other row that is not two numbers is refused with its line number, never
+        skipped: dropping a data row would quietly give another shape.
+        """
         path = os.fspath(path)
         if not os.path.isfile(path):
             raise ValueError(f"contour file not found: {path}")
@@ -360,16 +371,64 @@ def _rebuild(a0: float, c0: float, coeffs: np.ndarray, name: str) -> Shape:
     return Shape(a0, c0, coeffs, name=name, _checked=True)
 
 
-def _read_text(path: str, delimiter: str | None) -> np.ndarray:
+#: a header field: a column name (letters first, no decimal point), optionally quoted
+_LABEL = re.compile(r"""^["']?[A-Za-z_][A-Za-z0-9_ ()\[\]/-]*["']?$""")
+
+
+def _is_number(text: str) -> bool:
     try:
-        return np.loadtxt(path, delimiter=delimiter, ndmin=2)
-    except ValueError:  # a header row
-        return np.loadtxt(path, delimiter=delimiter, ndmin=2, skiprows=1)
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _read_text(path: str, delimiter: str | None) -> np.ndarray:
+    """The ``(M, 2)`` rows of a text contour, read line by line.
+
+    Why not ``np.loadtxt`` with a retry: a failed parse says nothing about *which* row is
+    not data, and retrying without the first row turned a byte-order mark or a typo there
+    into a silently dropped point. Here a header is recognised by what it is (the first
+    row, every field non-numeric) and everything else must be exactly two finite numbers.
+    """
+    with open(path, encoding="utf-8-sig") as f:  # utf-8-sig: strips a byte-order mark
+        lines = f.read().splitlines()
+    sep = "a comma" if delimiter == "," else "whitespace"
+    rows: list[tuple[float, float]] = []
+    seen_content = False
+    for lineno, line in enumerate(lines, start=1):
+        text = line.split("#", 1)[0].strip()
+        if not text:
+            continue
+        fields = [t.strip() for t in (text.split(delimiter) if delimiter else text.split())]
+        if not seen_content:
+            seen_content = True
+            if all(_LABEL.match(t) and not _is_number(t) for t in fields):
+                continue  # a header row such as "x,y"
+        if len(fields) != 2 or not all(_is_number(t) for t in fields):
+            raise ValueError(
+                f"line {lineno} is not two numbers (x, y) separated by {sep}: {line.strip()!r}"
+            )
+        x, y = float(fields[0]), float(fields[1])
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"line {lineno} has a NaN or infinite coordinate: {line.strip()!r}")
+        rows.append((x, y))
+    if not rows:
+        raise ValueError("no (x, y) rows")
+    return np.array(rows, dtype=np.float64)
+
+
+def _scalar(name: str, value: object) -> float:
+    """One finite real number (a one-element array is not a scalar: say so, not TypeError)."""
+    arr = check_finite_array(name, value)
+    if arr.ndim != 0:
+        raise ValueError(f"{name} must be a single number, got an array of shape {arr.shape}")
+    return float(arr)
 
 
 def _check_efd(a0: float, c0: float, coeffs: np.ndarray) -> tuple[float, float, np.ndarray]:
-    a0 = float(check_finite_array("a0", a0))
-    c0 = float(check_finite_array("c0", c0))
+    a0 = _scalar("a0", a0)
+    c0 = _scalar("c0", c0)
     co = check_finite_array("coeffs", coeffs)
     if co.ndim != 2 or co.shape[1] != 4:
         raise ValueError(f"coeffs must have shape (n, 4) = [a_k, b_k, c_k, d_k], got {co.shape}")

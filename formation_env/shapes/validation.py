@@ -24,10 +24,29 @@ __all__ = [
 MIN_POINTS = 8
 
 
+#: array kinds read as real numbers: signed and unsigned integers, floats, and objects
+#: (a list mixing Python and numpy numbers); complex, bool and text are refused
+_REAL_KINDS = frozenset("iufO")
+
+
 def check_finite_array(name: str, value: object, shape_tail: tuple[int, ...] = ()) -> np.ndarray:
-    """Return ``value`` as a float64 array, raising ``ValueError`` on NaN, inf or bad shape."""
+    """Return ``value`` as a float64 array, raising ``ValueError`` on NaN, inf or bad shape.
+
+    Complex, boolean and text arrays are refused rather than cast: numpy would drop the
+    imaginary part (a complex contour would silently become its real projection), read
+    booleans as 0/1 and parse numeric strings, each a quietly different curve.
+    """
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a numeric array, got {type(value).__name__}") from exc
+    if raw.dtype.kind not in _REAL_KINDS:
+        raise ValueError(
+            f"{name} must be a numeric array of real numbers, got dtype {raw.dtype} "
+            f"(complex, boolean and text values are not cast)"
+        )
+    try:
+        arr = np.asarray(raw, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be a numeric array, got {type(value).__name__}") from exc
     if shape_tail and (arr.ndim < len(shape_tail) or arr.shape[-len(shape_tail) :] != shape_tail):
