@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -25,7 +26,8 @@ import numpy as np
 
 from formation_env.limits import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
 from formation_env.task.schedule import FormationSchedule
-from formation_env.task.spacing import SPACINGS
+from formation_env.task.spacing import SPACINGS, check_spacing_fits
+from formation_env.task.success import CHAIN_TOLERANCE, MIN_PAIR_DISTANCE
 
 if TYPE_CHECKING:
     from formation_env.shapes import Shape
@@ -51,6 +53,8 @@ MIN_SENSING_FACTOR: float = 1.5
 MAX_LENGTH: float = 1e30
 #: largest reward weight accepted (a larger one can overflow the float64 reward)
 MAX_REWARD_WEIGHT: float = 1e30
+#: the default target (a config with a schedule must leave ``shape`` at it)
+_DEFAULT_SHAPE = "star"
 
 
 def _check_distinct(points: np.ndarray) -> None:
@@ -61,6 +65,31 @@ def _check_distinct(points: np.ndarray) -> None:
         which = np.nonzero(inverse.reshape(-1) == dup)[0].tolist()
         raise ValueError(
             f"spawn positions of robots {which} are identical: {tuple(uniq[dup].tolist())}"
+        )
+
+
+def _check_spread(points: np.ndarray) -> None:
+    """Refuse start positions closer than the success criterion's minimum pair distance.
+
+    Why: the closest approach counts from the reset, so two robots started closer than
+    :data:`~formation_env.task.success.MIN_PAIR_DISTANCE` make every episode a failure,
+    whatever the policy does. (Robots may start in contact above that distance: the
+    collision and proximity terms are tested that way.)
+    """
+    if len(points) < 2:
+        return
+    from scipy.spatial import cKDTree  # scipy only where fixed starts are given
+
+    dist, idx = cKDTree(points).query(points, k=2)
+    i = int(np.argmin(dist[:, 1]))
+    d = float(dist[i, 1])
+    if d < MIN_PAIR_DISTANCE:
+        a, b = sorted((i, int(idx[i, 1])))
+        raise ValueError(
+            f"spawn positions of robots {a} and {b} are {d:.4g} apart, closer than the "
+            f"{MIN_PAIR_DISTANCE:g} two robots must keep for an episode to succeed (the "
+            f"closest approach counts from the start): {tuple(points[a].tolist())}, "
+            f"{tuple(points[b].tolist())}"
         )
 
 
@@ -122,7 +151,8 @@ class SpawnRegion:
     Attributes:
         low: lower-left corner ``(x, y)`` of the box.
         high: upper-right corner ``(x, y)``.
-        positions: fixed start positions, one ``(x, y)`` per robot, or ``None``.
+        positions: fixed start positions, one ``(x, y)`` per robot, or ``None``; no two
+            closer than the success criterion's minimum pair distance (0.03).
         heading: fixed start heading in radians for every robot, or ``None`` (uniform).
         min_separation: minimal start distance between robots; ``None`` means twice the
             robot radius (no overlapping bodies at the start).
@@ -154,6 +184,7 @@ class SpawnRegion:
                     f"got {self.positions!r}"
                 )
             _check_distinct(pts)
+            _check_spread(pts)
             object.__setattr__(self, "positions", tuple((float(x), float(y)) for x, y in pts))
         if self.heading is not None:
             object.__setattr__(self, "heading", _finite("spawn heading", self.heading))
@@ -266,10 +297,17 @@ class TaskConfig:
         rewards: :class:`RewardWeights`.
         schedule: a :class:`~formation_env.task.schedule.FormationSchedule` (switching
             shapes, a moving, turning and scaling frame) or ``None`` for a static target;
-            it replaces ``shape`` and needs a ``spacing`` (a formation task).
+            it replaces ``shape`` (a ``shape`` other than the default or the schedule's
+            first shape is refused: it would be ignored) and needs a ``spacing`` (a
+            formation task).
+
+    A formation task (``spacing`` set) is refused where it can never succeed: more robots
+    evenly spread than the perimeter leaves room for, or a chain longer than the curve
+    (:func:`~formation_env.task.spacing.check_spacing_fits`); its shapes are loaded for
+    that check (cached, so the environment reuses them).
     """
 
-    shape: Any = "star"
+    shape: Any = _DEFAULT_SHAPE
     shape_sampler: Callable[[np.random.Generator], Shape] | None = None
     n_robots: int = 6
     dynamics: str = "unicycle"
@@ -308,6 +346,15 @@ class TaskConfig:
                 raise ValueError("pass a schedule or a shape_sampler, not both")
             if self.spacing is None:
                 raise ValueError("a schedule needs a spacing ('even' or 'fixed'): a formation task")
+            if not (
+                _same_spec(self.shape, _DEFAULT_SHAPE)
+                or _same_spec(self.shape, self.schedule.shapes[0])
+            ):
+                raise ValueError(
+                    f"pass a shape or a schedule, not both: the schedule's shapes "
+                    f"{list(_label(x) for x in self.schedule.shapes)} are the targets, so "
+                    f"shape={_label(self.shape)!r} would be ignored"
+                )
         n = self.n_robots
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n_robots must be an integer >= 1, got {n!r}")
@@ -373,6 +420,47 @@ class TaskConfig:
                 )
             if np.max(np.abs(np.asarray(sp.positions))) > a:
                 raise ValueError(f"spawn positions must lie inside the arena [-{a}, {a}]^2")
+        self._check_formation_fits()
+
+    def _check_formation_fits(self) -> None:
+        """Refuse a formation task that can never succeed on its target's perimeter.
+
+        :func:`~formation_env.task.spacing.check_spacing_fits` on every target: the
+        shape, or each shape of a schedule at the smallest scale its frame takes during
+        the episode (sampled at every step; a conservative test, which does not depend on
+        when a shape is the target). A ``shape_sampler`` draws its shapes at reset, so
+        they are not checked here.
+
+        Why here: a v1 episode of an impossible task runs and reports a success rate of
+        0, a quiet wrong answer. Only formation tasks (``spacing`` set) resolve their
+        shapes here (library shapes and files are cached, so the environment reuses the
+        object); a v0 config stays light (it loads neither numba nor a shape).
+        """
+        if self.spacing is None or self.n_robots < 2 or self.shape_sampler is not None:
+            return
+        if self.schedule is None:
+            targets: list[tuple[Any, float]] = [(self.shape, 1.0)]
+        else:
+            times = np.arange(self.max_cycles + 1) * self.dt
+            smallest = float(np.min(self.schedule.pose_at(times).scale))
+            targets = [(spec, smallest) for spec in self.schedule.shapes]
+        min_distance = max(MIN_PAIR_DISTANCE, 2.0 * self.limits.radius)
+        for spec, scale in targets:
+            shape = _resolve_shape(spec)
+            name = f"shape {getattr(shape, 'name', _label(spec))!r}"
+            if scale < 1.0:
+                name += f", which the schedule shrinks to scale {scale:.4g},"
+            elif scale > 1.0:
+                name += f" at its smallest scale {scale:.4g}"
+            check_spacing_fits(
+                self.spacing,
+                self.n_robots,
+                self.d_des,
+                scale * float(shape.perimeter),
+                min_distance=min_distance,
+                link_tolerance=CHAIN_TOLERANCE[self.dynamics],
+                shape=name,
+            )
 
     # ------------------------------------------------------------------ derived values
     @property
@@ -439,6 +527,18 @@ class TaskConfig:
             base = cls()
         elif not isinstance(base, TaskConfig):
             raise ValueError(f"config must be a TaskConfig, got {type(base).__name__}")
+        schedule = kwargs.get("schedule", base.schedule)
+        if (
+            "shape" in kwargs
+            and isinstance(schedule, FormationSchedule)
+            and not _same_spec(kwargs["shape"], schedule.shapes[0])
+        ):
+            # the default's name passed on purpose is refused too (only here is it known
+            # to be on purpose); naming the schedule's first shape drops nothing
+            raise ValueError(
+                "pass a shape or a schedule, not both: a schedule's shapes are the targets, "
+                f"so shape={_label(kwargs['shape'])!r} would be ignored"
+            )
         if "rewards" in kwargs and "reward_weights" in kwargs:
             raise ValueError("pass only one of 'rewards' and 'reward_weights'")
         if "reward_weights" in kwargs:
@@ -485,6 +585,32 @@ class TaskConfig:
 def _is_shape(obj: Any) -> bool:
     """Duck-type test for a ``Shape`` (avoids importing the shapes package eagerly)."""
     return all(hasattr(obj, a) for a in ("ip_and_gradient", "closest", "efd", "center"))
+
+
+def _same_spec(a: Any, b: Any) -> bool:
+    """Whether two shape specs name the same target: one object, or equal names/paths."""
+    if a is b:
+        return True
+    pathlike = (str, os.PathLike)
+    return isinstance(a, pathlike) and isinstance(b, pathlike) and os.fspath(a) == os.fspath(b)
+
+
+def _label(spec: Any) -> str:
+    """A shape spec for a message: a Shape by its name, anything else as text."""
+    return str(getattr(spec, "name", spec)) if _is_shape(spec) else str(spec)
+
+
+def _resolve_shape(spec: Any) -> Any:
+    """The shape object of a spec (library name, path or Shape), as the core builds it.
+
+    ``load_shape`` caches library shapes and files, so the environment built from this
+    config gets the same object without fitting it again.
+    """
+    if _is_shape(spec):
+        return spec
+    from formation_env.shapes import load_shape
+
+    return load_shape(spec)
 
 
 #: every keyword argument the environments accept (besides ``render_mode``)

@@ -30,6 +30,7 @@ All functions are batch-first on ``(B, N)`` arrays with no Python loop over robo
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -37,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from formation_env._jit import lazy_njit
 
-__all__ = ["SPACINGS", "Ring", "ring", "desired_gap", "gap_error"]
+__all__ = ["SPACINGS", "Ring", "ring", "desired_gap", "gap_error", "check_spacing_fits"]
 
 #: the spacings of a formation task (``None`` in a config is the previous, v0 task:
 #: reaching the curve, spacing reported but not required)
@@ -138,3 +139,69 @@ def gap_error(r: Ring, spacing: str, desired: ArrayLike) -> NDArray[np.float64]:
     if spacing == "fixed" or err.shape[1] == 1:
         err = np.where(r.head, 0.0, err)
     return err
+
+
+def check_spacing_fits(
+    spacing: str,
+    n_robots: int,
+    d_des: float,
+    perimeter: float,
+    *,
+    min_distance: float,
+    link_tolerance: float,
+    shape: str = "the shape",
+) -> None:
+    """Refuse a spacing that the robots cannot take on a curve of this perimeter.
+
+    Gaps are arcs along the curve (as everywhere in this module) and a chord is never
+    longer than its arc, so robots on the curve whose gap is ``g`` are at most ``g``
+    apart. With ``min_distance`` the closest two robots may come (the success
+    criterion's ``min_pair`` or two radii, whichever is larger):
+
+    * ``"even"``: the gaps sum to P and the criterion wants each within 10 % of P / N, so
+      the smallest is at most P / N: P / N must be at least ``min_distance``;
+    * ``"fixed"``: the N − 1 links of ``d_des`` (a chain of ``(N − 1)·d_des``) and the gap
+      that closes the ring must fit in P. That gap is the head's, the swarm's largest, or
+      else it is counted as a link: it must be at least ``d_des − link_tolerance`` and at
+      least ``min_distance``.
+
+    A task outside these bounds could never succeed; its episodes would only show a
+    success rate of 0.
+
+    Args:
+        spacing: ``"even"`` or ``"fixed"``.
+        n_robots: N.
+        d_des: the chain's link length (fixed spacing).
+        perimeter: the curve length P, at the smallest scale the task shows the shape.
+        min_distance: the smallest allowed distance between two robot centres.
+        link_tolerance: the criterion's absolute link tolerance (fixed spacing).
+        shape: how to name the shape in the message.
+
+    Raises:
+        ValueError: the spacing does not fit, with the numbers.
+    """
+    if n_robots < 2:
+        return  # one robot has no gap to keep
+    P = float(perimeter)
+    if spacing == "even":
+        gap = P / n_robots
+        if gap < min_distance:
+            raise ValueError(
+                f"{n_robots} robots evenly on {shape} (perimeter {P:.4g}) would be "
+                f"{gap:.4g} apart along the curve (less in a straight line), below the "
+                f"{min_distance:g} two robots must keep (max of the success criterion's "
+                f"minimum pair distance and 2·robot_radius): at most "
+                f"{math.floor(P / min_distance)} robots fit"
+            )
+    elif spacing == "fixed":
+        chain = (n_robots - 1) * d_des
+        closing = max(d_des - link_tolerance, min_distance)
+        if chain + closing > P * (1.0 + 1e-12):
+            raise ValueError(
+                f"a chain of {n_robots} robots with d_des = {d_des:g} is {chain:.4g} long "
+                f"({n_robots - 1} links) and needs a gap of at least {closing:.4g} to close "
+                f"the ring, {chain + closing:.4g} in all, but {shape} has a perimeter of "
+                f"{P:.4g}: use fewer robots, a smaller d_des or a larger shape"
+            )
+    else:
+        raise ValueError(f"unknown spacing {spacing!r}; use one of {list(SPACINGS)}")
