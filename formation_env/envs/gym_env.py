@@ -83,7 +83,10 @@ class FormationEnv(gym.Env):
 
     ## Episode end
 
-    Never terminates; truncates after `max_cycles` steps (default 800).
+    Never terminates; truncates after `max_cycles` steps (default 800). A `step()` after
+    the truncation raises `gymnasium.error.ResetNeeded` until `reset()`, as the multi-agent
+    env does (Gymnasium's autoreset wrappers and vector envs reset a finished episode
+    before they step it again, so they never meet it).
 
     ## Arguments
 
@@ -103,6 +106,8 @@ class FormationEnv(gym.Env):
         )
         self.action_space = spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
         self._render = CoreRenderer(self.core, self.render_mode)
+        #: the episode has ended (truncated) and needs a reset before the next step
+        self._ended = False
 
     @property
     def config(self) -> TaskConfig:
@@ -123,6 +128,7 @@ class FormationEnv(gym.Env):
         check_reset_options(options)
         super().reset(seed=check_seed(seed))
         self.core.reset([self.np_random])
+        self._ended = False
         self._render.on_reset()
         if self.render_mode == "human":
             self._render.render()
@@ -132,13 +138,21 @@ class FormationEnv(gym.Env):
         """One control period for all robots."""
         if not self.core.ready[0]:
             raise ResetNeededError("step() called before reset()")
+        if self._ended:
+            # stepping on would run the swarm past max_cycles, an episode longer than
+            # the task's, with its success counters still running
+            raise ResetNeededError(
+                "step() called after the episode ended (truncated at max_cycles = "
+                f"{self._config.max_cycles}); call reset()"
+            )
         arr = actions_from_flat(action, self._config.n_robots)
         res = self.core.step(arr[None])
+        self._ended = bool(res.truncated[0])
         reward = float(self.core.mean_reward()[0])
         self._render.on_step()
         if self.render_mode == "human":
             self._render.render()
-        return res.obs[0].reshape(-1), reward, False, bool(res.truncated[0]), self._info()
+        return res.obs[0].reshape(-1), reward, False, self._ended, self._info()
 
     def _info(self) -> dict[str, Any]:
         s = swarm_infos(self.core)
