@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -149,14 +150,20 @@ def check_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     loads an A2C zip as PPO without a word, and a wrong statistics file or action size
     only surfaces as a broadcast error at the first step.
 
+    The weights are read too (``torch.load(weights_only=True)`` of every ``.pth`` member,
+    when torch is installed): a zip whose CRCs hold but whose ``policy.pth`` is not a
+    tensor file otherwise passes here and fails in SB3's loader with a pickle traceback.
+
     Returns:
-        ``{"path", "obs_dim", "action_dim", "extras"}``.
+        ``{"path", "obs_dim", "action_dim", "extras", "num_timesteps"}``.
 
     Raises:
         FileNotFoundError: no such file.
         ValueError: ``checkpoint PATH: <problem>`` for a file that is not a zip, is
             corrupt, is not a stable-baselines3 PPO save, has an action size other than 2,
-            or normalisation statistics of another size than its observations.
+            normalisation statistics of another size than its observations, or weights
+            that cannot be read, are not finite, or do not fit its observation and action
+            sizes.
     """
     import zlib
 
@@ -178,6 +185,7 @@ def check_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
                 if NORMALIZATION_MEMBER in names
                 else {}
             )
+            weights = {n: z.read(n) for n in names if n.endswith(".pth")}
     except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
         raise ValueError(f"{where}: not a readable zip (corrupt or truncated: {exc})") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -211,12 +219,79 @@ def check_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
         var = np.asarray(rms["var"], dtype=np.float64)
         if not np.all(np.isfinite(var)) or np.any(var < 0):
             raise ValueError(f"{where}: normalisation variances are negative or not finite")
+    # a centralised critic's actor reads the robot's own part only (the state slot is zeros)
+    _check_weights(where, weights, int(obs_shape[0]) - central_state_dim(extras))
+    steps = data.get("num_timesteps", 0)
     return {
         "path": resolved,
         "obs_dim": int(obs_shape[0]),
         "action_dim": _ACTION_DIM,
         "extras": extras,
+        "num_timesteps": int(steps) if isinstance(steps, (int, float)) else 0,
     }
+
+
+def _check_weights(where: str, members: Mapping[str, bytes], obs_dim: int) -> None:
+    """Read every ``.pth`` member as torch would, and check the actor's sizes.
+
+    Why here and not in SB3: its loader unpickles the weights after the model is built,
+    and a bad member surfaces as ``UnpicklingError``, a miniz ``RuntimeError`` or a
+    broadcast error at the first step, none naming the file.
+
+    Args:
+        where: ``checkpoint PATH``, the start of every message.
+        members: ``{member name: bytes}`` of the ``.pth`` members.
+        obs_dim: the actor's input size the checkpoint's metadata declares (its
+            observations, less the swarm-state slot of a centralised critic).
+
+    Raises:
+        ValueError: a member is not a readable tensor file, ``policy.pth`` holds no
+            tensors, a weight is NaN or infinite, or the actor's first layer does not
+            take ``obs_dim`` inputs or its output layer does not give 2 actions.
+    """
+    try:
+        import torch
+    except ImportError:  # without torch nothing can load it: the loader says so
+        return
+    import io
+
+    states: dict[str, Any] = {}
+    for name, raw in members.items():
+        try:
+            states[name] = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises a zoo of types on bad bytes
+            detail = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            raise ValueError(
+                f"{where}: member {name!r} is not a readable weights file "
+                f"({type(exc).__name__}{': ' + detail[:120] if detail else ''})"
+            ) from None
+    policy = states.get("policy.pth")
+    tensors = (
+        {k: v for k, v in policy.items() if isinstance(v, torch.Tensor)}
+        if isinstance(policy, Mapping)
+        else {}
+    )
+    if not tensors:
+        raise ValueError(f"{where}: 'policy.pth' holds no weight tensors")
+    for key, value in tensors.items():
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise ValueError(f"{where}: weight {key!r} of 'policy.pth' is NaN or infinite")
+    hidden = sorted(
+        (k for k in tensors if k.startswith("mlp_extractor.policy_net.") and k.endswith("weight")),
+        key=lambda k: int(k.split(".")[2]) if k.split(".")[2].isdigit() else 0,
+    )
+    first = tensors.get(hidden[0] if hidden else "action_net.weight")
+    if first is not None and first.ndim == 2 and int(first.shape[1]) != obs_dim:
+        raise ValueError(
+            f"{where}: the actor's weights take {int(first.shape[1])} inputs, its metadata "
+            f"declares {obs_dim}-dim observations for the actor"
+        )
+    head = tensors.get("action_net.weight")
+    if head is not None and head.ndim == 2 and int(head.shape[0]) != _ACTION_DIM:
+        raise ValueError(
+            f"{where}: the actor's output layer gives {int(head.shape[0])} actions, "
+            f"the robots take {_ACTION_DIM}"
+        )
 
 
 def write_extras(path: str | os.PathLike[str], extras: Mapping[str, Any]) -> None:
@@ -283,7 +358,7 @@ def load_ppo(path: str | os.PathLike[str], env: Any = None) -> Any:
     resolved = check_checkpoint(path)["path"]
     try:
         return PPO.load(resolved, env=env, device="cpu")
-    except (ValueError, RuntimeError, KeyError, EOFError, OSError) as exc:
+    except (ValueError, RuntimeError, KeyError, EOFError, OSError, pickle.UnpicklingError) as exc:
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ValueError(f"checkpoint {os.fspath(resolved)}: cannot be loaded ({detail})") from exc
 

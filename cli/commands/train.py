@@ -146,6 +146,24 @@ def _run_rllib(ns: argparse.Namespace) -> int:
     return 0
 
 
+def _check_resume_steps(resume: str, total: int) -> None:
+    """Refuse a resume whose ``--timesteps`` the checkpoint has already done.
+
+    Why: the count is the run's total, not the steps to add; at or below the
+    checkpoint's own count the recipe trains nothing, copies the checkpoint to
+    ``final.zip`` and reports success.
+    """
+    from formation_env.training.policy import check_checkpoint
+
+    done = int(check_checkpoint(resume)["num_timesteps"])
+    if total <= done:
+        raise CommandError(
+            f"--timesteps {total} is not more than the {done} robot-steps checkpoint "
+            f"{resume!r} has done: nothing would be trained (on --resume it is the run's "
+            f"total; give more than {done})"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     """Train, print where the checkpoints went and the wall time."""
     from formation_env.cli.commands._io import TRAIN_HINT, check_writable, preflight_policies
@@ -170,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
     check_writable(train_args.out)
     if train_args.resume:
         preflight_policies([f"ppo:{train_args.resume}"], "formation-env train")
+        _check_resume_steps(train_args.resume, train_args.total_timesteps)
     res = train(train_args)
     print(f"run directory: {res.run_dir}")
     print(f"final checkpoint: {res.final_path}")
