@@ -43,6 +43,9 @@ __all__ = [
     "deferred_interrupt",
     "require_positive",
     "require_finite",
+    "require_names",
+    "physical_memory",
+    "require_memory",
     "preflight_policies",
     "add_ray_arguments",
     "TRAIN_HINT",
@@ -125,6 +128,60 @@ def require_finite(option: str, value: float) -> None:
     """Refuse NaN and infinities."""
     if value is None or not math.isfinite(value):
         raise CommandError(f"{option} must be a finite number, got {value!r}")
+
+
+def require_names(option: str, values: list[str] | None) -> list[str]:
+    """Split repeated and comma-separated names, keeping order, dropping exact repeats.
+
+    Why refuse an empty name: ``--task ""`` or ``--policy ,`` would otherwise leave the
+    list empty, and the command would quietly run its default instead of what was asked.
+
+    Returns:
+        The names (an empty list when the option was not given).
+
+    Raises:
+        CommandError: a value holds an empty name (``""``, ``","``, ``"a,,b"``).
+    """
+    out: list[str] = []
+    for v in values or []:
+        for part in v.split(","):
+            part = part.strip()
+            if not part:
+                raise CommandError(f"{option} {v!r} holds an empty name")
+            if part not in out:
+                out.append(part)
+    return out
+
+
+def physical_memory() -> int | None:
+    """Bytes of memory of this machine, or ``None`` where the OS does not say."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def require_memory(need: int, what: str, advice: str) -> None:
+    """Refuse, before any work, a run that would hold more than half of this machine's memory.
+
+    Why: an array sized by a huge flag fails late (after minutes of work) with a bare
+    ``MemoryError``, or not at all while the machine swaps; the numbers are known up front.
+
+    Args:
+        need: bytes the run would hold.
+        what: what holds them, with the flags and numbers that size it.
+        advice: which flag to lower.
+
+    Raises:
+        CommandError: ``need`` is more than half the machine's memory (8 GiB where unknown).
+    """
+    have = physical_memory()
+    budget = have // 2 if have else 8 * 2**30
+    if need > budget:
+        raise CommandError(
+            f"{what} would hold {need / 2**30:.3g} GiB, more than half of this machine's "
+            f"{budget * 2 / 2**30:.3g} GiB: {advice}"
+        )
 
 
 # ----------------------------------------------------------------------- output folders

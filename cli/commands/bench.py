@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
+
+from formation_env.cli.commands._io import CommandError, check_writable
 
 __all__ = ["add_parser", "run"]
 
@@ -28,9 +31,37 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _check_plot(plot: str) -> None:
+    """Refuse a ``--plot`` file that cannot be written, before the benchmark runs.
+
+    Why: the plot is written last, after a run of 15 s or more; an unwritable folder, a
+    folder given as the file or a format matplotlib cannot write would only fail then.
+
+    Raises:
+        CommandError: no extension or one matplotlib does not write, the path is a
+            folder, or its folder cannot be created or written.
+    """
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    path = Path(plot)
+    if path.is_dir():
+        raise CommandError(f"--plot {plot!r} is a folder: give a file name such as scaling.png")
+    formats = FigureCanvasBase.get_supported_filetypes()
+    suffix = path.suffix.lower().lstrip(".")
+    if suffix not in formats:
+        raise CommandError(
+            f"--plot {plot!r} needs the extension of an image format: "
+            f"{', '.join('.' + f for f in sorted(formats))}"
+        )
+    check_writable(path.parent, option="--plot")
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark; 2 if the ``benchmarks`` package cannot be imported."""
     import os
+
+    if args.plot is not None:
+        _check_plot(args.plot)
 
     # the console script's sys.path holds neither the working directory nor the source
     # tree: look for benchmarks/ in both (an editable install or a run from the root)

@@ -24,6 +24,7 @@ from formation_env.cli.commands._io import (
     check_writable,
     default_out,
     preflight_policies,
+    require_memory,
     require_positive,
 )
 
@@ -38,6 +39,9 @@ def _task_names() -> dict[str, str]:
 
 #: task name (as typed on the command line) -> its registry name (ids are accepted too)
 TASKS: dict[str, str] = _task_names()
+#: frame sizes in pixels: below 16 nothing is legible; above 4096 a frame is larger than any
+#: screen (and at 100,000 the renderer's surface is more than pygame can allocate)
+_MIN_SIZE, _MAX_SIZE = 16, 4096
 #: ``auto``, the former default, is kept as a name of the robust law
 _POLICY_ALIASES = {"auto": "robust"}
 
@@ -125,8 +129,15 @@ def _validate(args: argparse.Namespace) -> Path:
     require_positive("--steps", args.steps, integer=True)
     require_positive("--frame-skip", args.frame_skip, integer=True)
     require_positive("--fps", args.fps, integer=True)
-    if args.size < 16:
-        raise CommandError(f"--size must be >= 16 pixels, got {args.size}")
+    if not _MIN_SIZE <= args.size <= _MAX_SIZE:
+        raise CommandError(f"--size must be {_MIN_SIZE} to {_MAX_SIZE} pixels, got {args.size}")
+    frames = args.steps // args.frame_skip + 1
+    require_memory(
+        frames * args.size * args.size * 3,
+        f"{frames} frames (--steps {args.steps} / --frame-skip {args.frame_skip} + 1) of "
+        f"{args.size} x {args.size} RGB pixels",
+        "use a smaller --size, fewer --steps or a larger --frame-skip",
+    )
     if args.seed < 0:
         raise CommandError(f"--seed must be >= 0, got {args.seed}")
     if args.out is None:
