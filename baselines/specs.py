@@ -138,6 +138,10 @@ def policy_factory(spec: str) -> Any:
             "rllib:PATH"
         )
 
+    for prefix, example in (("ppo:", "ppo:runs/ppo/model.zip"), ("rllib:", "rllib:runs/RUN/final")):
+        if name == prefix:
+            raise ValueError(f"{spec!r} needs a checkpoint path, e.g. {example}")
+
     def factory(env: Any) -> Any:
         return load_policy_spec(spec, env)
 
@@ -163,6 +167,10 @@ def split_policy_specs(values: Sequence[str] | str | None) -> list[str]:
 
     A fragment that is neither a known name nor ``ppo:…`` continues the ``ppo:`` path
     before it, so a checkpoint path may contain commas.
+
+    Raises:
+        ValueError: an empty name (``""``, ``","``, ``"analytic,,robust"``): a caller
+            would otherwise fall back to its default policy instead of what was asked.
     """
     if values is None:
         return []
@@ -178,6 +186,8 @@ def split_policy_specs(values: Sequence[str] | str | None) -> list[str]:
                 parts[-1] += "," + frag
             elif f:
                 parts.append(f)
+            else:
+                raise ValueError(f"policy list {v!r} holds an empty name")
         for p in parts:
             if p not in out:
                 out.append(p)

@@ -35,6 +35,8 @@ from formation_env.cli.commands._io import (
     check_writable,
     default_out,
     preflight_policies,
+    require_memory,
+    require_names,
 )
 
 __all__ = [
@@ -145,14 +147,69 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _split(values: list[str] | None) -> list[str]:
-    out: list[str] = []
-    for v in values or []:
-        for part in v.split(","):
-            part = part.strip()
-            if part and part not in out:
-                out.append(part)
-    return out
+#: bytes one robot's recording takes per step in the harness (float64 pose 3, curve
+#: distance 1, action 2, reward 1, gap error 1, and the formed flag)
+_BYTES_PER_ROBOT_STEP = (3 + 1 + 2 + 1 + 1) * 8 + 1
+
+
+def _check_shape_override(shape: str | None, tasks: list[tuple[str, dict[str, Any]]]) -> None:
+    """Refuse ``--shape`` on a task whose target is not one fixed shape.
+
+    Why: a schedule (``switch_v1`` ...) or a shape sampler (``random`` ...) decides the
+    target itself and the env ignores ``shape``; the run would follow the task's own
+    targets while the results are labelled with the shape that was asked for.
+    """
+    if shape is None:
+        return
+    for label, kwargs in tasks:
+        if kwargs.get("schedule") is not None:
+            names = " -> ".join(str(n) for n in getattr(kwargs["schedule"], "shapes", ()))
+            raise CommandError(
+                f"--shape {shape!r} cannot apply to {label.split('[')[0]}: its target follows "
+                f"a schedule ({names or 'its own shapes'}); drop --shape or pick a task with "
+                "a fixed shape"
+            )
+        if kwargs.get("shape_sampler") is not None:
+            raise CommandError(
+                f"--shape {shape!r} cannot apply to {label.split('[')[0]}: it draws a new "
+                "random shape every episode; drop --shape or pick a task with a fixed shape"
+            )
+
+
+def _check_distinct(option: str, given: list[str], labels: list[str]) -> None:
+    """Refuse two names that are the same entry of the results.
+
+    Why: results are keyed by label, so ``star6,Star6-v0``, ``analytic,paper`` or two
+    ``ppo:.../final.zip`` from different runs would run twice and keep only the last row.
+    """
+    seen: dict[str, str] = {}
+    for name, label in zip(given, labels):
+        if label in seen:
+            raise CommandError(
+                f"{option} {seen[label]!r} and {name!r} both give the results row {label!r}: "
+                "give each once (two checkpoints need different file names)"
+            )
+        seen[label] = name
+
+
+def _check_memory(tasks: list[tuple[str, dict[str, Any]]], episodes: int) -> None:
+    """Refuse a run whose recorded episodes would not fit in memory, before any rollout.
+
+    The harness keeps every step of every episode (the curves and metrics need them), so
+    ``--episodes`` and ``--max-cycles`` size an allocation that is known up front.
+    """
+    from formation_env.config import TaskConfig
+
+    for label, kwargs in tasks:
+        config = TaskConfig.from_kwargs(**kwargs)
+        steps, robots = int(config.max_cycles) + 1, int(config.n_robots)
+        need = episodes * steps * robots * _BYTES_PER_ROBOT_STEP
+        require_memory(
+            need,
+            f"{label}: {episodes} episodes x {steps} steps x {robots} robots x "
+            f"{_BYTES_PER_ROBOT_STEP} B of recordings",
+            "use fewer --episodes or a shorter --max-cycles",
+        )
 
 
 def _plan(
@@ -165,7 +222,7 @@ def _plan(
         ``--main`` regenerates the checkout's docs (``out`` is then ``docs/``, figures
         going to ``docs/figures``).
     """
-    from formation_env.baselines.specs import policy_factory, split_policy_specs
+    from formation_env.baselines.specs import policy_factory, policy_label, split_policy_specs
     from formation_env.baselines.tasks import resolve_task
 
     if args.main:
@@ -190,8 +247,11 @@ def _plan(
         task_names = list(MAIN_TASKS)
         episodes = MAIN_EPISODES if args.episodes is None else args.episodes
     else:
-        specs = split_policy_specs(args.policy) or ["analytic"]
-        task_names = _split(args.task) or ["star6"]
+        try:
+            specs = split_policy_specs(args.policy) or ["analytic"]
+        except ValueError as exc:  # an empty name: say which flag
+            raise CommandError(f"--policy: {exc}") from None
+        task_names = require_names("--task", args.task) or ["star6"]
         episodes = 20 if args.episodes is None else args.episodes
     docs = False
     if args.out is not None:
@@ -215,11 +275,15 @@ def _plan(
         "dynamics": args.dynamics,
         "max_cycles": args.max_cycles,
     }
+    _check_distinct("--policy", specs, [policy_label(s) for s in specs])
     tasks = [resolve_task(name, **overrides) for name in task_names]
+    _check_distinct("--task", task_names, [label for label, _ in tasks])
+    _check_shape_override(args.shape, tasks)
     if args.shape is not None:
         from formation_env.shapes import load_shape
 
         load_shape(args.shape)  # a bad name or file fails before any rollout
+    _check_memory(tasks, episodes)
     preflight_policies(specs, "formation-env evaluate")
     _check_ray_options(args)
     return specs, tasks, episodes, out, docs
