@@ -10,6 +10,13 @@ import numpy as np
 import pettingzoo
 import pytest
 from pettingzoo.test import parallel_api_test
+from reproducibility import (
+    ANALYTIC_ATOL,
+    ANALYTIC_RTOL,
+    LEARNED_ATOL,
+    LEARNED_RTOL,
+    assert_records_close,
+)
 from scipy.special import ellipeinc
 
 import formation_env
@@ -306,7 +313,8 @@ _RENAMED = {"spring_error": "saturated_spring_error",
 )
 def test_v0_results_are_reproduced_to_round_off(task, policy):
     """The first episodes of the v0 results table (snapshot of docs/figures/eval_results.json
-    before the v1 tasks), recomputed now."""
+    before the v1 tasks), recomputed now, within the cross-machine tolerances of
+    docs/determinism.md (the snapshot was made on another CPU)."""
     from pathlib import Path
 
     if policy.startswith("ppo:"):
@@ -317,13 +325,10 @@ def test_v0_results_are_reproduced_to_round_off(task, policy):
         spec = policy
     want = _V0[task][policy]["episodes"]
     got = evaluate(spec, task, [e["seed"] for e in want], backend="batch").episodes
-    for w, g in zip(want, got):
-        for key, value in w.items():
-            new = g[_RENAMED.get(key, key)]
-            if value is None or isinstance(value, (bool, str)):
-                assert new == value, (key, new, value)
-            else:
-                assert new == pytest.approx(value, rel=1e-7, abs=1e-9), key
+    # the snapshot was made on another CPU: the cross-machine half of the promise applies
+    learned = policy.startswith("ppo:")
+    rtol, atol = (LEARNED_RTOL, LEARNED_ATOL) if learned else (ANALYTIC_RTOL, ANALYTIC_ATOL)
+    assert_records_close(want, got, rtol=rtol, atol=atol, renamed=_RENAMED)
 
 
 @pytest.mark.parametrize("spacing", ["even", "fixed"])
