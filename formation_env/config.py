@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from formation_env.limits import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
-from formation_env.task.schedule import FormationSchedule
+from formation_env.task.schedule import FormationSchedule, step_times
 from formation_env.task.spacing import SPACINGS, check_spacing_fits
 from formation_env.task.success import CHAIN_TOLERANCE, MIN_PAIR_DISTANCE
 
@@ -441,8 +441,10 @@ class TaskConfig:
         if self.schedule is None:
             targets: list[tuple[Any, float]] = [(self.shape, 1.0)]
         else:
-            times = np.arange(self.max_cycles + 1) * self.dt
-            smallest = float(np.min(self.schedule.pose_at(times).scale))
+            smallest = min(
+                float(np.min(self.schedule.pose_at(times).scale))
+                for times in step_times(self.max_cycles, self.dt)
+            )  # in chunks: the memory does not grow with the episode's length
             targets = [(spec, smallest) for spec in self.schedule.shapes]
         min_distance = max(MIN_PAIR_DISTANCE, 2.0 * self.limits.radius)
         for spec, scale in targets:
@@ -537,7 +539,8 @@ class TaskConfig:
             # to be on purpose); naming the schedule's first shape drops nothing
             raise ValueError(
                 "pass a shape or a schedule, not both: a schedule's shapes are the targets, "
-                f"so shape={_label(kwargs['shape'])!r} would be ignored"
+                f"so shape={_label(kwargs['shape'])!r} would be ignored (a preset id such as "
+                "Star6-v1 fixes its shape; make formation_env/Formation-v1 with the schedule)"
             )
         if "rewards" in kwargs and "reward_weights" in kwargs:
             raise ValueError("pass only one of 'rewards' and 'reward_weights'")

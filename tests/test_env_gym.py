@@ -86,9 +86,11 @@ def test_types_mean_reward_and_truncation():
     assert type(info["in_formation"]) is bool and type(info["distance_to_curve"]) is float
     core = env.unwrapped.core
     assert r == pytest.approx(float(core.reward.mean()))
-    assert env.step(a)[3] is False
+    step = env.step(a)
+    assert step[2] is False and step[3] is False  # never terminates
     assert env.step(a)[3] is True
-    assert env.step(a)[2] is False  # never terminates
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(a)  # until reset, as the multi-agent env
 
 
 def test_gym_bad_actions_and_reset_needed():

@@ -106,14 +106,23 @@ def _on_curve(shape, arcs):
     return shape.efd(theta)
 
 
-def _success_after_holding(shape_name, positions, spacing, dynamics="unicycle"):
-    """Robots placed at ``positions`` and held still (zero actions) for the window."""
+def _success_after_holding(shape_name, positions, spacing, dynamics="unicycle", moved=None):
+    """Robots placed at ``positions`` and held still (zero actions) for the window.
+
+    ``moved``: ``{robot: position}`` put in place after the reset, for placements that a
+    spawn refuses (closer than the success minimum).
+    """
+    spawn = np.array(positions, dtype=float)
+    for i in moved or {}:
+        spawn[i] = spawn[i - 1] + [0.1, 0.0]  # a legal spawn, replaced below
     cfg = TaskConfig.from_kwargs(
         shape=shape_name, n_robots=len(positions), spacing=spacing, dynamics=dynamics,
-        spawn_positions=tuple(map(tuple, positions)), max_cycles=200,
+        spawn_positions=tuple(map(tuple, spawn)), max_cycles=200,
     )  # fmt: skip
     core = FormationCore(cfg, 1)
     core.reset([np.random.default_rng(0)])
+    for i, xy in (moved or {}).items():
+        core.pose[0, i, :2] = xy
     for _ in range(core.criterion.window):
         core.step(np.zeros((1, cfg.n_robots, 2)))
     return bool(core.success()[0]), core
@@ -181,8 +190,7 @@ def test_trailing_run_and_episode_success():
 def test_a_close_approach_fails_for_good():
     star = get_shape("star")
     pos = _on_curve(star, 0.3 + np.arange(6) * star.perimeter / 6)
-    pos[1] = pos[0] + [0.02, 0.0]  # 0.02 apart at the start
-    ok, core = _success_after_holding("star", pos, "even")
+    ok, core = _success_after_holding("star", pos, "even", moved={1: pos[0] + [0.02, 0.0]})
     assert not ok and core.min_pair[0] < 0.03
 
 
