@@ -24,8 +24,11 @@ from formation_env.task.success import MIN_PAIR_DISTANCE, success_criterion
 __all__ = [
     "Results",
     "COLUMNS",
+    "SUMMARY_COLUMNS",
     "TERMINAL_COLUMNS",
     "format_table",
+    "summary_table",
+    "table_header",
     "write_json",
     "write_csv",
     "plot_trajectories",
@@ -40,16 +43,17 @@ _V0 = success_criterion(TaskConfig())
 
 Results = Mapping[str, Mapping[str, EvaluationResult]]
 
-#: table columns: (summary key, header, format)
+#: table columns: (summary key, header, format). The headers are the metrics' names
+#: wherever they are shown (terminal, results page, README), one name per metric.
 COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("success_rate", "success", "{:.2f}"),
-    ("final_mean_distance", "final mean dist", "{:.4f}"),
-    ("final_max_distance", "final max dist", "{:.4f}"),
-    ("time_to_formation", "time to formation (s)", "{:.2f}"),
-    ("spacing_error", "spacing err after formation", "{:.4f}"),
-    ("slot_error", "slot err (Hungarian)", "{:.4f}"),
-    ("saturated_spring_error", "spring err after formation", "{:.4f}"),
-    ("min_pair_distance", "min pair dist", "{:.3f}"),
+    ("final_mean_distance", "final mean distance", "{:.4f}"),
+    ("final_max_distance", "final max distance", "{:.4f}"),
+    ("time_to_formation", "time to formation (s)", "{:.1f}"),
+    ("spacing_error", "spacing error", "{:.4f}"),
+    ("slot_error", "slot error (Hungarian)", "{:.4f}"),
+    ("saturated_spring_error", "spring error", "{:.4f}"),
+    ("min_pair_distance", "min pair distance", "{:.3f}"),
     ("collisions", "collisions", "{:.2f}"),
     ("control_effort", "effort", "{:.3f}"),
     ("saturated_fraction", "saturated", "{:.3f}"),
@@ -57,15 +61,25 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("spacing_cv", "spacing CV", "{:.2f}"),
 )
 
-
-#: the terminal table's columns (the files hold every column of :data:`COLUMNS`)
-TERMINAL_COLUMNS: tuple[tuple[str, str, str], ...] = (
-    ("success_rate", "success [95% CI]", "{:.2f}"),
-    ("time_to_formation", "formed (s)", "{:.1f}"),
-    ("spacing_error", "spacing", "{:.4f}"),
-    ("slot_error", "slot err", "{:.4f}"),
-    ("min_pair_distance", "min pair", "{:.3f}"),
+_BY_KEY = {key: (key, header, fmt) for key, header, fmt in COLUMNS}
+#: the summary table: what ``evaluate`` prints, the top of the results page and the
+#: README's table (all three come from :func:`summary_table`; the files hold every column
+#: of :data:`COLUMNS`)
+SUMMARY_COLUMNS: tuple[tuple[str, str, str], ...] = tuple(
+    _BY_KEY[k]
+    for k in (
+        "success_rate",
+        "time_to_formation",
+        "spacing_error",
+        "slot_error",
+        "final_mean_distance",
+        "min_pair_distance",
+    )
 )
+#: former name of :data:`SUMMARY_COLUMNS`
+TERMINAL_COLUMNS = SUMMARY_COLUMNS
+#: the columns of the summary table that carry a 95 % interval (the rest: means)
+SUMMARY_CI: tuple[str, ...] = ("success_rate",)
 
 
 def file_stem(text: str) -> str:
@@ -102,7 +116,7 @@ def format_table(
             columns named.
         columns: ``(summary key, header, format)`` of each column.
     """
-    header = ["task", "policy", "episodes"] + [h for _, h, _ in columns]
+    header = table_header(columns)
     rows = []
     for task, by_policy in results.items():
         for pol, res in by_policy.items():
@@ -120,6 +134,20 @@ def format_table(
     lines = [fmt.format(*header), fmt.format(*("-" * w for w in widths))]
     lines += [fmt.format(*r) for r in rows]
     return "\n".join(lines) + "\n"
+
+
+def table_header(columns: Sequence[tuple[str, str, str]] = SUMMARY_COLUMNS) -> list[str]:
+    """The header cells of :func:`format_table` with these columns."""
+    return ["task", "policy", "episodes"] + [h for _, h, _ in columns]
+
+
+def summary_table(results: Results, markdown: bool = False) -> str:
+    """The summary table: printed by ``evaluate``, on the results page and in the README.
+
+    Why one function: the three show the same columns under the same names, so a reader
+    can put the terminal output beside the README and compare row by row.
+    """
+    return format_table(results, markdown=markdown, ci=SUMMARY_CI, columns=SUMMARY_COLUMNS)
 
 
 def write_json(results: Results, path: str, extra: Mapping[str, Any] | None = None) -> None:
@@ -362,7 +390,7 @@ def results_markdown(
             :func:`formation_env.baselines.reproduce.reproduction_markdown`.
         wall_time: seconds the evaluation took.
         targets: ``{policy: minimal success rate}`` to check (the issue's acceptance:
-            ``{"robust": 0.95}``); a line per policy says whether every task met it.
+            ``{"reference": 0.95}``); a line per policy says whether every task met it.
     """
     first = next(iter(next(iter(results.values())).values()))
     seeds = first.seeds
@@ -400,22 +428,28 @@ def results_markdown(
         f"within {_V0.curve_tolerance} of the curve at the end, and the same clearance. "
         "Intervals are 95 %: Wilson's for the success rate, Student's t for the means.",
         "",
+        "## Summary",
+        "",
+        "What `formation-env evaluate` prints, and the README's table:",
+        "",
+        summary_table(results, markdown=True),
         "## Table",
         "",
         format_table(results, markdown=True),
         "Columns: *time to formation* — from when on the swarm stays formed (the success "
         "criterion's test at each sample; mean over the n episodes that got there); "
-        "*spacing err after formation* — the mean over that time of the robots' link error "
+        "*spacing error* — after formation, the mean over that time of the robots' link error "
         "along the curve (arc gap to the robot ahead minus P/N or d_des; 0 for a chain's "
-        "head), the quantity the criterion bounds; *slot err* — MPE2 `simple_formation`'s "
-        "metric: the mean distance to N slots spaced by the desired gap along the curve, "
+        "head), the quantity the criterion bounds; *slot error (Hungarian)* — MPE2 "
+        "`simple_formation`'s metric: the mean distance to N slots spaced by the desired "
+        "gap along the curve, "
         "after a Hungarian assignment, minimised over the slots' phase; *spring "
-        "err after formation* — mean over that time of the robots' spring error, the mean "
+        "error* — after formation, the mean over that time of the robots' spring error, the mean "
         "over their two neighbour slots of `min(|d − d_des|, R − d_des)`: a neighbour beyond "
         "the sensing radius R counts R − d_des (0.4 by default), as in the env's spring reward, so "
         "robots spread around the curve out of each other's range score close to 0.4 and a "
         "perfect open chain of N robots about d_des/N (its end robots' second neighbour is "
-        "2·d_des away); *min pair dist* — closest approach of two robots in the episode; "
+        "2·d_des away); *min pair distance* — closest approach of two robots in the episode; "
         "*collisions* — body contacts (distance < 2·radius) per episode, each counted once; "
         "*effort* — mean squared normalised action; *saturated* — share of commands at an "
         "actuator limit; "

@@ -1,12 +1,18 @@
-"""Policy specs: the strings that name a policy on the command line (``robust``, ``ppo:PATH``).
+"""Policy specs: the strings that name a policy on the command line (``reference``, ``ppo:PATH``).
 
 Why a module of its own: the harness, ``evaluate``, ``render`` and ``train --resume`` all
 accept the same specs and must parse them alike. A spec names either a policy of this
-package (``analytic``, ``robust``, ``random``, ``zero``) or a checkpoint of a trained one
-(``ppo:PATH``, ``rllib:PATH``). Checkpoint loaders live in the training package, which
-builds on this one, so they are named here by import path (:data:`PPO_LOADER`,
-:data:`RLLIB_LOADER`) and imported only when a spec asks for them: the baselines never
-import the training code.
+package (``reference``, ``paper``, ``random``, ``zero``) or a checkpoint of a trained one
+(``ppo:PATH``, ``rllib:PATH``).
+
+The names are the ones the README, the docs and every printed table use: ``reference`` is
+the paper's controller with the robust phase-1 law (and, on the v1 tasks, the ring law
+for the spacing); ``paper`` is the same controller with the paper's own phase-1 law. The
+former names stay accepted (:data:`POLICY_ALIASES`: ``robust``, ``analytic``, ``auto``) and
+resolve to the same policy and the same results row. Checkpoint loaders live in the
+training package, which builds on this one, so they are named here by import path
+(:data:`PPO_LOADER`, :data:`RLLIB_LOADER`) and imported only when a spec asks for them:
+the baselines never import the training code.
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ from typing import Any
 
 __all__ = [
     "POLICY_NAMES",
+    "POLICY_ALIASES",
+    "canonical_policy",
     "PPO_LOADER",
     "RLLIB_LOADER",
     "load_policy_spec",
@@ -44,16 +52,25 @@ def _load_attribute(target: str) -> Any:
 
 
 #: policy specs understood by :func:`load_policy_spec` besides ``ppo:PATH``
-POLICY_NAMES: tuple[str, ...] = ("analytic", "robust", "random", "zero")
-_ALIASES = {"paper": "analytic"}
+POLICY_NAMES: tuple[str, ...] = ("reference", "paper", "random", "zero")
+#: former names -> current name (still accepted; the results row takes the current name)
+POLICY_ALIASES: dict[str, str] = {"robust": "reference", "analytic": "paper", "auto": "reference"}
+_ALIASES = POLICY_ALIASES
+
+
+def canonical_policy(spec: str) -> str:
+    """The current name of a policy spec (``robust`` -> ``reference``); others unchanged."""
+    text = spec.strip()
+    return POLICY_ALIASES.get(text, text)
 
 
 def load_policy_spec(spec: str, env: Any) -> Any:
     """Build the policy named by a command-line spec for ``env``.
 
     Args:
-        spec: ``analytic`` (alias ``paper``: the printed law with its errata fixed),
-            ``robust`` (the robust phase-1 variant), ``random``, ``zero``, or
+        spec: ``reference`` (alias ``robust``: the robust phase-1 law, the reference
+            policy), ``paper`` (alias ``analytic``: the printed law with its errata
+            fixed), ``random``, ``zero``, or
             ``ppo:PATH`` (a PPO checkpoint; needs the training package) or ``rllib:PATH``
             (an RLlib checkpoint folder of :mod:`formation_env.training.rllib_ppo`; needs
             the rllib extra).
@@ -88,11 +105,11 @@ def load_policy_spec(spec: str, env: Any) -> Any:
     if spec.startswith("rllib:"):
         return _load_rllib(spec, env)
     name = _ALIASES.get(spec, spec)
-    if name == "analytic":
+    if name == "paper":
         from formation_env.baselines.analytic import AnalyticPolicy
 
         return AnalyticPolicy(env, mode="paper")
-    if name == "robust":
+    if name == "reference":
         from formation_env.baselines.analytic import AnalyticPolicy
 
         return AnalyticPolicy(env, mode="robust")
@@ -105,7 +122,7 @@ def load_policy_spec(spec: str, env: Any) -> Any:
 
         return ZeroPolicy(env)
     raise ValueError(
-        f"unknown policy {spec!r}; known policies: {', '.join(POLICY_NAMES)}, ppo:PATH"
+        f"unknown policy {spec!r}; known policies: {', '.join(POLICY_NAMES)}, ppo:PATH, rllib:PATH"
     )
 
 
@@ -169,7 +186,7 @@ def split_policy_specs(values: Sequence[str] | str | None) -> list[str]:
     before it, so a checkpoint path may contain commas.
 
     Raises:
-        ValueError: an empty name (``""``, ``","``, ``"analytic,,robust"``): a caller
+        ValueError: an empty name (``""``, ``","``, ``"paper,,reference"``): a caller
             would otherwise fall back to its default policy instead of what was asked.
     """
     if values is None:

@@ -103,7 +103,7 @@ def _cell(shape: Any, n: int, spacing: str, dynamics: str, mode: str, episodes: 
 
 def run_sweep(args: SweepArgs, progress: bool = True) -> dict[str, Any]:
     """Every cell of the study; ``{"cells": [...], "scaling": [...]}``."""
-    from tqdm import tqdm
+    from formation_env._progress import progress_bar
 
     shapes = _shapes(args.n_random)
     plan = [
@@ -121,7 +121,7 @@ def run_sweep(args: SweepArgs, progress: bool = True) -> dict[str, Any]:
         for sp in args.spacings
     ]
     cells = []
-    for name, shape, n, sp, dyn, mode in tqdm(plan, desc="cells", disable=not progress):
+    for name, shape, n, sp, dyn, mode in progress_bar(plan, desc="cells", enabled=progress):
         row = {"shape": name, "n_robots": n, "spacing": sp, "dynamics": dyn, "mode": mode}
         row.update(_cell(shape, n, sp, dyn, mode, args.episodes))
         cells.append(row)
@@ -129,7 +129,7 @@ def run_sweep(args: SweepArgs, progress: bool = True) -> dict[str, Any]:
 
     star = get_shape("star")
     scaling = []
-    for n in tqdm(args.scaling_sizes, desc="scaling", disable=not progress):
+    for n in progress_bar(args.scaling_sizes, desc="scaling", enabled=progress):
         row = {"n_robots": n, "max_cycles": 2400}
         row.update(_cell(star, n, "even", "unicycle", "robust", args.episodes, 2400))
         scaling.append(row)
@@ -138,11 +138,11 @@ def run_sweep(args: SweepArgs, progress: bool = True) -> dict[str, Any]:
 
 def run_ablation(episodes: int = 50, progress: bool = True) -> list[dict[str, Any]]:
     """Each addition of :data:`ABLATIONS` on each v1 task of :data:`ABLATION_TASKS`."""
-    from tqdm import tqdm
+    from formation_env._progress import progress_bar
 
     rows = []
     plan = [(label, task) for label in ABLATIONS for task in ABLATION_TASKS]
-    for label, task in tqdm(plan, desc="ablation", disable=not progress):
+    for label, task in progress_bar(plan, desc="ablation", enabled=progress):
         overrides = ABLATIONS[label]
         res = evaluate(
             lambda env, o=overrides: AnalyticPolicy(env, "robust", **o),

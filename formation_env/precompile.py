@@ -14,16 +14,20 @@ import numpy as np
 __all__ = ["warmup"]
 
 
-def warmup(*, parallel: bool = False) -> float:
+def warmup(*, parallel: bool = False, progress: bool = False) -> float:
     """Build and step small envs of both robot models; returns the seconds it took.
 
     Args:
         parallel: also compile the multi-threaded step used from 2,048 robots per batch
             on (about 20 s more when cold).
+        progress: show a bar over the compile steps (on a terminal only, see
+            :mod:`formation_env._progress`): a cold compile takes a minute or two, and a
+            silent minute reads as a hang.
 
     The compiled code goes to numba's cache (see :mod:`formation_env._numba_cache`),
     so a second call, in this or a later process, takes about a second.
     """
+    from formation_env._progress import progress_bar
     from formation_env.config import TaskConfig
     from formation_env.core.sim import FormationCore
     from formation_env.dynamics import point_step, unicycle_step
@@ -34,12 +38,17 @@ def warmup(*, parallel: bool = False) -> float:
     cases = [("unicycle", 1, 6), ("point", 1, 6)]
     if parallel:
         cases.append(("unicycle", 512, 5))
-    for dynamics, swarms, n in cases:
-        core = FormationCore(TaskConfig(dynamics=dynamics, n_robots=n), swarms)
-        core.reset([np.random.default_rng(i) for i in range(swarms)])
-        core.step(np.zeros((swarms, n, 2)))
-    # the array dynamics and both neighbour searches (reference path, analytic controller)
-    unicycle_step(np.zeros((1, 3)), np.zeros((1, 2)))
-    point_step(np.zeros((1, 2)), np.zeros((1, 2)))
-    two_nearest(np.zeros((1, CELL_LIST_MIN_N, 2)), method="cells")
+    with progress_bar(total=len(cases) + 1, desc="kernels", unit="step", enabled=progress) as bar:
+        for dynamics, swarms, n in cases:
+            bar.set_postfix_str(f"{dynamics} x {swarms * n}", refresh=True)
+            core = FormationCore(TaskConfig(dynamics=dynamics, n_robots=n), swarms)
+            core.reset([np.random.default_rng(i) for i in range(swarms)])
+            core.step(np.zeros((swarms, n, 2)))
+            bar.update(1)
+        # the array dynamics and both neighbour searches (reference path, analytic controller)
+        bar.set_postfix_str("controller", refresh=True)
+        unicycle_step(np.zeros((1, 3)), np.zeros((1, 2)))
+        point_step(np.zeros((1, 2)), np.zeros((1, 2)))
+        two_nearest(np.zeros((1, CELL_LIST_MIN_N, 2)), method="cells")
+        bar.update(1)
     return time.perf_counter() - t0

@@ -299,16 +299,20 @@ def test_default_out_outside_the_checkout_is_runs(tmp_path, monkeypatch):
     assert not docs and out.parent == Path("runs") and out.name.startswith("paper-")
 
 
-def test_evaluate_main_outside_the_checkout_writes_no_docs(tmp_path, monkeypatch):
+def test_evaluate_main_writes_docs_only_with_the_docs_flag(tmp_path, monkeypatch, capsys):
+    """In the checkout too, --main writes under runs/; --docs is the explicit step that
+    regenerates docs/, and it needs the checkout."""
     from formation_env.cli.commands import evaluate as cmd
 
-    monkeypatch.chdir(tmp_path)
-    ns = _parse(["evaluate", "--main", "--episodes", "1"])
-    _, _, _, out, docs = cmd._plan(ns)
-    assert not docs and out.parts[0] == "runs" and out.name.startswith("evaluate-")
-    monkeypatch.chdir(REPO)
-    _, _, _, out, docs = cmd._plan(ns)
+    for where in (tmp_path, REPO):
+        monkeypatch.chdir(where)
+        _, _, _, out, docs = cmd._plan(_parse(["evaluate", "--main", "--episodes", "1"]))
+        assert not docs and out.parts[0] == "runs" and out.name.startswith("evaluate-")
+    _, _, _, out, docs = cmd._plan(_parse(["evaluate", "--main", "--docs", "--episodes", "1"]))
     assert docs and out == REPO / "docs"
+    monkeypatch.chdir(tmp_path)
+    _one_line_error(capsys, main(["evaluate", "--main", "--docs"]), "source checkout")
+    _one_line_error(capsys, main(["evaluate", "--docs"]), "--main")
 
 
 def _parse(argv: list[str]):
@@ -427,7 +431,7 @@ def test_sigint_mid_write_leaves_the_previous_result_set(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-c", _SLOW_WRITE, str(marker), "evaluate", "--policy", "zero",
          "--task", "single", "--max-cycles", "5", "--episodes", "1", "--no-figures",
-         "--out", str(out)],
+         "--out", str(out), "--force"],
         cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     deadline = time.monotonic() + 600

@@ -101,14 +101,15 @@ def _declares_30_dims(members: dict[str, bytes]) -> None:
 
 # ------------------------------------------------------------------ evaluate --shape
 @pytest.mark.parametrize(
-    ("task", "why"), [("switch_v1", "schedule"), ("randomshape_v1", "random shape")]
+    ("task", "label", "why"),
+    [("switch_v1", "Switch-v1", "schedule"), ("RandomShape-v1", "RandomShape-v1", "random shape")],
 )
 def test_evaluate_refuses_shape_on_a_task_that_picks_its_own_targets(
-    task, why, tmp_path, no_evaluation, capsys
+    task, label, why, tmp_path, no_evaluation, capsys
 ):
     """``--shape heart`` on switch_v1 ran the ellipse schedule, labelled ``shape=heart``."""
     rc = _evaluate(tmp_path, "--task", task, "--shape", "heart", "--episodes", "1")
-    _one_line_error(capsys, rc, "--shape", task, why)
+    _one_line_error(capsys, rc, "--shape", label, why)
 
 
 # ------------------------------------------------------------------ corrupted weights

@@ -10,8 +10,8 @@ import pytest
 from formation_env.baselines import ZeroPolicy, compare, evaluate, make_env, resolve_task
 from formation_env.baselines.evaluate import METRICS, resolve_seeds
 from formation_env.baselines.paper import SCENARIOS
-from formation_env.baselines.report import file_stem
 from formation_env.baselines.reproduce import compare_with_direct
+from formation_env.baselines.tasks import task_stem
 from formation_env.cli import main
 
 SHORT = {"max_cycles": 60}
@@ -120,14 +120,15 @@ def test_cli_writes_table_json_csv_and_figures(tmp_path, capsys):
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     (task,) = summary
-    assert task.startswith("ellipse5") and list(summary[task]) == ["zero", "random", "analytic"]
+    # tasks are labelled by their id, former policy names by their current name
+    assert task.startswith("Ellipse5-v0") and list(summary[task]) == ["zero", "random", "paper"]
     assert summary[task]["zero"]["n_episodes"] == 2
     for name in (
         "eval_results.json",
         "eval_episodes.csv",
         "eval_summary.csv",
-        f"eval_{file_stem(task)}_trajectories.png",
-        f"eval_{file_stem(task)}_curves.png",
+        f"eval_{task_stem(task)}_trajectories.png",
+        f"eval_{task_stem(task)}_curves.png",
     ):
         assert (out / name).exists(), os.listdir(out)
     doc = json.loads((out / "eval_results.json").read_text())
@@ -144,7 +145,7 @@ def test_cli_table_output(tmp_path, capsys):
     )  # fmt: skip
     assert rc == 0
     text = capsys.readouterr().out
-    assert "success" in text and "single" in text and "zero" in text
+    assert "success" in text and "SingleRobot-v0" in text and "zero" in text
 
 
 def test_cli_rejects_bad_options(tmp_path, capsys):

@@ -49,8 +49,9 @@ __all__ = [
 class Args(PPOHyperparameters):
     """Arguments of one PPO run (every field is a ``--flag`` of ``formation-env train``)."""
 
-    task: str = "ellipse5"
-    """task name: a baselines task (ellipse5, star6, single, ...) or 'random' (RandomShape)"""
+    task: str = "Ellipse5-v1"
+    """task id (Ellipse5-v1, Star6-v1, Star6Chain-v1, RandomShape-v1, the v0 ids Ellipse5-v0,
+    Star6-v0, ...) or its name (ellipse5_v1, random, ...)"""
     total_timesteps: int = 6_000_000
     """robot-steps to train for (SB3 counts one step of one robot slot)"""
     seed: int = 0

@@ -1,6 +1,6 @@
 """RLlib PPO with one policy shared by every robot: the recipe for one machine or a cluster.
 
-Run it as ``formation-env train --backend rllib --task ellipse5_v1 --timesteps 3000000``
+Run it as ``formation-env train --backend rllib --task Ellipse5-v1 --timesteps 3000000``
 (the flags are :class:`Args`'s fields). The same task names as the SB3 recipe
 (:mod:`formation_env.training.ppo`); everything the run does is in this file: the arguments
 (:class:`Args`), the env (RLlib's ``ParallelPettingZooEnv`` over the package's PettingZoo
@@ -68,8 +68,8 @@ class Args(PPOHyperparameters):
     """Arguments of one RLlib PPO run (every field is a flag of ``formation-env train
     --backend rllib``)."""
 
-    task: str = "ellipse5"
-    """task name: a baselines task (ellipse5, ellipse5_v1, star6, ...) or an id"""
+    task: str = "Ellipse5-v1"
+    """task id (Ellipse5-v1, Star6-v1, the v0 ids Ellipse5-v0, ...) or its name"""
     total_timesteps: int = 6_000_000
     """robot-steps to train for (RLlib's agent steps)"""
     seed: int = 0

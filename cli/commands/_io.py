@@ -6,9 +6,11 @@ work, and leave a result set either complete or absent. Written once here, the r
 cannot drift apart between subcommands.
 
 Output folders: ``--out`` governs every file a subcommand writes. Without it, a subcommand
-writes into ``runs/<command>-<time>/`` under the current directory, except inside the
-project's own source checkout, where the documentation figures live in ``docs/``: then
-the default is that checkout's ``docs/figures`` (see :func:`source_checkout`).
+writes into a fresh ``runs/<command>-<time>/`` under the current directory (``runs/`` is
+ignored by git), so that running a documented command in the checkout leaves ``git
+status`` clean and never replaces an earlier run. An ``--out`` that already holds an
+earlier run's results is refused unless ``--force`` is given. Regenerating the
+repository's own ``docs/`` is an explicit step, ``--docs`` (see :func:`resolve_out`).
 """
 
 from __future__ import annotations
@@ -38,6 +40,10 @@ __all__ = [
     "check_writable",
     "source_checkout",
     "default_out",
+    "docs_folder",
+    "resolve_out",
+    "refuse_overwrite",
+    "add_output_arguments",
     "ResultSet",
     "atomic_path",
     "deferred_interrupt",
@@ -261,21 +267,123 @@ def source_checkout(cwd: str | os.PathLike[str] | None = None) -> Path | None:
     return None
 
 
-def default_out(command: str, docs_subdir: str | None = "figures") -> tuple[Path, bool]:
-    """The default output folder of ``command`` and whether it is the checkout's docs.
+def default_out(command: str, docs_subdir: str | None = None) -> tuple[Path, bool]:
+    """A fresh output folder of ``command``: ``runs/<command>-<time>[-k]``, never an old one.
 
     Args:
-        command: the subcommand name (``runs/<command>-<time>``).
-        docs_subdir: the folder under the checkout's ``docs/`` that the command
-            regenerates, or ``None`` for a command that never writes docs.
+        command: the subcommand name.
+        docs_subdir: ignored (the checkout's docs are written only with ``--docs``, see
+            :func:`resolve_out`); kept so that older callers still work.
 
     Returns:
-        ``(folder, is_docs)``.
+        ``(folder, False)``: the folder does not exist yet (a ``-2``, ``-3`` ... suffix is
+        added when two runs start in the same second).
     """
-    root = source_checkout() if docs_subdir is not None else None
-    if root is not None:
-        return root / "docs" / docs_subdir, True
-    return Path("runs") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}", False
+    del docs_subdir
+    base = Path("runs") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out, k = base, 2
+    while out.exists():
+        out = base.with_name(f"{base.name}-{k}")
+        k += 1
+    return out, False
+
+
+def docs_folder(subdir: str | None = "figures") -> Path:
+    """The checkout's ``docs/<subdir>`` (for ``--docs``).
+
+    Raises:
+        CommandError: the command does not run inside the project's source checkout with
+            the package installed from it (a wheel never writes into a clone's docs).
+    """
+    root = source_checkout()
+    if root is None:
+        raise CommandError(
+            "--docs regenerates the docs/ of the project's source checkout: run it from "
+            "inside a checkout whose package is installed (pip install -e .), or use --out"
+        )
+    return root / "docs" / subdir if subdir else root / "docs"
+
+
+def refuse_overwrite(
+    out: str | os.PathLike[str], names: list[str], force: bool, option: str = "--out"
+) -> None:
+    """Refuse an output folder that already holds one of ``names`` (an earlier run's results).
+
+    Why: a rerun into the same folder would replace the earlier results without a word;
+    ``--force`` says that is meant.
+
+    Raises:
+        CommandError: one of ``names`` exists under ``out`` and ``force`` is false.
+    """
+    if force:
+        return
+    folder = Path(out)
+    found = [n for n in names if (folder / n).exists()]
+    if found:
+        raise CommandError(
+            f"{option} {os.fspath(folder)!r} already holds an earlier run ({found[0]}): give "
+            "another --out, or add --force to replace it"
+        )
+
+
+def resolve_out(
+    command: str,
+    args: argparse.Namespace,
+    names: list[str],
+    docs_subdir: str | None = "figures",
+) -> tuple[Path, bool]:
+    """The output folder of a run from ``--out``, ``--docs`` and ``--force``.
+
+    Args:
+        command: the subcommand name (for the default ``runs/<command>-<time>``).
+        args: the parsed flags (``out``, and ``docs`` / ``force`` where the command has them).
+        names: the result files that mark an earlier run in the folder.
+        docs_subdir: the folder under the checkout's ``docs/`` that ``--docs`` writes.
+
+    Returns:
+        ``(folder, is_docs)``; the folder is checked to be writable.
+
+    Raises:
+        CommandError: ``--docs`` with ``--out``, ``--docs`` outside the checkout, an
+            unwritable folder, or an earlier run in ``--out`` without ``--force``.
+    """
+    docs = bool(getattr(args, "docs", False))
+    if docs:
+        if args.out is not None:
+            raise CommandError("--docs writes the checkout's docs/: drop --out (or --docs)")
+        out = docs_folder(docs_subdir)
+    elif args.out is None:
+        out = default_out(command)[0]
+    else:
+        out = Path(args.out)
+        refuse_overwrite(out, names, bool(getattr(args, "force", False)))
+    check_writable(out)
+    return out, docs
+
+
+def add_output_arguments(
+    parser: argparse.ArgumentParser, what: str, docs: str | None = "docs/figures"
+) -> None:
+    """``--out``, ``--force`` and (where the command regenerates a page of the docs) ``--docs``."""
+    parser.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help=f"folder of {what} (default: a new runs/COMMAND-TIME folder)",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace the results of an earlier run in --out (without it, such a folder is "
+        "refused)",
+    )
+    if docs is not None:
+        parser.add_argument(
+            "--docs",
+            action="store_true",
+            help=f"regenerate the repository's own {docs} (in the source checkout only; "
+            "the files are tracked by git)",
+        )
 
 
 class ResultSet:

@@ -12,10 +12,10 @@ from typing import Any
 from formation_env.cli.commands._io import (
     CommandError,
     ResultSet,
+    add_output_arguments,
     add_ray_arguments,
-    check_writable,
-    default_out,
     require_positive,
+    resolve_out,
 )
 
 __all__ = ["add_parser", "run", "memory_estimate"]
@@ -48,12 +48,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--seed", type=int, default=0, help="seed of the starts (and random shape)")
     p.add_argument("--t-max", type=float, default=20.0, help="time budget in seconds")
     p.add_argument("--tol", type=float, default=0.02, help="success distance to the curve")
-    p.add_argument(
-        "--out",
-        default=None,
-        help="folder of the map (default: runs/basin-<time>; in the project's source "
-        "checkout: its docs/figures)",
-    )
+    add_output_arguments(p, "the map basin_SHAPE_LAW.png")
     p.add_argument("--no-figure", action="store_true", help="skip the map")
     p.add_argument(
         "--backend",
@@ -81,6 +76,17 @@ def _load(name: str, seed: int) -> Any:
     if os.path.isfile(name):
         return shapes.Shape.from_file(name)
     return shapes.get_shape(name)
+
+
+def _tag(name: str, shape: Any) -> str:
+    """The shape's part of the map's file name (as in ``basin_spiky_star_paper.png``)."""
+    if name == "random":
+        label = name
+    elif os.path.isfile(name):
+        label = os.path.basename(name)
+    else:
+        label = str(getattr(shape, "name", name))
+    return label.replace(os.sep, "_").replace(".", "_")
 
 
 def _physical_memory() -> int | None:
@@ -135,10 +141,11 @@ def run(args: argparse.Namespace) -> int:
     from formation_env.baselines.basin import basin_study, plot_basin
 
     _validate(args)
-    out = None
-    if not args.no_figure:
-        out = check_writable(args.out or default_out("basin")[0])
     shape = _load(args.shape, args.seed)
+    out = None
+    tag = _tag(args.shape, shape)
+    if not args.no_figure:
+        out, _ = resolve_out("basin", args, [f"basin_{tag}_{args.law}.png"])
     rng = np.random.default_rng(args.seed)
     options = {"t_max": args.t_max, "tol": args.tol, "seed": args.seed}
     if getattr(args, "backend", "local") == "ray":
@@ -153,7 +160,6 @@ def run(args: argparse.Namespace) -> int:
     if args.shape == "random" or os.path.isfile(args.shape):
         summary["shape"] = args.shape if args.shape == "random" else os.path.basename(args.shape)
     if out is not None:
-        tag = str(summary["shape"]).replace(os.sep, "_").replace(".", "_")
         name = f"basin_{tag}_{args.law}.png"
         with ResultSet(out) as results:
             plot_basin(result, shape, results.path(name))

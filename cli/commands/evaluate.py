@@ -2,19 +2,21 @@
 
 Examples::
 
-    formation-env evaluate --policy analytic,robust,random --task ellipse5 --episodes 20
-    formation-env evaluate --policy robust --task star6 --n-robots 8 --seed 100 --json
-    formation-env evaluate --policy ppo:runs/ppo/model.zip --policy analytic --task star6
-    formation-env evaluate --main      # the README's main job (results.md and figures)
+    formation-env evaluate --policy reference,paper,random --task Ellipse5-v1 --episodes 20
+    formation-env evaluate --policy reference --task Star6-v1 --n-robots 8 --seed 100 --json
+    formation-env evaluate --policy ppo:runs/ppo/model.zip --policy paper --task Star6-v0
+    formation-env evaluate --main         # the README's main job (results.md and figures)
+    formation-env evaluate --main --docs  # the same, regenerating docs/results.md
 
-Writes into ``--out`` (default ``runs/evaluate-<time>``; ``--main`` inside the project's
-source checkout: the checkout's ``docs/figures`` and ``docs/results.md``, the repository's
-own results page; ``--main`` elsewhere: ``results.md`` in the output folder):
-``eval_results.json`` (summaries and every episode record), ``eval_episodes.csv``,
-``eval_summary.csv``, and per task ``eval_<task>_trajectories.png`` (one episode per
-policy) and ``eval_<task>_curves.png`` (distance and spring error over time);
-``--video`` adds ``eval_<task>_<policy>.gif``. The files of one run are staged and moved
-in together, so an interrupted rerun leaves the previous set as it was.
+Writes into ``--out`` (default: a new ``runs/evaluate-<time>``; an ``--out`` that holds an
+earlier run is refused without ``--force``): ``eval_results.json`` (summaries and every
+episode record), ``eval_episodes.csv``, ``eval_summary.csv``, and per task
+``eval_<task>_trajectories.png`` (one episode per policy) and ``eval_<task>_curves.png``
+(distance and spacing error over time); ``--video`` adds ``eval_<task>_<policy>.gif``;
+``--main`` adds ``results.md``. ``--main --docs`` writes the repository's own
+``docs/results.md`` and its figures in ``docs/figures`` instead (source checkout only).
+The files of one run are staged and moved in together, so an interrupted run leaves
+nothing half written.
 """
 
 from __future__ import annotations
@@ -31,12 +33,12 @@ from formation_env.cli.commands._io import (
     TRAIN_HINT,
     CommandError,
     ResultSet,
+    add_output_arguments,
     add_ray_arguments,
-    check_writable,
-    default_out,
     preflight_policies,
     require_memory,
     require_names,
+    resolve_out,
 )
 
 __all__ = [
@@ -66,17 +68,22 @@ def _shipped_ppo(task: str) -> list[str]:
 
 
 #: what ``--main`` runs
-MAIN_POLICIES: tuple[str, ...] = ("analytic", "robust", "random")
-MAIN_TASKS: tuple[str, ...] = ("ellipse5_v1", "star6_v1", "ellipse5chain_v1", "star6chain_v1")
+MAIN_POLICIES: tuple[str, ...] = ("reference", "paper", "random")
+MAIN_TASKS: tuple[str, ...] = ("Ellipse5-v1", "Star6-v1", "Ellipse5Chain-v1", "Star6Chain-v1")
+#: what a plain ``evaluate`` runs: the reference policy on the current star task
+DEFAULT_POLICY = "reference"
+DEFAULT_TASK = "Star6-v1"
 MAIN_EPISODES: int = 50
 #: the shipped PPO checkpoint of each main task, compared too when it loads (the shipped
-#: checkpoints were trained on the v0 tasks: evaluate them there, ``--task star6``)
+#: checkpoints were trained on the v0 tasks: evaluate them there, ``--task Star6-v0``)
 MAIN_PPO: dict[str, str] = {}
 #: the acceptance checked in the report: success rate of a policy on every task
-MAIN_TARGETS: dict[str, float] = {"robust": 0.99}
-#: the results page of ``--main``: in the checkout's docs/ (figures in docs/figures), or
-#: elsewhere in the output folder beside the figures
+MAIN_TARGETS: dict[str, float] = {"reference": 0.99}
+#: the results page of ``--main``: in the output folder beside the figures, or with
+#: ``--docs`` in the checkout's docs/ (figures in docs/figures)
 _MAIN_RESULTS = "results.md"
+#: the file that marks an earlier run in an output folder
+_MARKER = "eval_results.json"
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -87,21 +94,24 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "evaluate",
         help="compare policies on the same seeds: table, JSON/CSV, figures",
         description="Run every policy on the same tasks and episode seeds (S, S+1, ...) and "
-        "report success rate, distances, spring error, clearance, effort and return with "
-        "95 % confidence intervals.",
+        "report success rate, time to formation, spacing error, distances, clearance, "
+        "effort and return with 95 % confidence intervals.",
     )
     p.add_argument(
         "--policy",
         action="append",
         metavar="SPEC",
-        help="analytic (the paper's law), robust, random, zero, ppo:PATH or rllib:PATH; "
-        "repeatable or comma-separated (default: analytic)",
+        help="reference (the paper's controller with the robust phase-1 law and the ring "
+        "law), paper (the paper's own phase-1 law), random, zero, ppo:PATH or rllib:PATH; "
+        f"repeatable or comma-separated (default: {DEFAULT_POLICY})",
     )
+    ids = [t.gym_id for t in TASKS.values() if t.gym_id]
     p.add_argument(
         "--task",
         action="append",
-        metavar="NAME",
-        help=f"task: {', '.join(TASKS)}; repeatable or comma-separated (default: star6)",
+        metavar="ID",
+        help=f"task id: {', '.join(ids)} (or its name, e.g. star6_v1); repeatable or "
+        f"comma-separated (default: {DEFAULT_TASK})",
     )
     p.add_argument("--shape", metavar="NAME_OR_FILE", help="override the task's shape")
     p.add_argument("--n-robots", type=int, metavar="N", help="override the swarm size")
@@ -114,12 +124,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help=f"episodes per task (default 20; --main: {MAIN_EPISODES})",
     )
     p.add_argument("--seed", type=int, default=0, help="first episode seed S (default 0)")
-    p.add_argument(
-        "--out",
-        default=None,
-        help="output folder of every file (default runs/evaluate-<time>; --main inside the "
-        "project's source checkout: its docs/figures, with docs/results.md)",
-    )
+    add_output_arguments(p, "every file", docs="docs/results.md and docs/figures (with --main)")
     p.add_argument("--json", action="store_true", help="print the summaries as JSON to stdout")
     p.add_argument("--video", action="store_true", help="also write a GIF of the first episode")
     p.add_argument(
@@ -219,8 +224,8 @@ def _plan(
 
     Returns:
         ``(policy specs, [(task label, env kwargs)], episodes, out, docs)``: ``docs`` when
-        ``--main`` regenerates the checkout's docs (``out`` is then ``docs/``, figures
-        going to ``docs/figures``).
+        ``--main --docs`` regenerates the checkout's docs (``out`` is then ``docs/``,
+        figures going to ``docs/figures``).
     """
     from formation_env.baselines.specs import policy_factory, policy_label, split_policy_specs
     from formation_env.baselines.tasks import resolve_task
@@ -248,19 +253,15 @@ def _plan(
         episodes = MAIN_EPISODES if args.episodes is None else args.episodes
     else:
         try:
-            specs = split_policy_specs(args.policy) or ["analytic"]
+            specs = split_policy_specs(args.policy) or [DEFAULT_POLICY]
         except ValueError as exc:  # an empty name: say which flag
             raise CommandError(f"--policy: {exc}") from None
-        task_names = require_names("--task", args.task) or ["star6"]
+        task_names = require_names("--task", args.task) or [DEFAULT_TASK]
         episodes = 20 if args.episodes is None else args.episodes
-    docs = False
-    if args.out is not None:
-        out = Path(args.out)
-    else:
-        out, docs = default_out("evaluate", "figures" if args.main else None)
-        if docs:
-            out = out.parent  # docs/: results.md here, the figures in docs/figures
-    check_writable(out)
+    if getattr(args, "docs", False) and not args.main:
+        raise CommandError("--docs regenerates the main job's results page: give --main with it")
+    marker = os.path.join("figures", _MARKER) if getattr(args, "docs", False) else _MARKER
+    out, docs = resolve_out("evaluate", args, [marker], docs_subdir=None)
     if episodes < 1:
         raise CommandError(f"--episodes must be >= 1, got {episodes}")
     if args.seed < 0:
@@ -311,25 +312,33 @@ def run(args: argparse.Namespace) -> int:
             [MAIN_PPO[label] for label, _ in tasks if label in MAIN_PPO and _has_training()],
             "formation-env evaluate",
         )
+    from formation_env._progress import progress_bar
     from formation_env.baselines.evaluate import compare
     from formation_env.baselines.report import (
-        TERMINAL_COLUMNS,
         file_stem,
-        format_table,
         plot_curves,
         plot_trajectories,
         results_markdown,
         save_episode_gif,
+        summary_table,
         write_csv,
         write_json,
     )
+    from formation_env.baselines.tasks import task_stem
 
     log = sys.stderr if args.json else sys.stdout
     t0 = time.perf_counter()
     seeds = list(range(args.seed, args.seed + episodes))
     results: dict[str, dict[str, Any]] = {}
-    for label, kwargs in tasks:
-        task_specs = specs + (_shipped_ppo(label) if args.main else [])
+    plan = [
+        (label, kwargs, specs + (_shipped_ppo(label) if args.main else []))
+        for label, kwargs in tasks
+    ]
+    runs = sum(len(task_specs) for _, _, task_specs in plan)
+    overall = progress_bar(
+        total=runs + (1 if args.main or args.reproduce else 0), desc="evaluate", unit="run"
+    )
+    for label, kwargs, task_specs in plan:
         if args.backend == "ray":
             from formation_env.baselines.distributed import compare_ray
 
@@ -341,22 +350,25 @@ def run(args: argparse.Namespace) -> int:
                 address=args.address,
                 task_label=label,
             )
+            overall.update(len(task_specs))
         else:
-            results[label] = compare(
-                task_specs,
-                kwargs,
-                seeds,
-                backend=args.backend,
-                progress=True,
-                task_label=label,
-            )
+            results[label] = {}
+            for spec in task_specs:  # compare(), one policy at a time for the progress bar
+                overall.set_postfix_str(f"{label} {spec}", refresh=True)
+                res = compare([spec], kwargs, seeds, backend=args.backend, progress=True,
+                              task_label=label)  # fmt: skip
+                results[label].update(res)
+                overall.update(1)
     reproduction = None
     repro_records = None
     if args.main or args.reproduce:
         from formation_env.baselines.reproduce import compare_with_direct, reproduction_markdown
 
+        overall.set_postfix_str("env vs direct simulation", refresh=True)
         repro_records = compare_with_direct(progress=True)
         reproduction = reproduction_markdown(repro_records)
+        overall.update(1)
+    overall.close()
     wall = time.perf_counter() - t0
 
     fig_dir = "figures" if docs else ""  # folder of the data and figures, relative to out
@@ -374,7 +386,7 @@ def run(args: argparse.Namespace) -> int:
         figures: dict[str, list[str]] = {}
         if not args.no_figures:
             for label, by_policy in results.items():
-                stem = file_stem(label)
+                stem = task_stem(label)
                 traj = os.path.join(fig_dir, f"eval_{stem}_trajectories.png")
                 curves = os.path.join(fig_dir, f"eval_{stem}_curves.png")
                 plot_trajectories(
@@ -389,10 +401,10 @@ def run(args: argparse.Namespace) -> int:
         if args.video:
             for (label, kwargs), by_policy in zip(tasks, results.values()):
                 for spec, pol in zip(specs, by_policy):
-                    gif = os.path.join(fig_dir, f"eval_{file_stem(label)}_{file_stem(pol)}.gif")
+                    gif = os.path.join(fig_dir, f"eval_{task_stem(label)}_{file_stem(pol)}.gif")
                     save_episode_gif(spec, kwargs, seeds[0], rs.path(gif))
         if args.main:
-            command = "formation-env evaluate --main"
+            command = "formation-env evaluate --main" + (" --docs" if docs else "")
             if args.episodes is not None:
                 command += f" --episodes {episodes}"
             if args.seed:
@@ -410,7 +422,7 @@ def run(args: argparse.Namespace) -> int:
         }
         print(json.dumps(summary, indent=2))
     else:
-        print(format_table(results, ci=("success_rate",), columns=TERMINAL_COLUMNS), file=log)
+        print(summary_table(results), file=log)
         if reproduction:
             print("env vs direct simulation (paper scenarios):", file=log)
             print(reproduction, file=log)

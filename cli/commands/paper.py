@@ -6,7 +6,12 @@ import argparse
 import json
 import sys
 
-from formation_env.cli.commands._io import CommandError, ResultSet, check_writable, default_out
+from formation_env.cli.commands._io import (
+    CommandError,
+    ResultSet,
+    add_output_arguments,
+    resolve_out,
+)
 
 __all__ = ["add_parser", "run"]
 
@@ -22,12 +27,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
             "bars. Exit status 1 if a scenario fails."
         ),
     )
-    p.add_argument(
-        "--out",
-        default=None,
-        help="output folder for paper_*.png and paper_results.{md,json} (default: "
-        "runs/paper-<time>; in the project's source checkout: its docs/figures)",
-    )
+    add_output_arguments(p, "paper_*.png and paper_results.{md,json}")
     p.add_argument("--json", action="store_true", help="print the records as JSON to stdout")
     p.add_argument("--law", choices=("paper", "robust"), default="paper", help="phase-1 law")
     p.add_argument(
@@ -65,10 +65,10 @@ def run(args: argparse.Namespace) -> int:
     params = ControllerParams.printed() if args.printed else ControllerParams()
     params = params.replace(phase1_law=args.law)
     if args.seeds > 0:
-        if args.out is not None:
-            raise CommandError("--seeds prints a table and writes no files: drop --out")
+        if args.out is not None or args.docs:
+            raise CommandError("--seeds prints a table and writes no files: drop --out/--docs")
         return _sweep(args, params)
-    out = check_writable(args.out or default_out("paper")[0])
+    out, _ = resolve_out("paper", args, ["paper_results.json"])
     with ResultSet(out) as results:
         records = run_paper(
             str(results.stage), params, figures=not args.no_figures, progress=not args.json

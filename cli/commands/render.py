@@ -1,13 +1,16 @@
 """``formation-env render``: animate one episode of a task into a GIF or an MP4.
 
-Any policy that ``formation-env evaluate`` takes drives the robots (``robust``, the
-default, ``analytic``, ``random``, ``zero``, ``ppo:PATH``); imageio writes the file (GIF
+Any policy that ``formation-env evaluate`` takes drives the robots (``reference``, the
+default, ``paper``, ``random``, ``zero``, ``ppo:PATH``); imageio writes the file (GIF
 through Pillow, MP4 through imageio-ffmpeg), chosen by the extension of ``--out``.
 
 Example::
 
-    formation-env render --task star6 --out docs/figures/star6.gif
-    formation-env render --task star6 --policy ppo:star6 --out star6_ppo.mp4
+    formation-env render --task Star6-v1 --out runs/star6_v1.gif
+    formation-env render --task Star6-v0 --policy ppo:star6 --out runs/star6_ppo.mp4
+    formation-env render --task Star6-v1 --docs   # regenerate docs/figures/star6_v1.gif
+
+An existing ``--out`` file is refused unless ``--force`` is given.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from formation_env.cli.commands._io import (
     atomic_path,
     check_writable,
     default_out,
+    docs_folder,
     preflight_policies,
     require_memory,
     require_positive,
@@ -42,12 +46,13 @@ TASKS: dict[str, str] = _task_names()
 #: frame sizes in pixels: below 16 nothing is legible; above 4096 a frame is larger than any
 #: screen (and at 100,000 the renderer's surface is more than pygame can allocate)
 _MIN_SIZE, _MAX_SIZE = 16, 4096
-#: ``auto``, the former default, is kept as a name of the robust law
-_POLICY_ALIASES = {"auto": "robust"}
+#: the task and policy of a plain ``render``
+DEFAULT_TASK = "Star6-v1"
+DEFAULT_POLICY = "reference"
 
 
 def task_kwargs(task: str) -> dict[str, Any]:
-    """The keyword arguments of ``task`` (``star6``, ``Star6-v1``, ``singlerobot`` …)."""
+    """The keyword arguments of ``task`` (``Star6-v1``, ``star6_v1``, ``SingleRobot-v0`` …)."""
     from formation_env.task.registry import get_task
 
     return dict(get_task(task).env_kwargs)
@@ -55,13 +60,30 @@ def task_kwargs(task: str) -> dict[str, Any]:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``render`` subcommand."""
-    p = subparsers.add_parser("render", help="animate an episode of a task into a GIF or MP4")
-    p.add_argument("--task", default="star6", help=f"one of {sorted(TASKS)} (default star6)")
+    from formation_env.task.registry import TASKS as SPECS
+
+    ids = [t.gym_id for t in SPECS.values() if t.gym_id]
+    p = subparsers.add_parser(
+        "render",
+        help="animate an episode of a task into a GIF or MP4",
+        description="Run one episode of a task with a policy and write it as an animation.",
+    )
+    p.add_argument(
+        "--task",
+        default=DEFAULT_TASK,
+        metavar="ID",
+        help=f"task id: {', '.join(ids)} (or its name, e.g. star6_v1; default {DEFAULT_TASK})",
+    )
     p.add_argument(
         "--out",
         default=None,
-        help="output file, .gif or .mp4 (default: runs/render-<time>/TASK.gif; in the "
-        "project's source checkout: its docs/figures/TASK.gif)",
+        help="output file, .gif or .mp4 (default: runs/render-TIME/TASK.gif)",
+    )
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
+    p.add_argument(
+        "--docs",
+        action="store_true",
+        help="write the repository's own docs/figures/TASK.gif (source checkout only)",
     )
     p.add_argument("--steps", type=int, default=400, help="environment steps (default 400 = 20 s)")
     p.add_argument("--frame-skip", type=int, default=4, help="keep every k-th frame (default 4)")
@@ -70,10 +92,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument(
         "--policy",
-        default="robust",
+        default=DEFAULT_POLICY,
         metavar="SPEC",
-        help="analytic (the paper's law), robust (default), random, zero or ppo:PATH, as "
-        "for evaluate",
+        help=f"reference (default), paper, random, zero, ppo:PATH or rllib:PATH, as for "
+        f"evaluate (default {DEFAULT_POLICY})",
     )
     p.set_defaults(func=run)
 
@@ -82,8 +104,7 @@ def make_policy(name: str, env: Any) -> tuple[Any, str]:
     """Return ``(policy, label)`` for a policy spec of ``evaluate`` (see ``--policy``)."""
     from formation_env.baselines.specs import load_policy_spec, policy_label
 
-    spec = _POLICY_ALIASES.get(name, name)
-    return load_policy_spec(spec, env), policy_label(spec)
+    return load_policy_spec(name, env), policy_label(name)
 
 
 def _act(policy: Any, obs: dict[str, Any], agents: list[str]) -> dict[str, Any]:
@@ -140,9 +161,17 @@ def _validate(args: argparse.Namespace) -> Path:
     )
     if args.seed < 0:
         raise CommandError(f"--seed must be >= 0, got {args.seed}")
-    if args.out is None:
+    from formation_env.baselines.tasks import task_label, task_stem
+    from formation_env.task.registry import get_task
+
+    name = f"{task_stem(task_label(get_task(args.task)))}.gif"
+    if getattr(args, "docs", False):
+        if args.out is not None:
+            raise CommandError("--docs writes docs/figures/TASK.gif: drop --out (or --docs)")
+        out = docs_folder("figures") / name
+    elif args.out is None:
         folder, _ = default_out("render")
-        out = folder / f"{args.task.lower()}.gif"
+        out = folder / name
     else:
         out = Path(args.out)
         if not out.suffix:
@@ -151,10 +180,15 @@ def _validate(args: argparse.Namespace) -> Path:
             )
         if out.is_dir():
             raise CommandError(f"--out {args.out!r} is a folder: give a .gif or .mp4 file name")
+        if out.exists() and not getattr(args, "force", False):
+            raise CommandError(
+                f"--out {args.out!r} already exists: give another file name, or add --force "
+                "to replace it"
+            )
     check_writable(out.parent)
     require_video_writer(out)
     require_pygame()
-    spec = _POLICY_ALIASES.get(args.policy, args.policy)
+    spec = args.policy  # former names (auto, robust, analytic) are aliases in specs
     policy_factory(spec)  # an unknown name fails now, listing the known ones
     preflight_policies([spec], "formation-env render")
     return out
@@ -170,5 +204,10 @@ def run(args: argparse.Namespace) -> int:
     )
     with atomic_path(out) as tmp:
         save_video(frames, tmp, fps=args.fps)
-    print(f"wrote {out}: {len(frames)} frames, task {args.task}, policy {label}")
+    from formation_env.baselines.tasks import task_label
+    from formation_env.task.registry import get_task
+
+    print(
+        f"wrote {out}: {len(frames)} frames, task {task_label(get_task(args.task))}, policy {label}"
+    )
     return 0

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from formation_env.cli.commands._io import ResultSet, check_writable, default_out
+from formation_env.cli.commands._io import ResultSet, add_output_arguments, resolve_out
 
 __all__ = ["add_parser", "run", "draw_shapes"]
 
@@ -19,12 +19,7 @@ __all__ = ["add_parser", "run", "draw_shapes"]
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the ``shapes`` subcommand."""
     p = subparsers.add_parser("shapes", help="draw the shape library (EFD and IP) and report")
-    p.add_argument(
-        "--out",
-        default=None,
-        help="output folder of shapes.png (default: runs/shapes-<time>; in the project's "
-        "source checkout: its docs/figures)",
-    )
+    add_output_arguments(p, "shapes.png")
     p.add_argument(
         "--shape",
         action="append",
@@ -100,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     """Draw the shapes and print their health; 0 on success, 2 on bad input."""
     from formation_env.shapes import list_shapes, load_shape
 
-    out = check_writable(args.out or default_out("shapes")[0])
+    out, _ = resolve_out("shapes", args, ["shapes.png"])
     shapes = [load_shape(n) for n in (args.shape or list_shapes())]  # bad input fails now
     with ResultSet(out) as results:
         report = draw_shapes(shapes, str(results.stage))

@@ -16,8 +16,8 @@ args dataclass the same way, and each recipe refuses the flags that only the oth
 
 Example::
 
-    formation-env train --task ellipse5 --timesteps 3000000 --seed 0 --out runs/
-    formation-env train --backend rllib --task ellipse5_v1 --num-env-runners 2 --out runs/
+    formation-env train --task Ellipse5-v1 --timesteps 3000000 --seed 0 --out runs/
+    formation-env train --backend rllib --task Ellipse5-v1 --num-env-runners 2 --out runs/
 """
 
 from __future__ import annotations
@@ -76,21 +76,40 @@ def args_from_namespace(ns: argparse.Namespace) -> Any:
     return dataclass_from_namespace(Args, ns)
 
 
+#: what ``formation-env train --help`` says (the module docstring is for developers)
+USER_HELP = """\
+Train one PPO policy shared by every robot of the swarm (stable-baselines3; with
+--backend rllib, Ray RLlib). Each robot acts on its own local observation.
+
+The run goes to OUT/RUN_NAME/: checkpoints, the best checkpoint on held-out seeds,
+the learning curve and the arguments. Evaluate the result with
+  formation-env evaluate --policy ppo:OUT/RUN_NAME/final.zip --task TASK
+
+The default task is Ellipse5-v1. The reward flags default to the recipe of the v0
+tasks; the v1 recipe of the README and docs/training.md is
+  formation-env train --task Star6-v1 --timesteps 5000000 --w-distance 0
+    --shape-geometric 1 --shape-precision 1 --w-spring 0 --w-spacing 1
+    --shape-spacing-precision 1 --w-collision 3 --shape-proximity 3
+
+--timesteps is short for --total-timesteps (robot-steps: one step of one robot).
+Flags marked (rllib) belong to --backend rllib only.
+"""
+
+
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``train`` on the CLI's subparsers."""
     parser = subparsers.add_parser(
         "train",
         help="train a shared PPO policy (stable-baselines3)",
-        description=__doc__,
+        description=USER_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument(
         "--backend",
         choices=("sb3", "rllib"),
         default="sb3",
-        help="sb3: the stable-baselines3 recipe (formation_env.training.ppo); rllib: the RLlib "
-        "recipe (formation_env.training.rllib_ppo, the rllib extra), on this machine or a Ray "
-        "cluster (--address); its own flags are marked (rllib)",
+        help="sb3: stable-baselines3 (default); rllib: Ray RLlib (needs the rllib extra), on "
+        "this machine or a Ray cluster (--address); its own flags are marked (rllib)",
     )
     try:
         add_arguments(parser)

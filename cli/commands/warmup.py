@@ -33,6 +33,6 @@ def run(args: argparse.Namespace) -> int:
 
     print("formation-env warmup: compiling kernels (first run only, up to a minute) ...",
           file=sys.stderr, flush=True)  # fmt: skip
-    seconds = formation_env.warmup(parallel=bool(args.parallel))
+    seconds = formation_env.warmup(parallel=bool(args.parallel), progress=True)
     print(f"formation-env warmup: kernels ready in {seconds:.1f} s", file=sys.stderr)
     return 0
