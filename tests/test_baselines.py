@@ -55,7 +55,11 @@ def test_tasks_match_the_gymnasium_presets():
     with pytest.raises(ValueError, match="unknown task 'nope'.*ellipse5.*star6"):
         get_task("nope")
     label, kw = resolve_task("single", n_robots=3, shape=None)
-    assert "spawn_positions" not in kw and kw["n_robots"] == 3 and label == "single[n_robots=3]"
+    assert (
+        "spawn_positions" not in kw
+        and kw["n_robots"] == 3
+        and label == "SingleRobot-v0[n_robots=3]"
+    )
 
 
 def test_decode_observations_recovers_the_simulator_state():
@@ -192,7 +196,7 @@ def test_policy_specs():
     assert load_policy_spec("paper", env).params.phase1_law == "paper"
     assert load_policy_spec("robust", env).params.phase1_law == "robust"
     assert isinstance(load_policy_spec("random", env), RandomPolicy)
-    with pytest.raises(ValueError, match="unknown policy 'greedy'.*analytic.*robust.*random"):
+    with pytest.raises(ValueError, match="unknown policy 'greedy'.*reference.*paper.*random"):
         load_policy_spec("greedy", env)
     with pytest.raises(ValueError, match="checkpoint path"):
         load_policy_spec("ppo:", env)

@@ -164,8 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     for task in ns.tasks:
         pols = [
             ("PPO", f"ppo:{ns.ckpt_dir}/{task}.zip"),
-            ("analytic (paper)", "analytic"),
-            ("analytic (robust)", "robust"),
+            ("paper", "paper"),
+            ("reference", "reference"),
             ("random", "random"),
         ]
         rows, summ = evaluate_rows(task, pols, seeds)
@@ -176,8 +176,8 @@ def main(argv: list[str] | None = None) -> int:
             kw = {"shape": shape, "n_robots": 5, "dynamics": "unicycle"}
             pols = [
                 ("PPO (RandomShape)", f"ppo:{ns.random_ckpt}"),
-                ("analytic (paper)", "analytic"),
-                ("analytic (robust)", "robust"),
+                ("paper", "paper"),
+                ("reference", "reference"),
             ]
             rows, summ = evaluate_rows(kw, pols, seeds, task_label=f"{shape}, 5 unicycles")
             lines += rows
