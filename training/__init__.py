@@ -12,6 +12,9 @@ Modules (imported lazily, so ``import formation_env.training`` does not pull in 
 - :mod:`formation_env.training.rllib_ppo`: the RLlib recipe (``formation-env train --backend
   rllib``; extra ``[rllib]``), with :mod:`~formation_env.training.rllib_env` (the envs for RLlib)
   and :mod:`~formation_env.training.rllib_policy` (``rllib:PATH`` in evaluate).
+- :mod:`formation_env.training.benchmarl_task`: the formation tasks as BenchMARL tasks (extra
+  ``[benchmarl]``, in its own venv; ``examples/benchmarl_mappo.py``). Not in ``__all__``: a
+  star import must not need BenchMARL.
 """
 
 from __future__ import annotations
