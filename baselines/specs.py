@@ -98,7 +98,8 @@ def load_policy_spec(spec: str, env: Any) -> Any:
             raise ImportError(
                 f"policy {spec!r} needs formation_env.training.policy.PPOPolicy (the PPO adapter "
                 "of the "
-                'training package) and stable-baselines3: pip install "formation-env[train]" '
+                'training package) and stable-baselines3: pip install -e ".[train]" in the '
+                "repository checkout "
                 f"({exc})"
             ) from exc
         return ppo_policy.load(path, env)
@@ -137,7 +138,8 @@ def _load_rllib(spec: str, env: Any) -> Any:
         rllib_policy = _load_attribute(RLLIB_LOADER)
     except ImportError as exc:
         raise ImportError(
-            f'policy {spec!r} needs RLlib: pip install "formation-env[rllib]" ({exc})'
+            f'policy {spec!r} needs RLlib: pip install -e ".[rllib]" in the repository checkout '
+            f"({exc})"
         ) from None
     return rllib_policy(path, env)
 

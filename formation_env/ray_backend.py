@@ -14,8 +14,8 @@ Results are gathered in submission order, and each chunk of work gets exactly th
 would get in a local run (seeds, or start positions drawn by the driver), so a Ray run gives
 the same numbers as a local run.
 
-Ray is an optional extra (``pip install "formation-env[rllib]"``); this module imports it
-only when a function needs it, and says what to install when it is missing.
+Ray is an optional extra (``pip install -e ".[rllib]"`` in the repository checkout); this
+module imports it only when a function needs it, and says what to install when it is missing.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from typing import Any, TypeVar
 __all__ = ["RAY_HINT", "SETUP_HOOK", "import_ray", "init_ray", "split_evenly", "ray_map"]
 
 #: what to install when Ray is missing
-RAY_HINT = 'pip install "formation-env[rllib]"'
+RAY_HINT = 'pip install -e ".[rllib]" in the repository checkout'
 #: run in every Ray worker process at start-up: registers the package's env ids
 SETUP_HOOK = "formation_env.registration.register_envs"
 

@@ -8,7 +8,7 @@ headless; ``human`` opens a window. matplotlib is not used per frame: 512×512 w
 robots renders at several hundred frames per second.
 
 pygame, and imageio for the animations (with imageio-ffmpeg for MP4), are optional
-dependencies: ``pip install "formation-env[render]"``.
+dependencies: ``pip install -e ".[render]"`` in the repository checkout.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ __all__ = [
 
 INSTALL_HINT = (
     "rendering needs pygame, and imageio (+ imageio-ffmpeg for .mp4) for animations: "
-    'pip install "formation-env[render]"'
+    'pip install -e ".[render]" in the repository checkout'
 )
 #: animation formats :func:`save_video` writes, by file extension
 VIDEO_EXTENSIONS: tuple[str, ...] = (".gif", ".mp4")

@@ -587,14 +587,14 @@ def test_render_without_the_extra_is_one_line_with_the_hint(missing, tmp_path, m
     if missing == "imageio":
         monkeypatch.setitem(sys.modules, "imageio.v3", None)
     rc = main(["render", "--out", str(tmp_path / "a.gif")])
-    _one_line_error(capsys, rc, 'pip install "formation-env[render]"')
+    _one_line_error(capsys, rc, 'pip install -e ".[render]"')
 
 
 def test_missing_train_extra_hint(monkeypatch, capsys):
     import formation_env.baselines.policies
 
     monkeypatch.setitem(sys.modules, "formation_env.training.policy", None)
-    with pytest.raises(ImportError, match=r'pip install "formation-env\[train\]"'):
+    with pytest.raises(ImportError, match=r'pip install -e "\.\[train\]"'):
         formation_env.baselines.specs.load_policy_spec("ppo:star6", env=None)
 
 

@@ -40,7 +40,7 @@ def test_ray_options_need_the_ray_backend(capsys, tmp_path, argv):
 )
 def test_ray_backend_without_ray_names_the_extra(capsys, tmp_path, argv):
     err = _one_line_error(capsys, [*argv, "--backend", "ray", "--out", str(tmp_path)])
-    assert 'pip install "formation-env[rllib]"' in err
+    assert 'pip install -e ".[rllib]"' in err
 
 
 def test_train_flags_of_the_other_recipe_are_refused(capsys, tmp_path):
@@ -54,11 +54,11 @@ def test_train_flags_of_the_other_recipe_are_refused(capsys, tmp_path):
 @pytest.mark.skipif(_HAS_RAY, reason="Ray is installed here")
 def test_train_rllib_without_ray_names_the_extra(capsys, tmp_path):
     err = _one_line_error(capsys, ["train", "--backend", "rllib", "--out", str(tmp_path)])
-    assert 'pip install "formation-env[rllib]"' in err
+    assert 'pip install -e ".[rllib]"' in err
     assert not any(tmp_path.iterdir())  # refused before the run folder exists
 
 
 @pytest.mark.skipif(_HAS_RAY, reason="Ray is installed here")
 def test_rllib_policy_without_ray_names_the_extra(capsys, tmp_path):
     argv = ["evaluate", "--policy", f"rllib:{tmp_path}", "--episodes", "1", "--out", str(tmp_path)]
-    assert 'pip install "formation-env[rllib]"' in _one_line_error(capsys, argv)
+    assert 'pip install -e ".[rllib]"' in _one_line_error(capsys, argv)

@@ -62,7 +62,7 @@ EXIT_BAD_INPUT = 2
 #: exit code after Ctrl-C (128 + SIGINT, the shell's convention)
 EXIT_INTERRUPTED = 130
 #: what to install when stable-baselines3 / torch are missing
-TRAIN_HINT = 'pip install "formation-env[train]"'
+TRAIN_HINT = 'pip install -e ".[train]" in the repository checkout'
 
 
 class CommandError(ValueError):
@@ -513,7 +513,7 @@ def _preflight_rllib(spec: str) -> None:
         from formation_env.training.rllib_policy import check_rllib_checkpoint
     except ImportError as exc:
         raise ImportError(
-            f'{spec} needs RLlib: pip install "formation-env[rllib]" ({exc})'
+            f'{spec} needs RLlib: pip install -e ".[rllib]" in the repository checkout ({exc})'
         ) from None
     check_rllib_checkpoint(spec[6:])
 
