@@ -80,7 +80,14 @@ def register_envs() -> None:
     except ImportError:  # PettingZoo < 1.27 has no registry
         return
     for env_id, (module, kwargs) in PETTINGZOO_IDS.items():
-        if env_id not in aec_registry:
-            register("aec", env_id, entry_point=f"{module}:env", kwargs=dict(kwargs))
-        if env_id not in parallel_registry:
-            register("parallel", env_id, entry_point=f"{module}:parallel_env", kwargs=dict(kwargs))
+        # the preset's episode length goes in the spec's own max_cycles field: PettingZoo's
+        # make(id, max_cycles=M) only fills in max_cycles where the kwargs lack it, so a
+        # length inside the kwargs silently won over the caller's
+        rest = {k: v for k, v in kwargs.items() if k != "max_cycles"}
+        cycles = kwargs.get("max_cycles")
+        for kind, entry in (("aec", "env"), ("parallel", "parallel_env")):
+            if env_id not in (aec_registry if kind == "aec" else parallel_registry):
+                register(
+                    kind, env_id, entry_point=f"{module}:{entry}", kwargs=dict(rest),
+                    max_cycles=cycles,
+                )  # fmt: skip

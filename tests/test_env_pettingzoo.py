@@ -315,3 +315,18 @@ def test_cloudpickle_with_a_lambda_sampler():
     e.reset(seed=0)
     clone = cloudpickle.loads(cloudpickle.dumps(e))
     _assert_same([e.reset()], [clone.reset()])
+
+
+@pytest.mark.parametrize("kind", ["parallel", "aec"])
+def test_the_registry_honours_a_callers_max_cycles(kind):
+    """``pettingzoo.make(id, max_cycles=M)`` gives M-step episodes, and the preset's own
+    length without it (the preset's length used to win silently over the caller's)."""
+    from pettingzoo.env_registry.registration import make
+
+    assert make(kind, "formation_env/Star6-v1", max_cycles=20).unwrapped.max_cycles == 20
+    assert make(kind, "formation_env/Star6-v1").unwrapped.max_cycles == 1200
+    env = make("parallel", "formation_env/Star6-v1", max_cycles=3)
+    env.reset(seed=0)
+    for _ in range(3):
+        _, _, _, trunc, _ = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    assert all(trunc.values())
