@@ -8,6 +8,7 @@ replaced by a stub that fails the test if it is reached.
 
 from __future__ import annotations
 
+import importlib.util
 import io
 import json
 import sys
@@ -24,15 +25,9 @@ REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "training" / "checkpoints" / "star6.zip"
 
 
-def _has_sb3() -> bool:
-    try:
-        import stable_baselines3  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-needs_sb3 = pytest.mark.skipif(not _has_sb3(), reason="needs the train extra")
+needs_sb3 = pytest.mark.skipif(
+    importlib.util.find_spec("stable_baselines3") is None, reason="needs the train extra"
+)
 
 
 def _no_work(*args: object, **kwargs: object) -> None:

@@ -14,6 +14,7 @@ from formation_env.cli.commands._io import (
     ResultSet,
     add_output_arguments,
     add_ray_arguments,
+    physical_memory,
     require_positive,
     resolve_out,
 )
@@ -89,13 +90,6 @@ def _tag(name: str, shape: Any) -> str:
     return label.replace(os.sep, "_").replace(".", "_")
 
 
-def _physical_memory() -> int | None:
-    try:
-        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-    except (AttributeError, ValueError, OSError):
-        return None
-
-
 def memory_estimate(starts: int, t_max: float, dt: float) -> int:
     """Bytes the study records for ``starts`` robots over ``t_max`` seconds (upper bound)."""
     steps = int(round(t_max / dt)) + 1
@@ -112,7 +106,7 @@ def _validate(args: argparse.Namespace) -> None:
     if args.seed < 0:
         raise CommandError(f"--seed must be >= 0, got {args.seed}")
     need = memory_estimate(args.starts, args.t_max, DEFAULT_DT)
-    have = _physical_memory()
+    have = physical_memory()
     budget = have // 2 if have else 8 * 2**30
     if need > budget:
         raise CommandError(
