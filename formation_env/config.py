@@ -20,6 +20,7 @@ import math
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -43,6 +44,11 @@ __all__ = [
     "TaskConfig",
     "ENV_KWARGS",
     "UnknownArgumentError",
+    "V0_MAX_CYCLES",
+    "FORMATION_MAX_CYCLES",
+    "FORMATION_REWARD_WEIGHTS",
+    "default_reward_weights",
+    "default_max_cycles",
 ]
 
 #: the two robot models of the paper: eq. (6) unicycle and eq. (16) point particle
@@ -239,6 +245,45 @@ class RewardWeights:
         return {f.name: float(getattr(self, f.name)) for f in dataclasses.fields(self)}
 
 
+#: episode length of a reach-the-curve task (``spacing=None``): 40 s at the default period
+V0_MAX_CYCLES = 800
+#: episode length of a formation task (``spacing`` set): 60 s, room for the chain
+FORMATION_MAX_CYCLES = 1200
+#: reward weights of a formation task: the curve distance and the spacing link error (the
+#: success criterion's own error); the spring term, which fights even spacing, is off
+FORMATION_REWARD_WEIGHTS: Mapping[str, float] = MappingProxyType(
+    {"distance": 1.0, "spring": 0.0, "spacing": 1.0}
+)
+
+
+def default_reward_weights(spacing: str | None) -> RewardWeights:
+    """The weights a task gets when none are given: the v0 ones, or a formation task's.
+
+    Why a function of the spacing: a task built by keywords (``spacing="fixed"``) must be
+    the task of its id (``Star6Chain-v1``), reward included, whichever way it is built.
+    """
+    return RewardWeights() if spacing is None else RewardWeights(**FORMATION_REWARD_WEIGHTS)
+
+
+def default_max_cycles(spacing: str | None) -> int:
+    """The episode length a task gets when none is given (see :func:`default_reward_weights`)."""
+    return V0_MAX_CYCLES if spacing is None else FORMATION_MAX_CYCLES
+
+
+def _weights(value: Any, base: RewardWeights) -> RewardWeights:
+    """``value`` as weights: an instance as it is, a mapping over ``base`` (only the terms it
+    names change; an unknown name is refused), ``None`` as ``base``."""
+    if value is None:
+        return base
+    if isinstance(value, Mapping):
+        valid = list(base.as_dict())
+        unknown = sorted(set(value) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown rewards field(s) {unknown}; valid fields: {valid}")
+        return dataclasses.replace(base, **value)
+    return _coerce(RewardWeights, "rewards", value)
+
+
 class UnknownArgumentError(TypeError, ValueError):
     """An unknown keyword argument of an environment.
 
@@ -278,7 +323,9 @@ class TaskConfig:
             ``None`` (the v0 task: reach the curve; spacing is reported, not required).
             Sets the ring observations, the spacing reward term and the success
             criterion (:mod:`formation_env.task`).
-        max_cycles: episode length in steps; episodes truncate there. Default 800 (40 s).
+        max_cycles: episode length in steps; episodes truncate there. Default (``None``):
+            800 (40 s) for a reach-the-curve task, 1200 (60 s) for a formation task
+            (:func:`default_max_cycles`).
         dt: control period in seconds (zero-order hold).
         d_des: desired spring length between neighbours (paper: 0.1).
         sensing_radius: neighbours farther than this are not sensed (the spring cut-off of
@@ -294,7 +341,10 @@ class TaskConfig:
             latched phase-2 tracking target advances counter-clockwise.
         limits: :class:`RobotLimits`.
         spawn: :class:`SpawnRegion`.
-        rewards: :class:`RewardWeights`.
+        rewards: :class:`RewardWeights`, or a mapping of some of its terms, which replace
+            only those terms of the task's default weights (:func:`default_reward_weights`:
+            distance and spring for a reach-the-curve task, distance and spacing for a
+            formation task); ``None`` gives the default.
         schedule: a :class:`~formation_env.task.schedule.FormationSchedule` (switching
             shapes, a moving, turning and scaling frame) or ``None`` for a static target;
             it replaces ``shape`` (a ``shape`` other than the default or the schedule's
@@ -312,7 +362,7 @@ class TaskConfig:
     n_robots: int = 6
     dynamics: str = "unicycle"
     spacing: str | None = None
-    max_cycles: int = 800
+    max_cycles: int | None = None
     dt: float = DEFAULT_DT
     d_des: float = 0.1
     sensing_radius: float = 0.5
@@ -322,7 +372,7 @@ class TaskConfig:
     tracking_rate: float = 0.2
     limits: RobotLimits = field(default_factory=RobotLimits)
     spawn: SpawnRegion = field(default_factory=SpawnRegion)
-    rewards: RewardWeights = field(default_factory=RewardWeights)
+    rewards: RewardWeights | Mapping[str, float] | None = None
     schedule: FormationSchedule | None = None
 
     def __post_init__(self) -> None:
@@ -365,7 +415,7 @@ class TaskConfig:
             raise ValueError(
                 f"spacing must be one of {list(SPACINGS)} or None, got {self.spacing!r}"
             )
-        mc = self.max_cycles
+        mc = default_max_cycles(self.spacing) if self.max_cycles is None else self.max_cycles
         if isinstance(mc, bool) or not isinstance(mc, (int, np.integer)) or mc < 1:
             raise ValueError(f"max_cycles must be an integer >= 1, got {mc!r}")
         set_(self, "max_cycles", int(mc))
@@ -386,7 +436,7 @@ class TaskConfig:
         set_(self, "tracking_rate", _finite("tracking_rate", self.tracking_rate))
         set_(self, "limits", _coerce(RobotLimits, "limits", self.limits))
         set_(self, "spawn", _coerce(SpawnRegion, "spawn", self.spawn))
-        set_(self, "rewards", _coerce(RewardWeights, "rewards", self.rewards))
+        set_(self, "rewards", _weights(self.rewards, default_reward_weights(self.spacing)))
         if self.sensing_radius < MIN_SENSING_FACTOR * self.d_des * (1.0 - 1e-12):
             raise ValueError(
                 f"sensing_radius ({self.sensing_radius:g}) must be at least "
@@ -525,6 +575,7 @@ class TaskConfig:
                 f"{unknown[0]!r}); valid arguments: {sorted(ENV_KWARGS)}"
             )
         base = kwargs.pop("config", None)
+        given_base = base is not None
         if base is None:
             base = cls()
         elif not isinstance(base, TaskConfig):
@@ -581,7 +632,13 @@ class TaskConfig:
         if sp_changes:
             spawn = dataclasses.replace(spawn, **sp_changes)
 
-        rewards = _coerce(RewardWeights, "rewards", kwargs.pop("rewards", base.rewards))
+        # without config=, what the keywords leave unset is the default of the final task
+        # (its spacing's weights and episode length), not that of the v0 default config
+        rewards = kwargs.pop("rewards", None)
+        if given_base:
+            rewards = _weights(rewards, base.rewards)
+        else:
+            kwargs.setdefault("max_cycles", None)
         return dataclasses.replace(base, limits=limits, spawn=spawn, rewards=rewards, **kwargs)
 
 

@@ -99,11 +99,12 @@ class FormationTask(PettingZooClass):
         return False  # rendering would pull pygame and video writers into the run
 
     def max_steps(self, env: EnvBase) -> int:
-        max_cycles = self.env_kwargs().get("max_cycles")
-        if max_cycles is None:  # a task that keeps the env's default
-            from formation_env.config import TaskConfig
+        kwargs = self.env_kwargs()
+        max_cycles = kwargs.get("max_cycles")
+        if max_cycles is None:  # a task that keeps its spacing's default length
+            from formation_env.config import default_max_cycles
 
-            max_cycles = TaskConfig().max_cycles
+            max_cycles = default_max_cycles(kwargs.get("spacing"))
         return int(max_cycles)
 
     @staticmethod

@@ -83,10 +83,10 @@ class FormationEnv(gym.Env):
 
     ## Episode end
 
-    Never terminates; truncates after `max_cycles` steps (default 800). A `step()` after
-    the truncation raises `gymnasium.error.ResetNeeded` until `reset()`, as the multi-agent
-    env does (Gymnasium's autoreset wrappers and vector envs reset a finished episode
-    before they step it again, so they never meet it).
+    Never terminates; truncates after `max_cycles` steps (default 800; 1200 for a formation
+    task). A `step()` after the truncation raises `gymnasium.error.ResetNeeded` until
+    `reset()`, as the multi-agent env does (Gymnasium's autoreset wrappers and vector envs
+    reset a finished episode before they step it again, so they never meet it).
 
     ## Arguments
 

@@ -153,7 +153,7 @@ class FormationParallelEnv(ParallelEnv):
 
     Episodes never terminate (formation is a maintenance task: the swarm must keep the
     shape, so reaching it is not an end). They truncate after `max_cycles` steps
-    (default 800 = 40 s); then `agents` becomes empty. Stepping before `reset()` or after
+    (default 800 = 40 s, 1200 = 60 s for a formation task); then `agents` becomes empty. Stepping before `reset()` or after
     the end raises `gymnasium.error.ResetNeeded`. Robots are confined to the arena
     [−A, A]² (positions are clamped at the wall).
 
@@ -166,7 +166,7 @@ class FormationParallelEnv(ParallelEnv):
     | `n_robots` | 6 | N |
     | `dynamics` | `"unicycle"` | `"unicycle"` or `"point"` |
     | `spacing` | `None` | `"even"` (gaps P/N), `"fixed"` (a chain, gaps d_des) or `None` (v0: reach the curve) |
-    | `max_cycles` | 800 | steps per episode |
+    | `max_cycles` | 800; 1200 with a `spacing` | steps per episode |
     | `dt` (alias `control_period`) | 0.05 | control period in s |
     | `d_des` | 0.1 | desired neighbour distance (paper) |
     | `sensing_radius` | 0.5 | neighbours beyond it are not sensed |
@@ -174,7 +174,7 @@ class FormationParallelEnv(ParallelEnv):
     | `v_max`, `w_max` | 1.0, 3.0 | actuator limits |
     | `limits` | `RobotLimits()` | the three above as a group |
     | `spawn` | `SpawnRegion()` | spawn box or `(low, high)`; also `spawn_low`, `spawn_high`, `spawn_positions`, `spawn_heading` |
-    | `reward_weights` (alias `rewards`) | `RewardWeights()` | dataclass or dict of weights |
+    | `reward_weights` (alias `rewards`) | the task's: distance and spring; distance and spacing with a `spacing` | dataclass, or a dict that changes only the terms it names |
     | `arena_half_size` | 4.0 | A |
     | `curve_tolerance`, `spring_tolerance` | 0.05, 0.05 | in-formation thresholds |
     | `tracking_rate` | 0.2 | ω of the phase-2 target, rad/s |

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+from formation_env.config import FORMATION_MAX_CYCLES, FORMATION_REWARD_WEIGHTS
 from formation_env.task.schedule import FormationSchedule, FrameMotion
 
 __all__ = [
@@ -80,8 +81,8 @@ def random_shape_sampler(rng: Any) -> Any:
 V1_DEFAULTS: Mapping[str, Any] = MappingProxyType(
     {
         "spacing": "even",
-        "max_cycles": 1200,
-        "reward_weights": {"distance": 1.0, "spring": 0.0, "spacing": 1.0},
+        "max_cycles": FORMATION_MAX_CYCLES,
+        "reward_weights": dict(FORMATION_REWARD_WEIGHTS),
     }
 )
 
