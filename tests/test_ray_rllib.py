@@ -83,3 +83,13 @@ def test_plain_id_in_rllib_env_runners_and_ray_tasks(local_ray):
     )
 
     assert sampled_steps_of_one_iteration("formation_env/Ellipse5-v0") >= 100
+
+
+def test_env_runners_restart_on_a_cluster_only():
+    """On one machine a crashed env runner is a bug to see, and restarts make Ray log an
+    error-level ``core_worker.cc`` line on every run; on a cluster they pay."""
+    from formation_env.training.rllib_ppo import Args, build_config
+
+    assert build_config(Args(task="Ellipse5-v1")).restart_failed_env_runners is False
+    cluster = build_config(Args(task="Ellipse5-v1", address="auto"))
+    assert cluster.restart_failed_env_runners is True

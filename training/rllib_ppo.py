@@ -257,6 +257,11 @@ def build_config(args: Args) -> Any:
             )
         )
         .debugging(seed=args.seed)
+        # Restarting a failed env runner pays on a cluster, where a node can go away; on one
+        # machine a crashed runner is a bug to see, and with restarts on Ray logs an
+        # error-level line on every run ("E core_worker.cc: ... max_restarts > 0", its
+        # issue 53727) that reads like a failure
+        .fault_tolerance(restart_failed_env_runners=args.address is not None)
     )
 
 
