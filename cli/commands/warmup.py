@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     """Compile or load every kernel; prints how long it took."""
     import formation_env
 
-    print("formation-env warmup: compiling kernels (first run only, up to a minute) ...",
+    print("formation-env warmup: compiling kernels (first run only, about 75 s on 2 cores) ...",
           file=sys.stderr, flush=True)  # fmt: skip
     seconds = formation_env.warmup(parallel=bool(args.parallel), progress=True)
     print(f"formation-env warmup: kernels ready in {seconds:.1f} s", file=sys.stderr)
