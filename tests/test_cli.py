@@ -13,6 +13,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from checkpoint_files import rewrite_zip
 
 from formation_env.cli import main
 from formation_env.cli.commands import _io
@@ -139,16 +140,6 @@ def test_evaluate_help_prints_a_plain_percent(capsys):
 
 
 # ------------------------------------------------------------------ checkpoints
-def _rewrite_zip(src: Path, dst: Path, edit) -> Path:
-    with zipfile.ZipFile(src) as z:
-        members = {n: z.read(n) for n in z.namelist()}
-    edit(members)
-    with zipfile.ZipFile(dst, "w", compression=zipfile.ZIP_DEFLATED) as z:
-        for n, data in members.items():
-            z.writestr(n, data)
-    return dst
-
-
 def _edit_json(member: str, change):
     def edit(members):
         doc = json.loads(members[member])
@@ -178,14 +169,14 @@ def _bad_checkpoint(kind: str, tmp_path: Path) -> tuple[Path, str]:
         def shrink(doc):
             doc["vecnormalize"]["obs_rms"]["mean"] = [0.0] * 10
 
-        _rewrite_zip(SHIPPED, path, _edit_json("formation_env.json", shrink))
+        rewrite_zip(SHIPPED, path, _edit_json("formation_env.json", shrink))
         return path, "normalisation statistics"
     if kind == "action3":
 
         def widen(doc):
             doc["action_space"]["_shape"] = [3]
 
-        _rewrite_zip(SHIPPED, path, _edit_json("data", widen))
+        rewrite_zip(SHIPPED, path, _edit_json("data", widen))
         return path, "actions of shape (3,)"
     if kind == "a2c":
 
@@ -193,7 +184,7 @@ def _bad_checkpoint(kind: str, tmp_path: Path) -> tuple[Path, str]:
             for k in ("clip_range", "n_epochs", "batch_size", "clip_range_vf", "target_kl"):
                 doc.pop(k, None)
 
-        _rewrite_zip(SHIPPED, path, _edit_json("data", as_a2c))
+        rewrite_zip(SHIPPED, path, _edit_json("data", as_a2c))
         return path, "not a PPO checkpoint"
     raise AssertionError(kind)
 

@@ -13,11 +13,10 @@ import io
 import json
 import sys
 import types
-import zipfile
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from checkpoint_files import rewrite_zip
 
 from formation_env.cli import main
 
@@ -56,17 +55,6 @@ def no_evaluation(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def _evaluate(tmp_path: Path, *flags: str) -> int:
     return main(["evaluate", "--out", str(tmp_path / "out"), "--no-figures", *flags])
-
-
-def _rewrite(dst: Path, edit: Callable[[dict[str, bytes]], None]) -> Path:
-    """A copy of the shipped checkpoint with some members changed by ``edit``."""
-    with zipfile.ZipFile(SHIPPED) as z:
-        members = {n: z.read(n) for n in z.namelist()}
-    edit(members)
-    with zipfile.ZipFile(dst, "w", compression=zipfile.ZIP_DEFLATED) as z:
-        for name, data in members.items():
-            z.writestr(name, data)
-    return dst
 
 
 def _garbage_weights(members: dict[str, bytes]) -> None:
@@ -123,7 +111,7 @@ def test_corrupted_weights_in_a_valid_zip_are_one_line(
     """A readable zip with a bad ``policy.pth`` passed the preflight, then a traceback."""
     import formation_env.training.ppo
 
-    path = _rewrite(tmp_path / "bad.zip", edit)
+    path = rewrite_zip(SHIPPED, tmp_path / "bad.zip", edit)
     rc = _evaluate(tmp_path, "--policy", f"ppo:{path}", "--episodes", "1")
     _one_line_error(capsys, rc, "bad.zip", problem)
     monkeypatch.setattr(formation_env.training.ppo, "train", _no_work)
@@ -135,7 +123,7 @@ def test_corrupted_weights_in_a_valid_zip_are_one_line(
 def test_weights_of_another_observation_size_than_the_metadata(tmp_path, no_evaluation, capsys):
     """Metadata of 30-dim observations over 27-input weights loaded, then failed at the first
     step with a broadcast error that named no file."""
-    path = _rewrite(tmp_path / "obs30.zip", _declares_30_dims)
+    path = rewrite_zip(SHIPPED, tmp_path / "obs30.zip", _declares_30_dims)
     rc = _evaluate(tmp_path, "--policy", f"ppo:{path}", "--episodes", "1")
     _one_line_error(capsys, rc, "obs30.zip", "27 inputs", "30-dim")
 

@@ -14,7 +14,7 @@ from formation_env.cli.commands._io import (
     ResultSet,
     add_output_arguments,
     add_ray_arguments,
-    physical_memory,
+    require_memory,
     require_positive,
     resolve_out,
 )
@@ -105,16 +105,13 @@ def _validate(args: argparse.Namespace) -> None:
     require_positive("--tol", args.tol)
     if args.seed < 0:
         raise CommandError(f"--seed must be >= 0, got {args.seed}")
-    need = memory_estimate(args.starts, args.t_max, DEFAULT_DT)
-    have = physical_memory()
-    budget = have // 2 if have else 8 * 2**30
-    if need > budget:
-        raise CommandError(
-            f"--starts {args.starts} over --t-max {args.t_max:g} s would record "
-            f"{need / 2**30:.3g} GiB ({math.ceil(args.t_max / DEFAULT_DT)} steps x "
-            f"{args.starts} starts x {_BYTES_PER_START_STEP} B), more than half of this "
-            f"machine's {budget * 2 / 2**30:.3g} GiB: use fewer starts or a shorter --t-max"
-        )
+    require_memory(
+        memory_estimate(args.starts, args.t_max, DEFAULT_DT),
+        f"--starts {args.starts} over --t-max {args.t_max:g} s "
+        f"({math.ceil(args.t_max / DEFAULT_DT)} steps x {args.starts} starts x "
+        f"{_BYTES_PER_START_STEP} B)",
+        "use fewer starts or a shorter --t-max",
+    )
     backend = getattr(args, "backend", "local")
     workers, address = getattr(args, "workers", None), getattr(args, "address", None)
     if backend != "ray":
