@@ -22,6 +22,7 @@ __all__ = [
     "raw_env",
     "formation_v0",
     "formation_v1",
+    "formation_v2",
     "shapes",
     "warmup",
     "__version__",
@@ -36,7 +37,7 @@ register_envs()
 
 #: names loaded on first use: the environment modules pull in gymnasium/pettingzoo wrappers
 _LAZY_ENV_FUNCTIONS = ("env", "parallel_env", "raw_env")
-_LAZY_MODULES = ("formation_v0", "formation_v1", "shapes")
+_LAZY_MODULES = ("formation_v0", "formation_v1", "formation_v2", "shapes")
 
 
 def __getattr__(name: str) -> Any:

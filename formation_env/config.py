@@ -47,6 +47,8 @@ __all__ = [
     "V0_MAX_CYCLES",
     "FORMATION_MAX_CYCLES",
     "FORMATION_REWARD_WEIGHTS",
+    "V1_REWARD_WEIGHTS",
+    "LEARNING_REWARD_WEIGHTS",
     "default_reward_weights",
     "default_max_cycles",
 ]
@@ -218,9 +220,19 @@ class RewardWeights:
         collision: number of the two nearest neighbours in contact (off).
         effort: mean squared normalised action (off).
         tracking: distance to the phase-2 EFD tracking target (off).
+        geometric: minus the geometric distance to the curve (off; on in v2).
+        precision: the bonus ``exp(−δ/0.01)`` for the last millimetres to the curve (off;
+            on in v2).
+        proximity: the linear penalty of the two nearest neighbours closer than 0.06
+            (off; on in v2).
         spacing: arc-length error of the robot's link to the robot ahead along the curve
             (:mod:`formation_env.task.spacing`); the same error as the success criterion's.
-            Off on the v0 tasks (which have no spacing), on for the v1 tasks.
+            Off on the v0 tasks (which have no spacing), on for the v1 and v2 tasks.
+        spacing_precision: the bonus ``exp(−e/(τ/2))`` of that link error e, τ its
+            success tolerance (off; on in v2).
+
+    The field order is the terms' reporting order (``rewards.TERM_NAMES`` then
+    ``rewards.SPACING_TERMS``).
     """
 
     distance: float = 1.0
@@ -228,7 +240,11 @@ class RewardWeights:
     collision: float = 0.0
     effort: float = 0.0
     tracking: float = 0.0
+    geometric: float = 0.0
+    precision: float = 0.0
+    proximity: float = 0.0
     spacing: float = 0.0
+    spacing_precision: float = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -249,18 +265,39 @@ class RewardWeights:
 V0_MAX_CYCLES = 800
 #: episode length of a formation task (``spacing`` set): 60 s, room for the chain
 FORMATION_MAX_CYCLES = 1200
-#: reward weights of a formation task: the curve distance and the spacing link error (the
-#: success criterion's own error); the spring term, which fights even spacing, is off
-FORMATION_REWARD_WEIGHTS: Mapping[str, float] = MappingProxyType(
-    {"distance": 1.0, "spring": 0.0, "spacing": 1.0}
+#: reward weights of the v1 formation tasks: the curve distance and the spacing link error
+#: (the success criterion's own error); the spring term, which fights even spacing, is off
+V1_REWARD_WEIGHTS: Mapping[str, float] = MappingProxyType(
+    RewardWeights(distance=1.0, spring=0.0, spacing=1.0).as_dict()
 )
+#: reward weights of the v2 formation tasks, the reward PPO learns the formation from (the
+#: terms are in :mod:`formation_env.rewards`): the geometric distance instead of the
+#: algebraic one (flat inside a star), the two precision bonuses for the last part of each
+#: tolerance, the link error, and the contact and proximity penalties (success fails on
+#: any approach closer than 0.03)
+LEARNING_REWARD_WEIGHTS: Mapping[str, float] = MappingProxyType(
+    RewardWeights(
+        distance=0.0,
+        spring=0.0,
+        geometric=1.0,
+        precision=1.0,
+        spacing=1.0,
+        spacing_precision=1.0,
+        collision=3.0,
+        proximity=3.0,
+    ).as_dict()
+)
+#: reward weights of a formation task built by keywords: the newest version's (v2)
+FORMATION_REWARD_WEIGHTS: Mapping[str, float] = LEARNING_REWARD_WEIGHTS
 
 
 def default_reward_weights(spacing: str | None) -> RewardWeights:
-    """The weights a task gets when none are given: the v0 ones, or a formation task's.
+    """The weights a task gets when none are given: the v0 ones, or a formation task's
+    (those of the newest formation version, v2).
 
     Why a function of the spacing: a task built by keywords (``spacing="fixed"``) must be
-    the task of its id (``Star6Chain-v1``), reward included, whichever way it is built.
+    the task of its id (``Star6Chain-v2``), reward included, whichever way it is built.
+    The older versions pin their own weights (``formation_v1``, the v1 ids).
     """
     return RewardWeights() if spacing is None else RewardWeights(**FORMATION_REWARD_WEIGHTS)
 
@@ -560,7 +597,9 @@ class TaskConfig:
         argument, not part of the task). Grouped values may be passed as dataclasses or
         mappings (``limits``, ``spawn``, ``rewards`` / ``reward_weights``); flat ones
         (``v_max``, ``w_max``, ``robot_radius``, ``spawn_low`` …) override fields of the
-        group. ``config=TaskConfig(...)`` starts from an existing config.
+        group. ``config=TaskConfig(...)`` starts from an existing config, ``task="Star6-v2"``
+        from a registered task's (:mod:`formation_env.task.registry`; the Gymnasium and
+        PettingZoo ids are registered that way).
 
         Raises:
             UnknownArgumentError: on an unknown key, listing the valid ones (a ``TypeError``
@@ -574,6 +613,19 @@ class TaskConfig:
                 f"unknown keyword argument(s) {unknown} (got an unexpected keyword argument "
                 f"{unknown[0]!r}); valid arguments: {sorted(ENV_KWARGS)}"
             )
+        task = kwargs.pop("task", None)
+        if task is not None:
+            # a registered task by name or id: its config, then the keywords over it (a
+            # partial reward_weights changes only the terms it names, as over config=)
+            if "config" in kwargs:
+                raise ValueError("pass only one of 'task' and 'config'")
+            from formation_env.task.registry import get_task
+
+            spec_kwargs = get_task(task).env_kwargs
+            kwargs["config"] = cls.from_kwargs(**spec_kwargs)
+            if "max_cycles" not in spec_kwargs:
+                # the task's length is its default: derived again for the changed task
+                kwargs.setdefault("max_cycles", None)
         base = kwargs.pop("config", None)
         given_base = base is not None
         if base is None:
@@ -676,6 +728,7 @@ def _resolve_shape(spec: Any) -> Any:
 #: every keyword argument the environments accept (besides ``render_mode``)
 ENV_KWARGS: tuple[str, ...] = (
     "config",
+    "task",
     "shape",
     "shape_sampler",
     "n_robots",

@@ -58,7 +58,14 @@ PETTINGZOO_ID = f"{NAMESPACE}/formation-v0"
 PETTINGZOO_IDS: dict[str, tuple[str, dict[str, Any]]] = {
     PETTINGZOO_ID: ("formation_env.formation_v0", {}),
     f"{NAMESPACE}/formation-v1": ("formation_env.formation_v1", {}),
+    f"{NAMESPACE}/formation-v2": ("formation_env.formation_v2", {}),
     **{env_id: ("formation_env.formation_v0", kwargs) for env_id, kwargs in PRESETS.items()},
+}
+#: the keyword arguments each id is registered with: the task itself, by name, so that the
+#: caller's keywords override its fields (a partial ``reward_weights`` only the terms it
+#: names) rather than replace whole arguments
+_REGISTERED: dict[str, dict[str, Any]] = {
+    t.full_id: {"task": t.name} for t in TASKS.values() if t.full_id is not None
 }
 
 
@@ -66,14 +73,14 @@ def register_envs() -> None:
     """Register every id with Gymnasium and PettingZoo (safe to call any number of times)."""
     import gymnasium
 
-    for env_id, kwargs in PRESETS.items():
+    for env_id in PRESETS:
         if env_id in gymnasium.registry:
             continue
         gymnasium.register(
             id=env_id,
             entry_point=_ENTRY,
             vector_entry_point=_VECTOR_ENTRY,
-            kwargs=dict(kwargs),
+            kwargs=dict(_REGISTERED[env_id]),
         )
     try:
         from pettingzoo.env_registry.registration import aec_registry, parallel_registry, register
@@ -83,7 +90,7 @@ def register_envs() -> None:
         # the preset's episode length goes in the spec's own max_cycles field: PettingZoo's
         # make(id, max_cycles=M) only fills in max_cycles where the kwargs lack it, so a
         # length inside the kwargs silently won over the caller's
-        rest = {k: v for k, v in kwargs.items() if k != "max_cycles"}
+        rest = dict(_REGISTERED.get(env_id, kwargs))
         cycles = kwargs.get("max_cycles")
         for kind, entry in (("aec", "env"), ("parallel", "parallel_env")):
             if env_id not in (aec_registry if kind == "aec" else parallel_registry):

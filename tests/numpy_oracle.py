@@ -57,6 +57,9 @@ def oracle_terms(core: Any) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.
         "collision": collision_term(nb.dist, nb.mask, cfg.limits.radius),
         "effort": effort_term(core._last_action),
         "tracking": tracking_term(pos, core.target),
+        "geometric": geometric_term(pos, core.curve_point),
+        "precision": precision_term(pos, core.curve_point),
+        "proximity": proximity_term(nb.dist, nb.mask),
     }
     return terms, combine(terms, core._weights)
 
@@ -274,6 +277,25 @@ def tracking_term(pos: ArrayLike, target: ArrayLike) -> NDArray[np.float64]:
     """Minus the distance to the tracking target, ``(B, N)``."""
     diff = np.asarray(target, dtype=np.float64) - np.asarray(pos, dtype=np.float64)
     return -np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+
+
+def geometric_term(pos: ArrayLike, curve_point: ArrayLike) -> NDArray[np.float64]:
+    """Minus the Euclidean distance to the closest curve point, ``(B, N)`` (recomputed from
+    the positions, not read from the kernel's cached distance)."""
+    diff = np.asarray(curve_point, dtype=np.float64) - np.asarray(pos, dtype=np.float64)
+    return -np.hypot(diff[..., 0], diff[..., 1])
+
+
+def precision_term(pos: ArrayLike, curve_point: ArrayLike) -> NDArray[np.float64]:
+    """``exp(−δ/0.01)`` of that distance δ, ``(B, N)``."""
+    return np.exp(geometric_term(pos, curve_point) / 0.01)
+
+
+def proximity_term(nb_dist: ArrayLike, nb_mask: ArrayLike) -> NDArray[np.float64]:
+    """``−Σ max(0, 1 − d/0.06)`` over the sensed nearest-neighbour slots, ``(B, N)``."""
+    d = np.asarray(nb_dist, dtype=np.float64)
+    close = np.where(np.asarray(nb_mask, dtype=bool), np.maximum(0.0, 1.0 - d / 0.06), 0.0)
+    return 0.0 - close.sum(axis=-1)
 
 
 def combine(terms: Mapping[str, NDArray], weights: Mapping[str, float]) -> NDArray[np.float64]:

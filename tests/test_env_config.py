@@ -211,7 +211,7 @@ def test_collision_effort_and_tracking_terms():
     np.testing.assert_allclose(_terms(action=a)["effort"], [-0.5, -1.0])
     tgt = np.array([[3.0, 4.0], [0.0, 0.0]])
     np.testing.assert_allclose(_terms(pos=np.zeros((2, 2)), target=tgt)["tracking"], [-5.0, 0.0])
-    assert rewards.TERM_NAMES + (rewards.SPACING_TERM,) == tuple(RewardWeights().as_dict())
+    assert rewards.TERM_NAMES + rewards.SPACING_TERMS == tuple(RewardWeights().as_dict())
 
 
 def test_effort_of_the_evaluation_is_minus_the_compiled_effort_term():

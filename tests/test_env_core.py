@@ -236,11 +236,16 @@ def test_soak_random_actions_stay_finite_and_bounded(kwargs):
         {"n_robots": 2, "dynamics": "point"},
         {"n_robots": 1},
         {"n_robots": 50, "reward_weights": {"collision": 1.0, "effort": 0.5, "tracking": 2.0}},
+        {
+            "n_robots": 80,
+            "reward_weights": {"geometric": 1.0, "precision": 1.0, "proximity": 3.0},
+            "spawn": {"low": (-0.3, -0.3), "high": (0.3, 0.3), "min_separation": 0.0},
+        },
     ],
-    ids=["N6", "N2-point", "N1", "N50-all-terms"],
+    ids=["N6", "N2-point", "N1", "N50-all-terms", "N80-learning-terms"],
 )
 def test_fused_kernel_equals_numpy_reference(kwargs):
-    cfg = TaskConfig.from_kwargs(spawn=((-1, -1), (1, 1)), **kwargs)
+    cfg = TaskConfig.from_kwargs(**{"spawn": ((-1, -1), (1, 1)), **kwargs})
     core = FormationCore(cfg, 3)
     core.reset(_rngs(0, 3))
     rng = np.random.default_rng(0)

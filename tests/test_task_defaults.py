@@ -1,9 +1,10 @@
 """A task is the same task however it is built: its id, its keywords, any env API.
 
 What a keyword build leaves unset is the default of the task it describes: a formation task
-(``spacing`` set) gets the formation reward weights and episode length
-(``formation_env.config.default_reward_weights`` / ``default_max_cycles``), as its id does;
-a partial ``reward_weights`` changes only the terms it names.
+(``spacing`` set) gets the newest formation version's (v2) reward weights and episode
+length (``formation_env.config.default_reward_weights`` / ``default_max_cycles``), as its
+v2 id does; ``formation_v1`` builds give the v1 ids' tasks; a partial ``reward_weights``
+changes only the terms it names.
 """
 
 from __future__ import annotations
@@ -12,32 +13,60 @@ import gymnasium as gym
 import pytest
 
 import formation_env
+from formation_env import formation_v1, formation_v2
 from formation_env.config import (
     FORMATION_MAX_CYCLES,
     FORMATION_REWARD_WEIGHTS,
     V0_MAX_CYCLES,
+    V1_REWARD_WEIGHTS,
     RewardWeights,
     TaskConfig,
 )
-from formation_env.task.registry import TASKS
-
-_STATIC_V1 = [
-    t
-    for t in TASKS.values()
-    if t.version == 1 and "schedule" not in t.env_kwargs and "shape_sampler" not in t.env_kwargs
-]
+from formation_env.task.registry import TASKS, V1_DEFAULTS, V2_DEFAULTS
 
 
-@pytest.mark.parametrize("task", _STATIC_V1, ids=lambda t: t.name)
-def test_an_id_and_its_keyword_twin_build_equal_configs(task):
-    """The keywords a user would write (shape, N, dynamics, spacing and what the task sets
-    beyond the formation defaults) give the id's config."""
+def _static(version: int) -> list:
+    return [
+        t
+        for t in TASKS.values()
+        if t.version == version
+        and "schedule" not in t.env_kwargs
+        and "shape_sampler" not in t.env_kwargs
+    ]
+
+
+def _user_keywords(task, defaults) -> dict:
+    """What a user writes for ``task``: its keywords less what its version sets anyway."""
     kw = dict(task.env_kwargs)
-    if kw.get("max_cycles") == FORMATION_MAX_CYCLES:
-        del kw["max_cycles"]
-    if kw.get("reward_weights") == dict(FORMATION_REWARD_WEIGHTS):
-        del kw["reward_weights"]
-    assert TaskConfig.from_kwargs(**kw) == TaskConfig.from_kwargs(**task.env_kwargs)
+    for key, value in defaults.items():
+        if key != "spacing" and kw.get(key) == value:
+            del kw[key]
+    return kw
+
+
+@pytest.mark.parametrize("task", _static(2), ids=lambda t: t.name)
+def test_a_v2_id_and_its_keyword_twin_build_equal_configs(task):
+    """The keywords a user would write (shape, N, dynamics, spacing) give the v2 id's
+    config: a keyword-built formation is the newest version's task."""
+    kw = _user_keywords(task, V2_DEFAULTS)
+    want = TaskConfig.from_kwargs(**task.env_kwargs)
+    bare = {k: v for k, v in kw.items() if k != "max_cycles"}
+    if kw.get("max_cycles") == TaskConfig.from_kwargs(**bare).max_cycles:
+        kw = bare  # the task's own default episode length need not be written
+    assert TaskConfig.from_kwargs(**kw) == want
+    assert formation_env.parallel_env(**kw).config == want
+    assert formation_v2.parallel_env(**kw).config == want
+    env = gym.make(task.full_id)
+    assert env.unwrapped.config == want
+    env.close()
+
+
+@pytest.mark.parametrize("task", _static(1), ids=lambda t: t.name)
+def test_a_v1_id_and_its_formation_v1_twin_build_equal_configs(task):
+    kw = _user_keywords(task, V1_DEFAULTS)
+    want = TaskConfig.from_kwargs(**task.env_kwargs)
+    assert formation_v1.parallel_env(**kw).config == want
+    assert want.rewards == RewardWeights(**V1_REWARD_WEIGHTS)
 
 
 @pytest.mark.parametrize("spacing", ["even", "fixed"])
@@ -52,16 +81,28 @@ def test_a_keyword_spacing_gets_that_tasks_reward_and_episode_length(spacing):
     assert v0.rewards == RewardWeights() and v0.max_cycles == V0_MAX_CYCLES
 
 
-def test_a_partial_reward_weights_keeps_the_tasks_other_weights():
-    want = RewardWeights(**{**FORMATION_REWARD_WEIGHTS, "distance": 2.0})
-    env = gym.make("formation_env/Star6-v1", reward_weights={"distance": 2.0})
-    assert env.unwrapped.config.rewards == want  # spacing stays on, spring stays off
+@pytest.mark.parametrize(
+    ("env_id", "weights"),
+    [
+        ("formation_env/Star6-v1", V1_REWARD_WEIGHTS),
+        ("formation_env/Star6-v2", FORMATION_REWARD_WEIGHTS),
+    ],
+)
+def test_a_partial_reward_weights_keeps_the_tasks_other_weights(env_id, weights):
+    want = RewardWeights(**{**weights, "distance": 2.0})
+    env = gym.make(env_id, reward_weights={"distance": 2.0})
+    assert env.unwrapped.config.rewards == want  # the task's other weights stay
     env.close()
-    venv = gym.make_vec("formation_env/Star6-v1", num_envs=2, reward_weights={"distance": 2.0})
+    venv = gym.make_vec(env_id, num_envs=2, reward_weights={"distance": 2.0})
     assert venv.unwrapped.config.rewards == want
     venv.close()
-    kw = TaskConfig.from_kwargs(shape="star", spacing="fixed", reward_weights={"collision": 3})
-    assert kw.rewards == RewardWeights(**{**FORMATION_REWARD_WEIGHTS, "collision": 3.0})
+    penv = formation_v1.parallel_env(reward_weights={"distance": 2.0})
+    assert penv.config.rewards == RewardWeights(**{**V1_REWARD_WEIGHTS, "distance": 2.0})
+
+
+def test_a_partial_reward_weights_over_keywords_keeps_the_other_weights():
+    kw = TaskConfig.from_kwargs(shape="star", spacing="fixed", reward_weights={"collision": 5})
+    assert kw.rewards == RewardWeights(**{**FORMATION_REWARD_WEIGHTS, "collision": 5.0})
     # over an explicit config, the mapping changes that config's weights only
     base = TaskConfig(rewards=RewardWeights(effort=0.5))
     over = TaskConfig.from_kwargs(config=base, reward_weights={"spring": 0.0})

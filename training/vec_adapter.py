@@ -18,34 +18,17 @@ At the end of an episode each of the swarm's slots also gets ``infos[k]["formati
 whole swarm) and ``infos[k]["reward_terms"]`` (episode mean of every unweighted reward
 term), which :class:`formation_env.training.callbacks.FormationMetricsCallback` logs to TensorBoard.
 
-Training-only additions (both off by default, both recorded in the checkpoint so that
+The reward is the task's, as the env computes it (``reward_weights`` of the task, or the
+weights given): this adapter batches and reshapes, it computes no reward term. Every term
+a recipe may weight (the learning terms of the v2 tasks included) is a term of the env
+(:mod:`formation_env.rewards`), so SB3, TorchRL, BenchMARL and RLlib train on one reward.
+
+Two input-side options (both off by default, both recorded in the checkpoint so that
 :class:`formation_env.training.policy.PPOPolicy` reproduces them):
 
-- ``extra_features``: appends :func:`formation_env.training.policy.augment_obs`'s fine distance
-features.
-- ``shaping``: extra reward terms that use privileged simulator state, allowed because
-  they shape training only (the policy still acts on local observations):
-  ``gather`` = −mean over the two nearest robots of ``min(|d − d_des|, 2)`` with *true*
-  distances (the env's spring term saturates for unsensed neighbours, so it gives no
-  pull towards robots outside the sensing radius); ``precision`` =
-  ``exp(−distance/0.01)`` (a bonus sharp enough to reward the last millimetres);
-  ``formation`` = 1 for a robot in formation (the success criterion itself);
-  ``geometric`` = −(geometric distance to the curve). The env's distance term is the
-  algebraic |F|, and a degree-14 F is nearly flat and small inside the star: robots
-  parked at the centre of the star lose almost nothing, and PPO learned exactly that;
-  ``proximity`` = −Σ_j max(0, 1 − d_ij/m) over *all* other robots j (true distances,
-  margin m = ``proximity_margin``, 0.06 by default). Why: success fails on any approach
-  closer than 0.03, but the env's collision term only fires below 2 radii (0.05) and
-  only for the two sensed nearest neighbours, so it says nothing until contact; this
-  term grows linearly from 0 at m. With ``proximity_potential`` it is applied as
-  potential-based shaping ``γΦ(s') − Φ(s)`` with Φ = −Σ_j max(0, 1 − d_ij/m) (which
-  leaves the optimal policy unchanged and only warns earlier), otherwise as a plain
-  penalty (which changes the optimum towards keeping a margin).
-- ``spacing_precision`` (a shaping term, tasks with a spacing): ``exp(−e/(τ/2))`` of the
-  robot's link error e along the curve, τ the success criterion's link tolerance
-  (10 % of P/N, or 0.04 on a chain). Why: the env's spacing term −e is as flat at
-  e = τ/10 as at 10τ, so PPO settles for links a few τ off; this bonus, like
-  ``precision`` for the curve, pays for the last part of the tolerance the criterion asks.
+- ``extra_features``: appends :func:`formation_env.training.policy.augment_obs`'s fine
+  distance features, a function of the observation alone (part of the policy's input
+  layer, not of the task).
 - ``central_state``: appends the swarm's global state (the PettingZoo env's ``state()``,
   ``N·obs_dim + 1`` values, the same for all the swarm's slots) to every slot's
   observation, for the centralised critic of
@@ -58,7 +41,7 @@ its own Generator, so a run is a deterministic function of the seed.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -69,22 +52,9 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from formation_env.config import TaskConfig
 from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
-from formation_env.metrics import pairwise_distances
-from formation_env.rewards import TERM_NAMES
-from formation_env.task.success import success_criterion
 from formation_env.training.policy import EXTRA_FEATURES, augment_obs
 
-__all__ = ["FormationSB3VecEnv", "SHAPING_TERMS"]
-
-#: the training-only shaping terms (see module doc)
-SHAPING_TERMS: tuple[str, ...] = (
-    "gather",
-    "precision",
-    "formation",
-    "geometric",
-    "proximity",
-    "spacing_precision",
-)
+__all__ = ["FormationSB3VecEnv"]
 
 
 class FormationSB3VecEnv(VecEnv):
@@ -97,11 +67,6 @@ class FormationSB3VecEnv(VecEnv):
         config: a whole :class:`~formation_env.config.TaskConfig`; otherwise
             ``env_kwargs`` build one (the keyword arguments of the PettingZoo env).
         extra_features: append the fine distance features (see module doc).
-        shaping: weights of the training-only shaping terms (see module doc).
-        proximity_margin: distance below which the ``proximity`` term is non-zero.
-        proximity_potential: apply ``proximity`` as potential-based shaping with
-            discount ``gamma`` rather than as a plain penalty.
-        gamma: the discount of the potential-based form (the PPO discount).
         central_state: append the swarm state to each observation (see module doc).
         **env_kwargs: task arguments (``shape``, ``n_robots``, ``max_cycles``, ...).
     """
@@ -112,10 +77,6 @@ class FormationSB3VecEnv(VecEnv):
         seed: int | None = None,
         config: TaskConfig | None = None,
         extra_features: bool = False,
-        shaping: Mapping[str, float] | None = None,
-        proximity_margin: float = 0.06,
-        proximity_potential: bool = False,
-        gamma: float = 0.99,
         central_state: bool = False,
         **env_kwargs: Any,
     ) -> None:
@@ -143,21 +104,13 @@ class FormationSB3VecEnv(VecEnv):
                 np.float32
             )
         self.obs_dim = int(low.shape[0])
-        self.shaping = {k: float(v) for k, v in (shaping or {}).items() if float(v) != 0.0}
-        unknown = sorted(set(self.shaping) - set(SHAPING_TERMS))
-        if unknown:
-            raise ValueError(f"unknown shaping term(s) {unknown}; known: {list(SHAPING_TERMS)}")
-        self.proximity_margin = float(proximity_margin)
-        self.proximity_potential = bool(proximity_potential)
-        self.gamma = float(gamma)
-        self._phi: NDArray[np.float64] | None = None
         obs_space = spaces.Box(low, high, (self.obs_dim,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         super().__init__(self.num_swarms * self.n_robots, obs_space, act_space)
         self._seed_value: int | None = seed
         self._rngs: list[np.random.Generator] | None = None
         self._actions: NDArray[np.float64] | None = None
-        self._names = TERM_NAMES + tuple(f"shaping_{k}" for k in self.shaping)
+        self._names = self.core.term_names
         self._term_sums = {k: np.zeros((self.num_swarms, self.n_robots)) for k in self._names}
 
     # ------------------------------------------------------------------ seeding / reset
@@ -178,7 +131,6 @@ class FormationSB3VecEnv(VecEnv):
         self.core.reset(self._rngs)
         for v in self._term_sums.values():
             v[:] = 0.0
-        self._phi = self._proximity() if "proximity" in self.shaping else None
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return self._obs()
 
@@ -189,46 +141,6 @@ class FormationSB3VecEnv(VecEnv):
             state = np.repeat(self.core.state_vector(), self.n_robots, axis=0)
             obs = np.concatenate([obs, state], axis=1).astype(np.float32)
         return obs
-
-    def _proximity(self) -> NDArray[np.float64]:
-        """−Σ_j max(0, 1 − d_ij/margin) over the other robots, ``(B, N)`` (true distances)."""
-        if self.n_robots < 2:
-            return np.zeros((self.num_swarms, self.n_robots))
-        d = pairwise_distances(self.core.pos)  # (B, N, N), inf on the diagonal
-        return -np.maximum(0.0, 1.0 - d / self.proximity_margin).sum(axis=-1)
-
-    def _shaping_terms(self) -> dict[str, NDArray[np.float64]]:
-        core = self.core
-        out: dict[str, NDArray[np.float64]] = {}
-        if "gather" in self.shaping:
-            if self.n_robots < 2:
-                out["gather"] = np.zeros((self.num_swarms, self.n_robots))
-            else:
-                d = pairwise_distances(core.pos)  # (B, N, N), inf on the diagonal
-                k = min(2, self.n_robots - 1)
-                near = np.sort(d, axis=-1)[..., :k]
-                err = np.minimum(np.abs(near - self.config.d_des), 2.0)
-                out["gather"] = -err.mean(axis=-1)
-        if "precision" in self.shaping:
-            out["precision"] = np.exp(-core.curve_dist / 0.01)
-        if "geometric" in self.shaping:
-            out["geometric"] = -core.curve_dist
-        if "formation" in self.shaping:
-            out["formation"] = core.in_formation().astype(np.float64)
-        if "spacing_precision" in self.shaping:
-            if self.config.spacing is None:
-                raise ValueError("the spacing_precision shaping term needs a task with a spacing")
-            limit = success_criterion(self.config).gap_limit(core.desired_gap)
-            out["spacing_precision"] = np.exp(-core.gap_error / (0.5 * limit[:, None]))
-        if "proximity" in self.shaping:
-            phi = self._proximity()
-            if self.proximity_potential:
-                assert self._phi is not None
-                out["proximity"] = self.gamma * phi - self._phi
-            else:
-                out["proximity"] = phi
-            self._phi = phi
-        return out
 
     # ------------------------------------------------------------------ stepping
     def step_async(self, actions: NDArray[Any]) -> None:
@@ -246,15 +158,9 @@ class FormationSB3VecEnv(VecEnv):
         self._actions = None
         B, N = self.num_swarms, self.n_robots
         obs = self._obs()
-        reward = res.reward
-        for k in TERM_NAMES:
+        for k in self._names:
             self._term_sums[k] += res.terms[k]
-        if self.shaping:
-            reward = reward.copy()
-            for k, term in self._shaping_terms().items():
-                reward += self.shaping[k] * term
-                self._term_sums[f"shaping_{k}"] += term
-        rewards = reward.reshape(B * N).astype(np.float32)
+        rewards = res.reward.reshape(B * N).astype(np.float32)
         dones = np.repeat(res.truncated, N)
         infos: list[dict[str, Any]] = [{} for _ in range(B * N)]
         if res.truncated.any():
@@ -281,8 +187,6 @@ class FormationSB3VecEnv(VecEnv):
                 v[done] = 0.0
             assert self._rngs is not None
             core.reset(self._rngs, done)
-            if self._phi is not None:
-                self._phi[done] = self._proximity()[done]
             obs = self._obs()
         return obs, rewards, dones, infos
 

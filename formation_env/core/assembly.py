@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_env.core.robot import (
+    REWARD_TERM_COUNT,
     AssemblyParams,
     NeighbourSlot,
     RobotView,
@@ -77,7 +78,7 @@ class AssemblyConstants(NamedTuple):
     Attributes:
         exists: ``(2,)`` bool, whether neighbour slot 0 / 1 exists at this N.
         d_des, spring_saturation, radius: as in :class:`~formation_env.core.robot.AssemblyParams`.
-        weights: ``(5,)`` reward weights (distance, spring, collision, effort, tracking).
+        weights: ``(K,)`` reward weights in ``rewards.TERM_NAMES`` order.
         low, high: ``(D,)`` float32 observation bounds.
     """
 
@@ -91,7 +92,7 @@ class AssemblyConstants(NamedTuple):
 
 
 class AssemblyOutputs(NamedTuple):
-    """Arrays the assembly fills: ``obs (B, N, D)`` float32, ``terms (5, B, N)``,
+    """Arrays the assembly fills: ``obs (B, N, D)`` float32, ``terms (K, B, N)``,
     ``reward (B, N)``."""
 
     obs: NDArray[np.float32]
@@ -101,7 +102,7 @@ class AssemblyOutputs(NamedTuple):
 
 @numba.njit(cache=True)
 def _assemble(inp, const, obs, terms, reward):
-    # obs (M, D), terms (5, M), reward (M,) with M = B·N, robot q = b·N + i. The arrays
+    # obs (M, D), terms (K, M), reward (M,) with M = B·N, robot q = b·N + i. The arrays
     # are read from the tuples once, outside the loops (a read per robot costs)
     pose = inp.pose
     control = inp.control
@@ -157,7 +158,11 @@ def assemble(inputs: AssemblyInputs, constants: AssemblyConstants, out: Assembly
     B, N = inputs.F.shape
     M = B * N
     _assemble(
-        inputs, constants, out.obs.reshape(M, -1), out.terms.reshape(5, M), out.reward.reshape(M)
+        inputs,
+        constants,
+        out.obs.reshape(M, -1),
+        out.terms.reshape(REWARD_TERM_COUNT, M),
+        out.reward.reshape(M),
     )
 
 

@@ -47,6 +47,7 @@ from formation_env.core.closest import (
 )
 from formation_env.core.reductions import RobotResults, SwarmMeans, swarm_range
 from formation_env.core.robot import (
+    REWARD_TERM_COUNT,
     AssemblyParams,
     NeighbourSlot,
     RobotView,
@@ -164,9 +165,10 @@ class FusedOutputs(NamedTuple):
         nb_index: ``(B, N, 2)`` neighbour indices (self where unsensed).
         nb_features: ``(B, N, 2, 3)`` relative position and distance per slot.
         flags: ``(B, N, 3)`` bool: slot 0 / 1 sensed, robot in formation.
-        obs: ``(B, N, D)`` float32; terms: ``(5, B, N)``; reward: ``(B, N)``.
+        obs: ``(B, N, D)`` float32; terms: ``(K, B, N)`` (K = ``REWARD_TERM_COUNT``);
+        reward: ``(B, N)``.
         phase: ``(B, N)``; latched: ``(B, N)`` bool.
-        swarm_means: ``(B, 9)`` per-swarm means; all_in: ``(B,)`` every robot in formation.
+        swarm_means: ``(B, K + 4)`` per-swarm means; all_in: ``(B,)`` every robot in formation.
     """
 
     pose: NDArray[np.float64]
@@ -200,7 +202,7 @@ class StepParams(NamedTuple):
         spring_tolerance: an existing link within ``|d − d_des| ≤`` this is in formation.
         unicycle: the robot model (else point robots).
         slot0_exists, slot1_exists: whether neighbour slot 0 / 1 exists at this N.
-        weights: ``(5,)`` reward weights in ``rewards.TERM_NAMES`` order.
+        weights: ``(K,)`` reward weights in ``rewards.TERM_NAMES`` order.
         obs_center: ``(2,)`` the shape's centre; shape_size: ``shape.size``.
         obs_low, obs_high: ``(D,)`` float32 observation bounds.
     """
@@ -627,9 +629,9 @@ def _new_outputs(B: int, N: int, D: int) -> FusedOutputs:
         pose=np.empty((B, N, 3)), control=np.empty((B, N, 2)),
         geometry=np.empty((B, N, _NGEO)), nb_index=np.empty((B, N, 2), dtype=np.int64),
         nb_features=np.empty((B, N, 2, 3)), flags=np.empty((B, N, _NFLAGS), dtype=np.bool_),
-        obs=np.empty((B, N, D), dtype=np.float32), terms=np.empty((5, B, N)),
+        obs=np.empty((B, N, D), dtype=np.float32), terms=np.empty((REWARD_TERM_COUNT, B, N)),
         reward=np.empty((B, N)), phase=np.empty((B, N)),
-        latched=np.empty((B, N), dtype=np.bool_), swarm_means=np.empty((B, 5 + 4)),
+        latched=np.empty((B, N), dtype=np.bool_), swarm_means=np.empty((B, REWARD_TERM_COUNT + 4)),
         all_in=np.empty(B, dtype=np.bool_),
     )  # fmt: skip
 

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 __all__ = ["RobotResults", "SWARM_MEAN_COLUMNS", "SwarmMeans", "swarm_means", "swarm_range"]
 
-#: columns of the ``(B, 9)`` array of :func:`swarm_means`, after the terms
+#: columns of the ``(B, K + 4)`` array of :func:`swarm_means`, after the K terms
 SWARM_MEAN_COLUMNS: tuple[str, ...] = ("distance", "spring_error", "in_formation", "reward")
 
 

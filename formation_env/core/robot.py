@@ -23,6 +23,7 @@ import numba
 
 from formation_env.angles import mod_2pi
 from formation_env.core.layout import OBS_INDEX
+from formation_env.rewards import PRECISION_LENGTH, PROXIMITY_MARGIN
 
 __all__ = [
     "advance_phase",
@@ -40,8 +41,9 @@ __all__ = [
 
 #: below this length a direction is reported as (0, 0)
 _TINY = 1e-12
-#: number of reward terms (distance, spring, collision, effort, tracking)
-REWARD_TERM_COUNT = 5
+#: number of per-robot reward terms (``rewards.TERM_NAMES``: distance, spring, collision,
+#: effort, tracking, geometric, precision, proximity)
+REWARD_TERM_COUNT = 8
 
 # observation indices, from the layout table (numba reads module ints as constants)
 _COS = OBS_INDEX["cos_heading"].start
@@ -213,7 +215,8 @@ def write_observation(obs, q, robot, slot0, slot1, params, low, high):
 
 @numba.njit(cache=True, inline="always")
 def _slot_spring(slot, params):
-    """One slot's share of the spring and collision terms: (capped error, 1 or 0, hit)."""
+    """One slot's share of the spring, collision and proximity terms: (capped error, 1 or 0,
+    hit, closeness ``max(0, 1 − d/m)``)."""
     spring = 0.0
     count = 0
     if slot.exists:
@@ -221,28 +224,35 @@ def _slot_spring(slot, params):
         spring = e if e < params.spring_saturation else params.spring_saturation
         count = 1
     hit = 1.0 if slot.sensed and slot.distance < 2.0 * params.radius else 0.0
-    return spring, count, hit
+    close = 0.0
+    if slot.sensed and slot.distance < PROXIMITY_MARGIN:
+        close = 1.0 - slot.distance / PROXIMITY_MARGIN
+    return spring, count, hit, close
 
 
 @numba.njit(cache=True, inline="always")
 def store_terms(terms, q, t):
-    """Write the five terms of :func:`reward_terms` into column ``q`` of ``terms (5, M)``."""
+    """Write the eight terms of :func:`reward_terms` into column ``q`` of ``terms (8, M)``."""
     terms[0, q] = t[0]
     terms[1, q] = t[1]
     terms[2, q] = t[2]
     terms[3, q] = t[3]
     terms[4, q] = t[4]
+    terms[5, q] = t[5]
+    terms[6, q] = t[6]
+    terms[7, q] = t[7]
 
 
 @numba.njit(cache=True, inline="always")
 def reward_terms(robot, slot0, slot1, action0, action1, params):
-    """The five unweighted reward terms of one robot (described in :mod:`formation_env.rewards`):
+    """The eight unweighted per-robot reward terms (described in :mod:`formation_env.rewards`):
     distance ``−s·log1p(|F|/s)``, spring ``−mean over existing slots of min(|d − d_des|,
     cap)``, collision ``−contacts``, effort ``−½‖a‖²`` of the clipped action, tracking
-    ``−‖target − x‖``."""
+    ``−‖target − x‖``, geometric ``−δ``, precision ``exp(−δ/ℓ)`` and proximity
+    ``−Σ max(0, 1 − d/m)`` over the sensed slots."""
     s_f = params.shape_size
-    spring0, count0, hit0 = _slot_spring(slot0, params)
-    spring1, count1, hit1 = _slot_spring(slot1, params)
+    spring0, count0, hit0, close0 = _slot_spring(slot0, params)
+    spring1, count1, hit1, close1 = _slot_spring(slot1, params)
     spring = spring0 + spring1
     n_slots = count0 + count1
     hits = hit0 + hit1
@@ -253,17 +263,26 @@ def reward_terms(robot, slot0, slot1, action0, action1, params):
     wx = robot.target_x - robot.x
     wy = robot.target_y - robot.y
     t_track = -math.sqrt(wx * wx + wy * wy)
-    return t_dist, t_spring, t_coll, t_eff, t_track
+    t_geo = 0.0 - robot.curve_distance
+    t_prec = math.exp(-robot.curve_distance / PRECISION_LENGTH)
+    t_prox = 0.0 - (close0 + close1)
+    return t_dist, t_spring, t_coll, t_eff, t_track, t_geo, t_prec, t_prox
 
 
 @numba.njit(cache=True, inline="always")
 def weighted_reward(terms, weights):
-    """``Σ_k weights[k]·terms[k]`` in the terms' order (left to right, as the reference)."""
-    t_dist, t_spring, t_coll, t_eff, t_track = terms
+    """``Σ_k weights[k]·terms[k]`` in the terms' order (left to right, as the reference).
+
+    A term of weight 0 adds ``±0.0``, which leaves any sum unchanged, so adding terms at
+    the end keeps the reward of a task that does not weight them bit for bit."""
+    t_dist, t_spring, t_coll, t_eff, t_track, t_geo, t_prec, t_prox = terms
     return (
         weights[0] * t_dist
         + weights[1] * t_spring
         + weights[2] * t_coll
         + weights[3] * t_eff
         + weights[4] * t_track
+        + weights[5] * t_geo
+        + weights[6] * t_prec
+        + weights[7] * t_prox
     )

@@ -57,7 +57,12 @@ from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wr
 from formation_env.neighbors import Neighbors, two_nearest
 from formation_env.task.schedule import FramedShape, FramePose, identity_pose
 from formation_env.task.spacing import desired_gap, gap_error, ring
-from formation_env.task.success import episode_success, success_criterion, update_counters
+from formation_env.task.success import (
+    episode_success,
+    robots_formed,
+    success_criterion,
+    update_counters,
+)
 
 __all__ = [
     "FormationCore",
@@ -835,13 +840,27 @@ class FormationCore:
         np.clip(fields, self.obs_low[j : j + 4], self.obs_high[j : j + 4], out=fields)
         self.obs[..., j : j + 4] = fields
         term = rewards.spacing_term(self.gap_error)
+        bonus = rewards.spacing_precision_term(self.gap_error, crit.gap_limit(want))
         self.terms["spacing"] = term
-        if cfg.rewards.spacing != 0.0:
-            self.reward = self.reward + cfg.rewards.spacing * term
-            self._means_cache = None  # the fused step's means predate the term
+        self.terms["spacing_precision"] = bonus
+        w = cfg.rewards
+        if w.spacing != 0.0 or w.spacing_precision != 0.0:
+            # left to right after the per-robot terms, as ``Σ_k w_k·term_k`` in term order
+            self.reward = self.reward + w.spacing * term + w.spacing_precision * bonus
+            self._means_cache = None  # the fused step's means predate the terms
         update_counters(
             crit, self.curve_dist, nearest, self.formed_run, self.min_pair, self.gap_error, want
         )
+        # "in formation" of a task with a spacing is the robot's share of the success test
+        # (the kernel's flag is the spring test, the v0 definition)
+        inf = robots_formed(crit, self.curve_dist, self.gap_error, want)
+        self._in_formation_cache = inf
+        if self._means_cache is not None:
+            means, _ = self._means_cache
+            means[:, len(rewards.TERM_NAMES) + SWARM_MEAN_COLUMNS.index("in_formation")] = inf.mean(
+                axis=1
+            )
+            self._means_cache = (means, inf.all(axis=1))
         if self._moves:
             self._frame_fields()
 
@@ -936,7 +955,10 @@ class FormationCore:
         return metrics.spring_error(self.nb.dist, self.nb.mask, self.config.d_des)
 
     def in_formation(self) -> NDArray[np.bool_]:
-        """Per-robot in-formation flags ``(B, N)`` (:func:`formation_env.metrics.in_formation`)."""
+        """Per-robot in-formation flags ``(B, N)``: on a task with a spacing the robot's
+        share of the success criterion's test (:func:`formation_env.task.success.
+        robots_formed`: on the curve, its link within tolerance); on a v0 task the spring
+        test of :func:`formation_env.metrics.in_formation` (the paper's acceptance)."""
         if self._in_formation_cache is not None:
             return self._in_formation_cache
         cfg = self.config

@@ -44,7 +44,11 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
-from formation_env.config import FORMATION_MAX_CYCLES, FORMATION_REWARD_WEIGHTS
+from formation_env.config import (
+    FORMATION_MAX_CYCLES,
+    LEARNING_REWARD_WEIGHTS,
+    V1_REWARD_WEIGHTS,
+)
 from formation_env.task.schedule import FormationSchedule, FrameMotion
 
 __all__ = [
@@ -56,6 +60,7 @@ __all__ = [
     "TaskSpec",
     "TASKS",
     "V1_DEFAULTS",
+    "V2_DEFAULTS",
     "get_task",
     "list_tasks",
     "random_shape_sampler",
@@ -77,13 +82,20 @@ def random_shape_sampler(rng: Any) -> Any:
     return sample_from_default_pool(rng)
 
 
-#: what every v1 task sets on top of the environment defaults
+#: what every v1 task sets on top of the environment defaults (pinned: the environment's
+#: defaults for a formation task are the newest version's)
 V1_DEFAULTS: Mapping[str, Any] = MappingProxyType(
     {
         "spacing": "even",
         "max_cycles": FORMATION_MAX_CYCLES,
-        "reward_weights": dict(FORMATION_REWARD_WEIGHTS),
+        "reward_weights": dict(V1_REWARD_WEIGHTS),
     }
+)
+#: what every v2 task sets: the v1 task with the reward that learns
+#: (:data:`formation_env.config.LEARNING_REWARD_WEIGHTS`) and the environment's default
+#: episode length of the task
+V2_DEFAULTS: Mapping[str, Any] = MappingProxyType(
+    {"spacing": "even", "reward_weights": dict(LEARNING_REWARD_WEIGHTS)}
 )
 
 
@@ -110,8 +122,11 @@ class TaskSpec:
 
     @property
     def version(self) -> int:
-        """0 for the reach-the-curve tasks, 1 for the formation tasks (with a spacing)."""
-        return 0 if self.env_kwargs.get("spacing") is None else 1
+        """The id's version: 0 for the reach-the-curve tasks, 1 and 2 for the formation
+        tasks (with a spacing; 2 rewards what learns). A task without an id is v0."""
+        if self.gym_id is None:
+            return 0
+        return int(self.gym_id.rsplit("-v", 1)[1])
 
 
 def _v1(**kwargs: Any) -> dict[str, Any]:
@@ -209,6 +224,19 @@ _SPECS: tuple[TaskSpec, ...] = (
         "Breathing-v1",
     ),
 )
+
+
+def _v2_twin(v1: TaskSpec) -> TaskSpec:
+    """The v2 task of a v1 task: its shape, swarm, spacing and schedule, with the reward
+    that learns and the default episode length of the task (``max_cycles`` dropped)."""
+    assert v1.gym_id is not None and v1.name.endswith("_v1")
+    kwargs = {k: v for k, v in v1.env_kwargs.items() if k != "reward_weights"}
+    kwargs.update(V2_DEFAULTS, spacing=v1.env_kwargs["spacing"])
+    kwargs["reward_weights"] = dict(V2_DEFAULTS["reward_weights"])
+    return TaskSpec(v1.name[:-3] + "_v2", kwargs, v1.description, v1.gym_id[:-3] + "-v2")
+
+
+_SPECS = _SPECS + tuple(_v2_twin(t) for t in _SPECS if t.version == 1)
 
 #: task name -> :class:`TaskSpec`
 TASKS: Mapping[str, TaskSpec] = MappingProxyType({t.name: t for t in _SPECS})

@@ -47,6 +47,7 @@ __all__ = [
     "SuccessCriterion",
     "success_criterion",
     "formed",
+    "robots_formed",
     "update_counters",
     "trailing_run",
     "episode_success",
@@ -189,6 +190,30 @@ def formed(
     update_counters(criterion, d, np.full(d.shape, np.inf), run, np.full(d.shape[0], np.inf),
                     e, g)  # fmt: skip
     return run == 1
+
+
+def robots_formed(
+    criterion: SuccessCriterion,
+    curve_dist: ArrayLike,
+    gap_error: ArrayLike | None = None,
+    desired_gap: ArrayLike | None = None,
+) -> NDArray[np.bool_]:
+    """Whether each robot meets its share of the per-sample test, ``(B, N)``: within the
+    curve tolerance and, with a spacing, its own link within the gap tolerance. A swarm
+    is :func:`formed` exactly when all its robots are; this is the per-robot "in
+    formation" of a task with a spacing (``FormationCore.in_formation``, the infos'
+    ``fraction_in_formation``).
+
+    Args: as :func:`formed`.
+    """
+    d = np.asarray(curve_dist, dtype=np.float64)
+    ok = d <= criterion.curve_tolerance
+    if criterion.spacing is None:
+        return ok
+    if gap_error is None or desired_gap is None:
+        raise ValueError("a task with a spacing needs gap_error and desired_gap")
+    limit = criterion.gap_limit(desired_gap)  # (B,)
+    return ok & (np.asarray(gap_error, dtype=np.float64) <= limit[:, None])
 
 
 def trailing_run(formed_trace: ArrayLike) -> NDArray[np.int64]:
