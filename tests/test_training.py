@@ -185,32 +185,22 @@ def test_supersuit_route_trains_with_fixes() -> None:
     np.testing.assert_array_equal(s0.reset(), s1.reset())
 
 
-def test_proximity_shaping_plain_and_potential() -> None:
+def test_proximity_term_of_a_close_pair() -> None:
+    """Robots 0.04 apart each pay 1 − 0.04/0.06 (the env's ``proximity`` term, which the
+    adapter passes through); robots far from everyone pay nothing."""
     kw = {
         "shape": "ellipse",
         "n_robots": 4,
         "max_cycles": 6,
         "spawn_positions": ((0.0, 0.0), (0.04, 0.0), (1.0, 1.0), (-1.0, -1.0)),
+        "reward_weights": {"proximity": 1.0, "distance": 0.0, "spring": 0.0},
     }
-    plain = FormationSB3VecEnv(num_swarms=1, seed=0, shaping={"proximity": 1.0}, **kw)
-    plain.reset()
-    phi0 = plain._proximity()
-    # robots 0 and 1 are 0.04 apart: each pays 1 - 0.04/0.06; the others pay nothing
-    np.testing.assert_allclose(phi0[0], [-1 / 3, -1 / 3, 0.0, 0.0], atol=1e-9)
-    pot = FormationSB3VecEnv(
-        num_swarms=1, seed=0, shaping={"proximity": 1.0}, proximity_potential=True, gamma=0.9, **kw
-    )
-    pot.reset()
-    _, _, _, infos = pot.step(np.zeros((4, 2), dtype=np.float32))
-    zero = np.zeros((4, 2), dtype=np.float32)
-    for _ in range(5):
-        _, _, dones, infos = pot.step(zero)
-    assert dones.all()
-    # a robot standing still: the potential form pays (gamma - 1) * phi every step
-    mean = infos[0]["reward_terms"]["shaping_proximity"]
-    np.testing.assert_allclose(mean, (0.9 - 1.0) * phi0[0, 0], rtol=0.05)
-    with pytest.raises(ValueError, match="unknown shaping"):
-        FormationSB3VecEnv(num_swarms=1, shaping={"nope": 1.0}, **kw)
+    venv = FormationSB3VecEnv(num_swarms=1, seed=0, **kw)
+    venv.reset()
+    np.testing.assert_allclose(venv.core.terms["proximity"][0], [-1 / 3, -1 / 3, 0.0, 0.0])
+    np.testing.assert_allclose(venv.core.reward[0], [-1 / 3, -1 / 3, 0.0, 0.0])
+    with pytest.raises(TypeError):
+        FormationSB3VecEnv(num_swarms=1, shaping={"proximity": 1.0}, **kw)
 
 
 # ---------------------------------------------------------------------------- shipped

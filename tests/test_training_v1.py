@@ -113,19 +113,9 @@ def test_checkpoint_trained_at_six_runs_at_twenty_four(tmp_path: Path) -> None:
     assert np.isfinite(out.episodes[0]["final_mean_distance"])
 
 
-def test_spacing_precision_bonus_follows_the_success_tolerance(tmp_path: Path) -> None:
-    from formation_env.task.success import success_criterion
-
-    venv = _inner(make_env(tiny_v1_args(tmp_path, shape_spacing_precision=1.0), seed=0))
-    venv.reset()
-    venv.step(np.zeros((venv.num_envs, 2), np.float32))
-    core = venv.core
-    limit = success_criterion(venv.config).gap_limit(core.desired_gap)
-    want = np.exp(-core.gap_error / (0.5 * limit[:, None]))
-    np.testing.assert_allclose(venv._shaping_terms()["spacing_precision"], want)
-    assert np.all(want <= 1.0)
+def test_a_spacing_weight_on_a_task_without_spacing_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="needs a task with a spacing"):
-        validate_args(tiny_v1_args(tmp_path, task="star6", shape_spacing_precision=1.0))
+        validate_args(tiny_v1_args(tmp_path, task="star6", w_spacing_precision=1.0))
 
 
 _ROOT = Path(__file__).resolve().parents[1]

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from formation_env import rewards
 from formation_env.training.hyperparameters import PPOHyperparameters
 
 __all__ = [
@@ -49,9 +50,9 @@ __all__ = [
 class Args(PPOHyperparameters):
     """Arguments of one PPO run (every field is a ``--flag`` of ``formation-env train``)."""
 
-    task: str = "Ellipse5-v1"
-    """task id (Ellipse5-v1, Star6-v1, Star6Chain-v1, RandomShape-v1, the v0 ids Ellipse5-v0,
-    Star6-v0, ...) or its name (ellipse5_v1, random, ...)"""
+    task: str = "Ellipse5-v2"
+    """task id (Ellipse5-v2, Star6-v2, Star6Chain-v2, RandomShape-v2, the v1 and v0 ids
+    Star6-v1, Star6-v0, ...) or its name (ellipse5_v2, random, ...)"""
     total_timesteps: int = 6_000_000
     """robot-steps to train for (SB3 counts one step of one robot slot)"""
     seed: int = 0
@@ -64,8 +65,8 @@ class Args(PPOHyperparameters):
     """a checkpoint zip to continue from (weights, Adam state, VecNormalize, step count)"""
     num_swarms: int = 32
     """swarms simulated together; num_envs = num_swarms x n_robots slots"""
-    train_max_cycles: int = 400
-    """training episode length in steps (evaluation keeps the task's own, 800)"""
+    train_max_cycles: int | None = None
+    """training episode length in steps (None: the task's own, as evaluation uses)"""
     n_steps: int = 64
     """rollout length per slot; a rollout holds n_steps x num_envs samples"""
     batch_size: int = 2048
@@ -89,36 +90,28 @@ class Args(PPOHyperparameters):
     """normalise observations with running statistics (stored in the checkpoint)"""
     norm_reward: bool = True
     """scale rewards by the running std of the discounted return"""
-    w_distance: float = 1.0
-    """reward weight of the distance term"""
-    w_spring: float = 1.0
+    w_distance: float | None = None
+    """reward weight of the distance term (None: the task's weight; every w_ flag below too)"""
+    w_spring: float | None = None
     """reward weight of the spring term"""
-    w_tracking: float = 0.0
-    """reward weight of the phase-2 tracking term"""
-    w_effort: float = 0.0
-    """reward weight of the effort term"""
-    w_collision: float = 3.0
+    w_collision: float | None = None
     """reward weight of the collision term (contacts closer than 2 radii = 0.05)"""
-    w_spacing: float = 1.0
-    """reward weight of the spacing term (the link error along the curve; v1 tasks only)"""
+    w_effort: float | None = None
+    """reward weight of the effort term"""
+    w_tracking: float | None = None
+    """reward weight of the phase-2 tracking term"""
+    w_geometric: float | None = None
+    """reward weight of minus the geometric distance to the curve"""
+    w_precision: float | None = None
+    """reward weight of the precision bonus exp(-distance/0.01)"""
+    w_proximity: float | None = None
+    """reward weight of the proximity penalty of the two nearest robots closer than 0.06"""
+    w_spacing: float | None = None
+    """reward weight of the spacing term (the link error along the curve; formation tasks)"""
+    w_spacing_precision: float | None = None
+    """reward weight of the bonus exp(-link error/(tolerance/2)) (formation tasks)"""
     extra_features: bool = True
     """append fine-scale distance features tanh(d/0.025) to the observation"""
-    shape_gather: float = 0.0
-    """weight of the 'gather' shaping term (true distances to the two nearest robots)"""
-    shape_precision: float = 1.0
-    """weight of the 'precision' bonus exp(-distance/0.01)"""
-    shape_formation: float = 0.0
-    """weight of the in-formation bonus"""
-    shape_geometric: float = 0.0
-    """weight of minus the geometric distance to the curve (use with w_distance 0 on stars)"""
-    shape_proximity: float = 0.0
-    """weight of the 'proximity' term: -sum_j max(0, 1 - d_ij/margin), true distances"""
-    shape_spacing_precision: float = 0.0
-    """weight of the 'spacing_precision' bonus exp(-link error/(tolerance/2)) (v1 tasks)"""
-    proximity_margin: float = 0.06
-    """distance below which the proximity term is non-zero (success needs > 0.03)"""
-    proximity_potential: bool = False
-    """apply the proximity term as potential-based shaping gamma*Phi(s') - Phi(s)"""
     eval_freq: int = 500_000
     """robot-steps between evaluations on held-out seeds (0: off)"""
     eval_episodes: int = 16
@@ -151,7 +144,6 @@ CRITICS = ("local", "central")
 _AT_LEAST_ONE = (
     "total_timesteps",
     "num_swarms",
-    "train_max_cycles",
     "n_steps",
     "n_epochs",
     "eval_episodes",
@@ -160,24 +152,20 @@ _AT_LEAST_ONE = (
 #: fields that must be integers >= 0
 _AT_LEAST_ZERO = ("seed", "eval_freq", "eval_seed_start", "checkpoint_freq", "verbose")
 #: float fields that must be finite and > 0
-_POSITIVE = ("learning_rate", "clip_range", "max_grad_norm", "proximity_margin")
-#: float fields that must be finite and >= 0 (weights of reward and shaping terms)
-_NON_NEGATIVE = (
-    "ent_coef",
-    "vf_coef",
-    "w_distance",
-    "w_spring",
-    "w_tracking",
-    "w_effort",
-    "w_collision",
-    "w_spacing",
-    "shape_gather",
-    "shape_precision",
-    "shape_formation",
-    "shape_geometric",
-    "shape_proximity",
-    "shape_spacing_precision",
-)
+_POSITIVE = ("learning_rate", "clip_range", "max_grad_norm")
+#: float fields that must be finite and >= 0
+_NON_NEGATIVE = ("ent_coef", "vf_coef")
+#: the reward-weight fields: ``w_<term>`` for every term of :mod:`formation_env.rewards`
+WEIGHT_FIELDS: dict[str, str] = {
+    f"w_{term}": term for term in (*rewards.TERM_NAMES, *rewards.SPACING_TERMS)
+}
+#: former spellings of weight flags (the training-only shaping terms are env terms now)
+WEIGHT_ALIASES: dict[str, tuple[str, ...]] = {
+    "w_geometric": ("--shape-geometric",),
+    "w_precision": ("--shape-precision",),
+    "w_proximity": ("--shape-proximity",),
+    "w_spacing_precision": ("--shape-spacing-precision",),
+}
 
 
 def _flag(name: str) -> str:
@@ -244,11 +232,29 @@ def validate_args(args: Args) -> None:
         or "\\" in name
     ):
         raise ValueError(f"--run-name must be a single folder name inside --out, got {name!r}")
-    task_kwargs = task_env_kwargs(args.task)  # an unknown task fails here, listing them
-    if args.shape_spacing_precision > 0 and task_kwargs.get("spacing") is None:
+    if args.train_max_cycles is not None and (
+        isinstance(args.train_max_cycles, bool)
+        or not isinstance(args.train_max_cycles, int)
+        or args.train_max_cycles < 1
+    ):
         raise ValueError(
-            f"--shape-spacing-precision needs a task with a spacing (a v1 task), got {args.task!r}"
+            f"--train-max-cycles must be an integer >= 1 or None, got {args.train_max_cycles!r}"
         )
+    for name in WEIGHT_FIELDS:
+        w = getattr(args, name)
+        ok = w is None or (
+            isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and w >= 0
+        )
+        if not ok:
+            raise ValueError(f"{_flag(name)} must be a finite number >= 0 or None, got {w!r}")
+    task_kwargs = task_env_kwargs(args.task)  # an unknown task fails here, listing them
+    if task_kwargs.get("spacing") is None:
+        for name in ("w_spacing", "w_spacing_precision"):
+            if getattr(args, name):
+                raise ValueError(
+                    f"{_flag(name)} needs a task with a spacing (a v1 or v2 task), "
+                    f"got {args.task!r}"
+                )
     if args.resume:
         from formation_env.training.policy import check_checkpoint
 
@@ -301,18 +307,23 @@ def task_env_kwargs(task: str, pool_seed: int = 0) -> dict[str, Any]:
 
 
 def _reward_weights(args: Args) -> dict[str, float]:
-    """The env's reward weights; ``spacing`` only on a task with a spacing (v1), whose
-    env would otherwise fall back to weight 0 and train without the spacing signal."""
-    weights = {
-        "distance": args.w_distance,
-        "spring": args.w_spring,
-        "tracking": args.w_tracking,
-        "effort": args.w_effort,
-        "collision": args.w_collision,
+    """The weights given on the command line (``--w-<term>``), to change only those terms
+    of the task's own reward; the terms not given keep the task's weights."""
+    return {
+        term: float(getattr(args, name))
+        for name, term in WEIGHT_FIELDS.items()
+        if getattr(args, name) is not None
     }
-    if task_env_kwargs(args.task).get("spacing") is not None:
-        weights["spacing"] = args.w_spacing
-    return weights
+
+
+def task_config(args: Args, pool_seed: int | None = None, **changes: Any) -> Any:
+    """The task the run trains on: the registered task, the ``--w-`` weights over its
+    reward, and ``changes`` (e.g. the training episode length)."""
+    from formation_env.config import TaskConfig
+
+    kwargs = task_env_kwargs(args.task, pool_seed=args.seed if pool_seed is None else pool_seed)
+    config = TaskConfig.from_kwargs(**kwargs)
+    return TaskConfig.from_kwargs(config=config, reward_weights=_reward_weights(args), **changes)
 
 
 def _jsonable(kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -331,37 +342,25 @@ def make_env(args: Args, seed: int | None = None) -> Any:
     """
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
+    from formation_env.config import TaskConfig
     from formation_env.training.mixed_sizes import MixedSizeVecEnv, split_swarms
     from formation_env.training.vec_adapter import FormationSB3VecEnv
 
-    kwargs = task_env_kwargs(args.task, pool_seed=args.seed)
-    kwargs["max_cycles"] = args.train_max_cycles
-    kwargs["reward_weights"] = _reward_weights(args)
-    shaping = {
-        "gather": args.shape_gather,
-        "precision": args.shape_precision,
-        "formation": args.shape_formation,
-        "geometric": args.shape_geometric,
-        "proximity": args.shape_proximity,
-        "spacing_precision": args.shape_spacing_precision,
-    }
-    common = {
-        "extra_features": args.extra_features,
-        "shaping": shaping,
-        "proximity_margin": args.proximity_margin,
-        "proximity_potential": args.proximity_potential,
-        "gamma": args.gamma,
-        "central_state": args.critic == "central",
-    }
+    changes = {} if args.train_max_cycles is None else {"max_cycles": args.train_max_cycles}
+    config = task_config(args, **changes)
+    common = {"extra_features": args.extra_features, "central_state": args.critic == "central"}
     if args.train_sizes:
         counts = split_swarms(args.num_swarms, args.train_sizes)
         parts = [
-            FormationSB3VecEnv(num_swarms=b, **common, **{**kwargs, "n_robots": int(n)})
+            FormationSB3VecEnv(
+                num_swarms=b, config=TaskConfig.from_kwargs(config=config, n_robots=int(n)),
+                **common,
+            )
             for n, b in zip(args.train_sizes, counts)
-        ]
+        ]  # fmt: skip
         venv: Any = MixedSizeVecEnv(parts, seed=seed)
     else:
-        venv = FormationSB3VecEnv(num_swarms=args.num_swarms, seed=seed, **common, **kwargs)
+        venv = FormationSB3VecEnv(num_swarms=args.num_swarms, seed=seed, config=config, **common)
     venv = VecMonitor(venv)
     return VecNormalize(
         venv, norm_obs=args.norm_obs, norm_reward=args.norm_reward, gamma=args.gamma, clip_obs=10.0
@@ -369,11 +368,7 @@ def make_env(args: Args, seed: int | None = None) -> Any:
 
 
 def _eval_config(args: Args) -> Any:
-    from formation_env.config import TaskConfig
-
-    kwargs = task_env_kwargs(args.task, pool_seed=args.seed + 1)
-    kwargs["reward_weights"] = _reward_weights(args)
-    return TaskConfig.from_kwargs(**kwargs)
+    return task_config(args, pool_seed=args.seed + 1)
 
 
 def build_model(args: Args, venv: Any, tensorboard_log: str | None = None) -> Any:

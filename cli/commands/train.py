@@ -55,9 +55,10 @@ def add_dataclass_arguments(
     """One flag per field of a recipe's args dataclass (:mod:`formation_env.training.flags`),
     with ``--timesteps`` short for ``--total-timesteps``."""
     from formation_env.training.flags import add_arguments as add_flags
+    from formation_env.training.ppo import WEIGHT_ALIASES
 
     add_flags(
-        parser, cls, aliases={"total_timesteps": ("--timesteps",)}, skip=skip,
+        parser, cls, aliases={"total_timesteps": ("--timesteps",), **WEIGHT_ALIASES}, skip=skip,
         suppress_defaults=suppress_defaults,
     )  # fmt: skip
 
@@ -85,11 +86,12 @@ The run goes to OUT/RUN_NAME/: checkpoints, the best checkpoint on held-out seed
 the learning curve and the arguments. Evaluate the result with
   formation-env evaluate --policy ppo:OUT/RUN_NAME/final.zip --task TASK
 
-The default task is Ellipse5-v1. The reward flags default to the recipe of the v0
-tasks; the v1 recipe of the README and docs/training.md is
-  formation-env train --task Star6-v1 --timesteps 5000000 --w-distance 0
-    --shape-geometric 1 --shape-precision 1 --w-spring 0 --w-spacing 1
-    --shape-spacing-precision 1 --w-collision 3 --shape-proximity 3
+The default task is Ellipse5-v2. The reward, the episode length and the success
+criterion are the task's: a v2 task's reward is the one PPO learns from, so
+  formation-env train --task Star6-v2 --timesteps 5000000
+is the whole recipe. --w-TERM changes the weight of one reward term of the task
+(distance, spring, collision, effort, tracking, geometric, precision, proximity,
+spacing, spacing-precision); the others keep the task's weights.
 
 --timesteps is short for --total-timesteps (robot-steps: one step of one robot).
 Flags marked (rllib) belong to --backend rllib only.
