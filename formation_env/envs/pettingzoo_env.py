@@ -103,17 +103,23 @@ class FormationParallelEnv(ParallelEnv):
     ## Rewards
 
     Per robot, `reward = Σ w_k · term_k` with the weights of `reward_weights`
-    (`RewardWeights`); every term is ≤ 0 and reported unweighted in the agent's info
-    as `reward_<term>` (see Infos). A weight of 0 switches a term off.
+    (`RewardWeights`); every term is bounded (penalties ≤ 0, bonuses in (0, 1]) and
+    reported unweighted in the agent's info as `reward_<term>` (see Infos). A weight of 0
+    switches a term off. Weights by task version: v0 (no spacing), v1 and v2 (with a
+    `spacing`; v2, the reward PPO learns from, is what a keyword-built formation gets).
 
-    | term | value | default weight |
-    | --- | --- | --- |
-    | `distance` | −s·log(1 + \\|F\\|/s) (≈ −\\|F\\|, the algebraic distance of eq. (19), near the curve; logarithmic far away) | 1 |
-    | `spring` | −mean over existing neighbour slots of min(\\|d − d_des\\|, R − d_des) (eq. (18)) | 1 |
-    | `collision` | −(number of the two nearest neighbours closer than 2·robot_radius) | 0 |
-    | `effort` | −mean(a²) of the normalised action | 0 |
-    | `tracking` | −‖p − p*‖ to the env's tracking target once latched, else to the closest curve point | 0 |
-    | `spacing` | −\\|g − g*\\|: the link error along the curve (gap to the robot ahead minus P/N or d_des; 0 for the chain's head), tasks with a `spacing` only | 0 (v1: 1) |
+    | term | value | v0 | v1 | v2 |
+    | --- | --- | --- | --- | --- |
+    | `distance` | −s·log(1 + \\|F\\|/s) (≈ −\\|F\\|, the algebraic distance of eq. (19), near the curve; logarithmic far away) | 1 | 1 | 0 |
+    | `spring` | −mean over existing neighbour slots of min(\\|d − d_des\\|, R − d_des) (eq. (18)) | 1 | 0 | 0 |
+    | `collision` | −(number of the two nearest neighbours closer than 2·robot_radius) | 0 | 0 | 3 |
+    | `effort` | −mean(a²) of the normalised action | 0 | 0 | 0 |
+    | `tracking` | −‖p − p*‖ to the env's tracking target once latched, else to the closest curve point | 0 | 0 | 0 |
+    | `geometric` | −δ, the geometric distance to the curve | 0 | 0 | 1 |
+    | `precision` | exp(−δ/0.01), a bonus for the last millimetres | 0 | 0 | 1 |
+    | `proximity` | −Σ max(0, 1 − d/0.06) over the two sensed nearest neighbours | 0 | 0 | 3 |
+    | `spacing` | −\\|g − g*\\|: the link error along the curve (gap to the robot ahead minus P/N or d_des; 0 for the chain's head), tasks with a `spacing` only | — | 1 | 1 |
+    | `spacing_precision` | exp(−\\|g − g*\\|/(τ/2)), τ the success criterion's link tolerance, tasks with a `spacing` only | — | 0 | 1 |
 
     The env's *tracking target* p* is a reference point of the observation and the
     `tracking` term, not the controller's phase-2 target: it latches the closest curve
@@ -131,10 +137,10 @@ class FormationParallelEnv(ParallelEnv):
 
     | key | type | meaning |
     | --- | --- | --- |
-    | `reward_distance`, `reward_spring`, `reward_collision`, `reward_effort`, `reward_tracking` (and `reward_spacing` on a task with a spacing) | float | the unweighted reward terms, one key per term of the task (`formation_env.rewards.term_names(config)`; `terms_from_info(info)` gives the dict term -> value) |
+    | `reward_<term>` for every term above (`reward_spacing` and `reward_spacing_precision` on a task with a spacing) | float | the unweighted reward terms, one key per term of the task (`formation_env.rewards.term_names(config)`; `terms_from_info(info)` gives the dict term -> value) |
     | `distance_to_curve` | float | geometric distance to the curve |
     | `spring_error` | float | mean \\|d − d_des\\| over sensed neighbours, 0 if none |
-    | `in_formation` | bool | on the curve within `curve_tolerance` and every existing neighbour sensed within `spring_tolerance` of d_des |
+    | `in_formation` | bool | with a `spacing`: the robot's share of the success test (on the curve within the criterion's tolerance, its link within the gap tolerance); v0: on the curve within `curve_tolerance` and every existing neighbour sensed within `spring_tolerance` of d_des |
     | `gap_error` | float | tasks with a spacing: the link error along the curve |
     | `formed` | bool | the swarm passes the success criterion's test now (`formation_env.task.success`) |
     | `formed_seconds` | float | for how long it has |
@@ -174,11 +180,12 @@ class FormationParallelEnv(ParallelEnv):
     | `v_max`, `w_max` | 1.0, 3.0 | actuator limits |
     | `limits` | `RobotLimits()` | the three above as a group |
     | `spawn` | `SpawnRegion()` | spawn box or `(low, high)`; also `spawn_low`, `spawn_high`, `spawn_positions`, `spawn_heading` |
-    | `reward_weights` (alias `rewards`) | the task's: distance and spring; distance and spacing with a `spacing` | dataclass, or a dict that changes only the terms it names |
+    | `reward_weights` (alias `rewards`) | the task's (table above; v2's with a `spacing`) | dataclass, or a dict that changes only the terms it names |
     | `arena_half_size` | 4.0 | A |
     | `curve_tolerance`, `spring_tolerance` | 0.05, 0.05 | in-formation thresholds |
     | `tracking_rate` | 0.2 | ω of the phase-2 target, rad/s |
     | `config` | `None` | a whole `TaskConfig` to start from |
+    | `task` | `None` | a registered task (name or id, e.g. `"Star6-v2"`) to start from; the other arguments change its fields |
     | `render_mode` | `None` | `"human"` (pygame window) or `"rgb_array"` |
 
     Unknown arguments raise `formation_env.config.UnknownArgumentError` (a `TypeError` and a
