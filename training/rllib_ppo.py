@@ -1,6 +1,6 @@
 """RLlib PPO with one policy shared by every robot: the recipe for one machine or a cluster.
 
-Run it as ``formation-env train --backend rllib --task Ellipse5-v1 --timesteps 3000000``
+Run it as ``formation-env train --backend rllib --task Ellipse5-v2 --timesteps 3000000``
 (the flags are :class:`Args`'s fields). The same task names as the SB3 recipe
 (:mod:`formation_env.training.ppo`); everything the run does is in this file: the arguments
 (:class:`Args`), the env (RLlib's ``ParallelPettingZooEnv`` over the package's PettingZoo
@@ -12,8 +12,8 @@ Parameter sharing: every robot is an agent of the multi-agent env, and
 ``multi_agent(policies={"shared"}, policy_mapping_fn=...)`` maps all of them to one RLModule,
 which therefore acts for all robots on their local observations and learns from all their
 rewards (the SB3 recipe's inductive bias, the RLlib way). The reward is the task's own env
-reward; the SB3 recipe's shaping terms and observation features live in its VecEnv adapter
-and are not used here.
+reward, the same the SB3 recipe trains on (on a v2 task, the reward that learns); only the
+SB3 recipe's fine distance features (an input layer of its policy) are not used here.
 
 Where it runs: by default ``ray.init()`` starts Ray embedded on this machine, nothing to set
 up; ``--address auto`` joins the cluster that ``ray start --head`` (and ``ray start
@@ -68,8 +68,8 @@ class Args(PPOHyperparameters):
     """Arguments of one RLlib PPO run (every field is a flag of ``formation-env train
     --backend rllib``)."""
 
-    task: str = "Ellipse5-v1"
-    """task id (Ellipse5-v1, Star6-v1, the v0 ids Ellipse5-v0, ...) or its name"""
+    task: str = "Ellipse5-v2"
+    """task id (Ellipse5-v2, Star6-v2, the v1 and v0 ids Star6-v1, Ellipse5-v0, ...) or its name"""
     total_timesteps: int = 6_000_000
     """robot-steps to train for (RLlib's agent steps)"""
     seed: int = 0
@@ -88,8 +88,8 @@ class Args(PPOHyperparameters):
     """sampling processes (0: sample in the driver)"""
     num_envs_per_runner: int = 1
     """envs (swarms) each env runner steps"""
-    train_max_cycles: int = 400
-    """training episode length in steps (evaluation keeps the task's own)"""
+    train_max_cycles: int | None = None
+    """training episode length in steps (None: the task's own, as evaluation uses)"""
     train_batch_size: int = 20_480
     """robot-steps per iteration (the batch of one PPO update)"""
     minibatch_size: int = 2048
@@ -116,7 +116,6 @@ class Args(PPOHyperparameters):
 _AT_LEAST_ONE = (
     "total_timesteps",
     "num_envs_per_runner",
-    "train_max_cycles",
     "train_batch_size",
     "minibatch_size",
     "num_epochs",
@@ -202,14 +201,16 @@ def run_directory(args: Args) -> Path:
 def env_config(args: Args, pool_seed: int | None = None) -> dict[str, Any]:
     """The ``env_config`` of :data:`~formation_env.training.rllib_env.MULTI_AGENT_ENV`.
 
-    The reward is the task's own (the one ``evaluate`` reports as ``mean_return``); only
-    the episode length is the training one.
+    The reward is the task's own (the one ``evaluate`` reports as ``mean_return``), and so
+    is the episode length unless ``--train-max-cycles`` is given.
     """
-    return {
+    out: dict[str, Any] = {
         "task": args.task,
         "pool_seed": args.seed if pool_seed is None else pool_seed,
-        "max_cycles": args.train_max_cycles,
     }
+    if args.train_max_cycles is not None:
+        out["max_cycles"] = args.train_max_cycles
+    return out
 
 
 def _policy_mapping(agent_id: Any, episode: Any = None, **kwargs: Any) -> str:
