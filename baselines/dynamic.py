@@ -29,17 +29,37 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["DynamicResult", "Trace", "run_dynamic", "dynamic_metrics", "plot_errors", "main"]
+from formation_env.task.registry import TaskSpec, tasks_with
 
-#: the dynamic tasks, in the table's order
-DYNAMIC_TASKS: tuple[str, ...] = ("switch_v1", "moving_v1", "breathing_v1")
+__all__ = [
+    "DYNAMIC_TASKS",
+    "REFORM_LIMIT_SECONDS",
+    "DynamicResult",
+    "dynamic_tasks",
+    "Trace",
+    "run_dynamic",
+    "dynamic_metrics",
+    "plot_errors",
+    "main",
+]
+
+
+def dynamic_tasks(specs: Iterable[TaskSpec] | None = None) -> tuple[str, ...]:
+    """The names of the dynamic tasks: the registry's ``dynamic`` tasks (a target that
+    changes during the episode), newest version of each, in the registry's order
+    (``specs``: another task list than the registry's, for a test)."""
+    return tuple(t.name for t in tasks_with("dynamic", latest=True, specs=specs))
+
+
+#: the dynamic tasks, in the table's order (:func:`dynamic_tasks`)
+DYNAMIC_TASKS: tuple[str, ...] = dynamic_tasks()
 #: a switch counts as re-formed when the swarm forms within this many seconds
 REFORM_LIMIT_SECONDS: float = 10.0
 

@@ -19,7 +19,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,8 +28,18 @@ import numpy as np
 from formation_env._atomic import atomic_path
 from formation_env.baselines.analytic import AnalyticPolicy
 from formation_env.baselines.evaluate import evaluate
+from formation_env.task.registry import TaskSpec, tasks_with
 
-__all__ = ["ABLATIONS", "SweepArgs", "run_ablation", "run_sweep", "episode_length", "main"]
+__all__ = [
+    "ABLATIONS",
+    "ABLATION_TASKS",
+    "SweepArgs",
+    "ablation_tasks",
+    "run_ablation",
+    "run_sweep",
+    "episode_length",
+    "main",
+]
 
 #: the reference policy's additions for the v1 tasks, switched one at a time (label ->
 #: ControllerParams overrides); ``default`` is the reference itself
@@ -41,8 +51,16 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "ring_max_extra 0.15": {"ring_max_extra": 0.15},
     "no ring law (v0 phase 2: chain springs)": {"phase2_coupling": "parameter"},
 }
-#: the v1 tasks of the ablation
-ABLATION_TASKS: tuple[str, ...] = ("ellipse5_v1", "star6_v1", "ellipse5chain_v1", "star6chain_v1")
+
+
+def ablation_tasks(specs: Iterable[TaskSpec] | None = None) -> tuple[str, ...]:
+    """The names of the ablation's tasks: the registry's ``ablation`` tasks, newest version
+    of each (``specs``: another task list than the registry's, for a test)."""
+    return tuple(t.name for t in tasks_with("ablation", latest=True, specs=specs))
+
+
+#: the tasks of the ablation, by name (:func:`ablation_tasks`)
+ABLATION_TASKS: tuple[str, ...] = ablation_tasks()
 
 
 @dataclass(frozen=True)

@@ -20,12 +20,12 @@ from typing import Any
 import numpy as np
 
 from formation_env.envs.vector_env import FormationVectorEnv
-from formation_env.task.registry import get_task
+from formation_env.task.registry import get_task, tasks_with
 
 __all__ = ["TASKS", "main", "run_benchmark"]
 
-#: the static reference first, then the dynamic tasks
-TASKS: tuple[str, ...] = ("star6_v1", "moving_v1", "switch_v1", "breathing_v1")
+#: the static reference first, then the registry's dynamic tasks (newest version of each)
+TASKS: tuple[str, ...] = ("star6_v1", *(t.name for t in tasks_with("dynamic", latest=True)))
 
 
 def run_benchmark(

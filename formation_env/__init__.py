@@ -5,8 +5,8 @@ polynomials and elliptic Fourier descriptors*, as Gymnasium and PettingZoo envir
 
 Following PettingZoo's module convention, ``formation_env.parallel_env(**kwargs)`` returns
 the ParallelEnv and ``formation_env.env(**kwargs)`` the AEC env. Importing the package
-registers the Gymnasium ids (``formation_env/Formation-v0``, ``SingleRobot-v0``,
-``Ellipse5-v0``, ``Star6-v0``) and the PettingZoo id.
+registers every Gymnasium and PettingZoo id of the task registry
+(``formation_env/Star6-v1`` ...; listed in :mod:`formation_env.registration`).
 """
 
 from __future__ import annotations

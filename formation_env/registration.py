@@ -17,6 +17,9 @@ B swarms in one batched core:
 | ``formation_env/Ellipse5Chain-v1``, ``Star6Chain-v1`` | one chain with gaps of d_des = 0.1 |
 | ``formation_env/RandomShape-v1`` | evenly spread on a new random shape each episode |
 | ``formation_env/Star24-v1`` | 24 unicycles evenly spread on the star |
+| ``formation_env/Switch-v1`` | six unicycles re-forming ellipse → star → heart, a switch every 20 s |
+| ``formation_env/Moving-v1`` | six unicycles on a star gliding along a closed path and turning |
+| ``formation_env/Breathing-v1`` | six unicycles on a star whose scale breathes between 0.7 and 1.3 |
 
 PettingZoo 1.27 has a registry (``pettingzoo.register`` / ``pettingzoo.make``, separate
 for AEC and parallel envs). The multi-agent env is registered there as

@@ -26,6 +26,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -40,10 +41,12 @@ from formation_env.cli.commands._io import (
     require_names,
     resolve_out,
 )
+from formation_env.task.registry import TaskSpec, tasks_with
 
 __all__ = [
     "add_parser",
     "run",
+    "main_tasks",
     "MAIN_POLICIES",
     "MAIN_PPO",
     "MAIN_TASKS",
@@ -69,7 +72,19 @@ def _shipped_ppo(task: str) -> list[str]:
 
 #: what ``--main`` runs
 MAIN_POLICIES: tuple[str, ...] = ("reference", "paper", "random")
-MAIN_TASKS: tuple[str, ...] = ("Ellipse5-v1", "Star6-v1", "Ellipse5Chain-v1", "Star6Chain-v1")
+
+
+def main_tasks(specs: Iterable[TaskSpec] | None = None) -> tuple[str, ...]:
+    """The ids of the main results table's tasks: the registry's ``main`` tasks, newest
+    version of each (``specs``: another task list than the registry's, for a test).
+
+    Why a query: a hand-kept list went stale whenever the registry gained a task.
+    """
+    return tuple(t.gym_id or t.name for t in tasks_with("main", latest=True, specs=specs))
+
+
+#: the tasks ``--main`` runs, by id (:func:`main_tasks`)
+MAIN_TASKS: tuple[str, ...] = main_tasks()
 #: what a plain ``evaluate`` runs: the reference policy on the current star task
 DEFAULT_POLICY = "reference"
 DEFAULT_TASK = "Star6-v1"

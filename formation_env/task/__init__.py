@@ -45,6 +45,7 @@ __all__ = [
     "obs_fields",
     "ring",
     "success_criterion",
+    "tasks_with",
     "trailing_run",
 ]
 
@@ -54,6 +55,7 @@ _LAZY = {
     "TaskSpec": ("formation_env.task.registry", "TaskSpec"),
     "TASKS": ("formation_env.task.registry", "TASKS"),
     "get_task": ("formation_env.task.registry", "get_task"),
+    "tasks_with": ("formation_env.task.registry", "tasks_with"),
 }
 
 

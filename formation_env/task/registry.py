@@ -29,22 +29,40 @@ formations: the right shape *and* the right spacing (:mod:`formation_env.task.su
 The last three are dynamic formations (:mod:`formation_env.task.schedule`): the target
 switches shape, or its frame moves, turns and scales, over the episode.
 
+Every task list of the studies and the command line is a query of the registry
+(:func:`tasks_with`), so that a task added here with its tags joins them. A spec's tags
+(:attr:`TaskSpec.tags`) are the ones it is given plus those read off its keyword arguments:
+
+| tag | meaning | given or read |
+| --- | --- | --- |
+| ``main`` | a task of the main results table (``formation-env evaluate --main``) | given |
+| ``ablation`` | a task of the reference policy's ablation (:mod:`formation_env.baselines.sweep`) | given |
+| ``dynamic`` / ``static`` | the target changes during an episode (a non-static ``schedule``) / not | read |
+| ``random_shape`` | a new random shape every episode (a ``shape_sampler``) | read |
+| ``even`` / ``chain`` | ``spacing="even"`` / ``spacing="fixed"`` (v0 tasks have neither) | read |
+| ``unicycle`` / ``point`` | the robot model (``dynamics``) | read |
+
+Now ``main`` and ``ablation`` both tag ``Ellipse5-v1``, ``Star6-v1``,
+``Ellipse5Chain-v1`` and ``Star6Chain-v1``. A study takes the newest version of each task
+family (``tasks_with(..., latest=True)``): a ``Star6-v2`` tagged ``main`` takes the place
+of ``Star6-v1`` in the main table, with nothing else to change.
+
 The v1 tasks weight the rewards as distance 1, spacing 1 (the link error along the curve,
 the quantity the success criterion bounds) and spring 0. Their episode lengths give the
 reference policy time to form from the random spawns (measured in ``docs/results.md``).
 
 :func:`get_task` accepts a name, an id (``"Star6-v1"``) or a namespaced id
 (``"formation_env/Star6-v1"``), in any case, with or without ``-``/``_``.
-"""
+"""  # noqa: E501 - markdown tables
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
-from formation_env.config import FORMATION_MAX_CYCLES, FORMATION_REWARD_WEIGHTS
+from formation_env.config import FORMATION_MAX_CYCLES, FORMATION_REWARD_WEIGHTS, TaskConfig
 from formation_env.task.schedule import FormationSchedule, FrameMotion
 
 __all__ = [
@@ -57,8 +75,10 @@ __all__ = [
     "TASKS",
     "V1_DEFAULTS",
     "get_task",
+    "kwarg_tags",
     "list_tasks",
     "random_shape_sampler",
+    "tasks_with",
 ]
 
 #: the Gymnasium / PettingZoo namespace of every id
@@ -96,12 +116,20 @@ class TaskSpec:
         env_kwargs: keyword arguments of every environment of this task.
         description: one line for tables and reports.
         gym_id: the Gymnasium id without namespace (``"Star6-v1"``), or ``None``.
+        tags: the tags it is given (``{"main"}``); after construction also those read
+            off ``env_kwargs`` (:func:`kwarg_tags`), so that a list of the studies
+            (:func:`tasks_with`) picks a new task up from its tags alone.
     """
 
     name: str
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     description: str = ""
     gym_id: str | None = None
+    tags: frozenset[str] = frozenset()
+
+    def __post_init__(self) -> None:
+        tags = {self.tags} if isinstance(self.tags, str) else set(self.tags)
+        object.__setattr__(self, "tags", frozenset(tags) | kwarg_tags(self.env_kwargs))
 
     @property
     def full_id(self) -> str | None:
@@ -110,8 +138,42 @@ class TaskSpec:
 
     @property
     def version(self) -> int:
-        """0 for the reach-the-curve tasks, 1 for the formation tasks (with a spacing)."""
+        """The id's version (``Star6-v1`` -> 1); a task without an id: 0 for the
+        reach-the-curve tasks, 1 for the formation tasks (with a spacing)."""
+        if self.gym_id is not None:
+            stem, sep, number = self.gym_id.rpartition("-v")
+            if sep and number.isdigit():
+                return int(number)
         return 0 if self.env_kwargs.get("spacing") is None else 1
+
+    @property
+    def family(self) -> str:
+        """The id without its version (``Star6``), else the name: the versions of one
+        task share it (``tasks_with(..., latest=True)`` keeps the newest of each)."""
+        if self.gym_id is not None and "-v" in self.gym_id:
+            return self.gym_id.rpartition("-v")[0]
+        return self.gym_id or self.name
+
+
+def kwarg_tags(env_kwargs: Mapping[str, Any]) -> frozenset[str]:
+    """The tags that a task's keyword arguments imply (see the module docstring's table).
+
+    Why read, not given: these are facts of the task (its robot model, its spacing, its
+    target), so that a tag can never disagree with the environment it describes.
+    """
+    tags = set()
+    schedule = env_kwargs.get("schedule")
+    tags.add("static" if schedule is None or schedule.is_static else "dynamic")
+    if env_kwargs.get("shape_sampler") is not None:
+        tags.add("random_shape")
+    spacing = env_kwargs.get("spacing")
+    if spacing is not None:
+        tags.add({"fixed": "chain"}.get(spacing, str(spacing)))
+    tags.add(str(env_kwargs.get("dynamics", _DEFAULT_DYNAMICS)))
+    return frozenset(tags)
+
+
+_DEFAULT_DYNAMICS: str = TaskConfig.__dataclass_fields__["dynamics"].default
 
 
 def _v1(**kwargs: Any) -> dict[str, Any]:
@@ -146,6 +208,8 @@ BREATHING_SCHEDULE = FormationSchedule(
     shapes=("star",), motion=FrameMotion(scale_range=(0.7, 1.3), scale_period=30.0)
 )
 _DYNAMIC = {"n_robots": 6, "dynamics": "unicycle"}
+#: the tags of the main results table's tasks, which the ablation also runs
+_MAIN = frozenset({"main", "ablation"})
 
 _SPECS: tuple[TaskSpec, ...] = (
     # --- v0: reach the curve (the previous benchmark, unchanged)
@@ -162,20 +226,26 @@ _SPECS: tuple[TaskSpec, ...] = (
     # --- v1: formations (shape and spacing)
     TaskSpec("formation_v1", _v1(), "6 unicycles evenly spread on the star", "Formation-v1"),
     TaskSpec(
-        "ellipse5_v1", _v1(**_ELLIPSE), "5 unicycles evenly spread on the ellipse", "Ellipse5-v1"
+        "ellipse5_v1",
+        _v1(**_ELLIPSE),
+        "5 unicycles evenly spread on the ellipse",
+        "Ellipse5-v1",
+        _MAIN,
     ),
-    TaskSpec("star6_v1", _v1(**_STAR), "6 unicycles evenly spread on the star", "Star6-v1"),
+    TaskSpec("star6_v1", _v1(**_STAR), "6 unicycles evenly spread on the star", "Star6-v1", _MAIN),
     TaskSpec(
         "ellipse5chain_v1",
         _v1(**_ELLIPSE, spacing="fixed"),
         "5 unicycles in a chain 0.1 apart on the ellipse",
         "Ellipse5Chain-v1",
+        _MAIN,
     ),
     TaskSpec(
         "star6chain_v1",
         _v1(**_STAR, spacing="fixed"),
         "6 unicycles in a chain 0.1 apart on the star",
         "Star6Chain-v1",
+        _MAIN,
     ),
     TaskSpec(
         "randomshape_v1",
@@ -233,9 +303,42 @@ def _lookup() -> dict[str, TaskSpec]:
 _LOOKUP = _lookup()
 
 
-def list_tasks(version: int | None = None) -> list[str]:
-    """The task names, all or those of one version (0 or 1)."""
-    return [t.name for t in _SPECS if version is None or t.version == version]
+def tasks_with(
+    *tags: str,
+    version: int | None = None,
+    latest: bool = False,
+    specs: Iterable[TaskSpec] | None = None,
+) -> tuple[TaskSpec, ...]:
+    """The tasks that carry every tag of ``tags``, in the registry's order.
+
+    Every task list of the studies and the command line is such a query, so that a task
+    added to the registry with its tags joins them and no list goes stale.
+
+    Args:
+        *tags: tags the tasks must all carry (none: every task).
+        version: only the tasks of this version (``1`` for ``Star6-v1``).
+        latest: of the matching tasks of one family (``Star6-v1``, ``Star6-v2``), only
+            the newest version's.
+        specs: the tasks to search (default: the registry's); for a study's own list
+            or a test.
+
+    Returns:
+        The matching specs, in the order given.
+    """
+    pool: Sequence[TaskSpec] = tuple(_SPECS if specs is None else specs)
+    want = frozenset(tags)
+    out = [t for t in pool if want <= t.tags and (version is None or t.version == version)]
+    if latest:
+        newest: dict[str, int] = {}
+        for t in out:
+            newest[t.family] = max(newest.get(t.family, t.version), t.version)
+        out = [t for t in out if t.version == newest[t.family]]
+    return tuple(out)
+
+
+def list_tasks(version: int | None = None, *tags: str) -> list[str]:
+    """The task names, all or those of one version (0 or 1) and with every tag of ``tags``."""
+    return [t.name for t in tasks_with(*tags, version=version)]
 
 
 def get_task(name: str) -> TaskSpec:
