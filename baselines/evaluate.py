@@ -65,6 +65,21 @@ Metrics of an episode (:func:`episode_metrics`):
 ``spacing_cv``                    coefficient of variation of the arc-length gaps between
                                   consecutive robots around the curve, at the end
 ================================  ==============================================================
+
+These are the only metric keys of the package: every evaluation — :func:`evaluate` and the
+command line's ``formation-env evaluate``, the SB3 recipe's periodic evaluation
+(:class:`formation_env.training.callbacks.PeriodicEvalCallback`) and the RLlib recipe's
+(:mod:`formation_env.training.rllib_ppo`) — runs these rollouts (:func:`evaluate_batch`
+for a policy that acts on whole batches) and reports :func:`summarize` of these records:
+``success_rate`` (the share of successful episodes), ``n_episodes``, ``n_formed``
+(episodes with a time to formation) and the mean of every metric above, ``None`` values
+left out; :func:`evaluate` adds the 95 % intervals ``<key>_ci_low`` / ``<key>_ci_high``.
+The periodic evaluations' ``eval.csv`` rows hold :data:`SUMMARY_KEYS` (the means, no
+intervals). Keys of the periodic evaluation before it ran through the harness, and their
+counterparts: ``mean_reward`` (per robot-step) is ``mean_return`` / steps; ``spacing_error``
+(the final link error) is ``final_spacing_error``; ``spring_error`` (at the end, over the
+*sensed* neighbours only) is ``final_saturated_spring_error`` where every neighbour is
+sensed.
 """
 
 from __future__ import annotations
@@ -99,12 +114,17 @@ __all__ = [
     "SUCCESS_DISTANCE",
     "SUCCESS_MIN_PAIR",
     "METRICS",
+    "SUMMARY_KEYS",
     "EvaluationResult",
+    "FlatActPolicy",
     "Rollout",
     "evaluate",
+    "evaluate_batch",
     "compare",
     "episode_metrics",
+    "rollout_batch",
     "summarize",
+    "summary_means",
     "resolve_seeds",
 ]
 
@@ -131,6 +151,9 @@ METRICS: tuple[str, ...] = (
     "mean_return",
     "spacing_cv",
 )
+#: the keys of a summary without its intervals, in the order of a periodic evaluation's
+#: ``eval.csv`` row (:func:`summary_means`)
+SUMMARY_KEYS: tuple[str, ...] = ("n_episodes", "success_rate", "n_formed", *METRICS)
 #: natural ranges of the bounded metrics (their intervals are clipped to them)
 _RANGES: dict[str, tuple[float, float]] = {
     "final_mean_distance": (0.0, math.inf),
@@ -371,6 +394,15 @@ def summarize(episodes: Sequence[Mapping[str, Any]], confidence: float = 0.95) -
     return out
 
 
+def summary_means(summary: Mapping[str, float]) -> dict[str, float]:
+    """The means of a :func:`summarize` summary, without the intervals (:data:`SUMMARY_KEYS`).
+
+    Why: a periodic evaluation logs one row per evaluation; the means keep the harness's
+    keys and leave out the interval columns that would triple the row.
+    """
+    return {k: float(summary[k]) for k in SUMMARY_KEYS}
+
+
 # ---------------------------------------------------------------------- rollouts
 def _rollout_env(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rollout:
     """One ParallelEnv, one episode after another (any :class:`Policy`)."""
@@ -414,7 +446,25 @@ def _rollout_env(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rollo
 
 def _rollout_batch(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rollout:
     """All seeds at once in the batched core (a :class:`BatchPolicy`, fixed shape)."""
-    config: TaskConfig = env.config
+    return rollout_batch(policy, env.config, seeds, bar)
+
+
+def rollout_batch(
+    policy: Any, config: TaskConfig, seeds: Sequence[int], bar: Any = None
+) -> Rollout:
+    """All seeds at once in the batched core: the harness's batched rollout.
+
+    Swarm j is reset from ``gymnasium.utils.seeding.np_random(seeds[j])``, exactly what
+    ``env.reset(seed=seeds[j])`` of the PettingZoo env does, so the episodes are those of
+    the ``"env"`` backend (tested), at one policy call per step for all seeds.
+
+    Args:
+        policy: a :class:`BatchPolicy` (``reset_batch`` / ``act_batch``); a policy that
+            reads the env's shape needs a task with a fixed shape (:func:`evaluate` checks).
+        config: the task; ``config.max_cycles`` steps per episode.
+        seeds: one episode per seed, in batches of at most 64.
+        bar: a progress bar (``update(k)``), or ``None``.
+    """
     T, N = config.max_cycles, config.n_robots
     parts = []
     for start in range(0, len(seeds), _BATCH_CHUNK):
@@ -441,7 +491,8 @@ def _rollout_batch(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rol
             rewards[t] = res.reward
             poses[t + 1], dist[t + 1] = core.pose, core.curve_dist
             formed[t + 1], gaps[t + 1] = core.formed_run > 0, core.gap_error
-        bar.update(B)
+        if bar is not None:
+            bar.update(B)
         shapes = [core.shapes[b] for b in range(B)]
         parts.append((poses, dist, actions, rewards, formed, gaps, shapes))
     cat = [
@@ -603,6 +654,71 @@ def evaluate(
         wall_time=time.perf_counter() - t0,
         extra={"dynamics": config.dynamics, "n_robots": config.n_robots, "dt": config.dt},
     )
+
+
+class FlatActPolicy:
+    """A :class:`BatchPolicy` around a stateless map of stacked per-robot observations.
+
+    Why: a learner's evaluation holds its network as ``act((M, obs_dim)) -> (M, 2)`` over
+    the M robots of all swarms, not as a policy object; this is the shape the batched
+    rollout calls.
+
+    Args:
+        act: ``(M, obs_dim)`` raw observations -> ``(M, 2)`` actions (clipped to [−1, 1]
+            by the env, as every action).
+    """
+
+    def __init__(self, act: Callable[[NDArray[np.float32]], NDArray[Any]]) -> None:
+        self._act = act
+
+    def reset_batch(self, seeds: Sequence[int | None]) -> None:
+        """Stateless: nothing to reset."""
+
+    def act_batch(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        """``(B, N, obs_dim) -> (B, N, 2)``."""
+        B, N, D = obs.shape
+        return np.asarray(self._act(obs.reshape(B * N, D))).reshape(B, N, 2)
+
+
+def evaluate_batch(
+    policy: Any,
+    config: TaskConfig,
+    seeds: Sequence[int],
+    *,
+    max_cycles: int | None = None,
+    confidence: float = 0.95,
+) -> dict[str, float]:
+    """The summary of a batched policy on a task and seeds: :func:`rollout_batch`, then
+    :func:`episode_metrics` and :func:`summarize`.
+
+    For callers that hold a :class:`~formation_env.config.TaskConfig` and a policy
+    rather than env keyword arguments and a factory (the training recipes' periodic
+    evaluation); the numbers are those of :func:`evaluate` on the same task and seeds.
+
+    Args:
+        policy: a :class:`BatchPolicy`, or ``act((M, obs_dim)) -> (M, 2)`` (wrapped in
+            :class:`FlatActPolicy`).
+        config: the task.
+        seeds: one episode per seed.
+        max_cycles: episode length (default ``config.max_cycles``).
+        confidence: level of the intervals.
+
+    Returns:
+        The summary (the keys of the module docstring, with intervals).
+
+    Raises:
+        ValueError: bad seeds or episode length.
+    """
+    if not isinstance(policy, BatchPolicy):
+        policy = FlatActPolicy(policy)
+    if max_cycles is not None:
+        if int(max_cycles) < 1:
+            raise ValueError(f"max_cycles must be >= 1, got {max_cycles!r}")
+        config = config.replace(max_cycles=int(max_cycles))
+    seed_list = resolve_seeds(list(seeds), None)
+    rollout = rollout_batch(policy, config, seed_list)
+    m, _ = episode_metrics(rollout, config)
+    return summarize(_records(seed_list, m), confidence)
 
 
 def compare(

@@ -4,11 +4,12 @@ All subclass :class:`stable_baselines3.common.callbacks.BaseCallback`. Checkpoin
 the VecNormalize statistics (:func:`formation_env.training.policy.write_extras`), so every file they
 write is a complete policy that ``ppo:PATH`` and ``--resume`` load by themselves.
 
-Evaluation runs the held-out seeds as one batch of swarms in the batched core
-(:func:`batched_evaluate`): swarm j is reset from ``gymnasium.utils.seeding.np_random(
-seeds[j])``, which is exactly what ``env.reset(seed=seeds[j])`` of the PettingZoo env does,
-so the episodes are those the evaluation harness plays, at a fraction of the cost (one
-policy forward pass for all robots of all seeds per step).
+Evaluation is the evaluation harness's (:func:`formation_env.baselines.evaluate.
+evaluate_batch`): the held-out seeds run as one batch of swarms in the batched core, swarm
+j reset exactly as ``env.reset(seed=seeds[j])`` of the PettingZoo env resets it, so the
+episodes, the metrics and their keys are those of ``formation-env evaluate`` (the table of
+keys is in :mod:`formation_env.baselines.evaluate`), at one policy forward pass for all
+robots of all seeds per step.
 """
 
 from __future__ import annotations
@@ -20,14 +21,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from gymnasium.utils import seeding
 from numpy.typing import NDArray
 from stable_baselines3.common.callbacks import BaseCallback
 
 from formation_env.config import TaskConfig
-from formation_env.core.sim import FormationCore
 
 __all__ = [
+    "EVAL_LOG_KEYS",
     "batched_evaluate",
     "save_checkpoint",
     "ProgressBarCallback",
@@ -43,7 +43,10 @@ def batched_evaluate(
     seeds: Sequence[int],
     max_cycles: int | None = None,
 ) -> dict[str, float]:
-    """Play one episode per seed, all seeds at once, and summarise the final state.
+    """Play one episode per seed, all seeds at once; the harness's summary means.
+
+    A thin alias of :func:`formation_env.baselines.evaluate.evaluate_batch` (kept for
+    callers of the earlier name), without the intervals.
 
     Args:
         act: ``(M, obs_dim)`` raw observations -> ``(M, 2)`` actions.
@@ -52,41 +55,13 @@ def batched_evaluate(
         max_cycles: episode length (default ``config.max_cycles``).
 
     Returns:
-        ``success_rate``: the task's success criterion (``FormationCore.success``, the
-        one the envs and the evaluation harness use),
-        ``final_mean_distance``, ``final_max_distance``, ``spring_error`` (at the end),
-        ``fraction_in_formation`` (the env's strict in-formation test, at the end),
-        ``min_pair_distance``, ``mean_reward`` (per robot-step) and, on a task with a
-        spacing, ``spacing_error`` (the final mean link error along the curve, the
-        quantity the success criterion bounds).
+        :data:`~formation_env.baselines.evaluate.SUMMARY_KEYS`: ``success_rate``,
+        ``final_mean_distance``, ``final_spacing_error``, ``mean_return`` ... (the table
+        of :mod:`formation_env.baselines.evaluate`).
     """
-    from formation_env.metrics import min_pair_distance
+    from formation_env.baselines.evaluate import evaluate_batch, summary_means
 
-    steps = config.max_cycles if max_cycles is None else int(max_cycles)
-    cfg = config.replace(max_cycles=max(steps, 1))
-    core = FormationCore(cfg, len(seeds))
-    core.reset([seeding.np_random(int(s))[0] for s in seeds])
-    B, N = core.B, core.N
-    total = 0.0
-    min_pair = min_pair_distance(core.pos)
-    for _ in range(steps):
-        a = np.asarray(act(core.obs.reshape(B * N, core.obs_dim)), dtype=np.float64)
-        res = core.step(a.reshape(B, N, 2))
-        total += float(res.reward.mean())
-        min_pair = np.minimum(min_pair, min_pair_distance(core.pos))
-    inf = core.in_formation()
-    ok = core.success()  # the task's success criterion (formation_env.task.success)
-    spacing = {"spacing_error": float(core.gap_error.mean())} if cfg.spacing is not None else {}
-    return {
-        "success_rate": float(ok.mean()),
-        "final_mean_distance": float(core.curve_dist.mean()),
-        "final_max_distance": float(core.curve_dist.max(axis=1).mean()),
-        "min_pair_distance": float(np.mean(min_pair)),
-        "spring_error": float(core.spring_error().mean()),
-        "fraction_in_formation": float(inf.mean()),
-        "mean_reward": total / max(steps, 1),
-        **spacing,
-    }
+    return summary_means(evaluate_batch(act, config, seeds, max_cycles=max_cycles))
 
 
 def _vecnormalize_stats(venv: Any) -> dict[str, Any] | None:
@@ -231,8 +206,23 @@ class FormationMetricsCallback(BaseCallback):
             self.logger.record("time/env_steps_per_s", (self.num_timesteps - self._steps0) / wall)
 
 
+#: what every periodic evaluation logs under ``eval/`` (its eval.csv row has every key)
+EVAL_LOG_KEYS: tuple[str, ...] = (
+    "success_rate",
+    "final_mean_distance",
+    "final_spacing_error",
+    "final_saturated_spring_error",
+    "fraction_in_formation",
+    "mean_return",
+)
+
+
 class PeriodicEvalCallback(BaseCallback):
     """Evaluates the deterministic policy on held-out seeds; keeps the best model.
+
+    Each evaluation is :func:`batched_evaluate` (the harness's rollout, metrics and keys);
+    its row in ``csv_path`` and :attr:`history` is those means plus ``eval_wall_s``,
+    ``timesteps`` and ``wall_s``.
 
     Args:
         config: the evaluation task (the registry's, full episode length).
@@ -293,7 +283,7 @@ class PeriodicEvalCallback(BaseCallback):
         res["timesteps"] = float(self.num_timesteps)
         res["wall_s"] = time.perf_counter() - self._t0
         self.history.append(res)
-        for k in ("success_rate", "final_mean_distance", "spring_error", "fraction_in_formation"):
+        for k in EVAL_LOG_KEYS:
             self.logger.record(f"eval/{k}", res[k])
         key = (res["success_rate"], -res["final_mean_distance"])
         if self.best_path is not None and (self.best_key is None or key > self.best_key):
@@ -304,7 +294,9 @@ class PeriodicEvalCallback(BaseCallback):
         if self.verbose:
             print(
                 f"[eval {self.num_timesteps}] success {res['success_rate']:.2f} "
-                f"dist {res['final_mean_distance']:.4f} spring {res['spring_error']:.4f}"
+                f"dist {res['final_mean_distance']:.4f} "
+                f"spacing {res['final_spacing_error']:.4f} "
+                f"spring {res['final_saturated_spring_error']:.4f}"
             )
         return res
 

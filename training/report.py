@@ -6,13 +6,13 @@ paper's analytic law, the robust variant, random) is evaluated by the evaluation
 never
 resets from integer seeds; its periodic evaluation uses seeds from 900 000 on), and every
 metric is printed as ``mean [95 % CI]``. Learning curves are drawn from the runs'
-``eval.csv``.
+``eval.csv`` (the harness's keys, :mod:`formation_env.baselines.evaluate`; an older run's
+columns are read too).
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -95,15 +95,20 @@ def plot_learning_curve(csv_paths: Mapping[str, str | Path], out: str | Path, ti
 
     rows_of_legend = (len(csv_paths) + 2) // 3
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4 + 0.25 * rows_of_legend))
+    from formation_env.training.seed_report import read_curve
+
     for label, path in csv_paths.items():
-        with Path(path).open() as fh:
-            rows = list(csv.DictReader(fh))
-        if not rows:
+        cols = read_curve(path)
+        if not cols:
             continue
-        x = [float(r["timesteps"]) / 1e6 for r in rows]
-        axes[0].plot(x, [float(r["success_rate"]) for r in rows], marker="o", label=label)
-        axes[1].semilogy(x, [float(r["final_mean_distance"]) for r in rows], marker="o")
-        axes[2].plot(x, [float(r["spring_error"]) for r in rows], marker="o")
+        x = cols["timesteps"] / 1e6
+        axes[0].plot(x, cols["success_rate"], marker="o", label=label)
+        axes[1].semilogy(x, cols["final_mean_distance"], marker="o")
+        # an older run's file has the spring error over the sensed neighbours only, which
+        # equals the harness's saturated one wherever every neighbour is sensed
+        spring = cols.get("final_saturated_spring_error", cols.get("spring_error"))
+        if spring is not None:
+            axes[2].plot(x, spring, marker="o")
     axes[0].set_ylabel("success rate (held-out seeds)")
     axes[1].set_ylabel("final mean distance")
     axes[2].set_ylabel("final spring error")

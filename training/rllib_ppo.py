@@ -24,7 +24,8 @@ Step counts (``total_timesteps``, ``train_batch_size``) count robot steps, as in
 recipe: one env step of an N-robot swarm is N robot steps (RLlib's agent steps).
 
 Outputs in ``OUT/RUN_NAME/``: ``progress.csv`` (one row per iteration), ``eval.csv`` (the
-periodic evaluations on held-out seeds, through the package's evaluation harness),
+periodic evaluations on held-out seeds, through the package's evaluation harness, with its
+keys: :mod:`formation_env.baselines.evaluate`),
 TensorBoard logs under ``tb/``, the checkpoints ``checkpoints/last`` and ``final`` (RLlib
 checkpoint folders; ``formation-env evaluate --policy rllib:OUT/RUN_NAME/final``).
 """
@@ -312,8 +313,10 @@ def _read_meta(checkpoint: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def _evaluate(algo: Any, args: Args) -> dict[str, float]:
-    """The shared policy on held-out seeds, through the package's evaluation harness."""
-    from formation_env.baselines.evaluate import evaluate
+    """The shared policy on held-out seeds, through the package's evaluation harness: its
+    summary means, the keys of the SB3 recipe's periodic evaluation too
+    (:data:`~formation_env.baselines.evaluate.SUMMARY_KEYS`)."""
+    from formation_env.baselines.evaluate import evaluate, summary_means
     from formation_env.training.ppo import task_env_kwargs
     from formation_env.training.rllib_policy import RLlibPolicy
 
@@ -321,8 +324,7 @@ def _evaluate(algo: Any, args: Args) -> dict[str, float]:
     kwargs = task_env_kwargs(args.task, pool_seed=args.seed + 1)
     seeds = list(range(args.eval_seed_start, args.eval_seed_start + args.eval_episodes))
     res = evaluate(lambda env: RLlibPolicy(module, env), kwargs, seeds)
-    keys = ("success_rate", "final_mean_distance", "saturated_spring_error", "mean_return")
-    return {k: float(res.summary[k]) for k in keys}
+    return summary_means(res.summary)
 
 
 def _counters(result: dict[str, Any]) -> tuple[int, int]:

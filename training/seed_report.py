@@ -41,6 +41,7 @@ __all__ = [
     "find_runs",
     "evaluate_run",
     "median_seed",
+    "LEGACY_EVAL_COLUMNS",
     "read_curve",
     "time_to_success",
     "plot_curves",
@@ -163,11 +164,30 @@ def time_to_success(curve: Mapping[str, np.ndarray], threshold: float = 0.9) -> 
     return {"steps_to_90": float(curve["timesteps"][i]), "wall_to_90_s": float(curve["wall_s"][i])}
 
 
+#: columns of an ``eval.csv`` written before the periodic evaluation ran through the
+#: harness (it had ``mean_reward``), renamed to the harness's keys where the quantity is
+#: the same (the other old columns, ``spring_error`` and ``mean_reward``, stay as they are)
+LEGACY_EVAL_COLUMNS: dict[str, str] = {"spacing_error": "final_spacing_error"}
+
+
 def read_curve(run: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """A run's periodic evaluation (``eval.csv``) as column arrays."""
-    with open(Path(run) / "eval.csv", newline="") as fh:
+    """A run's periodic evaluation (``RUN/eval.csv``, or that file's own path) as column
+    arrays, under the harness's keys (:mod:`formation_env.baselines.evaluate`).
+
+    Why the renaming: the files of older runs called the final link error
+    ``spacing_error``, which the harness's keys give to the mean after formation.
+    """
+    path = Path(run)
+    if path.is_dir():
+        path = path / "eval.csv"
+    with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
+    if not rows:
+        return {}
+    cols = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+    if "mean_reward" in cols and "mean_return" not in cols:  # an older run's file
+        cols = {LEGACY_EVAL_COLUMNS.get(k, k): v for k, v in cols.items()}
+    return cols
 
 
 def plot_curves(
@@ -188,7 +208,7 @@ def plot_curves(
             continue
         for col, xkey in enumerate(("timesteps", "wall_s")):
             grid = np.linspace(0.0, min(float(r[xkey].max()) for r in runs), 60)
-            for row, ykey in enumerate(("success_rate", "spacing_error")):
+            for row, ykey in enumerate(("success_rate", "final_spacing_error")):
                 if not all(ykey in r for r in runs):
                     continue
                 ys = np.stack([np.interp(grid, r[xkey], r[ykey]) for r in runs])
@@ -202,7 +222,7 @@ def plot_curves(
                     low, high = m / np.exp(logs.std(axis=0)), m * np.exp(logs.std(axis=0))
                 (line,) = ax.plot(grid, m, label=f"{label} ({len(runs)} seeds)")
                 ax.fill_between(grid, low, high, alpha=0.2, color=line.get_color())
-    for row, ykey in enumerate(("success_rate", "spacing_error")):
+    for row, ykey in enumerate(("success_rate", "final_spacing_error")):
         for col, xlabel in enumerate(("robot-steps", "wall-clock (s, learn + periodic eval)")):
             ax = axes[row, col]
             ax.set_xlabel(xlabel)
@@ -377,7 +397,7 @@ def main(argv: list[str] | None = None) -> int:
             curves,
             out / f"curves_{task}.png",
             f"{task}: periodic evaluation across training seeds (band: ± 1 std)",
-            {"success_rate": ref["success_rate"], "spacing_error": ref["final_spacing_error"]},
+            {k: ref[k] for k in ("success_rate", "final_spacing_error")},
         )
     print(markdown_tables(doc))
     return 0

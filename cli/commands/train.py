@@ -216,9 +216,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"robot-steps: {res.num_timesteps}, training wall time: {res.wall_s:.1f} s")
     if res.history:
         last = res.history[-1]
+        # the harness's keys; a task without a spacing (v0) has no spacing error
+        spacing = last.get("final_spacing_error", float("nan"))
+        error = (
+            f"final spacing error {spacing:.4f}"
+            if spacing == spacing
+            else f"final spring error {last.get('final_saturated_spring_error', float('nan')):.4f}"
+        )
         print(
             f"last evaluation: success {last['success_rate']:.2f}, "
-            f"final distance {last['final_mean_distance']:.4f}, "
-            f"spring error {last['spring_error']:.4f}"
+            f"final distance {last['final_mean_distance']:.4f}, {error}"
         )
     return 0
