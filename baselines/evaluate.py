@@ -456,7 +456,8 @@ def rollout_batch(
 
     Swarm j is reset from ``gymnasium.utils.seeding.np_random(seeds[j])``, exactly what
     ``env.reset(seed=seeds[j])`` of the PettingZoo env does, so the episodes are those of
-    the ``"env"`` backend (tested), at one policy call per step for all seeds.
+    the ``"env"`` backend (tested; to round-off where the swarms' shapes differ, a
+    ``shape_sampler``), at one policy call per step for all seeds.
 
     Args:
         policy: a :class:`BatchPolicy` (``reset_batch`` / ``act_batch``); a policy that

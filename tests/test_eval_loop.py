@@ -95,6 +95,20 @@ def test_periodic_evaluation_equals_the_harness_key_for_key(tmp_path: Path, back
     assert math.isfinite(row["final_spacing_error"]) and math.isfinite(row["mean_return"])
 
 
+def test_random_shape_episodes_agree_to_round_off() -> None:
+    """A new shape per swarm: the batched core steps swarms of different shapes together
+    (padded polynomials), whose sums round differently from one swarm at a time."""
+    _, kwargs = resolve_task("RandomShape-v1", max_cycles=STEPS)
+    batched = evaluate_batch(_linear, TaskConfig.from_kwargs(**kwargs), SEEDS)
+    env = evaluate(LinearPolicy, "RandomShape-v1", SEEDS, max_cycles=STEPS).summary
+    assert env["n_episodes"] == batched["n_episodes"] == len(SEEDS)
+    for k in SUMMARY_KEYS:
+        if math.isnan(env[k]):
+            assert math.isnan(batched[k]), k
+        else:
+            assert batched[k] == pytest.approx(env[k], rel=1e-7, abs=1e-12), k
+
+
 def test_eval_csv_has_the_harness_keys(tmp_path: Path) -> None:
     cb = _callback(tmp_path)
     first, second = cb.evaluate_now(), cb.evaluate_now()
