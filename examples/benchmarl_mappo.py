@@ -1,7 +1,7 @@
 """MAPPO or IPPO on a formation task with BenchMARL: the whole recipe in one file.
 
 The task is :class:`formation_env.training.benchmarl_task.FormationTask` (a formation task
-of the registry, e.g. ``Star6-v1``, as a BenchMARL task over the package's PettingZoo
+of the registry, by default ``Star6-v2``, as a BenchMARL task over the package's PettingZoo
 env); this file sets BenchMARL's experiment, algorithm and model configs from
 :class:`Args` and runs the experiment. MAPPO's critic reads the env's global ``state()``;
 IPPO's reads each robot's own observation. One policy is shared by every robot
@@ -12,25 +12,44 @@ own venv (from a checkout of the repository; the torch pin keeps the CPU build):
 
     python3 -m venv .venv-benchmarl && . .venv-benchmarl/bin/activate
     pip install torch==2.13.0 && pip install -e ".[benchmarl]"
-    python examples/benchmarl_mappo.py --task Star6-v1 --algorithm mappo
+    python examples/benchmarl_mappo.py --task Star6-v2 --algorithm mappo
     python examples/benchmarl_mappo.py --tiny  # a few hundred frames: checks the install
 
 Frames are env steps of one swarm (all its robots act in one frame), BenchMARL's count.
 Outputs go to a new folder ``OUT/RUN/`` (``RUN``: ``ALGO_TASK_mlp__ID_DATE``): ``RUN/scalars/*.csv``
 (the losses, the rewards and every info of the env: ``success``, ``distance_to_curve``,
 ...), ``checkpoints/checkpoint_FRAMES.pt`` (restore with BenchMARL's
-``Experiment.reload_from_file``), ``config.pkl`` and ``RUN.json`` (the evaluations).
+``Experiment.reload_from_file``), ``config.pkl``, ``RUN.json`` (BenchMARL's evaluations) and
+``heldout.json``: the trained policy, acting deterministically, through the package's harness
+(:func:`formation_env.baselines.evaluate.evaluate`) on ``--heldout-episodes`` seeds from
+``--heldout-seed``, which training never resets with.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ALGORITHMS", "TINY", "Args", "build_experiment", "main", "parse_args", "run"]
+import numpy as np
+
+from formation_env.baselines.policies import ArrayPolicy
+
+__all__ = [
+    "ALGORITHMS",
+    "TINY",
+    "Args",
+    "BenchMARLPolicy",
+    "build_experiment",
+    "evaluate_heldout",
+    "main",
+    "parse_args",
+    "run",
+]
 
 #: the algorithms of this recipe: BenchMARL's on-policy actor-critics
 ALGORITHMS = ("mappo", "ippo")
@@ -45,6 +64,7 @@ TINY: dict[str, Any] = {
     "max_cycles": 50,
     "eval_interval": 200,
     "eval_episodes": 1,
+    "heldout_episodes": 2,
 }
 
 
@@ -52,8 +72,8 @@ TINY: dict[str, Any] = {
 class Args:
     """Arguments of one BenchMARL run (every field is a flag: ``--frames-per-batch``)."""
 
-    task: str = "Star6-v1"
-    """task id (Star6-v1, Ellipse5-v1, ... or a v0 id) or its name"""
+    task: str = "Star6-v2"
+    """task id (Star6-v2, Ellipse5-v2, ...: the v2 reward is the one that learns; v1, v0) or name"""
     algorithm: str = "mappo"
     """mappo (centralised critic on the global state) or ippo (critic on own observation)"""
     frames: int = 600_000
@@ -74,8 +94,14 @@ class Args:
     """frames between evaluations (a multiple of frames_per_batch; 0: no evaluation)"""
     eval_episodes: int = 4
     """episodes per evaluation"""
+    heldout_episodes: int = 32
+    """episodes of the harness's evaluation after training (0: none)"""
+    heldout_seed: int = 900_000
+    """first seed of that evaluation (training never resets with these)"""
     seed: int = 0
     """seed of torch, the policy and the envs"""
+    threads: int = 1
+    """torch threads (1: the small MLPs run several times faster than on a pool)"""
     out: str = "runs/benchmarl"
     """output directory; the run goes to a new folder in it"""
     tiny: bool = False
@@ -113,7 +139,8 @@ def _check(args: Args) -> None:
     """Refuse what BenchMARL would refuse later (or silently round), with the flag's name."""
     if args.algorithm not in ALGORITHMS:
         raise ValueError(f"--algorithm must be one of {ALGORITHMS}, got {args.algorithm!r}")
-    for name in ("frames", "frames_per_batch", "n_envs", "minibatch_size", "minibatch_iters"):
+    names = ("frames", "frames_per_batch", "n_envs", "minibatch_size", "minibatch_iters", "threads")
+    for name in names:
         if getattr(args, name) < 1:
             raise ValueError(f"{_flag(name)} must be >= 1, got {getattr(args, name)}")
     if args.frames_per_batch % args.n_envs:
@@ -159,17 +186,91 @@ def build_experiment(args: Args) -> Any:
     )
 
 
+class BenchMARLPolicy(ArrayPolicy):
+    """A trained experiment's policy in the harness's policy interface (a ``BatchPolicy``).
+
+    ``act_batch`` runs the experiment's policy module on the ``(B, N, obs_dim)`` observations
+    with deterministic exploration (the mean of BenchMARL's ``TanhNormal``), as BenchMARL's
+    own evaluation does; the observations are the env's, which BenchMARL does not transform.
+    """
+
+    def __init__(self, env: Any, module: Any, group: str = "robot") -> None:
+        super().__init__(env)
+        self.module, self.group = module, group
+
+    def reset_batch(self, seeds: Sequence[int | None]) -> None:
+        """Nothing to clear: the MLP policy is memoryless."""
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """``(B, N, obs_dim)`` observations -> ``(B, N, 2)`` actions in [-1, 1]."""
+        import torch
+        from tensordict import TensorDict
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        x = torch.as_tensor(obs, dtype=torch.float32)
+        td = TensorDict({(self.group, "observation"): x}, batch_size=[x.shape[0]])
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = self.module(td)[self.group, "action"]
+        return action.numpy().astype(np.float32)
+
+
+def evaluate_heldout(args: Args, experiment: Any) -> dict[str, Any]:
+    """The package's harness on the held-out seeds; also written to ``RUN/heldout.json``.
+
+    Why beside BenchMARL's own evaluation: that one draws its episodes from the training
+    envs' seed stream and reports returns; this one is the benchmark's success criterion on
+    fixed seeds, the same numbers every other policy of the project is reported with.
+    """
+    from formation_env.baselines.evaluate import evaluate
+
+    result = evaluate(
+        lambda env: BenchMARLPolicy(env, experiment.policy),
+        args.task,
+        seeds=args.heldout_seed,
+        episodes=args.heldout_episodes,
+        max_cycles=args.max_cycles,
+        label=f"benchmarl_{args.algorithm}",
+    )
+    s = result.summary
+    out: dict[str, Any] = {
+        "task": args.task,
+        "algorithm": args.algorithm,
+        "frames": int(experiment.total_frames),
+        "first_seed": args.heldout_seed,
+        "n_episodes": int(s["n_episodes"]),
+        "backend": result.backend,
+    }
+    for k in ("success_rate", "success_rate_ci_low", "success_rate_ci_high", "mean_return"):
+        out[k] = s[k]
+    for k in ("final_mean_distance", "min_pair_distance"):
+        if k in s:
+            out[k] = s[k]
+    path = Path(experiment.folder_name) / "heldout.json"
+    path.write_text(json.dumps(out, indent=2, default=float) + "\n")
+    return out
+
+
 def run(args: Args) -> Any:
-    """Train as ``args`` says; returns the finished ``Experiment`` (``.folder_name``: outputs)."""
+    """Train as ``args`` says (then the held-out evaluation, unless ``--heldout-episodes 0``);
+    returns the finished ``Experiment`` (``.folder_name``: outputs)."""
+    import torch
+
+    torch.set_num_threads(args.threads)  # a pool's handoffs cost more than the small matmuls
     experiment = build_experiment(args)
     experiment.run()
+    if args.heldout_episodes > 0:
+        experiment.heldout = evaluate_heldout(args, experiment)
     return experiment
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Parse the flags, train, and say where the results are."""
+    """Parse the flags, train, evaluate, and say where the results are."""
     experiment = run(parse_args(argv))
-    print(f"done: {experiment.total_frames} frames, results in {experiment.folder_name}")
+    line = f"done: {experiment.total_frames} frames"
+    heldout = getattr(experiment, "heldout", None)
+    if heldout is not None:
+        line += f", held-out success {heldout['success_rate']:.2f} on {heldout['n_episodes']} seeds"
+    print(f"{line}; results in {experiment.folder_name}")
 
 
 if __name__ == "__main__":

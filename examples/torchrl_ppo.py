@@ -77,11 +77,11 @@ class Args:
     """task id (Star6-v2, Ellipse5-v2, ...) or its name"""
     frames: int = 120_000
     """env frames to train for (one frame: one step of one swarm)"""
-    frames_per_batch: int = 6000
-    """frames collected per iteration (the batch of one PPO update: five 1200-step episodes)"""
+    frames_per_batch: int = 2400
+    """frames collected per iteration (the batch of one PPO update: two 1200-step episodes)"""
     epochs: int = 10
     """passes of PPO over each batch"""
-    minibatch_size: int = 1000
+    minibatch_size: int = 400
     """frames per minibatch (each holds every robot of those frames)"""
     lr: float = 3e-4
     """Adam step size"""
@@ -93,6 +93,8 @@ class Args:
     """PPO clip range"""
     entropy_coef: float = 1e-4
     """entropy bonus (TorchRL's tutorial value)"""
+    vf_coef: float = 0.5
+    """weight of the critic's squared error in the loss"""
     max_grad_norm: float = 1.0
     """gradient clipping"""
     hidden: int = 256
@@ -111,6 +113,8 @@ class Args:
     """first held-out seed (training never resets with these)"""
     seed: int = 0
     """seed of torch and of the env's resets"""
+    threads: int = 1
+    """torch threads (1: these small networks run several times faster than on a pool)"""
     out: str = "runs/torchrl_ppo"
     """output directory (progress.csv, policy.pt, summary.json)"""
     tiny: bool = False
@@ -145,7 +149,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
 
 def _check(args: Args) -> None:
     """Refuse what TorchRL would refuse later (or silently round), with the flag's name."""
-    for name in ("frames", "frames_per_batch", "epochs", "minibatch_size", "hidden"):
+    for name in ("frames", "frames_per_batch", "epochs", "minibatch_size", "hidden", "threads"):
         if getattr(args, name) < 1:
             raise ValueError(f"{_flag(name)} must be >= 1, got {getattr(args, name)}")
     if args.frames_per_batch % args.minibatch_size:
@@ -238,7 +242,9 @@ def build(args: Args, env: Any) -> tuple[Any, Any, Any]:
         clip_epsilon=args.clip_epsilon,
         entropy_bonus=args.entropy_coef > 0,
         entropy_coeff=args.entropy_coef,
-        normalize_advantage=False,  # the tutorial's: per-agent rewards on one scale
+        critic_coeff=args.vf_coef,
+        loss_critic_type="l2",  # CleanRL's squared error: returns here are tens, not ones
+        normalize_advantage=True,  # per minibatch, as CleanRL: the step ignores the reward scale
     )
     loss.set_keys(
         reward=("robot", "reward"),
@@ -301,6 +307,7 @@ def evaluate_policy(args: Args, policy: Any, norm: Any) -> dict[str, Any]:
     for k in ("final_mean_distance", "min_pair_distance", "mean_return", "spacing_error"):
         if k in s:
             out[k] = s[k]
+    out["n_episodes"] = int(out["n_episodes"])
     out.update(first_seed=args.eval_seed, backend=result.backend, wall_s=result.wall_time)
     return out
 
@@ -325,6 +332,7 @@ def train(args: Args) -> dict[str, Any]:
     from torchrl.data.replay_buffers.storages import LazyTensorStorage
 
     _check(args)
+    torch.set_num_threads(args.threads)  # a pool's handoffs cost more than the 6x256 matmuls
     torch.manual_seed(args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import importlib.util
+import json
 import math
 import os
 import shutil
@@ -31,8 +32,8 @@ torch = pytest.importorskip("torch")
 
 from torchrl.envs.utils import step_mdp  # noqa: E402
 
-from formation_env import formation_v1  # noqa: E402
-from formation_env.training.benchmarl_task import FormationTask  # noqa: E402
+from formation_env import formation_v1, formation_v2  # noqa: E402
+from formation_env.training.benchmarl_task import DEFAULT_TASK, FormationTask  # noqa: E402
 
 pytestmark = [
     pytest.mark.benchmarl,
@@ -92,9 +93,13 @@ def test_the_tiny_run_trains_and_writes_only_into_its_folder(algorithm, tmp_path
     before = _new_paths_in_checkout()
     out = tmp_path / "out"
     args = recipe.parse_args(["--tiny", "--algorithm", algorithm, "--out", str(out)])
-    assert args.frames == recipe.TINY["frames"] and args.task == "Star6-v1"
+    assert args.frames == recipe.TINY["frames"] and args.task == DEFAULT_TASK == "Star6-v2"
 
-    experiment = recipe.run(args)
+    threads = torch.get_num_threads()
+    try:
+        experiment = recipe.run(args)
+    finally:
+        torch.set_num_threads(threads)  # the recipe sets it for the process
 
     assert experiment.total_frames == args.frames
     assert experiment.n_iters_performed == args.frames // args.frames_per_batch
@@ -113,6 +118,12 @@ def test_the_tiny_run_trains_and_writes_only_into_its_folder(algorithm, tmp_path
     # the evaluation ran whole episodes of the task's length (FormationTask.max_steps)
     assert _scalar(scalars, "eval_reward_episode_len_mean")[-1] == args.max_cycles
     assert _scalar(scalars, "collection_robot_info_success")  # the env's infos are logged
+    # the harness's evaluation of the trained policy on the held-out seeds
+    heldout = json.loads((folder / "heldout.json").read_text())
+    assert heldout == experiment.heldout
+    assert heldout["n_episodes"] == args.heldout_episodes
+    assert heldout["first_seed"] == args.heldout_seed and heldout["task"] == args.task
+    assert 0.0 <= heldout["success_rate"] <= 1.0 and heldout["backend"] == "batch"
     # BenchMARL requires torchvision, whose PyPI wheels do not load beside the CPU torch;
     # an MLP run must not import it
     assert "torchvision" not in sys.modules
@@ -120,22 +131,24 @@ def test_the_tiny_run_trains_and_writes_only_into_its_folder(algorithm, tmp_path
 
 
 @pytest.mark.parametrize(
-    ("task_id", "v1_kwargs"),
+    ("task_id", "module", "kwargs"),
     [
-        ("Star6-v1", {"shape": "star", "n_robots": 6}),
-        ("Ellipse5-v1", {"shape": "ellipse", "n_robots": 5}),
+        ("Star6-v2", formation_v2, {"shape": "star", "n_robots": 6, "spacing": "even"}),
+        ("Star6-v1", formation_v1, {"shape": "star", "n_robots": 6}),
+        ("Ellipse5-v1", formation_v1, {"shape": "ellipse", "n_robots": 5}),
     ],
 )
-def test_the_task_is_the_pettingzoo_env(task_id, v1_kwargs):
-    """Same seed, same actions: the TorchRL env BenchMARL steps and the v1 PettingZoo env
-    (built from the documented parameters, not through the registry) give the same
-    observations, state and rewards up to float32, and truncate at the same step."""
+def test_the_task_is_the_pettingzoo_env(task_id, module, kwargs):
+    """Same seed, same actions: the TorchRL env BenchMARL steps and the PettingZoo env of
+    the task's version (built from the documented parameters, not through the registry) give
+    the same observations, state and rewards (v2: the learning reward's terms) up to float32,
+    and truncate at the same step."""
     seed, max_cycles = 7, 12
     task = FormationTask(task_id, {"max_cycles": max_cycles})
     env = task.get_env_fun(num_envs=1, continuous_actions=True, seed=seed, device="cpu")()
     assert task.max_steps(env) == max_cycles
     agents = task.group_map(env)["robot"]
-    ref = formation_v1.parallel_env(dynamics="unicycle", max_cycles=max_cycles, **v1_kwargs)
+    ref = module.parallel_env(dynamics="unicycle", max_cycles=max_cycles, **kwargs)
     assert agents == ref.possible_agents
 
     td = env.reset(seed=seed)
@@ -170,7 +183,8 @@ def test_the_task_is_the_pettingzoo_env(task_id, v1_kwargs):
 def test_the_flags_and_their_checks():
     recipe = _recipe()
     tiny = recipe.parse_args(["--tiny", "--task", "Ellipse5-v1"])
-    assert tiny.task == "Ellipse5-v1" and tiny.tiny
+    assert tiny.task == "Ellipse5-v1" and tiny.tiny  # any task stays choosable
+    assert FormationTask().name == DEFAULT_TASK == recipe.Args().task
     assert {k: getattr(tiny, k) for k in recipe.TINY} == recipe.TINY
     assert recipe.Args(tiny=True) == recipe.parse_args(["--tiny"])
     assert recipe.parse_args(["--max-cycles", "30"]).max_cycles == 30
@@ -179,6 +193,7 @@ def test_the_flags_and_their_checks():
         {"algorithm": "qmix"},
         {"frames_per_batch": 7, "n_envs": 2},
         {"eval_interval": 100, "frames_per_batch": 60},
+        {"threads": 0},
     ):
         with pytest.raises(ValueError):
             recipe.build_experiment(dataclasses.replace(recipe.Args(), **bad))

@@ -4,10 +4,14 @@ BenchMARL builds its environments from :class:`~benchmarl.environments.common.Ta
 objects. Its own ``PettingZooClass`` already derives every spec (observation, info, state,
 action, groups) from a TorchRL ``PettingZooWrapper``, so :class:`FormationTask` only says
 how to make the package's PettingZoo ParallelEnv for a task of the registry
-(:mod:`formation_env.task.registry`): ``FormationTask("Star6-v1", {"max_cycles": 200})`` is
-the PettingZoo env of ``formation_env/Star6-v1`` with 200-step episodes, wrapped by TorchRL
+(:mod:`formation_env.task.registry`): ``FormationTask("Star6-v2", {"max_cycles": 200})`` is
+the PettingZoo env of ``formation_env/Star6-v2`` with 200-step episodes, wrapped by TorchRL
 with the env's global ``state()`` for MAPPO's centralised critic. The formation env's infos are
 flat numbers, which is what lets TorchRL turn them into tensors (BenchMARL logs them).
+
+The default task, :data:`DEFAULT_TASK`, is ``Star6-v2``: the v1 formation with the reward
+that learns (geometric distance, precision bonuses, spacing, contacts and proximity, all
+computed by the env), the one registered for training; any other id stays choosable.
 
 Why a module of the package and not a class in the example script: BenchMARL pickles the
 task into every run folder (``config.pkl``) and its checkpoints restore from it, so the
@@ -27,17 +31,19 @@ from torchrl.envs import EnvBase, PettingZooWrapper
 
 from formation_env.task.registry import get_task
 
-__all__ = ["ENV_NAME", "FormationTask", "env_kwargs", "make_parallel_env"]
+__all__ = ["DEFAULT_TASK", "ENV_NAME", "FormationTask", "env_kwargs", "make_parallel_env"]
 
 #: BenchMARL's environment name of these tasks (the run names read ALGO_TASK_MODEL)
 ENV_NAME = "formation_env"
+#: the task trained when none is named: its registered reward is the one PPO learns from
+DEFAULT_TASK = "Star6-v2"
 
 
 def env_kwargs(task: str, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The PettingZoo env's keyword arguments for ``task`` with ``overrides`` on top.
 
     Args:
-        task: a task id (``"Star6-v1"``), its name (``"star6_v1"``) or a namespaced id.
+        task: a task id (``"Star6-v2"``), its name (``"star6_v2"``) or a namespaced id.
         overrides: env keyword arguments that replace the task's (``max_cycles``, ...).
 
     Returns:
@@ -58,13 +64,14 @@ def make_parallel_env(task: str, overrides: Mapping[str, Any] | None = None) -> 
 class FormationTask(PettingZooClass):
     """A formation task of the registry as a BenchMARL task.
 
-    ``name`` is the task id (``"Star6-v1"``, ``"Ellipse5-v1"``, any name :func:`~formation_env.
-    task.registry.get_task` reads) and ``config`` holds env keyword arguments that replace
-    the task's; both are what BenchMARL pickles, so a run folder restores the same task.
+    ``name`` is the task id (default :data:`DEFAULT_TASK`; ``"Ellipse5-v2"``, a v1 id, any
+    name :func:`~formation_env.task.registry.get_task` reads) and ``config`` holds env keyword
+    arguments that replace the task's; both are what BenchMARL pickles, so a run folder
+    restores the same task.
     Actions are continuous (the robots' wheel or velocity commands); there is no action mask.
     """
 
-    def __init__(self, name: str, config: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, name: str = DEFAULT_TASK, config: Mapping[str, Any] | None = None) -> None:
         get_task(name)  # fail here, with the registry's message, rather than in a worker
         super().__init__(name=name, config=dict(config or {}))
 

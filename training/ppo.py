@@ -126,6 +126,10 @@ class Args(PPOHyperparameters):
     """write TensorBoard logs under the run directory"""
     torch_threads: int = 1
     """torch CPU threads (1: the small MLP gains nothing from more on 2 cores)"""
+    env_threads: int = 1
+    """numba threads of the simulator (1: a PPO batch is far below the kernel's parallel
+    size, and idle OpenMP workers spinning beside torch made training 7x slower on a busy
+    machine)"""
     verbose: int = 0
     """SB3 verbosity"""
 
@@ -148,6 +152,7 @@ _AT_LEAST_ONE = (
     "n_epochs",
     "eval_episodes",
     "torch_threads",
+    "env_threads",
 )
 #: fields that must be integers >= 0
 _AT_LEAST_ZERO = ("seed", "eval_freq", "eval_seed_start", "checkpoint_freq", "verbose")
@@ -453,6 +458,7 @@ def _restore_vecnormalize(venv: Any, stats: dict[str, Any] | None) -> None:
 
 def train(args: Args) -> TrainResult:
     """Run (or resume) one PPO training run and save its checkpoints."""
+    import numba
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
@@ -472,6 +478,7 @@ def train(args: Args) -> TrainResult:
     # torch, numpy's legacy global state (used inside SB3) and python's random, then the
     # per-swarm env Generators (SeedSequence(seed) children, via PPO(seed=...) -> env.seed)
     torch.set_num_threads(max(1, args.torch_threads))
+    numba.set_num_threads(max(1, min(args.env_threads, numba.config.NUMBA_NUM_THREADS)))
     set_random_seed(args.seed)
     torch.manual_seed(args.seed)
 
