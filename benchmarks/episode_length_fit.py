@@ -35,7 +35,19 @@ import numpy as np
 
 from formation_env._atomic import atomic_path
 
-__all__ = ["TAU", "FitArgs", "cell_plan", "measure_cell", "run", "fit", "fit_table", "main"]
+__all__ = [
+    "HOLDOUT",
+    "TAU",
+    "FitArgs",
+    "cell_plan",
+    "fit",
+    "fit_table",
+    "holdout_shapes",
+    "main",
+    "measure_cell",
+    "run",
+    "run_holdout",
+]
 
 _DEFAULT_OUT = Path(__file__).resolve().parents[1] / "docs" / "data" / "episode_length_fit.json"
 
@@ -114,8 +126,12 @@ def _key(cell: dict[str, Any]) -> tuple[Any, ...]:
                                             "spawn_half", "v_max", "d_des"))  # fmt: skip
 
 
-def measure_cell(cell: dict[str, Any], args: FitArgs) -> dict[str, Any]:
+def measure_cell(cell: dict[str, Any], args: FitArgs, shape: Any = None,
+                 seeds: list[int] | None = None) -> dict[str, Any]:  # fmt: skip
     """Evaluate the reference policy on one cell; the cell with its task and its times.
+
+    ``shape`` (a Shape) replaces the library shape the cell names; ``seeds`` the seeds
+    0 … episodes − 1.
 
     Returns:
         The cell's parameters, the task's inputs of the model (``perimeter``, ``size``,
@@ -127,9 +143,9 @@ def measure_cell(cell: dict[str, Any], args: FitArgs) -> dict[str, Any]:
     from formation_env.task.episode_length import arrival_distance, spawn_points
     from formation_env.task.registry import V1_DEFAULTS
 
-    shape = get_shape(cell["shape"])
+    shape = get_shape(cell["shape"]) if shape is None else shape
     h = float(cell["spawn_half"])
-    kwargs: dict[str, Any] = {"shape": cell["shape"], "n_robots": cell["n_robots"],
+    kwargs: dict[str, Any] = {"shape": shape, "n_robots": cell["n_robots"],
                               "dynamics": cell["dynamics"], "v_max": cell["v_max"],
                               "spawn_low": (-h, -h), "spawn_high": (h, h),
                               "d_des": cell["d_des"]}  # fmt: skip
@@ -139,7 +155,7 @@ def measure_cell(cell: dict[str, Any], args: FitArgs) -> dict[str, Any]:
         kwargs = {**V1_DEFAULTS, **kwargs, "spacing": cell["spacing"]}
         kwargs["max_cycles"] = args.max_cycles
     t0 = time.perf_counter()
-    res = evaluate("reference", kwargs, episodes=args.episodes, backend="batch")
+    res = evaluate("reference", kwargs, seeds=seeds or list(range(args.episodes)), backend="batch")
     config = res.env_kwargs
     return {
         **cell,
@@ -158,6 +174,56 @@ def measure_cell(cell: dict[str, Any], args: FitArgs) -> dict[str, Any]:
     }
 
 
+#: the held-out check: shapes outside the library (a contour file, random EFD shapes, point
+#: sets), on seeds the fit did not use; the tests' shapes and two harder ones
+HOLDOUT: tuple[tuple[str, int, str], ...] = (
+    ("lake", 8, "fixed"), ("random102", 8, "fixed"), ("triangle", 8, "fixed"),
+    ("peanut", 8, "fixed"), ("peanut", 8, "even"), ("rough", 8, "fixed"), ("rough", 24, "even"),
+)  # fmt: skip
+#: the held-out episodes' seeds
+HOLDOUT_SEEDS: tuple[int, ...] = tuple(range(200, 208))
+
+
+def holdout_shapes() -> dict[str, Any]:
+    """The held-out shapes, none of them in the library.
+
+    ``lake``: ``docs/data/lake.csv``; ``random102``: ``random_shape(default_rng(102))``;
+    ``triangle``: a triangle's outline fitted with 7 harmonics; ``peanut``: the radius
+    ``1.35·(1 + 0.3 cos 2φ)``, longer than any library curve (P ≈ 9.2); ``rough``: a
+    10-harmonic random shape of roughness 0.4.
+    """
+    from formation_env.shapes import Shape, load_shape, random_shape
+
+    corners = 1.3 * np.array([[1.0, 0.0], [-0.5, 0.866], [-0.5, -0.866]])
+    tri = np.concatenate([np.linspace(a, b, 200, endpoint=False)
+                          for a, b in zip(corners, np.roll(corners, -1, axis=0))])  # fmt: skip
+    phi = np.linspace(0.0, 2.0 * np.pi, 800, endpoint=False)
+    r = 1.35 * (1.0 + 0.3 * np.cos(2.0 * phi))
+    peanut = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
+    return {
+        "lake": load_shape(str(_DEFAULT_OUT.parent / "lake.csv")),
+        "random102": random_shape(np.random.default_rng(102), n_harmonics=7),
+        "triangle": Shape.from_points(tri, 7, name="triangle"),
+        "peanut": Shape.from_points(peanut, 7, name="peanut"),
+        "rough": random_shape(np.random.default_rng(7), n_harmonics=10, roughness=0.4),
+    }
+
+
+def run_holdout(args: FitArgs) -> list[dict[str, Any]]:
+    """Measure the held-out cells and store them under ``"holdout"`` in ``args.out``."""
+    shapes = holdout_shapes()
+    rows = []
+    for name, n, spacing in HOLDOUT:
+        rec = measure_cell(_cell(name, n, spacing), args, shapes[name], list(HOLDOUT_SEEDS))
+        rows.append(rec)
+        print(f"held out {name} N={n} {spacing}: {rec['wall_s']:.1f} s", flush=True)
+    out = Path(args.out)
+    payload = json.loads(out.read_text(encoding="utf-8"))
+    payload["holdout"] = rows
+    _write(out, payload)
+    return rows
+
+
 def _write(path: Path, payload: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
@@ -168,9 +234,10 @@ def run(args: FitArgs, resume: bool = False) -> dict[str, Any]:
     """Measure every cell of the plan, writing ``args.out`` after each; the payload."""
     out = Path(args.out)
     done: dict[tuple[Any, ...], dict[str, Any]] = {}
-    if resume and out.exists():
-        for c in json.loads(out.read_text(encoding="utf-8"))["cells"]:
-            done[_key(c)] = c
+    old = json.loads(out.read_text(encoding="utf-8")) if out.exists() else {}
+    kept = old.get("holdout", [])  # the held-out cells stay (run_holdout measures them)
+    if resume:
+        done = {_key(c): c for c in old.get("cells", [])}
     plan = cell_plan(args)
     cells: list[dict[str, Any]] = []
     meta = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(args).items()}
@@ -190,8 +257,8 @@ def run(args: FitArgs, resume: bool = False) -> dict[str, Any]:
             f"{rec['wall_s']:.1f} s",
             flush=True,
         )
-        _write(out, {"args": meta, "policy": "reference", "cells": cells})
-    payload = {"args": meta, "policy": "reference", "cells": cells}
+        _write(out, {"args": meta, "policy": "reference", "cells": cells, "holdout": kept})
+    payload = {"args": meta, "policy": "reference", "cells": cells, "holdout": kept}
     _write(out, payload)
     print(f"measured {len(plan)} cells in {time.perf_counter() - t_all:.0f} s -> {out}")
     return payload
@@ -344,20 +411,28 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="two shapes, N = 3 and 8")
     parser.add_argument("--resume", action="store_true", help="skip cells already in --out")
     parser.add_argument("--fit-only", action="store_true", help="only fit the file's data")
+    parser.add_argument(
+        "--holdout", action="store_true", help="measure the held-out shapes too (after the plan)"
+    )
     ns = parser.parse_args(argv)
     if ns.quick:
         args = FitArgs(shapes=("circle", "star"), sizes=(3, 8), episodes=ns.episodes,
                        point_shapes=("star",), point_sizes=(8,), v0_shapes=("star",),
                        v0_sizes=(8,), spawn_half_sizes=(), v_max_values=(),
-                       out=ns.out)  # fmt: skip
+                       chain_shapes=(), out=ns.out)  # fmt: skip
     else:
         args = FitArgs(episodes=ns.episodes, out=ns.out)
     if not ns.fit_only:
         run(args, resume=ns.resume)
-    cells = json.loads(Path(ns.out).read_text(encoding="utf-8"))["cells"]
-    for key, k in fit(cells).items():
+    if ns.holdout:
+        run_holdout(args)
+    payload = json.loads(Path(ns.out).read_text(encoding="utf-8"))
+    for key, k in fit(payload["cells"]).items():
         print(f"{key}: a={k.a:.4f} b={k.b:.4f} c={k.c:.4f} e={k.e:.4f}")
-    print(fit_table(cells)[1])
+    print(fit_table(payload["cells"])[1])
+    if payload.get("holdout"):
+        print("\nheld out (shapes outside the library, other seeds):")
+        print(fit_table(payload["holdout"])[1])
 
 
 if __name__ == "__main__":
