@@ -24,11 +24,13 @@ The model (``docs/episode_length.md`` tabulates the fit)::
   Laplacian, whose time constant is ``1 / (k·(1 − cos 2π/N))`` with the ring gain
   ``k = 4`` 1/s (:func:`formation_env.control.formation.ring_speed`), so it grows as N²;
   on a ``"fixed"`` chain the chain's length ``(N − 1)·d_des / v₂``, the distance the
-  cascade of followers closes behind the waiting head;
+  cascade of followers closes behind the waiting head (its fitted weight is 0 for
+  unicycles: a longer chain leaves less of the curve to gather, and the measured chains
+  of d_des = 0.2 formed faster than those of 0.1; point chains grow with N);
 * without a spacing (the v0 task, reach the curve) only ``a`` and the arrival count.
 
-``a``, ``b``, ``c`` and ``e`` are fitted per spacing (and ``c``, ``e`` per robot model)
-by quantile regression on the measured times (:data:`CONSTANTS`), and
+``a``, ``c`` and ``e`` are fitted per spacing and robot model by quantile regression at
+the 0.98 quantile of the measured times, with ``b = 1`` (:data:`CONSTANTS`), and
 :func:`default_episode_length` turns ``T`` into steps: ``MARGIN · T`` plus the success
 criterion's hold window (:func:`formation_env.task.success.success_criterion`), rounded
 up to a multiple of :data:`ROUND_STEPS`.
@@ -79,7 +81,9 @@ PHASE2_OMEGA: float = 0.15
 RING_MAX_EXTRA: float = 0.45
 #: the ring law's gain k, 1/s (``ring_gain``)
 RING_GAIN: float = 4.0
-#: the episode length is this multiple of the model's time, plus the hold window
+#: the episode length is this multiple of the model's time, plus the hold window: room for
+#: the slowest episodes above the fitted quantile (1.14× in the fit's data, 1.19× on
+#: shapes outside the library) and for shapes unlike any measured
 MARGIN: float = 1.3
 #: episode lengths are rounded up to a multiple of this many steps
 ROUND_STEPS: int = 100
@@ -227,9 +231,10 @@ def features(task: EpisodeTask) -> NDArray[np.float64]:
 def time_to_formation(task: EpisodeTask) -> float:
     """The model's time (s) the reference policy takes to form on ``task``.
 
-    A high quantile, not the mean: :data:`CONSTANTS` are fitted to the 0.95 quantile of
-    the measured times, so about one episode in twenty takes longer (the margin of
-    :func:`default_episode_length` covers those).
+    A high quantile, not the mean: :data:`CONSTANTS` are fitted to the 0.98 quantile of
+    the measured times, so about one episode in fifty takes longer (at most 1.14 times
+    as long in the fit's data, 1.19 on the held-out shapes); the margin of
+    :func:`default_episode_length` covers those.
 
     Raises:
         ValueError: an impossible task, naming the number.
