@@ -147,10 +147,12 @@ def test_a_single_robot_and_the_v0_task_need_no_phase_2_terms():
 
 
 def test_the_default_covers_every_measured_episode():
-    """Every episode of the fit's data formed, held, within the default (no simulation)."""
+    """Every measured episode (the fit's and the held-out shapes') formed and held within
+    the default (no simulation: the stored times)."""
     data = json.loads(_FIT.read_text(encoding="utf-8"))
+    assert len(data["cells"]) >= 100 and len(data["holdout"]) >= 5
     short = []
-    for c in data["cells"]:
+    for c in data["cells"] + data["holdout"]:
         t = EpisodeTask(c["perimeter"], c["n_robots"], c["spacing"], c["arrival_distance"],
                         c["d_des"], c["v_max"], c["dynamics"], c["dt"])  # fmt: skip
         steps = default_episode_length(t)

@@ -5,7 +5,9 @@
 * :mod:`formation_env.task.registry` — every named task (Gymnasium ids, evaluation and
   training names are derived from it);
 * :mod:`formation_env.task.schedule` — dynamic targets: switching shapes and a moving,
-  turning, scaling frame.
+  turning, scaling frame;
+* :mod:`formation_env.task.episode_length` — a model of the reference policy's time to
+  formation, and the episode length it gives a task.
 
 The task's configuration is :class:`formation_env.config.TaskConfig` and its observation
 layout :mod:`formation_env.core.layout`; both are re-exported here.

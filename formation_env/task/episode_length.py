@@ -58,6 +58,10 @@ __all__ = [
     "CONSTANTS",
     "DYNAMICS",
     "MARGIN",
+    "PHASE2_OMEGA",
+    "REF_SPEED_RATIO",
+    "RING_GAIN",
+    "RING_MAX_EXTRA",
     "ROUND_STEPS",
     "ModelConstants",
     "EpisodeTask",
@@ -244,15 +248,18 @@ def time_to_formation(task: EpisodeTask) -> float:
     return float(x @ np.array([k.a, k.b, k.c, k.e]))
 
 
+class _CriterionInputs(NamedTuple):
+    """The fields of a TaskConfig that :func:`success_criterion` reads."""
+
+    spacing: str | None
+    dt: float
+    dynamics: str
+
+
 def _hold_steps(spacing: str | None, dt: float, dynamics: str) -> int:
     """The success criterion's window in samples (its own rule, not a copy of it)."""
-
-    class _Task(NamedTuple):  # the fields success_criterion reads from a TaskConfig
-        spacing: str | None
-        dt: float
-        dynamics: str
-
-    return int(success_criterion(_Task(spacing, dt, dynamics)).window)  # type: ignore[arg-type]
+    criterion = success_criterion(_CriterionInputs(spacing, dt, dynamics))  # type: ignore[arg-type]
+    return int(criterion.window)
 
 
 def default_episode_length(task: EpisodeTask) -> int:
