@@ -51,6 +51,7 @@ __all__ = [
     "LEARNING_REWARD_WEIGHTS",
     "default_reward_weights",
     "default_max_cycles",
+    "task_max_cycles",
 ]
 
 #: the two robot models of the paper: eq. (6) unicycle and eq. (16) point particle
@@ -303,8 +304,39 @@ def default_reward_weights(spacing: str | None) -> RewardWeights:
 
 
 def default_max_cycles(spacing: str | None) -> int:
-    """The episode length a task gets when none is given (see :func:`default_reward_weights`)."""
+    """The constant episode length of a task the length model does not cover: the v0
+    tasks (``spacing=None``; 800 steps, as they were published) and the formation tasks
+    whose target is not one fixed curve (a ``shape_sampler`` or a ``schedule``: 1200)."""
     return V0_MAX_CYCLES if spacing is None else FORMATION_MAX_CYCLES
+
+
+def task_max_cycles(config: TaskConfig) -> int:
+    """The episode length a task gets when none is given.
+
+    A formation task on one fixed curve gets the length model's
+    (:func:`formation_env.task.episode_length.default_episode_length`: the reference
+    policy's time to formation on that curve, swarm and spawn region, with a margin, plus
+    the success criterion's hold), so that the reference succeeds on any library or user
+    shape; the others :func:`default_max_cycles`.
+    """
+    if config.spacing is None or config.schedule is not None or config.shape_sampler is not None:
+        return default_max_cycles(config.spacing)
+    from formation_env.task.episode_length import default_episode_length, episode_task
+
+    spawn = config.spawn
+    task = episode_task(
+        _resolve_shape(config.shape),
+        n_robots=config.n_robots,
+        spacing=config.spacing,
+        spawn_low=spawn.low,
+        spawn_high=spawn.high,
+        spawn_positions=spawn.positions,
+        d_des=config.d_des,
+        v_max=config.limits.v_max,
+        dynamics=config.dynamics,
+        dt=config.dt,
+    )
+    return default_episode_length(task)
 
 
 def _weights(value: Any, base: RewardWeights) -> RewardWeights:
@@ -361,8 +393,9 @@ class TaskConfig:
             Sets the ring observations, the spacing reward term and the success
             criterion (:mod:`formation_env.task`).
         max_cycles: episode length in steps; episodes truncate there. Default (``None``):
-            800 (40 s) for a reach-the-curve task, 1200 (60 s) for a formation task
-            (:func:`default_max_cycles`).
+            800 (40 s) for a reach-the-curve task; for a formation task on one curve the
+            length model's (:func:`task_max_cycles`, ``docs/episode_length.md``), 1200
+            (60 s) with a shape sampler or a schedule (:func:`default_max_cycles`).
         dt: control period in seconds (zero-order hold).
         d_des: desired spring length between neighbours (paper: 0.1).
         sensing_radius: neighbours farther than this are not sensed (the spring cut-off of
@@ -452,10 +485,11 @@ class TaskConfig:
             raise ValueError(
                 f"spacing must be one of {list(SPACINGS)} or None, got {self.spacing!r}"
             )
-        mc = default_max_cycles(self.spacing) if self.max_cycles is None else self.max_cycles
-        if isinstance(mc, bool) or not isinstance(mc, (int, np.integer)) or mc < 1:
+        mc = self.max_cycles
+        if mc is not None and (
+            isinstance(mc, bool) or not isinstance(mc, (int, np.integer)) or mc < 1
+        ):
             raise ValueError(f"max_cycles must be an integer >= 1, got {mc!r}")
-        set_(self, "max_cycles", int(mc))
         set_(self, "dt", _finite("dt", self.dt, positive=True))
         set_(self, "d_des", _finite("d_des", self.d_des, positive=True))
         set_(self, "sensing_radius", _finite("sensing_radius", self.sensing_radius, positive=True))
@@ -507,7 +541,16 @@ class TaskConfig:
                 )
             if np.max(np.abs(np.asarray(sp.positions))) > a:
                 raise ValueError(f"spawn positions must lie inside the arena [-{a}, {a}]^2")
+        modelled = self.spacing is not None and self.schedule is None and self.shape_sampler is None
+        if self.max_cycles is None and not modelled:
+            set_(self, "max_cycles", default_max_cycles(self.spacing))
         self._check_formation_fits()
+        # a formation on one curve: the length model's, once the task is known to fit
+        set_(
+            self,
+            "max_cycles",
+            int(task_max_cycles(self) if self.max_cycles is None else self.max_cycles),
+        )
 
     def _check_formation_fits(self) -> None:
         """Refuse a formation task that can never succeed on its target's perimeter.

@@ -134,7 +134,7 @@ def test_spawn_region_validation():
 
 @numba.njit
 def _compiled_terms(F, size, dist, sensed, exists, action, pos, target, d_des, sat, radius):
-    # F (M,), dist/sensed/action/pos/target (M, 2), exists (2,) -> terms (5, M)
+    # F (M,), dist/sensed/action/pos/target (M, 2), exists (2,) -> terms (K, M)
     params = AssemblyParams(0.0, 0.0, size, d_des, sat, radius)
     out = np.empty((REWARD_TERM_COUNT, F.shape[0]))
     for q in range(F.shape[0]):
@@ -222,15 +222,27 @@ def test_effort_of_the_evaluation_is_minus_the_compiled_effort_term():
 
 
 @numba.njit
-def _weighted(terms, weights):
-    return weighted_reward((terms[0], terms[1], terms[2], terms[3], terms[4]), weights)
+def _weighted(t, weights):
+    return weighted_reward((t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7]), weights)
 
 
 def test_weighted_reward_sums_the_weighted_terms_in_order():
-    weights = np.array([0.5, 0.0, 2.0, 0.0, 1.0])
-    got = _weighted(np.array([1.0, 2.0, -1.0, 7.0, -0.25]), weights)
-    assert got == 0.5 * 1.0 + 2.0 * -1.0 + 1.0 * -0.25
-    assert _weighted(np.array([1.0, 2.0, -1.0, 7.0, -0.25]), np.zeros(5)) == 0.0
+    terms = np.array([1.0, 2.0, -1.0, 7.0, -0.25, -0.5, 0.75, -0.125])
+    weights = np.array([0.5, 0.0, 2.0, 0.0, 1.0, 0.0, 3.0, 4.0])
+    got = _weighted(terms, weights)
+    assert got == 0.5 * 1.0 + 2.0 * -1.0 + 1.0 * -0.25 + 3.0 * 0.75 + 4.0 * -0.125
+    assert _weighted(terms, np.zeros(8)) == 0.0
+
+
+def test_proximity_term_closed_form():
+    """−Σ max(0, 1 − d/0.06) over the sensed slots: a neighbour at 0.03 costs 0.5, one at
+    0.09 or an unsensed one nothing."""
+    got = _terms(dist=[[0.03, 0.09], [0.015, 0.045], [0.03, 0.03]],
+                 sensed=[[True, True], [True, True], [False, True]])["proximity"]  # fmt: skip
+    np.testing.assert_allclose(got, [-0.5, -(0.75 + 0.25), -0.5], rtol=1e-14)
+    # on the curve (the helper's robots are): geometric 0, precision 1
+    t = _terms(F=[0.0])
+    assert t["geometric"][0] == 0.0 and t["precision"][0] == 1.0
 
 
 # ---------------------------------------------------------------- metrics

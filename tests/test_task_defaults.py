@@ -15,12 +15,12 @@ import pytest
 import formation_env
 from formation_env import formation_v1, formation_v2
 from formation_env.config import (
-    FORMATION_MAX_CYCLES,
     FORMATION_REWARD_WEIGHTS,
     V0_MAX_CYCLES,
     V1_REWARD_WEIGHTS,
     RewardWeights,
     TaskConfig,
+    task_max_cycles,
 )
 from formation_env.task.registry import TASKS, V1_DEFAULTS, V2_DEFAULTS
 
@@ -69,11 +69,22 @@ def test_a_v1_id_and_its_formation_v1_twin_build_equal_configs(task):
     assert want.rewards == RewardWeights(**V1_REWARD_WEIGHTS)
 
 
+def v2_id(spacing: str) -> str:
+    return "Star6-v2" if spacing == "even" else "Star6Chain-v2"
+
+
 @pytest.mark.parametrize("spacing", ["even", "fixed"])
 def test_a_keyword_spacing_gets_that_tasks_reward_and_episode_length(spacing):
     twin = TaskConfig.from_kwargs(shape="star", n_robots=6, spacing=spacing)
     assert twin.rewards == RewardWeights(**FORMATION_REWARD_WEIGHTS)
-    assert twin.max_cycles == FORMATION_MAX_CYCLES
+    assert twin.max_cycles == task_max_cycles(twin)  # the length model's, as the v2 id
+    v2 = TaskConfig.from_kwargs(task=v2_id(spacing))
+    assert twin == v2
+    # the length follows the task's fields: more robots on an even ring take longer
+    more = TaskConfig.from_kwargs(task=v2_id(spacing), n_robots=24)
+    assert more.max_cycles == task_max_cycles(more)
+    if spacing == "even":
+        assert more.max_cycles > v2.max_cycles
     assert TaskConfig(spacing=spacing) == twin  # the dataclass itself agrees
     penv = formation_env.parallel_env(shape="star", n_robots=6, spacing=spacing)
     assert penv.config == twin

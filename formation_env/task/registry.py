@@ -298,7 +298,7 @@ def _v2_twin(v1: TaskSpec) -> TaskSpec:
     """The v2 task of a v1 task: its shape, swarm, spacing and schedule, with the reward
     that learns and the default episode length of the task (``max_cycles`` dropped)."""
     assert v1.gym_id is not None and v1.name.endswith("_v1")
-    kwargs = {k: v for k, v in v1.env_kwargs.items() if k != "reward_weights"}
+    kwargs = {k: v for k, v in v1.env_kwargs.items() if k not in ("reward_weights", "max_cycles")}
     kwargs.update(V2_DEFAULTS, spacing=v1.env_kwargs["spacing"])
     kwargs["reward_weights"] = dict(V2_DEFAULTS["reward_weights"])
     return TaskSpec(v1.name[:-3] + "_v2", kwargs, v1.description, v1.gym_id[:-3] + "-v2", v1.tags)
