@@ -41,25 +41,25 @@ def _run(argv: list[str]) -> tuple[int, str, str]:
 
 
 # ------------------------------------------------------------------ defaults and names
-def test_evaluate_defaults_to_the_reference_policy_on_star6_v1(tmp_path, monkeypatch):
+def test_evaluate_defaults_to_the_reference_policy_on_star6_v2(tmp_path, monkeypatch):
     from formation_env.cli.commands import evaluate as cmd
 
     monkeypatch.chdir(tmp_path)
     specs, tasks, episodes, out, docs = cmd._plan(_parse(["evaluate"]))
-    assert specs == ["reference"] and [label for label, _ in tasks] == ["Star6-v1"]
+    assert specs == ["reference"] and [label for label, _ in tasks] == ["Star6-v2"]
     assert episodes == 20 and not docs and out.parts[0] == "runs"
     _, tasks, *_ = cmd._plan(_parse(["evaluate", "--task", "Star6-v0"]))
     assert [label for label, _ in tasks] == ["Star6-v0"]  # v0 by its id
 
 
-def test_render_and_train_default_to_v1_and_the_reference_policy():
-    ns = _parse(["render"])
+def test_render_draws_star6_v1_and_train_defaults_to_v2():
+    ns = _parse(["render"])  # the README's figure (the v1 and v2 tasks move alike)
     assert ns.task == "Star6-v1" and ns.policy == "reference"
     pytest.importorskip("stable_baselines3")
     from formation_env.training import ppo, rllib_ppo
 
-    assert ppo.Args().task == "Ellipse5-v1" and rllib_ppo.Args().task == "Ellipse5-v1"
-    assert _parse(["train"]).task == "Ellipse5-v1"
+    assert ppo.Args().task == "Ellipse5-v2" and rllib_ppo.Args().task == "Ellipse5-v2"
+    assert _parse(["train"]).task == "Ellipse5-v2"
 
 
 @pytest.mark.parametrize(

@@ -2,8 +2,8 @@
 
 Examples::
 
-    formation-env evaluate --policy reference,paper,random --task Ellipse5-v1 --episodes 20
-    formation-env evaluate --policy reference --task Star6-v1 --n-robots 8 --seed 100 --json
+    formation-env evaluate --policy reference,paper,random --task Ellipse5-v2 --episodes 20
+    formation-env evaluate --policy reference --task Star6-v2 --n-robots 8 --seed 100 --json
     formation-env evaluate --policy ppo:runs/ppo/model.zip --policy paper --task Star6-v0
     formation-env evaluate --main         # the README's main job (results.md and figures)
     formation-env evaluate --main --docs  # the same, regenerating docs/results.md
@@ -87,7 +87,7 @@ def main_tasks(specs: Iterable[TaskSpec] | None = None) -> tuple[str, ...]:
 MAIN_TASKS: tuple[str, ...] = main_tasks()
 #: what a plain ``evaluate`` runs: the reference policy on the current star task
 DEFAULT_POLICY = "reference"
-DEFAULT_TASK = "Star6-v1"
+DEFAULT_TASK = "Star6-v2"
 MAIN_EPISODES: int = 50
 #: the shipped PPO checkpoint of each main task, compared too when it loads (the shipped
 #: checkpoints were trained on the v0 tasks: evaluate them there, ``--task Star6-v0``)

@@ -16,8 +16,8 @@ args dataclass the same way, and each recipe refuses the flags that only the oth
 
 Example::
 
-    formation-env train --task Ellipse5-v1 --timesteps 3000000 --seed 0 --out runs/
-    formation-env train --backend rllib --task Ellipse5-v1 --num-env-runners 2 --out runs/
+    formation-env train --task Ellipse5-v2 --timesteps 3000000 --seed 0 --out runs/
+    formation-env train --backend rllib --task Ellipse5-v2 --num-env-runners 2 --out runs/
 """
 
 from __future__ import annotations
