@@ -101,7 +101,8 @@ class Args:
     seed: int = 0
     """seed of torch, the policy and the envs"""
     threads: int = 1
-    """torch threads (1: the small MLPs run several times faster than on a pool)"""
+    """torch and simulator (numba) threads (1: small MLPs, batches below the kernels'
+    parallel size; spare threads spinning beside each other cost more than they give)"""
     out: str = "runs/benchmarl"
     """output directory; the run goes to a new folder in it"""
     tiny: bool = False
@@ -253,9 +254,11 @@ def evaluate_heldout(args: Args, experiment: Any) -> dict[str, Any]:
 def run(args: Args) -> Any:
     """Train as ``args`` says (then the held-out evaluation, unless ``--heldout-episodes 0``);
     returns the finished ``Experiment`` (``.folder_name``: outputs)."""
+    import numba
     import torch
 
     torch.set_num_threads(args.threads)  # a pool's handoffs cost more than the small matmuls
+    numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
     experiment = build_experiment(args)
     experiment.run()
     if args.heldout_episodes > 0:

@@ -78,7 +78,7 @@ class Args:
     frames: int = 120_000
     """env frames to train for (one frame: one step of one swarm)"""
     frames_per_batch: int = 2400
-    """frames collected per iteration (the batch of one PPO update: two 1200-step episodes)"""
+    """frames collected per iteration (the batch of one PPO update)"""
     epochs: int = 10
     """passes of PPO over each batch"""
     minibatch_size: int = 400
@@ -114,7 +114,8 @@ class Args:
     seed: int = 0
     """seed of torch and of the env's resets"""
     threads: int = 1
-    """torch threads (1: these small networks run several times faster than on a pool)"""
+    """torch and simulator (numba) threads (1: small networks, batches below the kernels'
+    parallel size; spare threads spinning beside each other cost more than they give)"""
     out: str = "runs/torchrl_ppo"
     """output directory (progress.csv, policy.pt, summary.json)"""
     tiny: bool = False
@@ -325,6 +326,7 @@ def _finished(batch: Any) -> tuple[int, float, float]:
 
 def train(args: Args) -> dict[str, Any]:
     """Train as ``args`` says; writes the outputs and returns the summary."""
+    import numba
     import torch
     from torchrl.collectors import SyncDataCollector
     from torchrl.data.replay_buffers import ReplayBuffer
@@ -333,6 +335,7 @@ def train(args: Args) -> dict[str, Any]:
 
     _check(args)
     torch.set_num_threads(args.threads)  # a pool's handoffs cost more than the 6x256 matmuls
+    numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
     torch.manual_seed(args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -29,6 +29,7 @@ import pytest
 pytest.importorskip("benchmarl")
 np = pytest.importorskip("numpy")
 torch = pytest.importorskip("torch")
+numba = pytest.importorskip("numba")
 
 from torchrl.envs.utils import step_mdp  # noqa: E402
 
@@ -95,11 +96,12 @@ def test_the_tiny_run_trains_and_writes_only_into_its_folder(algorithm, tmp_path
     args = recipe.parse_args(["--tiny", "--algorithm", algorithm, "--out", str(out)])
     assert args.frames == recipe.TINY["frames"] and args.task == DEFAULT_TASK == "Star6-v2"
 
-    threads = torch.get_num_threads()
+    threads = torch.get_num_threads(), numba.get_num_threads()
     try:
         experiment = recipe.run(args)
     finally:
-        torch.set_num_threads(threads)  # the recipe sets it for the process
+        torch.set_num_threads(threads[0])  # the recipe sets both for the process
+        numba.set_num_threads(threads[1])
 
     assert experiment.total_frames == args.frames
     assert experiment.n_iters_performed == args.frames // args.frames_per_batch
@@ -178,6 +180,14 @@ def test_the_task_is_the_pettingzoo_env(task_id, module, kwargs):
         )
         assert bool(nxt["done"]) == (t == max_cycles - 1) == all(truncations.values())
         td = step_mdp(td.set("next", nxt))
+
+
+def test_the_episode_length_is_the_envs_own():
+    """A task that names no ``max_cycles`` (the v2 ids) runs the length its env derives;
+    BenchMARL's rollouts and evaluations must stop there, not at a constant of their own."""
+    ref = formation_v2.parallel_env(shape="star", n_robots=6, spacing="even")
+    assert FormationTask("Star6-v2").max_steps(None) == ref.config.max_cycles
+    assert FormationTask("Star6-v1").max_steps(None) == 1200  # v1 pins its length
 
 
 def test_the_flags_and_their_checks():

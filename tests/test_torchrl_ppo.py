@@ -26,6 +26,7 @@ import pytest
 pytest.importorskip("benchmarl")  # the venv whose TorchRL the recipe is written against
 pytest.importorskip("torchrl")
 torch = pytest.importorskip("torch")
+numba = pytest.importorskip("numba")
 
 pytestmark = [
     pytest.mark.benchmarl,
@@ -53,7 +54,7 @@ def _recipe() -> ModuleType:
 def test_the_tiny_run_trains_evaluates_and_writes_its_files(tmp_path, monkeypatch):
     recipe = _recipe()
     monkeypatch.chdir(tmp_path)  # anything written relative to the working directory lands here
-    threads = torch.get_num_threads()
+    threads = torch.get_num_threads(), numba.get_num_threads()
     out = tmp_path / "out"
     args = recipe.parse_args(["--tiny", "--out", str(out)])
     assert args.task == "Star6-v2" and args.frames == recipe.TINY["frames"]
@@ -61,7 +62,8 @@ def test_the_tiny_run_trains_evaluates_and_writes_its_files(tmp_path, monkeypatc
     try:
         summary = recipe.train(args)
     finally:
-        torch.set_num_threads(threads)  # the recipe sets it for the process
+        torch.set_num_threads(threads[0])  # the recipe sets both for the process
+        numba.set_num_threads(threads[1])
 
     iterations = args.frames // args.frames_per_batch
     assert summary["frames"] == args.frames and summary["iterations"] == iterations
@@ -96,19 +98,15 @@ def test_the_trained_policy_acts_through_the_harness_interface():
     from formation_env.baselines.policies import BatchPolicy, Policy
 
     recipe = _recipe()
-    threads = torch.get_num_threads()
-    try:
-        args = recipe.Args(tiny=True, norm_steps=10)
-        env = recipe.make_env(args)
-        policy, _, _ = recipe.build(args, env)
-        norm = env.transform[-1]
-        pz = env.base_env._env
-        obs, _ = pz.reset(seed=3)
-        wrapped = recipe.TorchRLPolicy(pz, policy, norm.loc, norm.scale)
-        assert isinstance(wrapped, Policy) and isinstance(wrapped, BatchPolicy)
-        first, again = wrapped.act(obs), wrapped.act(obs)
-    finally:
-        torch.set_num_threads(threads)
+    args = recipe.Args(tiny=True, norm_steps=10)
+    env = recipe.make_env(args)
+    policy, _, _ = recipe.build(args, env)
+    norm = env.transform[-1]
+    pz = env.base_env._env
+    obs, _ = pz.reset(seed=3)
+    wrapped = recipe.TorchRLPolicy(pz, policy, norm.loc, norm.scale)
+    assert isinstance(wrapped, Policy) and isinstance(wrapped, BatchPolicy)
+    first, again = wrapped.act(obs), wrapped.act(obs)
     assert sorted(first) == sorted(pz.possible_agents)
     for agent, action in first.items():
         assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)

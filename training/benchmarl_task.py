@@ -106,12 +106,11 @@ class FormationTask(PettingZooClass):
         return False  # rendering would pull pygame and video writers into the run
 
     def max_steps(self, env: EnvBase) -> int:
-        kwargs = self.env_kwargs()
-        max_cycles = kwargs.get("max_cycles")
-        if max_cycles is None:  # a task that keeps its spacing's default length
-            from formation_env.config import default_max_cycles
-
-            max_cycles = default_max_cycles(kwargs.get("spacing"))
+        """The episode length the env itself runs: the task's ``max_cycles`` or, for a task
+        that gives none (the v2 ids), the length the env derives from its curve and swarm."""
+        max_cycles = self.env_kwargs().get("max_cycles")
+        if max_cycles is None:  # the env's own default: build it once and read it
+            max_cycles = make_parallel_env(self.name, self.config).config.max_cycles
         return int(max_cycles)
 
     @staticmethod
