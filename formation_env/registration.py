@@ -20,11 +20,15 @@ B swarms in one batched core:
 | ``formation_env/Switch-v1`` | six unicycles re-forming ellipse → star → heart, a switch every 20 s |
 | ``formation_env/Moving-v1`` | six unicycles on a star gliding along a closed path and turning |
 | ``formation_env/Breathing-v1`` | six unicycles on a star whose scale breathes between 0.7 and 1.3 |
+| ``formation_env/Formation-v2``, ``Ellipse5-v2``, ``Star6-v2``, ``Ellipse5Chain-v2``, ``Star6Chain-v2``, ``RandomShape-v2``, ``Star24-v2``, ``Switch-v2``, ``Moving-v2``, ``Breathing-v2`` | the v1 task with the reward that learns and the length model's episode length |
+
+Each id is registered as its task (``task=<name>``), so keyword arguments change the
+task's fields (a partial ``reward_weights`` only the terms it names).
 
 PettingZoo 1.27 has a registry (``pettingzoo.register`` / ``pettingzoo.make``, separate
 for AEC and parallel envs). The multi-agent env is registered there as
-``formation_env/formation-v0`` (PettingZoo normalises ``formation_v0`` to that) and
-``formation_env/formation-v1`` (the v1 defaults), and every Gymnasium id above has a
+``formation_env/formation-v0`` (PettingZoo normalises ``formation_v0`` to that),
+``formation_env/formation-v1`` and ``formation-v2`` (the v1 / v2 defaults), and every Gymnasium id above has a
 PettingZoo counterpart of the same name with the same task:
 ``pettingzoo.make("parallel", "formation_env/Star6-v1")``.
 

@@ -30,14 +30,15 @@ def test_the_lists_are_the_registry_queries() -> None:
     assert sweep.ABLATION_TASKS == _names(tasks_with("ablation", latest=True))
     assert dynamic.DYNAMIC_TASKS == _names(tasks_with("dynamic", latest=True))
     # what the lists held when they were kept by hand
+    # what the lists held when they were kept by hand, at the newest version (v2)
     assert evaluate_cmd.MAIN_TASKS == (
-        "Ellipse5-v1",
-        "Star6-v1",
-        "Ellipse5Chain-v1",
-        "Star6Chain-v1",
+        "Ellipse5-v2",
+        "Star6-v2",
+        "Ellipse5Chain-v2",
+        "Star6Chain-v2",
     )
-    assert sweep.ABLATION_TASKS == ("ellipse5_v1", "star6_v1", "ellipse5chain_v1", "star6chain_v1")
-    assert dynamic.DYNAMIC_TASKS == ("switch_v1", "moving_v1", "breathing_v1")
+    assert sweep.ABLATION_TASKS == ("ellipse5_v2", "star6_v2", "ellipse5chain_v2", "star6chain_v2")
+    assert dynamic.DYNAMIC_TASKS == ("switch_v2", "moving_v2", "breathing_v2")
 
 
 def test_the_benchmark_runs_the_static_star_and_every_dynamic_task() -> None:
@@ -63,7 +64,9 @@ def test_tags_read_off_the_keyword_arguments_match_the_tasks() -> None:
 def test_query_filters_by_tags_and_version() -> None:
     assert tasks_with() == tuple(TASKS.values())
     assert _names(tasks_with("point")) == ("single_point", "ellipse5_point", "star6_point")
-    assert _names(tasks_with("chain", "main")) == ("ellipse5chain_v1", "star6chain_v1")
+    assert _names(tasks_with("chain", "main")) == (
+        "ellipse5chain_v1", "star6chain_v1", "ellipse5chain_v2", "star6chain_v2"
+    )  # fmt: skip
     assert all(t.version == 0 for t in tasks_with(version=0))
     assert registry.list_tasks(1, "random_shape") == ["randomshape_v1"]
     assert tasks_with("no such tag") == ()
@@ -84,18 +87,18 @@ def test_a_task_added_with_tags_joins_the_derived_lists() -> None:
 
 
 def test_a_new_version_replaces_the_old_one_in_the_studies() -> None:
-    """Adding ``Star6-v2`` tagged ``main`` is all it takes: the tables move to it."""
-    star6 = TASKS["star6_v1"]
-    v2 = TaskSpec("star6_v2", dict(star6.env_kwargs), "v2", "Star6-v2", {"main", "ablation"})
-    assert v2.version == 2 and v2.family == star6.family == "Star6"
-    specs = (*TASKS.values(), v2)
+    """Adding ``Star6-v3`` tagged ``main`` is all it takes: the tables move to it."""
+    star6 = TASKS["star6_v2"]
+    v3 = TaskSpec("star6_v3", dict(star6.env_kwargs), "v3", "Star6-v3", {"main", "ablation"})
+    assert v3.version == 3 and v3.family == star6.family == "Star6"
+    specs = (*TASKS.values(), v3)
     main = evaluate_cmd.main_tasks(specs)
-    assert "Star6-v2" in main and "Star6-v1" not in main
-    assert "Ellipse5-v1" in main  # a family without a v2 keeps its v1
+    assert "Star6-v3" in main and "Star6-v2" not in main
+    assert "Ellipse5-v2" in main  # a family without a v3 keeps its v2
     assert sweep.ablation_tasks(specs) == (
-        "ellipse5_v1", "ellipse5chain_v1", "star6chain_v1", "star6_v2"
+        "ellipse5_v2", "ellipse5chain_v2", "star6chain_v2", "star6_v3"
     )  # fmt: skip
-    assert "Star6-v1" in _ids(tasks_with("main", specs=specs))  # without latest: both
+    assert "Star6-v2" in _ids(tasks_with("main", specs=specs))  # without latest: all
 
 
 def test_the_query_reads_the_registry_at_call_time(monkeypatch: pytest.MonkeyPatch) -> None:

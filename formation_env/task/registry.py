@@ -25,8 +25,15 @@ formations: the right shape *and* the right spacing (:mod:`formation_env.task.su
 | ``switch_v1`` | ``Switch-v1`` | ellipse → star → heart, every 20 s | 6 | even | unicycle | 1200 |
 | ``moving_v1`` | ``Moving-v1`` | star on a path, 0.3 u/s, 0.1 rad/s | 6 | even | unicycle | 1200 |
 | ``breathing_v1`` | ``Breathing-v1`` | star, scale 0.7 ↔ 1.3 (30 s) | 6 | even | unicycle | 1200 |
+| ``formation_v2``, ``ellipse5_v2``, ``star6_v2``, ``ellipse5chain_v2``, ``star6chain_v2``, ``randomshape_v2``, ``star24_v2``, ``switch_v2``, ``moving_v2``, ``breathing_v2`` | ``Formation-v2``, ``Ellipse5-v2``, ``Star6-v2``, ``Ellipse5Chain-v2``, ``Star6Chain-v2``, ``RandomShape-v2``, ``Star24-v2``, ``Switch-v2``, ``Moving-v2``, ``Breathing-v2`` | as the v1 task | | | | the length model's |
 
-The last three are dynamic formations (:mod:`formation_env.task.schedule`): the target
+The v2 tasks (:func:`_v2_twin` of each v1 task) are the same formations with the reward
+that learns (:data:`V2_DEFAULTS`) and, on one curve, the episode length of the length
+model (:func:`formation_env.config.task_max_cycles`: 700 steps for ``Star6-v2``, 600 for
+``Ellipse5-v2``, 1000 for ``Ellipse5Chain-v2`` and ``Star24-v2``, 1200 for
+``Star6Chain-v2``; 1200 with a random shape or a schedule). They are the default ids.
+
+The dynamic tasks are dynamic formations (:mod:`formation_env.task.schedule`): the target
 switches shape, or its frame moves, turns and scales, over the episode.
 
 Every task list of the studies and the command line is a query of the registry
@@ -42,10 +49,9 @@ Every task list of the studies and the command line is a query of the registry
 | ``even`` / ``chain`` | ``spacing="even"`` / ``spacing="fixed"`` (v0 tasks have neither) | read |
 | ``unicycle`` / ``point`` | the robot model (``dynamics``) | read |
 
-Now ``main`` and ``ablation`` both tag ``Ellipse5-v1``, ``Star6-v1``,
-``Ellipse5Chain-v1`` and ``Star6Chain-v1``. A study takes the newest version of each task
-family (``tasks_with(..., latest=True)``): a ``Star6-v2`` tagged ``main`` takes the place
-of ``Star6-v1`` in the main table, with nothing else to change.
+``main`` and ``ablation`` both tag ``Ellipse5``, ``Star6``, ``Ellipse5Chain`` and
+``Star6Chain`` (v1 and v2). A study takes the newest version of each task family
+(``tasks_with(..., latest=True)``): the v2 ids.
 
 The v1 tasks weight the rewards as distance 1, spacing 1 (the link error along the curve,
 the quantity the success criterion bounds) and spring 0. Their episode lengths give the
