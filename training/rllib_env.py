@@ -38,11 +38,15 @@ def make_multi_agent_env(env_config: dict[str, Any]) -> Any:
     Raises:
         ValueError: an unknown task.
     """
+    import numba
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
     import formation_env
     from formation_env.training.ppo import task_env_kwargs
 
+    # an env runner steps one swarm at a time, far below the kernel's parallel size, and
+    # idle OpenMP workers spinning beside torch's inference only take its CPU
+    numba.set_num_threads(1)
     cfg = dict(env_config)
     task = cfg.pop("task", "ellipse5")
     kwargs = task_env_kwargs(task, pool_seed=int(cfg.pop("pool_seed", 0)))

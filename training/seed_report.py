@@ -1,4 +1,4 @@
-"""Multi-seed report of the PPO runs on the v1 formation tasks, as MARL papers report it.
+"""Multi-seed report of the PPO runs on the formation tasks (v1, v2), as MARL papers report it.
 
 Run: ``python -m formation_env.training.seed_report --root runs/v1 --out docs/figures/training``.
 
@@ -60,7 +60,7 @@ REPORT_METRICS: tuple[str, ...] = (
     "min_pair_distance",
 )
 #: a run folder's name: task, variant, training seed
-RUN_NAME = re.compile(r"^(?P<task>[^_]+(?:_v1)?)__(?P<variant>[^_]+)__s(?P<seed>\d+)$")
+RUN_NAME = re.compile(r"^(?P<task>[^_]+(?:_v\d+)?)__(?P<variant>[^_]+)__s(?P<seed>\d+)$")
 
 
 def seed_stats(values: Sequence[float], seed: int = 0) -> dict[str, float]:
