@@ -33,6 +33,7 @@ import dataclasses
 import json
 import math
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -334,6 +335,9 @@ def train(args: Args) -> dict[str, Any]:
     from torchrl.data.replay_buffers.storages import LazyTensorStorage
 
     _check(args)
+    # the advantages are normalised over the robots too, on purpose (one shared policy):
+    # TorchRL's warning that they have more dimensions than the batch is about that
+    warnings.filterwarnings("ignore", "You requested advantage normalization", UserWarning)
     torch.set_num_threads(args.threads)  # a pool's handoffs cost more than the 6x256 matmuls
     numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
     torch.manual_seed(args.seed)
