@@ -28,11 +28,11 @@ def warmup(*, parallel: bool = False, progress: bool = False) -> float:
     so a second call, in this or a later process, takes about a second.
     """
     from formation_env._progress import progress_bar
-    from formation_env.config import TaskConfig
     from formation_env.core.sim import FormationCore
     from formation_env.dynamics import point_step, unicycle_step
     from formation_env.neighbor_search import CELL_LIST_MIN_N
     from formation_env.neighbors import two_nearest
+    from formation_env.task.task_config import TaskConfig
 
     t0 = time.perf_counter()
     cases = [("unicycle", 1, 6), ("point", 1, 6)]

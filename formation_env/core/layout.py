@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_env.config import TaskConfig
+from formation_env.task.task_config import TaskConfig
 
 __all__ = [
     "ObsField",

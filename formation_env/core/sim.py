@@ -34,7 +34,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_env import metrics, rewards
-from formation_env.config import TaskConfig
 from formation_env.core.assembly import (
     AssemblyConstants,
     AssemblyInputs,
@@ -63,6 +62,7 @@ from formation_env.task.success import (
     success_criterion,
     update_counters,
 )
+from formation_env.task.task_config import TaskConfig
 
 __all__ = [
     "FormationCore",

@@ -16,7 +16,6 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from formation_env.config import TaskConfig
 from formation_env.core.api import (
     RENDER_FPS,
     RENDER_MODES,
@@ -30,6 +29,7 @@ from formation_env.core.api import (
 from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
 from formation_env.rewards import TERM_NAMES
+from formation_env.task.task_config import TaskConfig
 
 __all__ = ["FormationEnv", "swarm_infos"]
 

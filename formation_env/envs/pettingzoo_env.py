@@ -16,7 +16,6 @@ from numpy.typing import NDArray
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrapper
 
-from formation_env.config import TaskConfig
 from formation_env.core.api import (
     RENDER_FPS,
     RENDER_MODES,
@@ -30,6 +29,7 @@ from formation_env.core.api import (
 from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
 from formation_env.rewards import info_key
+from formation_env.task.task_config import TaskConfig
 
 __all__ = ["FormationParallelEnv", "parallel_env", "env", "raw_env"]
 

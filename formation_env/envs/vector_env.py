@@ -49,7 +49,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from formation_env.config import TaskConfig
 from formation_env.core.api import (
     RENDER_FPS,
     CoreRenderer,
@@ -62,6 +61,7 @@ from formation_env.core.api import (
 from formation_env.core.layout import obs_bounds
 from formation_env.core.sim import FormationCore
 from formation_env.envs.gym_env import swarm_infos
+from formation_env.task.task_config import TaskConfig
 
 __all__ = ["FormationVectorEnv"]
 

@@ -9,8 +9,13 @@
 * :mod:`formation_env.task.episode_length` — a model of the reference policy's time to
   formation, and the episode length it gives a task.
 
-The task's configuration is :class:`formation_env.config.TaskConfig` and its observation
-layout :mod:`formation_env.core.layout`; both are re-exported here.
+* :mod:`formation_env.task.task_config` — :class:`TaskConfig`, the task's configuration
+  (also importable as ``formation_env.config``);
+* :mod:`formation_env.task.episode_length` — the default episode length, a model of the
+  reference policy's time to formation.
+
+The observation layout is :mod:`formation_env.core.layout`; it and the registry are
+re-exported here, loaded on first use (the layout pulls in the compiled core).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from formation_env.task.success import (
     success_criterion,
     trailing_run,
 )
+from formation_env.task.task_config import TaskConfig
 
 __all__ = [
     "FormationSchedule",
@@ -52,7 +58,6 @@ __all__ = [
 ]
 
 _LAZY = {
-    "TaskConfig": ("formation_env.config", "TaskConfig"),
     "obs_fields": ("formation_env.core.layout", "obs_fields"),
     "TaskSpec": ("formation_env.task.registry", "TaskSpec"),
     "TASKS": ("formation_env.task.registry", "TASKS"),
@@ -62,8 +67,7 @@ _LAZY = {
 
 
 def __getattr__(name: str) -> Any:
-    # lazy: the config imports this package's spacing module, so importing the config
-    # here eagerly would be circular
+    # lazy: the layout loads the compiled core, and the registry builds every task
     if name in _LAZY:
         import importlib
 

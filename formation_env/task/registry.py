@@ -68,13 +68,13 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
-from formation_env.config import (
+from formation_env.task.schedule import FormationSchedule, FrameMotion
+from formation_env.task.task_config import (
     FORMATION_MAX_CYCLES,
     LEARNING_REWARD_WEIGHTS,
     V1_REWARD_WEIGHTS,
     TaskConfig,
 )
-from formation_env.task.schedule import FormationSchedule, FrameMotion
 
 __all__ = [
     "BREATHING_SCHEDULE",

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from formation_env._jit import lazy_njit
 
 if TYPE_CHECKING:
-    from formation_env.config import TaskConfig
+    from formation_env.task.task_config import TaskConfig
 
 __all__ = [
     "CHAIN_TOLERANCE",
