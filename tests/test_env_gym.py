@@ -36,15 +36,15 @@ def test_check_env_without_warnings(env_id):
     assert [str(w.message) for w in caught if _OUT_OF_DATE not in str(w.message)] == []
 
 
-#: Gymnasium's deprecation of an id with a newer version (the v0 tasks beside v1)
-_OUT_OF_DATE = "is out of date. You should consider upgrading to version `v1`"
+#: Gymnasium's deprecation of an id with a newer version (the v0 and v1 tasks beside v2)
+_OUT_OF_DATE = "is out of date. You should consider upgrading to version `v2`"
 
 
 @pytest.mark.parametrize(
-    "env_id", [i for i in GYM_IDS if i.endswith("-v0") and i[:-1] + "1" in GYM_IDS]
+    "env_id", [i for i in GYM_IDS if i[-3:] in ("-v0", "-v1") and i[:-1] + "2" in GYM_IDS]
 )
-def test_v0_ids_with_a_v1_warn_as_gymnasium_does(env_id):
-    with pytest.warns(DeprecationWarning, match="upgrading to version `v1`"):
+def test_older_ids_with_a_v2_warn_as_gymnasium_does(env_id):
+    with pytest.warns(DeprecationWarning, match="upgrading to version `v2`"):
         gym.make(env_id)
 
 
@@ -248,8 +248,16 @@ def test_vector_rgb_array():
     venv.close()
 
 
-def test_registered_kwargs_are_the_presets():
+def test_registered_kwargs_are_the_tasks():
+    """Each id is registered as its task by name, and builds the preset's config."""
+    from formation_env.config import TaskConfig
+    from formation_env.task.registry import TASKS
+
+    by_id = {t.full_id: t for t in TASKS.values() if t.full_id}
     for env_id in GYM_IDS:
         spec = gym.spec(env_id)
-        assert spec.kwargs == PRESETS[env_id]
+        assert spec.kwargs == {"task": by_id[env_id].name}
         assert spec.vector_entry_point is not None
+    for env_id in ("formation_env/Star6-v2", "formation_env/Switch-v1"):
+        task = TaskConfig.from_kwargs(task=gym.spec(env_id).kwargs["task"])
+        assert task == TaskConfig.from_kwargs(**PRESETS[env_id])

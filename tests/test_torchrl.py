@@ -33,8 +33,14 @@ _FORMATION_INFO = {"formed", "formed_seconds", "success", "min_pair_distance"}
 
 @pytest.mark.parametrize(
     ("kwargs", "extra"),
-    [({}, set()), ({"spacing": "even"}, {"reward_spacing", "gap_error", "spacing_error"})],
-    ids=["v0", "v1"],
+    [
+        ({}, set()),
+        (
+            {"spacing": "even"},
+            {"reward_spacing", "reward_spacing_precision", "gap_error", "spacing_error"},
+        ),
+    ],
+    ids=["v0", "v2"],
 )
 def test_pettingzoo_wrapper_passes_check_env_specs(kwargs, extra):
     env = _wrapped(**kwargs)
