@@ -89,9 +89,10 @@ MAIN_TASKS: tuple[str, ...] = main_tasks()
 DEFAULT_POLICY = "reference"
 DEFAULT_TASK = "Star6-v2"
 MAIN_EPISODES: int = 50
-#: the shipped PPO checkpoint of each main task, compared too when it loads (the shipped
-#: checkpoints were trained on the v0 tasks: evaluate them there, ``--task Star6-v0``)
-MAIN_PPO: dict[str, str] = {}
+#: the shipped PPO checkpoint of each main task, compared too when the training extra is
+#: installed: the median training seed of the default recipe on the task's own reward
+#: (``docs/training.md``); the chains have none that forms
+MAIN_PPO: dict[str, str] = {"Ellipse5-v2": "ppo:ellipse5_v2", "Star6-v2": "ppo:star6_v2"}
 #: the acceptance checked in the report: success rate of a policy on every task
 MAIN_TARGETS: dict[str, float] = {"reference": 0.99}
 #: the results page of ``--main``: in the output folder beside the figures, or with
