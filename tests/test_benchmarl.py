@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import importlib.util
 import json
 import math
 import os
@@ -35,6 +34,7 @@ from torchrl.envs.utils import step_mdp  # noqa: E402
 
 from formation_env import formation_v1, formation_v2  # noqa: E402
 from formation_env.training.benchmarl_task import DEFAULT_TASK, FormationTask  # noqa: E402
+from tests.example_scripts import load_example  # noqa: E402
 
 pytestmark = [
     pytest.mark.benchmarl,
@@ -47,15 +47,8 @@ RECIPE = ROOT / "examples" / "benchmarl_mappo.py"
 
 
 def _recipe() -> ModuleType:
-    """The example script as a module (it is a file of the checkout, not of the package)."""
-    name = "benchmarl_mappo"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, RECIPE)
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module  # dataclasses read the defining module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
+    """The example script as a module."""
+    return load_example("benchmarl_mappo")
 
 
 def _new_paths_in_checkout() -> set[str] | None:

@@ -10,7 +10,6 @@ deselected by default: run it in the BenchMARL venv with
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import math
 import os
@@ -28,6 +27,8 @@ pytest.importorskip("torchrl")
 torch = pytest.importorskip("torch")
 numba = pytest.importorskip("numba")
 
+from tests.example_scripts import load_example  # noqa: E402
+
 pytestmark = [
     pytest.mark.benchmarl,
     pytest.mark.filterwarnings("ignore:PettingZoo in TorchRL is tested:UserWarning"),
@@ -39,15 +40,8 @@ RECIPE = ROOT / "examples" / "torchrl_ppo.py"
 
 
 def _recipe() -> ModuleType:
-    """The example script as a module (it is a file of the checkout, not of the package)."""
-    name = "torchrl_ppo"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, RECIPE)
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module  # dataclasses read the defining module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
+    """The example script as a module."""
+    return load_example("torchrl_ppo")
 
 
 @pytest.mark.slow
