@@ -126,3 +126,32 @@ def test_an_unknown_reward_term_is_refused(bad):
         gym.make("formation_env/Star6-v1", reward_weights=bad)
     with pytest.raises(ValueError, match="unknown rewards field"):
         TaskConfig(spacing="even", rewards=bad)
+
+
+@pytest.mark.parametrize("task", [t for t in TASKS.values() if t.gym_id], ids=lambda t: t.gym_id)
+def test_the_task_value_is_what_every_env_builds(task):
+    """``make_task(id)`` holds the config, observation layout, reward specification,
+    criterion, length and tags that the PettingZoo and Gymnasium envs of the id use."""
+    from formation_env.core.layout import obs_dim
+    from formation_env.envs.pettingzoo_env import FormationParallelEnv
+    from formation_env.rewards import info_key
+    from formation_env.task import make_task
+
+    value = make_task(task.gym_id)
+    assert value.name == task.name and value.tags == task.tags
+    penv = FormationParallelEnv(task=task.name)
+    assert penv.config == value.config
+    assert value.criterion == penv.core.criterion
+    assert value.max_cycles == penv.config.max_cycles
+    assert tuple(value.reward) == penv.core.term_names
+    assert dict(value.reward) == {k: penv.config.rewards.as_dict()[k] for k in value.reward}
+    assert penv.observation_space(penv.possible_agents[0]).shape == (obs_dim(value.config),)
+    from formation_env.core.layout import obs_fields
+
+    assert value.observation_fields == tuple(f.name for f in obs_fields(penv.config))
+    _, infos = penv.reset(seed=0)
+    info = infos[penv.possible_agents[0]]
+    assert {info_key(k) for k in value.reward} <= set(info)
+    env = gym.make(task.full_id)
+    assert env.unwrapped.config == value.config
+    env.close()

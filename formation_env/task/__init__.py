@@ -9,6 +9,9 @@
 * :mod:`formation_env.task.episode_length` — a model of the reference policy's time to
   formation, and the episode length it gives a task.
 
+* :mod:`formation_env.task.task` — :class:`Task`, a task as one value (its config, and
+  the observation layout, reward specification, success criterion, episode length and
+  tags derived from it), and :func:`make_task`;
 * :mod:`formation_env.task.task_config` — :class:`TaskConfig`, the task's configuration
   (also importable as ``formation_env.config``);
 * :mod:`formation_env.task.episode_length` — the default episode length, a model of the
@@ -32,6 +35,7 @@ from formation_env.task.success import (
     success_criterion,
     trailing_run,
 )
+from formation_env.task.task import Task, make_task
 from formation_env.task.task_config import TaskConfig
 
 __all__ = [
@@ -42,6 +46,7 @@ __all__ = [
     "SPACINGS",
     "Ring",
     "SuccessCriterion",
+    "Task",
     "TaskConfig",
     "TaskSpec",
     "TASKS",
@@ -50,6 +55,7 @@ __all__ = [
     "formed",
     "gap_error",
     "get_task",
+    "make_task",
     "obs_fields",
     "ring",
     "success_criterion",
