@@ -59,6 +59,14 @@ def test_a_v2_id_and_its_keyword_twin_build_equal_configs(task):
     env = gym.make(task.full_id)
     assert env.unwrapped.config == want
     env.close()
+    from formation_env.envs.gym_env import FormationEnv
+    from formation_env.envs.vector_env import FormationVectorEnv
+
+    assert FormationEnv(**kw).config == want
+    assert FormationVectorEnv(num_envs=2, **kw).config == want
+    venv = gym.make_vec(task.full_id, num_envs=2, vectorization_mode="vector_entry_point")
+    assert venv.unwrapped.config == want
+    venv.close()
 
 
 @pytest.mark.parametrize("task", _static(1), ids=lambda t: t.name)
