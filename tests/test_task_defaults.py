@@ -163,3 +163,35 @@ def test_the_task_value_is_what_every_env_builds(task):
     env = gym.make(task.full_id)
     assert env.unwrapped.config == value.config
     env.close()
+
+
+def test_a_task_argument_is_checked():
+    from formation_env.task import make_task
+
+    with pytest.raises(ValueError, match="unknown task 'Star9-v2'"):
+        TaskConfig.from_kwargs(task="Star9-v2")
+    with pytest.raises(ValueError, match="pass only one of 'task' and 'config'"):
+        TaskConfig.from_kwargs(task="Star6-v2", config=TaskConfig())
+    with pytest.raises(ValueError, match="unknown task"):
+        make_task("nope")
+    with pytest.raises(ValueError, match="n_robots must be an integer"):
+        make_task("Star6-v2", n_robots=0)
+    with pytest.raises(ValueError, match="unknown task"):
+        gym.make("formation_env/Star6-v2", task="nope")
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--env-threads", "0"], "--env-threads must be an integer >= 1"),
+        (["--w-proximity", "nan"], "--w-proximity must be a finite number >= 0"),
+        (["--w-spacing", "1", "--task", "Star6-v0"], "--w-spacing needs a task with a spacing"),
+    ],
+)
+def test_bad_training_flags_are_one_line_and_exit_2(flags, message, capsys):
+    pytest.importorskip("stable_baselines3")
+    from formation_env.cli import main
+
+    assert main(["train", *flags]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and err.count("\n") == 1
