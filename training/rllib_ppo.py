@@ -89,6 +89,9 @@ class Args(PPOHyperparameters):
     """sampling processes (0: sample in the driver)"""
     num_envs_per_runner: int = 1
     """envs (swarms) each env runner steps"""
+    env_runner_resource: str | None = None
+    """a custom Ray resource each env runner needs one unit of, to place the runners on
+    the nodes that offer it (`ray start --resources '{"sampler": 4}'`); default: anywhere"""
     train_max_cycles: int | None = None
     """training episode length in steps (None: the task's own, as evaluation uses)"""
     train_batch_size: int = 20_480
@@ -240,6 +243,9 @@ def build_config(args: Args) -> Any:
             # RLlib drops a runner's samples after 60 s by default: on a loaded machine that
             # silently loses whole iterations
             sample_timeout_s=600.0,
+            custom_resources_per_env_runner=(
+                {args.env_runner_resource: 1} if args.env_runner_resource else {}
+            ),
         )
         .training(
             train_batch_size_per_learner=batch_env_steps,
