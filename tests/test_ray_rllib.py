@@ -1,5 +1,5 @@
-"""RLlib PPO: a two-iteration run on local Ray that checkpoints, resumes and is evaluated by
-the package's harness; the plain Gymnasium ids inside RLlib env runners and Ray tasks.
+"""RLlib PPO on the multi-agent route: a two-iteration run on local Ray that checkpoints,
+resumes and is evaluated by the package's harness; the plain Gymnasium ids inside RLlib env runners and Ray tasks.
 
 Runs in the rllib extra's environment: ``python -m pytest -m ray``.
 """
@@ -28,6 +28,7 @@ def local_ray():
 _SMALL = [
     "--task", "ellipse5_v1", "--train-batch-size", "2000", "--minibatch-size", "200",
     "--num-epochs", "1", "--num-env-runners", "1", "--train-max-cycles", "100",
+    "--env-layout", "multi_agent", "--num-envs-per-runner", "1",
     "--eval-every", "2", "--eval-episodes", "2", "--checkpoint-every", "1",
 ]  # fmt: skip
 

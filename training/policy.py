@@ -30,6 +30,8 @@ from formation_env.training.inference import forward_in_fixed_chunks
 __all__ = [
     "NORMALIZATION_MEMBER",
     "EXTRA_FEATURES",
+    "FINE_SCALE",
+    "fine_feature_columns",
     "augment_obs",
     "ObsNormalizer",
     "PPOPolicy",
@@ -50,9 +52,16 @@ NORMALIZATION_MEMBER = "formation_env.json"
 
 
 #: length scale of the fine distance features (half the curve tolerance)
-_FINE = 0.025
+FINE_SCALE = 0.025
 #: names of the features :func:`augment_obs` appends
 EXTRA_FEATURES: tuple[str, ...] = ("fine_signed_distance", "fine_F")
+
+
+def fine_feature_columns() -> tuple[int, int]:
+    """The observation columns the fine features are made from: signed distance and F."""
+    from formation_env.core.layout import OBS_INDEX
+
+    return OBS_INDEX["signed_distance"].start, OBS_INDEX["F"].start
 
 
 def augment_obs(obs: NDArray[Any]) -> NDArray[np.float32]:
@@ -64,12 +73,13 @@ def augment_obs(obs: NDArray[Any]) -> NDArray[np.float32]:
     ``tanh(d/0.025)`` of the signed distance and of tanh(F/s) resolve the last few
     centimetres (the in-formation tolerance is 0.05) without changing the env.
     """
-    from formation_env.core.layout import OBS_INDEX
-
     x = np.asarray(obs, dtype=np.float32)
-    sd = x[..., OBS_INDEX["signed_distance"].start]
-    f = x[..., OBS_INDEX["F"].start]
-    extra = np.stack([np.tanh(sd / _FINE), np.tanh(f / _FINE)], axis=-1).astype(np.float32)
+    sd_col, f_col = fine_feature_columns()
+    sd = x[..., sd_col]
+    f = x[..., f_col]
+    extra = np.stack([np.tanh(sd / FINE_SCALE), np.tanh(f / FINE_SCALE)], axis=-1).astype(
+        np.float32
+    )
     return np.concatenate([x, extra], axis=-1)
 
 

@@ -11,19 +11,77 @@ Registered names:
 
 - every Gymnasium id of :data:`formation_env.registration.GYM_IDS` (the centralised
   single-agent env, ``env_config`` = keyword arguments of ``gymnasium.make``);
-- :data:`MULTI_AGENT_ENV`: the PettingZoo ParallelEnv of a task, wrapped in RLlib's
-  ``ParallelPettingZooEnv``, one agent per robot; ``env_config`` is
+- :data:`ROBOT_SLOTS_ENV`: the batched route, B swarms of a task as a Gymnasium
+  ``VectorEnv`` of B·N single-robot slots
+  (:class:`~formation_env.training.robot_slots.RobotSlotVectorEnv`), for RLlib's
+  single-agent env runners with ``gym_env_vectorize_mode="VECTOR_ENTRY_POINT"``: RLlib
+  passes ``num_envs`` (the slots, a multiple of N) into ``env_config``, which otherwise is
+  ``{"task": NAME, "pool_seed": S, **env keyword overrides}``;
+- :data:`MULTI_AGENT_ENV`: the general route, the PettingZoo ParallelEnv of a task wrapped
+  in RLlib's ``ParallelPettingZooEnv``, one agent per robot; ``env_config`` is
   ``{"task": NAME, "pool_seed": S, **env keyword overrides}``.
+
+Which to use: the robot slots whenever one policy is shared by every robot (parameter
+sharing, the recipe's default): RLlib then keeps one light episode per slot and the
+simulator steps all swarms in one call (about 20x the multi-agent route's robot-steps/s
+here, ``docs/performance.md``). The multi-agent route for what slots cannot express:
+policies per robot or per team, agents that see other agents' actions, or any RLlib
+multi-agent feature (``policy_mapping_fn``, per-agent connectors).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["MULTI_AGENT_ENV", "make_multi_agent_env", "register_rllib_envs"]
+__all__ = [
+    "MULTI_AGENT_ENV",
+    "ROBOT_SLOTS_ENV",
+    "make_multi_agent_env",
+    "make_robot_slots_env",
+    "register_rllib_envs",
+]
 
 #: RLlib env name of the multi-agent env (one agent per robot) of any task
 MULTI_AGENT_ENV = "formation_env/MultiAgent"
+#: RLlib env name of the batched robot-slot vector env of any task
+ROBOT_SLOTS_ENV = "formation_env/RobotSlots"
+
+
+def _task_kwargs(env_config: dict[str, Any]) -> dict[str, Any]:
+    """The env keyword arguments of an ``env_config`` (task, pool seed, overrides)."""
+    from formation_env.training.ppo import task_env_kwargs
+
+    cfg = dict(env_config)
+    task = cfg.pop("task", "ellipse5")
+    kwargs = task_env_kwargs(task, pool_seed=int(cfg.pop("pool_seed", 0)))
+    kwargs.update(cfg)
+    return kwargs
+
+
+def make_robot_slots_env(env_config: dict[str, Any]) -> Any:
+    """The :class:`~formation_env.training.robot_slots.RobotSlotVectorEnv` of a task.
+
+    Args:
+        env_config: ``num_envs`` (robot slots: a multiple of the task's N; RLlib sets it
+            from ``num_envs_per_env_runner``) and the keys of :func:`make_multi_agent_env`.
+
+    Raises:
+        ValueError: an unknown task, or ``num_envs`` not a multiple of N.
+    """
+    import numba
+
+    from formation_env.config import TaskConfig
+    from formation_env.training.robot_slots import RobotSlotVectorEnv, swarms_for_slots
+
+    # the swarms of one runner are one fused call far below the kernel's parallel size:
+    # idle OpenMP workers would only spin beside torch's inference
+    numba.set_num_threads(1)
+    cfg = dict(env_config)
+    slots = cfg.pop("num_envs", None)
+    kwargs = _task_kwargs(cfg)
+    n = TaskConfig.from_kwargs(**kwargs).n_robots
+    swarms = 1 if slots is None else swarms_for_slots(slots, n)
+    return RobotSlotVectorEnv(num_swarms=swarms, **kwargs)
 
 
 def make_multi_agent_env(env_config: dict[str, Any]) -> Any:
@@ -42,16 +100,11 @@ def make_multi_agent_env(env_config: dict[str, Any]) -> Any:
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
     import formation_env
-    from formation_env.training.ppo import task_env_kwargs
 
     # an env runner steps one swarm at a time, far below the kernel's parallel size, and
     # idle OpenMP workers spinning beside torch's inference only take its CPU
     numba.set_num_threads(1)
-    cfg = dict(env_config)
-    task = cfg.pop("task", "ellipse5")
-    kwargs = task_env_kwargs(task, pool_seed=int(cfg.pop("pool_seed", 0)))
-    kwargs.update(cfg)
-    return ParallelPettingZooEnv(formation_env.parallel_env(**kwargs))
+    return ParallelPettingZooEnv(formation_env.parallel_env(**_task_kwargs(env_config)))
 
 
 def _gym_creator(env_id: str) -> Any:
@@ -67,7 +120,9 @@ def _gym_creator(env_id: str) -> Any:
 
 
 def register_rllib_envs() -> None:
-    """Register every id and :data:`MULTI_AGENT_ENV` with RLlib (``ray.tune.register_env``).
+    """Register every id, :data:`ROBOT_SLOTS_ENV` and :data:`MULTI_AGENT_ENV` with RLlib.
+
+    (Through ``ray.tune.register_env``, whose registry the driver shares with its workers.)
 
     Call it in the driver before building an algorithm; it may be called any number of times.
 
@@ -81,5 +136,6 @@ def register_rllib_envs() -> None:
     from ray.tune.registry import register_env
 
     register_env(MULTI_AGENT_ENV, make_multi_agent_env)
+    register_env(ROBOT_SLOTS_ENV, make_robot_slots_env)
     for env_id in GYM_IDS:
         register_env(env_id, _gym_creator(env_id))

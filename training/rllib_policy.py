@@ -25,7 +25,16 @@ from numpy.typing import NDArray
 from formation_env.baselines.policies import ArrayPolicy
 from formation_env.training.inference import forward_in_fixed_chunks
 
-__all__ = ["RLlibPolicy", "module_path", "check_rllib_checkpoint"]
+__all__ = ["RLlibPolicy", "module_path", "read_meta", "check_rllib_checkpoint"]
+
+#: file beside an RLlib checkpoint that records the task, the layout and the module id
+META_FILE = "formation_env.json"
+
+
+def read_meta(checkpoint: str | Path) -> dict[str, Any]:
+    """The recipe's record beside an RLlib checkpoint (``{}`` when there is none)."""
+    path = Path(checkpoint) / META_FILE
+    return json.loads(path.read_text()) if path.is_file() else {}
 
 
 def module_path(checkpoint: str | Path, policy_id: str | None = None) -> Path:
@@ -38,8 +47,7 @@ def module_path(checkpoint: str | Path, policy_id: str | None = None) -> Path:
     if not (root / "rllib_checkpoint.json").is_file():
         raise FileNotFoundError(f"rllib:{checkpoint} is not an RLlib checkpoint folder")
     if policy_id is None:
-        meta = root / "formation_env.json"
-        policy_id = json.loads(meta.read_text())["policy_id"] if meta.is_file() else "shared"
+        policy_id = str(read_meta(root).get("policy_id", "shared"))
     path = root / "learner_group" / "learner" / "rl_module" / policy_id
     if not path.is_dir():
         raise FileNotFoundError(f"rllib:{checkpoint} has no RLModule {policy_id!r} ({path})")
@@ -69,7 +77,9 @@ class RLlibPolicy(ArrayPolicy):
 
             module = RLModule.from_checkpoint(str(module_path(module).resolve()))
         self.module = module
-        space = getattr(module, "observation_space", None)
+        space = getattr(module, "env_observation_space", None) or getattr(
+            module, "observation_space", None
+        )
         want = int(np.prod(space.shape)) if space is not None and space.shape else None
         have = int(np.prod(self.env.observation_space(self.agents[0]).shape))
         if want is not None and want != have:

@@ -45,10 +45,14 @@ from typing import Any
 import numpy as np
 
 from formation_env.training.hyperparameters import PPOHyperparameters
+from formation_env.training.rllib_policy import META_FILE, read_meta
 
 __all__ = [
     "Args",
     "POLICY_ID",
+    "ENV_LAYOUTS",
+    "env_name",
+    "module_id",
     "validate_args",
     "run_directory",
     "env_config",
@@ -60,8 +64,8 @@ __all__ = [
 
 #: the one policy (RLModule) every robot is mapped to
 POLICY_ID = "shared"
-#: file beside the RLlib checkpoint that records the task (read by ``rllib:PATH``)
-META_FILE = "formation_env.json"
+#: the two ways the recipe shows a task to RLlib (``--env-layout``)
+ENV_LAYOUTS = ("slots", "multi_agent")
 
 
 @dataclass
@@ -85,23 +89,37 @@ class Args(PPOHyperparameters):
     """Ray cluster to join ('auto': the one `ray start --head` started); default: start Ray here"""
     num_cpus: int | None = None
     """CPUs of the embedded Ray (default: all; ignored with --address)"""
+    env_layout: str = "slots"
+    """'slots': the batched route, B*N single-robot slots of one vector env (one shared
+    policy; fast); 'multi_agent': the PettingZoo ParallelEnv, one RLlib agent per robot
+    (the general route; about 20x slower here)"""
     num_env_runners: int = 1
     """sampling processes (0: sample in the driver)"""
-    num_envs_per_runner: int = 1
-    """envs (swarms) each env runner steps"""
+    num_envs_per_runner: int = 32
+    """envs (swarms) each env runner steps (with 'slots', in one fused call)"""
     env_runner_resource: str | None = None
     """a custom Ray resource each env runner needs one unit of, to place the runners on
     the nodes that offer it (`ray start --resources '{"sampler": 4}'`); default: anywhere"""
     train_max_cycles: int | None = None
     """training episode length in steps (None: the task's own, as evaluation uses)"""
-    train_batch_size: int = 20_480
+    train_batch_size: int = 12_288
     """robot-steps per iteration (the batch of one PPO update)"""
     minibatch_size: int = 2048
     """minibatch size in robot-steps"""
     num_epochs: int = 4
     """PPO epochs per iteration"""
     learning_rate: float = 1e-3
-    """Adam step size"""
+    """Adam step size (annealed linearly to 0 over the run when anneal_lr)"""
+    anneal_lr: bool = True
+    """decay the learning rate linearly to 0 over total_timesteps"""
+    extra_features: bool = True
+    """append the fine distance features tanh(d/0.025) to the observation"""
+    norm_obs: bool = True
+    """normalise observations with running statistics kept in the module"""
+    norm_reward: bool = True
+    """scale rewards by the running std of the discounted return, in the learner"""
+    log_std_init: float = -0.5
+    """initial log std of the Gaussian actions (RLlib's default is 0)"""
     eval_every: int = 10
     """iterations between evaluations on held-out seeds (0: off)"""
     eval_episodes: int = 16
@@ -166,12 +184,22 @@ def validate_args(args: Args) -> None:
         raise ValueError(f"--gamma must be in (0, 1], got {args.gamma!r}")
     if not (math.isfinite(args.gae_lambda) and 0.0 <= args.gae_lambda <= 1.0):
         raise ValueError(f"--gae-lambda must be in [0, 1], got {args.gae_lambda!r}")
+    if args.env_layout not in ENV_LAYOUTS:
+        raise ValueError(
+            f"--env-layout must be one of {list(ENV_LAYOUTS)}, got {args.env_layout!r}"
+        )
     n = _n_robots(args.task)  # an unknown task fails here, listing the known ones
-    if args.minibatch_size * n > args.train_batch_size:
+    if args.env_layout == "slots":
+        if args.minibatch_size > args.train_batch_size:
+            raise ValueError(
+                f"--minibatch-size ({args.minibatch_size}) must not exceed --train-batch-size "
+                f"({args.train_batch_size})"
+            )
+    elif args.minibatch_size * n > args.train_batch_size:
         raise ValueError(
             f"--minibatch-size ({args.minibatch_size}) must not exceed --train-batch-size "
-            f"({args.train_batch_size}) / robots ({n}): RLlib checks it against the batch's "
-            "env steps"
+            f"({args.train_batch_size}) / robots ({n}): on the multi_agent layout RLlib "
+            "checks it against the batch's env steps"
         )
     if args.num_cpus is not None and args.num_cpus < 1:
         raise ValueError(f"--num-cpus must be an integer >= 1, got {args.num_cpus!r}")
@@ -203,7 +231,7 @@ def run_directory(args: Args) -> Path:
 
 # ---------------------------------------------------------------------------- config
 def env_config(args: Args, pool_seed: int | None = None) -> dict[str, Any]:
-    """The ``env_config`` of :data:`~formation_env.training.rllib_env.MULTI_AGENT_ENV`.
+    """The ``env_config`` of the run's RLlib env (:func:`env_name`).
 
     The reward is the task's own (the one ``evaluate`` reports as ``mean_return``), and so
     is the episode length unless ``--train-max-cycles`` is given.
@@ -217,53 +245,109 @@ def env_config(args: Args, pool_seed: int | None = None) -> dict[str, Any]:
     return out
 
 
+def env_name(args: Args) -> str:
+    """The RLlib env name of the run's layout (:mod:`formation_env.training.rllib_env`)."""
+    from formation_env.training.rllib_env import MULTI_AGENT_ENV, ROBOT_SLOTS_ENV
+
+    return ROBOT_SLOTS_ENV if args.env_layout == "slots" else MULTI_AGENT_ENV
+
+
+def module_id(args: Args) -> str:
+    """The id of the shared RLModule: RLlib's single-agent default on the robot slots,
+    :data:`POLICY_ID` on the multi-agent route."""
+    if args.env_layout == "slots":
+        from ray.rllib.core import DEFAULT_MODULE_ID
+
+        return str(DEFAULT_MODULE_ID)
+    return POLICY_ID
+
+
 def _policy_mapping(agent_id: Any, episode: Any = None, **kwargs: Any) -> str:
     """Every robot acts with the one shared policy."""
     return POLICY_ID
 
 
 def build_config(args: Args) -> Any:
-    """The ``PPOConfig`` of the run (new API stack; one RLModule shared by every robot)."""
+    """The ``PPOConfig`` of the run (new API stack; one RLModule shared by every robot).
+
+    The PPO loss is set up as the SB3 recipe's: no KL penalty (``use_kl_loss=False``), no
+    value-loss clipping, a state-independent log std (``free_log_std``), separate actor
+    and critic networks, the learning rate annealed linearly to 0 over the run.
+    """
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
-
-    from formation_env.training.rllib_env import MULTI_AGENT_ENV
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
     n = _n_robots(args.task)
-    batch_env_steps = max(1, args.train_batch_size // n)  # RLlib's batch counts env steps
-    per_runner = max(1, args.num_env_runners) * args.num_envs_per_runner
+    slots = args.env_layout == "slots"
+    # RLlib's batch counts env steps: on the slots, one per robot; multi-agent, one per swarm
+    batch_env_steps = args.train_batch_size if slots else max(1, args.train_batch_size // n)
+    envs_per_runner = args.num_envs_per_runner * (n if slots else 1)
+    per_step = max(1, args.num_env_runners) * envs_per_runner
+    lr: Any = args.learning_rate
+    if args.anneal_lr:
+        lr = [[0, args.learning_rate], [args.total_timesteps, 0.0]]
+    # the robot slots clip actions to the box themselves, in one call per step: RLlib's
+    # clip/unsquash connector would do it slot by slot (a third of the sampling time here)
+    config = PPOConfig().environment(
+        env_name(args),
+        env_config=env_config(args),
+        clip_actions=not slots,
+        normalize_actions=not slots,
+    )
+    runners: dict[str, Any] = {}
+    if slots:
+        runners["gym_env_vectorize_mode"] = "vector_entry_point"
+    else:
+        config = config.multi_agent(policies={POLICY_ID}, policy_mapping_fn=_policy_mapping)
+    model_config: dict[str, Any] = dataclasses.asdict(
+        DefaultModelConfig(
+            fcnet_hiddens=list(args.net_arch),
+            fcnet_activation="tanh",
+            vf_share_layers=False,
+            free_log_std=True,
+        )
+    )
+    from formation_env.training.policy import fine_feature_columns
+    from formation_env.training.rllib_module import ObsNormPPOLearner, ObsNormPPOModule
+
+    model_config |= {
+        "log_std_init": args.log_std_init,
+        "fine_feature_columns": list(fine_feature_columns()) if args.extra_features else [],
+        "norm_obs": bool(args.norm_obs),
+        "norm_reward": bool(args.norm_reward),
+    }
+    learner = {"learner_class": ObsNormPPOLearner}
+    module = {"module_class": ObsNormPPOModule}
     return (
-        PPOConfig()
-        .environment(MULTI_AGENT_ENV, env_config=env_config(args), clip_actions=True)
-        .multi_agent(policies={POLICY_ID}, policy_mapping_fn=_policy_mapping)
-        .env_runners(
+        config.env_runners(
             num_env_runners=args.num_env_runners,
-            num_envs_per_env_runner=args.num_envs_per_runner,
-            rollout_fragment_length=max(1, math.ceil(batch_env_steps / per_runner)),
+            num_envs_per_env_runner=envs_per_runner,
+            rollout_fragment_length=max(1, math.ceil(batch_env_steps / per_step)),
             # RLlib drops a runner's samples after 60 s by default: on a loaded machine that
             # silently loses whole iterations
             sample_timeout_s=600.0,
             custom_resources_per_env_runner=(
                 {args.env_runner_resource: 1} if args.env_runner_resource else {}
             ),
+            **runners,
         )
         .training(
             train_batch_size_per_learner=batch_env_steps,
             minibatch_size=args.minibatch_size,
             num_epochs=args.num_epochs,
-            lr=args.learning_rate,
+            lr=lr,
             gamma=args.gamma,
             lambda_=args.gae_lambda,
             clip_param=args.clip_range,
             entropy_coeff=args.ent_coef,
             vf_loss_coeff=args.vf_coef,
+            vf_clip_param=float("inf"),
+            use_kl_loss=False,
             grad_clip=args.max_grad_norm,
+            **learner,
         )
-        .rl_module(
-            model_config=DefaultModelConfig(
-                fcnet_hiddens=list(args.net_arch), fcnet_activation="tanh", vf_share_layers=False
-            )
-        )
+        .rl_module(model_config=model_config, rl_module_spec=RLModuleSpec(**module))
         .debugging(seed=args.seed)
         # Restarting a failed env runner pays on a cluster, where a node can go away; on one
         # machine a crashed runner is a bug to see, and with restarts on Ray logs an
@@ -314,11 +398,6 @@ def _save(algo: Any, path: Path, meta: dict[str, Any]) -> Path:
     return path
 
 
-def _read_meta(checkpoint: str | os.PathLike[str]) -> dict[str, Any]:
-    path = Path(checkpoint) / META_FILE
-    return json.loads(path.read_text()) if path.is_file() else {}
-
-
 def _evaluate(algo: Any, args: Args) -> dict[str, float]:
     """The shared policy on held-out seeds, through the package's evaluation harness: its
     summary means, the keys of the SB3 recipe's periodic evaluation too
@@ -327,24 +406,33 @@ def _evaluate(algo: Any, args: Args) -> dict[str, float]:
     from formation_env.training.ppo import task_env_kwargs
     from formation_env.training.rllib_policy import RLlibPolicy
 
-    module = algo.get_module(POLICY_ID)
+    module = algo.get_module(module_id(args))
     kwargs = task_env_kwargs(args.task, pool_seed=args.seed + 1)
     seeds = list(range(args.eval_seed_start, args.eval_seed_start + args.eval_episodes))
     res = evaluate(lambda env: RLlibPolicy(module, env), kwargs, seeds)
     return summary_means(res.summary)
 
 
-def _counters(result: dict[str, Any]) -> tuple[int, int]:
-    """(robot-steps, env steps) sampled over the algorithm's lifetime (restored on resume)."""
+def _counters(result: dict[str, Any], args: Args) -> tuple[int, int]:
+    """(robot-steps, swarm steps) sampled over the algorithm's lifetime (restored on resume).
+
+    On the slots an RLlib env step is one robot's step; multi-agent it is one swarm's.
+    """
     runners = result.get("env_runners", {})
-    robot = int(runners.get("num_module_steps_sampled_lifetime", {}).get(POLICY_ID, 0) or 0)
     env = int(runners.get("num_env_steps_sampled_lifetime", 0) or 0)
+    if args.env_layout == "slots":
+        return env, env // _n_robots(args.task)
+    robot = int(runners.get("num_module_steps_sampled_lifetime", {}).get(POLICY_ID, 0) or 0)
     return robot, env
 
 
-def _robot_return(result: dict[str, Any]) -> float:
+def _robot_return(result: dict[str, Any], args: Args) -> float:
     """Mean per-robot episode return of the iteration's finished episodes (NaN if none)."""
-    per_agent = result.get("env_runners", {}).get("agent_episode_returns_mean", {})
+    runners = result.get("env_runners", {})
+    if args.env_layout == "slots":  # every slot's episode is one robot's
+        value = runners.get("episode_return_mean")
+        return float(value) if value is not None else math.nan
+    per_agent = runners.get("agent_episode_returns_mean", {})
     return float(np.mean(list(per_agent.values()))) if per_agent else math.nan
 
 
@@ -367,22 +455,27 @@ def train(args: Args) -> TrainResult:
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(str(run_dir / "tb"))
-    meta = {"task": args.task, "env_config": env_config(args), "policy_id": POLICY_ID}
+    meta = {
+        "task": args.task,
+        "env_config": env_config(args),
+        "env_layout": args.env_layout,
+        "policy_id": module_id(args),
+    }
     history: list[dict[str, float]] = []
-    robot_steps = int(_read_meta(args.resume).get("robot_steps", 0)) if args.resume else 0
+    robot_steps = int(read_meta(args.resume).get("robot_steps", 0)) if args.resume else 0
     wall = 0.0
     try:
         while robot_steps < args.total_timesteps:
             t0 = time.perf_counter()
             result = algo.train()
             wall += time.perf_counter() - t0
-            robot_steps, env_steps = _counters(result)
+            robot_steps, env_steps = _counters(result, args)
             it = int(algo.iteration)
             row = {
                 "iteration": it,
                 "robot_steps": robot_steps,
-                "env_steps": env_steps,
-                "robot_return_mean": _robot_return(result),
+                "swarm_steps": env_steps,
+                "robot_return_mean": _robot_return(result, args),
                 "wall_s": round(wall, 3),
             }
             _append_csv(run_dir / "progress.csv", row)
