@@ -1,5 +1,6 @@
 """RLlib PPO on the multi-agent route: a two-iteration run on local Ray that checkpoints,
-resumes and is evaluated by the package's harness; the plain Gymnasium ids inside RLlib env runners and Ray tasks.
+resumes and is evaluated by the package's harness; the plain Gymnasium ids inside RLlib env
+runners and Ray tasks.
 
 Runs in the rllib extra's environment: ``python -m pytest -m ray``.
 """
