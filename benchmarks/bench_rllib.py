@@ -1,20 +1,24 @@
-"""Ray on one machine: RLlib training throughput against SB3, Ray evaluation against local.
+"""RLlib on one machine: sampling and training throughput against SB3, and the learner's share.
 
 Run (in the rllib extra's environment):
-``python -m benchmarks.bench_rllib [--task ellipse5_v1] [--iterations 4] [--json]``.
+``python -m benchmarks.bench_rllib [--task Star6-v2] [--rounds 5] [--iterations 3] [--json]``.
 
-Three measurements, each on the same task:
+Every figure is robot-steps per second of **process time** of this one process: Ray runs
+embedded and the RLlib algorithms sample in the driver (``num_env_runners=0``), so all the
+work measured is this process's, and the shared machine's load (wall time here swings 2x
+within an hour) cancels out of the ratios. The contenders alternate within each round, and
+the table gives the median over rounds and the spread (min-max).
 
-- **training**: robot-steps/s of the RLlib recipe (:mod:`formation_env.training.rllib_ppo`,
-  its default batch of 20,480 robot-steps per iteration, evaluation and checkpoints off),
-  over the iterations after the first (which includes the env runners' start), for a few
-  runner layouts; and of the SB3 recipe (:mod:`formation_env.training.ppo`, its defaults)
-  for the same robot-steps. The ratio is the price of RLlib's generality on one machine.
-- **env stepping**: B swarms stepped as B PettingZoo env copies (what an RLlib env runner
-  with ``num_envs_per_env_runner = B`` steps) against one batched core stepping all B in one
-  fused call (what a batched-core RLlib env would step), robot-steps/s.
-- **evaluation**: ``compare`` locally against ``compare_ray`` with 1 and 2 Ray tasks, on
-  the same seeds (the results are identical; the Ray start is timed separately).
+- **sampling**: one rollout of the recipe's batch (12,288 robot-steps): SB3's
+  ``collect_rollouts`` on the SB3 recipe's adapter (:mod:`formation_env.training.ppo`,
+  32 swarms), RLlib's env runner ``sample()`` on the robot slots (the recipe's default
+  layout, 32 swarms) and on the multi-agent route (``ParallelPettingZooEnv``, 4 swarms).
+- **training**: whole iterations (rollout and PPO update, the recipes' defaults) for SB3
+  and RLlib on the robot slots, and RLlib's learner share of its iteration (its
+  ``learner_update_timer`` over the iteration's wall time).
+
+``formation-env train`` records each run's wall time; time to 90 % success of the two
+recipes comes from their periodic evaluations (``docs/training.md``).
 """
 
 from __future__ import annotations
@@ -22,169 +26,173 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
-__all__ = ["bench_rllib_training", "bench_sb3_training", "bench_env_stepping", "bench_eval"]
+__all__ = ["Contender", "sb3_contenders", "rllib_contenders", "run_rounds", "main"]
 
 
-def bench_rllib_training(
-    task: str, iterations: int, num_env_runners: int, num_envs_per_runner: int
-) -> dict[str, Any]:
-    """Robot-steps/s of the RLlib recipe over ``iterations`` after a warm-up iteration."""
+@dataclasses.dataclass
+class Contender:
+    """One measured thing: ``run()`` does the work and returns the robot-steps it did."""
+
+    name: str
+    run: Callable[[], int]
+    close: Callable[[], None] = lambda: None
+    extra: Callable[[], dict[str, float]] = dict
+
+
+def _process_rate(contender: Contender) -> dict[str, float]:
+    t0 = time.process_time()
+    w0 = time.perf_counter()
+    steps = contender.run()
+    cpu = time.process_time() - t0
+    wall = time.perf_counter() - w0
+    return {"robot_steps": steps, "cpu_s": cpu, "wall_s": wall, **contender.extra()}
+
+
+def sb3_contenders(task: str, tmp: str) -> list[Contender]:
+    """SB3's rollout collection and its whole iteration on the recipe's adapter."""
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from formation_env.training.ppo import Args, build_model, make_env
+
+    torch.set_num_threads(1)
+    args = dataclasses.replace(
+        Args(task=task, total_timesteps=10**9, out=tmp, run_name="bench"),
+        eval_freq=0,
+        checkpoint_freq=0,
+        progress_bar=False,
+        tensorboard=False,
+    )
+    venv = make_env(args, seed=0)
+    model = build_model(args, venv)
+    model._setup_learn(10**9, CallbackList([]), reset_num_timesteps=True)
+    callback = CallbackList([])
+    callback.init_callback(model)
+    batch = args.n_steps * venv.num_envs
+
+    def sample() -> int:
+        model.collect_rollouts(venv, callback, model.rollout_buffer, args.n_steps)
+        return batch
+
+    def iterate() -> int:
+        model.collect_rollouts(venv, callback, model.rollout_buffer, args.n_steps)
+        model.train()
+        return batch
+
+    return [
+        Contender("SB3 sample", sample, venv.close),
+        Contender("SB3 iteration", iterate),
+    ]
+
+
+def rllib_contenders(task: str) -> list[Contender]:
+    """RLlib's env-runner sampling on both layouts, and its whole iteration on the slots."""
+    import torch
+
     from formation_env.training.rllib_env import register_rllib_envs
-    from formation_env.training.rllib_ppo import Args, _counters, build_config
+    from formation_env.training.rllib_ppo import Args, build_config
 
+    torch.set_num_threads(1)
     register_rllib_envs()
-    args = Args(task=task, num_env_runners=num_env_runners, num_envs_per_runner=num_envs_per_runner)
-    t0 = time.perf_counter()
-    algo = build_config(args).build_algo()
-    build_s = time.perf_counter() - t0
-    try:
-        first = algo.train()
-        steps0 = _counters(first)[0]
-        t1 = time.perf_counter()
-        for _ in range(iterations):
-            result = algo.train()
-        wall = time.perf_counter() - t1
-        steps = _counters(result)[0] - steps0
+    out: list[Contender] = []
+    slots = build_config(Args(task=task, num_env_runners=0, total_timesteps=10**9)).build_algo()
+    multi = build_config(
+        Args(task=task, num_env_runners=0, env_layout="multi_agent", num_envs_per_runner=4)
+    ).build_algo()
+    batch = Args().train_batch_size
+
+    def sampler(algo: Any) -> Callable[[], int]:
+        def sample() -> int:
+            episodes = algo.env_runner.sample(num_timesteps=batch, explore=True)
+            return sum(e.agent_steps() if hasattr(e, "agent_steps") else len(e) for e in episodes)
+
+        return sample
+
+    last: dict[str, float] = {}
+
+    def iterate() -> int:
+        result = slots.train()
         timers = result.get("timers", {})
-    finally:
-        algo.stop()
-    return {
-        "backend": "rllib",
-        "num_env_runners": num_env_runners,
-        "num_envs_per_runner": num_envs_per_runner,
-        "build_s": round(build_s, 1),
-        "robot_steps": steps,
-        "wall_s": round(wall, 2),
-        "robot_steps_per_s": round(steps / wall),
-        "sample_s_per_iter": round(float(timers.get("env_runner_sampling_timer", np.nan)), 2),
-        "learn_s_per_iter": round(float(timers.get("learner_update_timer", np.nan)), 2),
-    }
-
-
-def bench_sb3_training(task: str, robot_steps: int) -> dict[str, Any]:
-    """Robot-steps/s of the SB3 recipe (its defaults) for ``robot_steps``."""
-    from formation_env.training.ppo import Args, train
-
-    with tempfile.TemporaryDirectory() as tmp:
-        args = dataclasses.replace(
-            Args(task=task, total_timesteps=robot_steps, out=tmp, run_name="bench"),
-            eval_freq=0,
-            checkpoint_freq=0,
-            progress_bar=False,
-            tensorboard=False,
+        last["learner_share"] = float(timers.get("learner_update_timer", 0.0)) / max(
+            float(timers.get("training_iteration", 0.0)), 1e-9
         )
-        res = train(args)
-    return {
-        "backend": "sb3",
-        "robot_steps": res.num_timesteps,
-        "wall_s": round(res.wall_s, 2),
-        "robot_steps_per_s": round(res.num_timesteps / res.wall_s),
+        return batch
+
+    out.append(Contender("RLlib slots sample", sampler(slots)))
+    out.append(Contender("RLlib multi-agent sample", sampler(multi), multi.stop))
+    out.append(Contender("RLlib slots iteration", iterate, slots.stop, lambda: dict(last)))
+    return out
+
+
+def run_rounds(contenders: list[Contender], rounds: int) -> dict[str, list[dict[str, float]]]:
+    """Each contender once per round (a warm-up round first, not recorded)."""
+    for c in contenders:
+        c.run()
+    records: dict[str, list[dict[str, float]]] = {c.name: [] for c in contenders}
+    for _ in range(rounds):
+        for c in contenders:
+            records[c.name].append(_process_rate(c))
+    return records
+
+
+def _summary(rows: list[dict[str, float]]) -> dict[str, float]:
+    rates = [r["robot_steps"] / r["cpu_s"] for r in rows]
+    walls = [r["robot_steps"] / r["wall_s"] for r in rows]
+    out = {
+        "rounds": len(rows),
+        "robot_steps_per_cpu_s": round(statistics.median(rates)),
+        "min": round(min(rates)),
+        "max": round(max(rates)),
+        "robot_steps_per_wall_s": round(statistics.median(walls)),
     }
-
-
-def bench_env_stepping(task: str, swarms: int, steps: int = 200) -> dict[str, Any]:
-    """B PettingZoo env copies against one batched core of B swarms, robot-steps/s."""
-    import formation_env
-    from formation_env.config import TaskConfig
-    from formation_env.core.sim import FormationCore
-    from formation_env.training.ppo import task_env_kwargs
-
-    kwargs = task_env_kwargs(task)
-    envs = [formation_env.parallel_env(**kwargs) for _ in range(swarms)]
-    for i, env in enumerate(envs):
-        env.reset(seed=i)
-    agents = envs[0].possible_agents
-    n = len(agents)
-    zero = {a: np.zeros(2, dtype=np.float32) for a in agents}
-    for env in envs:
-        env.step(zero)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        for env in envs:
-            env.step(zero)
-    copies = time.perf_counter() - t0
-    core = FormationCore(TaskConfig.from_kwargs(**kwargs), swarms)
-    core.reset([np.random.default_rng(i) for i in range(swarms)])
-    actions = np.zeros((swarms, n, 2))
-    core.step(actions)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        core.step(actions)
-    batched = time.perf_counter() - t0
-    robot_steps = steps * swarms * n
-    return {
-        "swarms": swarms,
-        "copies_robot_steps_per_s": round(robot_steps / copies),
-        "batched_robot_steps_per_s": round(robot_steps / batched),
-        "speedup": round(copies / batched, 1),
-    }
-
-
-def bench_eval(task: str, episodes: int) -> list[dict[str, Any]]:
-    """``compare`` locally and over 1 and 2 Ray tasks (identical results), seconds."""
-    from formation_env.baselines.distributed import compare_ray
-    from formation_env.baselines.evaluate import compare
-
-    seeds = list(range(episodes))
-    policies = ["robust"]
-    compare(policies, task, seeds)  # warm: compiled kernels, shape tables
-    t0 = time.perf_counter()
-    local = compare(policies, task, seeds)
-    rows = [{"backend": "local", "workers": 1, "wall_s": round(time.perf_counter() - t0, 2)}]
-    for workers in (1, 2):
-        compare_ray(policies, task, seeds, workers=workers)  # warm the workers
-        t0 = time.perf_counter()
-        dist = compare_ray(policies, task, seeds, workers=workers)
-        wall = time.perf_counter() - t0
-        same = all(dist[k].episodes == local[k].episodes for k in local)
-        rows.append(
-            {"backend": "ray", "workers": workers, "wall_s": round(wall, 2), "identical": same}
-        )
-    return rows
+    if rows and "learner_share" in rows[0]:
+        out["learner_share"] = round(statistics.median(r["learner_share"] for r in rows), 2)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the three measurements and print them (a table, or JSON with ``--json``)."""
+    """Measure, print a table (or JSON) with the ratios to SB3's figures."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_rllib")
-    parser.add_argument("--task", default="ellipse5_v1")
-    parser.add_argument("--iterations", type=int, default=4, help="timed RLlib iterations")
-    parser.add_argument("--episodes", type=int, default=256, help="evaluation seeds")
-    parser.add_argument("--num-cpus", type=int, default=2, help="CPUs of the embedded Ray")
+    parser.add_argument("--task", default="Star6-v2")
+    parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--json", action="store_true")
     ns = parser.parse_args(argv)
+    if ns.rounds < 1:
+        parser.error(f"--rounds must be >= 1, got {ns.rounds}")
     from formation_env.ray_backend import init_ray
 
-    t0 = time.perf_counter()
-    init_ray(num_cpus=ns.num_cpus)
-    ray_start_s = round(time.perf_counter() - t0, 1)
-    training = [
-        bench_rllib_training(ns.task, ns.iterations, runners, envs)
-        for runners, envs in ((0, 1), (1, 1), (1, 4))
-    ]
-    training.append(bench_sb3_training(ns.task, max(training[0]["robot_steps"], 327_680)))
-    stepping = [bench_env_stepping(ns.task, b) for b in (1, 4, 32)]
-    evaluation = bench_eval(ns.task, ns.episodes)
-    out = {
-        "task": ns.task,
-        "ray_start_s": ray_start_s,
-        "training": training,
-        "env_stepping": stepping,
-        "eval": evaluation,
+    init_ray(num_cpus=2)
+    with tempfile.TemporaryDirectory() as tmp:
+        contenders = sb3_contenders(ns.task, tmp) + rllib_contenders(ns.task)
+        try:
+            records = run_rounds(contenders, ns.rounds)
+        finally:
+            for c in contenders:
+                c.close()
+    table = {name: _summary(rows) for name, rows in records.items()}
+    base = {
+        "sample": table["SB3 sample"]["robot_steps_per_cpu_s"],
+        "iteration": table["SB3 iteration"]["robot_steps_per_cpu_s"],
     }
+    for name, row in table.items():
+        kind = "iteration" if name.endswith("iteration") else "sample"
+        row["vs_sb3"] = round(row["robot_steps_per_cpu_s"] / base[kind], 2)
     if ns.json:
-        print(json.dumps(out, indent=1))
-    else:
-        print(f"task {ns.task}, Ray start {ray_start_s} s")
-        for section in ("training", "env_stepping", "eval"):
-            print(section)
-            for row in out[section]:
-                print("  " + ", ".join(f"{k}={v}" for k, v in row.items()))
+        print(json.dumps({"task": ns.task, "results": table}, indent=1))
+        return 0
+    print(f"{ns.task}: robot-steps per CPU second, median over {ns.rounds} rounds [min, max]")
+    for name, row in table.items():
+        share = f", learner {row['learner_share']:.0%}" if "learner_share" in row else ""
+        print(
+            f"  {name:<26} {row['robot_steps_per_cpu_s']:>8,} [{row['min']:,}, {row['max']:,}]"
+            f"  {row['vs_sb3']:.2f}x SB3{share}"
+        )
     return 0
 
 

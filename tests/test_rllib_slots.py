@@ -251,3 +251,51 @@ def test_bad_layout_and_batch_are_refused():
         validate_args(Args(task="Star6-v2", train_batch_size=4000, minibatch_size=5000))
     with pytest.raises(ValueError, match="multiple of the 6 robots"):
         make_robot_slots_env({"task": "Star6-v2", "num_envs": 7})
+
+
+def test_batched_runner_gives_rllibs_own_episodes(local_ray):
+    """The batched env runner and RLlib's SingleAgentEnvRunner, on the same env seed and
+    torch seed, return the same episode chunks over three sample calls that cross two
+    episode ends: observations, actions, rewards, log-probs, distribution inputs, start
+    times, truncation flags, and chunk ids that continue where an episode continues."""
+    import torch
+    from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
+
+    from formation_env.training.rllib_env import register_rllib_envs
+    from formation_env.training.rllib_ppo import Args, build_config
+
+    register_rllib_envs()
+    args = Args(task="Star6-v2", num_env_runners=0, num_envs_per_runner=2, train_max_cycles=25)
+    runs = {}
+    for name, cls in (("rllib", SingleAgentEnvRunner), ("batched", None)):
+        config = build_config(args)
+        if cls is not None:
+            config = config.env_runners(env_runner_cls=cls)
+        algo = config.build_algo()
+        try:
+            chunks = []
+            for call in range(3):
+                torch.manual_seed(100 + call)
+                chunks.append(algo.env_runner.sample(num_timesteps=12 * 16, explore=True))
+            runs[name] = chunks
+        finally:
+            algo.stop()
+    for ours, theirs in zip(runs["batched"], runs["rllib"], strict=True):
+        key = lambda e: (e.t_started, e.get_observations(0).tobytes())  # noqa: E731
+        ours, theirs = sorted(ours, key=key), sorted(theirs, key=key)
+        assert len(ours) == len(theirs)
+        for a, b in zip(ours, theirs, strict=True):
+            assert (len(a), a.t_started, a.is_truncated, a.is_terminated) == (
+                len(b), b.t_started, b.is_truncated, b.is_terminated
+            )  # fmt: skip
+            np.testing.assert_array_equal(a.get_observations(), b.get_observations())
+            np.testing.assert_array_equal(a.get_actions(), b.get_actions())
+            np.testing.assert_array_equal(a.get_rewards(), b.get_rewards())
+            for col in ("action_logp", "action_dist_inputs"):
+                np.testing.assert_allclose(
+                    a.get_extra_model_outputs(col), b.get_extra_model_outputs(col), rtol=1e-6
+                )
+    # a chunk that continues an episode keeps its id: 16 steps per call, 25-step episodes
+    first, second = runs["batched"][0], runs["batched"][1]
+    continued = {e.id_ for e in first if not e.is_done} & {e.id_ for e in second}
+    assert len(continued) == 12  # every slot's episode runs on into the second call

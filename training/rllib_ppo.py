@@ -297,7 +297,10 @@ def build_config(args: Args) -> Any:
     )
     runners: dict[str, Any] = {}
     if slots:
+        from formation_env.training.rllib_runner import BatchedSlotEnvRunner
+
         runners["gym_env_vectorize_mode"] = "vector_entry_point"
+        runners["env_runner_cls"] = BatchedSlotEnvRunner
     else:
         config = config.multi_agent(policies={POLICY_ID}, policy_mapping_fn=_policy_mapping)
     model_config: dict[str, Any] = dataclasses.asdict(
