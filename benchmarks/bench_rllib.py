@@ -17,6 +17,10 @@ the table gives the median over rounds and the spread (min-max).
   and RLlib on the robot slots, and RLlib's learner share of its iteration (its
   ``learner_update_timer`` over the iteration's wall time).
 
+The ratio to SB3 is taken within each round (the two ran back to back) and its median and
+range over the rounds are reported. ``--runners 1 2 3 4`` measures instead whole iterations
+against the number of env runner processes (wall time, the one figure that must be).
+
 ``formation-env train`` records each run's wall time; time to 90 % success of the two
 recipes comes from their periodic evaluations (``docs/training.md``).
 """
@@ -32,7 +36,14 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["Contender", "sb3_contenders", "rllib_contenders", "run_rounds", "main"]
+__all__ = [
+    "Contender",
+    "sb3_contenders",
+    "rllib_contenders",
+    "run_rounds",
+    "runner_scaling",
+    "main",
+]
 
 
 @dataclasses.dataclass
@@ -141,6 +152,48 @@ def run_rounds(contenders: list[Contender], rounds: int) -> dict[str, list[dict[
     return records
 
 
+def runner_scaling(task: str, runners: list[int], iterations: int) -> list[dict[str, float]]:
+    """Wall-clock robot-steps/s of whole PPO iterations against the number of env runners.
+
+    Each runner is its own process stepping 32 swarms, so this is the one figure here in
+    wall time (process time of the driver would miss the runners' work). The batch grows
+    with the runners (each samples the recipe's 12,288 robot-steps per iteration).
+    """
+    import torch
+
+    from formation_env.training.rllib_env import register_rllib_envs
+    from formation_env.training.rllib_ppo import Args, build_config
+
+    torch.set_num_threads(1)
+    register_rllib_envs()
+    rows = []
+    for k in runners:
+        batch = Args().train_batch_size * k
+        args = Args(task=task, num_env_runners=k, train_batch_size=batch, total_timesteps=10**9)
+        algo = build_config(args).build_algo()
+        try:
+            algo.train()  # warm-up: runners start, first compiled calls
+            t0 = time.perf_counter()
+            sample = learn = 0.0
+            for _ in range(iterations):
+                result = algo.train()
+                timers = result.get("timers", {})
+                sample += float(timers.get("env_runner_sampling_timer", 0.0))
+                learn += float(timers.get("learner_update_timer", 0.0))
+            wall = time.perf_counter() - t0
+        finally:
+            algo.stop()
+        rows.append(
+            {
+                "env_runners": k,
+                "robot_steps_per_s": round(batch * iterations / wall),
+                "sampling_robot_steps_per_s": round(batch * iterations / max(sample, 1e-9)),
+                "learner_share": round(learn / wall, 2),
+            }
+        )
+    return rows
+
+
 def _summary(rows: list[dict[str, float]]) -> dict[str, float]:
     rates = [r["robot_steps"] / r["cpu_s"] for r in rows]
     walls = [r["robot_steps"] / r["wall_s"] for r in rows]
@@ -161,13 +214,32 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_rllib")
     parser.add_argument("--task", default="Star6-v2")
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument(
+        "--runners",
+        type=int,
+        nargs="*",
+        default=[],
+        help="also measure whole iterations with these numbers of env runners (wall time)",
+    )
+    parser.add_argument("--iterations", type=int, default=3, help="timed iterations per --runners")
     parser.add_argument("--json", action="store_true")
     ns = parser.parse_args(argv)
     if ns.rounds < 1:
         parser.error(f"--rounds must be >= 1, got {ns.rounds}")
+    if any(k < 1 for k in ns.runners) or ns.iterations < 1:
+        parser.error(f"--runners need values >= 1 and --iterations >= 1, got {ns.runners}")
     from formation_env.ray_backend import init_ray
 
-    init_ray(num_cpus=2)
+    init_ray(num_cpus=max([2, *ns.runners]) + 1)
+    if ns.runners:
+        rows = runner_scaling(ns.task, ns.runners, ns.iterations)
+        if ns.json:
+            print(json.dumps({"task": ns.task, "runner_scaling": rows}, indent=1))
+        else:
+            print(f"{ns.task}: whole iterations against env runners (wall time)")
+            for row in rows:
+                print("  " + ", ".join(f"{k}={v}" for k, v in row.items()))
+        return 0
     with tempfile.TemporaryDirectory() as tmp:
         contenders = sb3_contenders(ns.task, tmp) + rllib_contenders(ns.task)
         try:
@@ -176,13 +248,16 @@ def main(argv: list[str] | None = None) -> int:
             for c in contenders:
                 c.close()
     table = {name: _summary(rows) for name, rows in records.items()}
-    base = {
-        "sample": table["SB3 sample"]["robot_steps_per_cpu_s"],
-        "iteration": table["SB3 iteration"]["robot_steps_per_cpu_s"],
-    }
     for name, row in table.items():
-        kind = "iteration" if name.endswith("iteration") else "sample"
-        row["vs_sb3"] = round(row["robot_steps_per_cpu_s"] / base[kind], 2)
+        # the ratio within each round (the contenders ran back to back), then its median
+        peer = records["SB3 iteration" if name.endswith("iteration") else "SB3 sample"]
+        ratios = [
+            (r["robot_steps"] / r["cpu_s"]) / (p["robot_steps"] / p["cpu_s"])
+            for r, p in zip(records[name], peer, strict=True)
+        ]
+        row["vs_sb3"] = round(statistics.median(ratios), 2)
+        row["vs_sb3_min"] = round(min(ratios), 2)
+        row["vs_sb3_max"] = round(max(ratios), 2)
     if ns.json:
         print(json.dumps({"task": ns.task, "results": table}, indent=1))
         return 0
@@ -191,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
         share = f", learner {row['learner_share']:.0%}" if "learner_share" in row else ""
         print(
             f"  {name:<26} {row['robot_steps_per_cpu_s']:>8,} [{row['min']:,}, {row['max']:,}]"
-            f"  {row['vs_sb3']:.2f}x SB3{share}"
+            f"  {row['vs_sb3']:.2f}x SB3 [{row['vs_sb3_min']:.2f}, {row['vs_sb3_max']:.2f}]{share}"
         )
     return 0
 

@@ -242,6 +242,14 @@ def test_reward_scale_is_the_running_std_of_the_discounted_return():
     assert float(module.return_count) == 30.0
 
 
+def test_the_slots_module_id_is_rllibs_default():
+    from ray.rllib.core import DEFAULT_MODULE_ID
+
+    from formation_env.training.rllib_ppo import SLOTS_MODULE_ID
+
+    assert SLOTS_MODULE_ID == DEFAULT_MODULE_ID
+
+
 def test_bad_layout_and_batch_are_refused():
     from formation_env.training.rllib_ppo import Args, validate_args
 

@@ -47,6 +47,20 @@ MULTI_AGENT_ENV = "formation_env/MultiAgent"
 ROBOT_SLOTS_ENV = "formation_env/RobotSlots"
 
 
+def _one_thread_per_runner() -> None:
+    """One numba and one torch thread in the env runner that builds the env.
+
+    Why: a runner's env step (a few swarms in one fused call) and its policy forward (a few
+    hundred rows) are far below the sizes where threads pay, and on a shared machine idle
+    OpenMP workers spinning beside the other processes made sampling several times slower.
+    """
+    import numba
+    import torch
+
+    numba.set_num_threads(1)
+    torch.set_num_threads(1)
+
+
 def _task_kwargs(env_config: dict[str, Any]) -> dict[str, Any]:
     """The env keyword arguments of an ``env_config`` (task, pool seed, overrides)."""
     from formation_env.training.ppo import task_env_kwargs
@@ -68,14 +82,10 @@ def make_robot_slots_env(env_config: dict[str, Any]) -> Any:
     Raises:
         ValueError: an unknown task, or ``num_envs`` not a multiple of N.
     """
-    import numba
-
     from formation_env.config import TaskConfig
     from formation_env.training.robot_slots import RobotSlotVectorEnv, swarms_for_slots
 
-    # the swarms of one runner are one fused call far below the kernel's parallel size:
-    # idle OpenMP workers would only spin beside torch's inference
-    numba.set_num_threads(1)
+    _one_thread_per_runner()
     cfg = dict(env_config)
     slots = cfg.pop("num_envs", None)
     kwargs = _task_kwargs(cfg)
@@ -96,14 +106,11 @@ def make_multi_agent_env(env_config: dict[str, Any]) -> Any:
     Raises:
         ValueError: an unknown task.
     """
-    import numba
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
     import formation_env
 
-    # an env runner steps one swarm at a time, far below the kernel's parallel size, and
-    # idle OpenMP workers spinning beside torch's inference only take its CPU
-    numba.set_num_threads(1)
+    _one_thread_per_runner()
     return ParallelPettingZooEnv(formation_env.parallel_env(**_task_kwargs(env_config)))
 
 

@@ -1,31 +1,47 @@
 """RLlib PPO with one policy shared by every robot: the recipe for one machine or a cluster.
 
-Run it as ``formation-env train --backend rllib --task Ellipse5-v2 --timesteps 3000000``
+Run it as ``formation-env train --backend rllib --task Star6-v2 --timesteps 3000000``
 (the flags are :class:`Args`'s fields). The same task names as the SB3 recipe
 (:mod:`formation_env.training.ppo`); everything the run does is in this file: the arguments
-(:class:`Args`), the env (RLlib's ``ParallelPettingZooEnv`` over the package's PettingZoo
-ParallelEnv, registered by :mod:`formation_env.training.rllib_env`), the algorithm config
-(:func:`build_config`, the standard ``PPOConfig`` calls on RLlib's new API stack), the loop
-with its metrics, evaluations and checkpoints (:func:`train`).
+(:class:`Args`), the env (registered by :mod:`formation_env.training.rllib_env`), the
+algorithm config (:func:`build_config`, the standard ``PPOConfig`` calls on RLlib's new API
+stack), the loop with its metrics, evaluations and checkpoints (:func:`train`).
 
-Parameter sharing: every robot is an agent of the multi-agent env, and
-``multi_agent(policies={"shared"}, policy_mapping_fn=...)`` maps all of them to one RLModule,
-which therefore acts for all robots on their local observations and learns from all their
-rewards (the SB3 recipe's inductive bias, the RLlib way). The reward is the task's own env
-reward, the same the SB3 recipe trains on (on a v2 task, the reward that learns); only the
-SB3 recipe's fine distance features (an input layer of its policy) are not used here.
+Two layouts (``--env-layout``), one shared policy either way:
 
-Where it runs: by default ``ray.init()`` starts Ray embedded on this machine, nothing to set
-up; ``--address auto`` joins the cluster that ``ray start --head`` (and ``ray start
---address HEAD:6379`` on the other machines) started. ``--num-env-runners`` sets the
-sampling processes, ``--num-envs-per-runner`` the envs each of them steps.
+``slots`` (the default, the fast one)
+    B swarms × N robots as one Gymnasium ``VectorEnv`` of B·N single-robot slots
+    (:mod:`formation_env.training.robot_slots`), stepped by the batched core in one call,
+    for RLlib's single-agent env runners; every slot is a robot, so RLlib's one default
+    module acts for all robots on their local observations and learns from all their
+    rewards. The env runner class is :class:`~formation_env.training.rllib_runner.
+    BatchedSlotEnvRunner`, RLlib's own with a batched sampling loop.
+``multi_agent`` (the general one)
+    The package's PettingZoo ParallelEnv in RLlib's ``ParallelPettingZooEnv``, one agent
+    per robot, ``multi_agent(policies={"shared"}, policy_mapping_fn=...)`` mapping every
+    robot to one module. Use it for what slots cannot express (several policies, RLlib's
+    multi-agent connectors); it samples about 20x slower here.
+
+The PPO loss and the policy are the SB3 recipe's (:func:`build_config`): its reward (the
+task's own env reward; on a v2 task the reward that learns), its network, initialisation
+and log std, its observation normalisation and fine distance features (inside the RLModule,
+:mod:`formation_env.training.rllib_module`), its return-based reward scale (in the learner),
+its batch of 64 steps of 32 swarms, minibatch, epochs and annealed learning rate.
+
+Where it runs: by default Ray starts embedded on this machine, bound to the loopback
+address, nothing to set up; ``--address auto`` joins the cluster that ``ray start --head``
+(and ``ray start --address HEAD:6379`` on the other machines) started.
+``--num-env-runners`` sets the sampling processes (0: sample in the driver),
+``--num-envs-per-runner`` the swarms each of them steps, ``--env-runner-resource`` places
+them on the nodes that offer a custom resource.
 
 Step counts (``total_timesteps``, ``train_batch_size``) count robot steps, as in the SB3
-recipe: one env step of an N-robot swarm is N robot steps (RLlib's agent steps).
+recipe: one env step of an N-robot swarm is N robot steps (RLlib's env steps on the slots,
+its agent steps on the multi-agent route).
 
 Outputs in ``OUT/RUN_NAME/``: ``progress.csv`` (one row per iteration), ``eval.csv`` (the
 periodic evaluations on held-out seeds, through the package's evaluation harness, with its
-keys: :mod:`formation_env.baselines.evaluate`),
+keys: :mod:`formation_env.baselines.evaluate`, and the training wall time so far),
 TensorBoard logs under ``tb/``, the checkpoints ``checkpoints/last`` and ``final`` (RLlib
 checkpoint folders; ``formation-env evaluate --policy rllib:OUT/RUN_NAME/final``).
 """
@@ -51,6 +67,7 @@ __all__ = [
     "Args",
     "POLICY_ID",
     "ENV_LAYOUTS",
+    "SLOTS_MODULE_ID",
     "env_name",
     "module_id",
     "validate_args",
@@ -64,6 +81,8 @@ __all__ = [
 
 #: the one policy (RLModule) every robot is mapped to
 POLICY_ID = "shared"
+#: the id RLlib gives the one module of a single-agent run (its ``DEFAULT_MODULE_ID``)
+SLOTS_MODULE_ID = "default_policy"
 #: the two ways the recipe shows a task to RLlib (``--env-layout``)
 ENV_LAYOUTS = ("slots", "multi_agent")
 
@@ -132,11 +151,15 @@ class Args(PPOHyperparameters):
     """write TensorBoard scalars under the run directory"""
     progress_bar: bool = True
     """print one line per iteration"""
+    torch_threads: int = 1
+    """torch CPU threads of the learner in the driver (1: the small MLP gains nothing from
+    more on 2 cores, and idle OpenMP workers spinning beside the env runners cost 3-7x)"""
 
 
 # ---------------------------------------------------------------------------- checks
 _AT_LEAST_ONE = (
     "total_timesteps",
+    "torch_threads",
     "num_envs_per_runner",
     "train_batch_size",
     "minibatch_size",
@@ -255,11 +278,7 @@ def env_name(args: Args) -> str:
 def module_id(args: Args) -> str:
     """The id of the shared RLModule: RLlib's single-agent default on the robot slots,
     :data:`POLICY_ID` on the multi-agent route."""
-    if args.env_layout == "slots":
-        from ray.rllib.core import DEFAULT_MODULE_ID
-
-        return str(DEFAULT_MODULE_ID)
-    return POLICY_ID
+    return SLOTS_MODULE_ID if args.env_layout == "slots" else POLICY_ID
 
 
 def _policy_mapping(agent_id: Any, episode: Any = None, **kwargs: Any) -> str:
@@ -444,7 +463,10 @@ def train(args: Args) -> TrainResult:
     from formation_env.ray_backend import init_ray
     from formation_env.training.rllib_env import register_rllib_envs
 
+    import torch
+
     validate_args(args)
+    torch.set_num_threads(args.torch_threads)
     run_dir = run_directory(args)
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=1))
@@ -495,7 +517,12 @@ def train(args: Args) -> TrainResult:
                 )
             last = robot_steps >= args.total_timesteps
             if args.eval_every and (it % args.eval_every == 0 or last):
-                ev = {"iteration": it, "robot_steps": robot_steps, **_evaluate(algo, args)}
+                ev = {
+                    "iteration": it,
+                    "robot_steps": robot_steps,
+                    "train_wall_s": round(wall, 3),  # the iterations' wall, no evaluation
+                    **_evaluate(algo, args),
+                }
                 history.append(ev)
                 _append_csv(run_dir / "eval.csv", ev)
                 if writer is not None:
