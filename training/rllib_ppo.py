@@ -460,10 +460,10 @@ def _robot_return(result: dict[str, Any], args: Args) -> float:
 
 def train(args: Args) -> TrainResult:
     """Run (or resume) one RLlib PPO run; write metrics, evaluations and checkpoints."""
+    import torch
+
     from formation_env.ray_backend import init_ray
     from formation_env.training.rllib_env import register_rllib_envs
-
-    import torch
 
     validate_args(args)
     torch.set_num_threads(args.torch_threads)
