@@ -112,8 +112,9 @@ class Args(PPOHyperparameters):
     """'slots': the batched route, B*N single-robot slots of one vector env (one shared
     policy; fast); 'multi_agent': the PettingZoo ParallelEnv, one RLlib agent per robot
     (the general route; about 20x slower here)"""
-    num_env_runners: int = 1
-    """sampling processes (0: sample in the driver)"""
+    num_env_runners: int = 0
+    """sampling processes (0: sample in the driver, the fastest on one machine, where PPO
+    samples and learns in turn; more pay across cores and nodes)"""
     num_envs_per_runner: int = 32
     """envs (swarms) each env runner steps (with 'slots', in one fused call)"""
     env_runner_resource: str | None = None

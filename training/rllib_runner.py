@@ -25,7 +25,7 @@ fall back to RLlib's loop.
 from __future__ import annotations
 
 import uuid
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -33,7 +33,20 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 
-__all__ = ["BatchedSlotEnvRunner"]
+__all__ = ["Rollout", "BatchedSlotEnvRunner"]
+
+
+class Rollout(NamedTuple):
+    """One ``sample()`` call's arrays, step-major: ``T`` env steps of ``S`` slots."""
+
+    obs: np.ndarray  # (T, S, D) the observation each step acted on
+    actions: np.ndarray  # (T, S, A) sampled (unclipped: the env clips)
+    logp: np.ndarray  # (T, S) log-probability of the actions
+    dist_inputs: np.ndarray  # (T, S, K) the action distribution's inputs
+    rewards: np.ndarray  # (T, S) float32
+    terminated: np.ndarray  # (T, S) the step ended the slot's episode by termination
+    truncated: np.ndarray  # (T, S) ... by truncation
+    resetting: np.ndarray  # (T, S) the step was a NEXT_STEP reset step (no timestep)
 
 
 class BatchedSlotEnvRunner(SingleAgentEnvRunner):
@@ -41,6 +54,12 @@ class BatchedSlotEnvRunner(SingleAgentEnvRunner):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
+        mode = None if self.env is None else self.env.metadata.get("autoreset_mode")
+        if self.env is not None and getattr(mode, "value", mode) != "NextStep":
+            raise ValueError(
+                f"BatchedSlotEnvRunner needs a vector env with NEXT_STEP autoreset (as "
+                f"RLlib's own runner does), got autoreset_mode={mode!r}"
+            )
         self._batched_obs: np.ndarray | None = None  # (S, D) the slots' current observations
         self._slot_ids: list[str] = []  # the episode id each slot is in
         self._slot_t: np.ndarray = np.zeros(0, np.int64)  # steps already done in it
@@ -83,15 +102,7 @@ class BatchedSlotEnvRunner(SingleAgentEnvRunner):
             if explore
             else self.module.get_inference_action_dist_cls()
         )
-        obs_rows, act_rows, logp_rows, dist_rows, rew_rows, trunc_rows, reset_rows = (
-            [],
-            [],
-            [],
-            [],
-            [],
-            [],
-            [],
-        )
+        rows: dict[str, list[np.ndarray]] = {name: [] for name in Rollout._fields}
         ts = 0
         while ts < num_timesteps:
             obs = self._batched_obs
@@ -111,27 +122,24 @@ class BatchedSlotEnvRunner(SingleAgentEnvRunner):
             act = actions.numpy()
             resetting = self._slot_resetting
             next_obs, reward, terminated, truncated, _ = self.env.step(act)
-            obs_rows.append(obs)
-            act_rows.append(act)
-            logp_rows.append(logp.numpy())
-            dist_rows.append(inputs.numpy())
-            rew_rows.append(np.asarray(reward, np.float32))
-            done = np.asarray(terminated, bool) | np.asarray(truncated, bool)
-            trunc_rows.append(np.asarray(truncated, bool))
-            reset_rows.append(resetting)
+            terminated = np.asarray(terminated, bool)
+            truncated = np.asarray(truncated, bool)
+            for name, value in (
+                ("obs", obs),
+                ("actions", act),
+                ("logp", logp.numpy()),
+                ("dist_inputs", inputs.numpy()),
+                ("rewards", np.asarray(reward, np.float32)),
+                ("terminated", terminated),
+                ("truncated", truncated),
+                ("resetting", resetting),
+            ):
+                rows[name].append(value)
             ts += int(S - resetting.sum())
-            self._slot_resetting = done & ~resetting
+            self._slot_resetting = (terminated | truncated) & ~resetting
             self._batched_obs = np.asarray(next_obs, dtype=np.float32)
-            if np.asarray(terminated).any():
-                raise ValueError("the robot slots never terminate; got terminated=True")
         episodes, finished = self._cut_episodes(
-            np.stack(obs_rows),
-            np.stack(act_rows),
-            np.stack(logp_rows),
-            np.stack(dist_rows),
-            np.stack(rew_rows),
-            np.stack(trunc_rows),
-            np.stack(reset_rows),
+            Rollout(**{name: np.stack(values) for name, values in rows.items()})
         )
         self._done_episodes_for_metrics.extend(e for e in episodes if e.is_done)
         for e in episodes:
@@ -141,17 +149,10 @@ class BatchedSlotEnvRunner(SingleAgentEnvRunner):
         self._increase_sampled_metrics(ts, finished)
         return episodes
 
-    def _cut_episodes(
-        self,
-        obs: np.ndarray,  # (T, S, D) observation each step acted on
-        act: np.ndarray,  # (T, S, A)
-        logp: np.ndarray,  # (T, S)
-        dist: np.ndarray,  # (T, S, K)
-        reward: np.ndarray,  # (T, S)
-        truncated: np.ndarray,  # (T, S) the step ended the slot's episode
-        resetting: np.ndarray,  # (T, S) the step was a reset step (no timestep)
-    ) -> tuple[list[SingleAgentEpisode], int]:
-        """The ``(T, S)`` arrays as RLlib episode chunks: per slot, one chunk per segment."""
+    def _cut_episodes(self, rollout: Rollout) -> tuple[list[SingleAgentEpisode], int]:
+        """The rollout's arrays as RLlib episode chunks: per slot, one chunk per segment."""
+        obs, act, logp, dist, reward = rollout[:5]
+        terminated, truncated, resetting = rollout[5:]
         T, S = reward.shape
         episodes: list[SingleAgentEpisode] = []
         finished = 0
@@ -162,7 +163,8 @@ class BatchedSlotEnvRunner(SingleAgentEnvRunner):
             # into segments, and the reset observation it returns begins the next one
             for stop in np.nonzero(resetting[:, s])[0].tolist() + [T]:
                 if stop > start:
-                    done = bool(truncated[stop - 1, s])
+                    ended_by_term = bool(terminated[stop - 1, s])
+                    done = ended_by_term or bool(truncated[stop - 1, s])
                     # the observation after the segment's last step (the final one if it
                     # ended the episode: NEXT_STEP returns it, and resets on the next step)
                     nxt = last_obs[s] if stop == T else obs[stop, s]
@@ -177,8 +179,8 @@ class BatchedSlotEnvRunner(SingleAgentEnvRunner):
                                 Columns.ACTION_LOGP: list(logp[seg, s]),
                                 Columns.ACTION_DIST_INPUTS: list(dist[seg, s]),
                             },
-                            terminated=False,
-                            truncated=done,
+                            terminated=ended_by_term,
+                            truncated=done and not ended_by_term,
                             t_started=int(self._slot_t[s]),
                             len_lookback_buffer=0,
                             observation_space=self.env.single_observation_space,

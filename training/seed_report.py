@@ -175,7 +175,9 @@ def read_curve(run: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     arrays, under the harness's keys (:mod:`formation_env.baselines.evaluate`).
 
     Why the renaming: the files of older runs called the final link error
-    ``spacing_error``, which the harness's keys give to the mean after formation.
+    ``spacing_error``, which the harness's keys give to the mean after formation. The RLlib
+    recipe's file counts ``robot_steps`` and ``train_wall_s`` (the iterations' wall time,
+    no evaluation); they are also given as ``timesteps`` and ``wall_s``.
     """
     path = Path(run)
     if path.is_dir():
@@ -187,6 +189,10 @@ def read_curve(run: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     cols = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
     if "mean_reward" in cols and "mean_return" not in cols:  # an older run's file
         cols = {LEGACY_EVAL_COLUMNS.get(k, k): v for k, v in cols.items()}
+    if "robot_steps" in cols and "timesteps" not in cols:  # the RLlib recipe's file
+        cols["timesteps"] = cols["robot_steps"]
+        if "train_wall_s" in cols:
+            cols["wall_s"] = cols["train_wall_s"]
     return cols
 
 
@@ -195,10 +201,12 @@ def plot_curves(
     path: str | os.PathLike[str],
     title: str,
     reference: Mapping[str, float] | None = None,
+    wall_label: str = "wall-clock (s, learn + periodic eval)",
 ) -> None:
     """Success and final spacing error of the periodic evaluation across seeds (success:
     mean ± 1 std; the error: geometric mean ×/÷ geometric std, on a log axis), against
-    robot-steps and against wall-clock time (one line per variant)."""
+    robot-steps and against wall-clock time (one line per variant; ``wall_label`` says
+    which wall time the curves' ``wall_s`` is)."""
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), constrained_layout=True)
@@ -223,7 +231,7 @@ def plot_curves(
                 (line,) = ax.plot(grid, m, label=f"{label} ({len(runs)} seeds)")
                 ax.fill_between(grid, low, high, alpha=0.2, color=line.get_color())
     for row, ykey in enumerate(("success_rate", "final_spacing_error")):
-        for col, xlabel in enumerate(("robot-steps", "wall-clock (s, learn + periodic eval)")):
+        for col, xlabel in enumerate(("robot-steps", wall_label)):
             ax = axes[row, col]
             ax.set_xlabel(xlabel)
             ax.set_ylabel(
