@@ -11,6 +11,8 @@ import pytest
 pytestmark = pytest.mark.ray
 ray = pytest.importorskip("ray")
 
+from ray_checks import same_results  # noqa: E402
+
 from formation_env.baselines.distributed import compare_ray  # noqa: E402
 from formation_env.baselines.evaluate import compare  # noqa: E402
 from formation_env.ray_backend import init_ray, split_evenly  # noqa: E402
@@ -21,19 +23,6 @@ def local_ray():
     init_ray(num_cpus=2)
     yield
     ray.shutdown()
-
-
-def _same(a, b) -> None:
-    assert list(a) == list(b)
-    for label in a:
-        ra, rb = a[label], b[label]
-        assert ra.seeds == rb.seeds
-        assert ra.episodes == rb.episodes  # plain Python floats: == is bit equality
-        np.testing.assert_equal(ra.summary, rb.summary)  # NaN (nothing formed) equals NaN
-        assert ra.backend == rb.backend
-        for key in ra.traces:
-            np.testing.assert_array_equal(ra.traces[key], rb.traces[key])
-        np.testing.assert_array_equal(ra.trajectory, rb.trajectory)
 
 
 def test_split_evenly_keeps_order_and_balances():
@@ -51,7 +40,7 @@ def test_ray_evaluation_equals_local(local_ray, backend):
     opts = {"max_cycles": 40, "backend": backend}
     local = compare(policies, "ellipse5_v1", seeds, **opts)
     distributed = compare_ray(policies, "ellipse5_v1", seeds, workers=2, **opts)
-    _same(local, distributed)
+    same_results(local, distributed)
     assert all(r.extra["ray_tasks"] == 2 for r in distributed.values())
 
 
