@@ -30,11 +30,22 @@ from formation_env.ray_backend import init_ray, ray_map, split_evenly
 __all__ = ["compare_ray", "merge_results"]
 
 
+#: key of ``EvaluationResult.extra`` that names the Ray node a chunk ran on (removed on merge)
+_NODE_KEY = "ray_node"
+
+
 def _chunk(
     seeds: list[int], *, policies: list[Any], task: Any, options: dict[str, Any]
 ) -> dict[str, EvaluationResult]:
-    """One Ray task: every policy on these seeds (module level, so Ray imports it)."""
-    return compare(policies, task, seeds, **options)
+    """One Ray task: every policy on these seeds (module level, so Ray imports it); each
+    result records the node it ran on, so that the driver can say how far the work spread."""
+    from formation_env.ray_backend import import_ray
+
+    node = import_ray().get_runtime_context().get_node_id()
+    out = compare(policies, task, seeds, **options)
+    for res in out.values():
+        res.extra[_NODE_KEY] = node
+    return out
 
 
 def merge_results(parts: Sequence[EvaluationResult], confidence: float = 0.95) -> EvaluationResult:
@@ -94,7 +105,9 @@ def compare_ray(
             inside each task), ``label``, ``task_label``, ``confidence`` of ``evaluate``.
 
     Returns:
-        ``{label: result}`` in the order given, equal to the local ``compare``'s.
+        ``{label: result}`` in the order given, equal to the local ``compare``'s; each
+        result's ``extra`` says how many Ray tasks (``ray_tasks``) ran on how many nodes
+        (``ray_nodes``).
 
     Raises:
         ValueError: no policy, bad seeds or workers, or what ``evaluate`` refuses.
@@ -114,8 +127,10 @@ def compare_ray(
     confidence = options.get("confidence", 0.95)
     out: dict[str, EvaluationResult] = {}
     for label in parts[0]:
+        nodes = {p[label].extra.pop(_NODE_KEY, None) for p in parts}
         merged = merge_results([p[label] for p in parts], confidence)
         merged.wall_time = time.perf_counter() - t0
         merged.extra["ray_tasks"] = len(chunks)
+        merged.extra["ray_nodes"] = len(nodes - {None})
         out[label] = merged
     return out

@@ -42,6 +42,7 @@ def test_ray_evaluation_equals_local(local_ray, backend):
     distributed = compare_ray(policies, "ellipse5_v1", seeds, workers=2, **opts)
     same_results(local, distributed)
     assert all(r.extra["ray_tasks"] == 2 for r in distributed.values())
+    assert all(r.extra["ray_nodes"] == 1 for r in distributed.values())  # one machine
 
 
 def test_ray_basin_equals_local(local_ray):
