@@ -19,7 +19,7 @@ from formation_env.cli.commands._io import (
     resolve_out,
 )
 
-__all__ = ["add_parser", "run", "memory_estimate"]
+__all__ = ["add_parser", "run", "memory_estimate", "ray_size_note"]
 
 #: bytes per start and per time step that the batched simulation records (poses 3,
 #: references 2, commands 2 float64, and two boolean flags)
@@ -125,6 +125,20 @@ def _validate(args: argparse.Namespace) -> None:
     import_ray()  # missing extra: one line naming it, before any work
 
 
+def ray_size_note(starts: int, t_max: float, joined: bool) -> str | None:
+    """The note for a ``--backend ray`` study too small for Ray to pay (None: large enough).
+
+    The work is start-steps: starts x the steps of ``t_max`` (the study may stop earlier,
+    when every start has arrived; :mod:`formation_env.ray_breakeven` has the break-even).
+    """
+    from formation_env.dynamics import DEFAULT_DT
+    from formation_env.ray_breakeven import ray_note
+
+    steps = int(round(t_max / DEFAULT_DT))
+    described = f"{starts:,} starts x {steps:,} steps"
+    return ray_note("basin", starts * steps, described, joined=joined)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the study; print a line (or JSON); 0 on success, 2 on bad input."""
     import numpy as np
@@ -141,6 +155,10 @@ def run(args: argparse.Namespace) -> int:
     options = {"t_max": args.t_max, "tol": args.tol, "seed": args.seed}
     if getattr(args, "backend", "local") == "ray":
         from formation_env.baselines.basin_ray import basin_study_ray
+
+        note = ray_size_note(args.starts, args.t_max, joined=args.address is not None)
+        if note:
+            print(note, file=sys.stderr)
 
         result = basin_study_ray(
             shape, args.law, args.starts, rng, workers=args.workers, address=args.address, **options

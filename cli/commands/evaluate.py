@@ -52,6 +52,7 @@ __all__ = [
     "MAIN_TASKS",
     "MAIN_EPISODES",
     "MAIN_TARGETS",
+    "ray_size_note",
 ]
 
 
@@ -320,6 +321,29 @@ def _check_ray_options(args: argparse.Namespace) -> None:
     import_ray()  # missing extra: one line naming it, before any rollout
 
 
+def ray_size_note(
+    plan: list[tuple[str, dict[str, Any], list[str]]], episodes: int, joined: bool
+) -> str | None:
+    """The note for a ``--backend ray`` run too small for Ray to pay (None: large enough).
+
+    The work is episode-steps, summed over the tasks: policies x seeds x the task's steps
+    (:mod:`formation_env.ray_breakeven` has the measured break-even).
+    """
+    from formation_env.config import TaskConfig
+    from formation_env.ray_breakeven import ray_note
+
+    steps = [TaskConfig.from_kwargs(**kwargs).max_cycles for _, kwargs, _ in plan]
+    policies = [len(specs) for _, _, specs in plan]
+    work = sum(p * episodes * s for p, s in zip(policies, steps))
+    if len(set(steps)) == 1 and len(set(policies)) == 1:
+        parts = [f"{policies[0]} policies"] if policies[0] > 1 else []
+        parts += [f"{len(plan)} tasks"] if len(plan) > 1 else []
+        described = " x ".join([*parts, f"{episodes:,} seeds", f"{steps[0]:,} steps"])
+    else:
+        described = f"{episodes:,} seeds of {sum(policies)} policy-task runs"
+    return ray_note("evaluate", work, described, joined=joined)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the evaluation; 0 on success, 2 on bad options (one line on stderr)."""
     specs, tasks, episodes, out, docs = _plan(args)
@@ -351,6 +375,10 @@ def run(args: argparse.Namespace) -> int:
         for label, kwargs in tasks
     ]
     runs = sum(len(task_specs) for _, _, task_specs in plan)
+    if args.backend == "ray":
+        note = ray_size_note(plan, episodes, joined=args.address is not None)
+        if note:
+            print(note, file=sys.stderr)
     overall = progress_bar(
         total=runs + (1 if args.main or args.reproduce else 0), desc="evaluate", unit="run"
     )
