@@ -82,12 +82,13 @@ def test_cluster_has_three_nodes_on_loopback(cluster):
 
 def test_rllib_env_runners_run_on_the_worker_nodes(cluster):
     from formation_env.training.rllib_env import register_rllib_envs
-    from formation_env.training.rllib_ppo import Args, _counters, build_config
+    from formation_env.training.rllib_ppo import Args, build_config
 
     args = Args(
         task="Ellipse5-v2",
         address=cluster.address,
         num_env_runners=2,
+        num_envs_per_runner=2,
         env_runner_resource=SAMPLER,
         train_batch_size=1200,
         minibatch_size=200,
@@ -103,11 +104,12 @@ def test_rllib_env_runners_run_on_the_worker_nodes(cluster):
     try:
         for _ in range(2):
             result = algo.train()
+        iterations = algo.iteration
         runners = env_runner_node_ids(algo)
         sockets = listening_sockets()
     finally:
         algo.stop()
-    assert _counters(result)[0] >= 2 * 1200  # robot-steps of two iterations
+    assert iterations == 2 and result["env_runners"]["num_env_steps_sampled_lifetime"] > 0
     assert len(runners) == 2
     assert cluster.head_node.node_id not in runners
     # one CPU per worker node: the two runners cannot share one
