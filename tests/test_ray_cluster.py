@@ -12,8 +12,9 @@ machines. On it:
 - every node advertises 127.0.0.1 and every socket of the cluster listens on it.
 
 The cluster keeps its files in a temporary folder of its own (``RAY_TMPDIR``), so that its
-``ray_current_cluster`` file cannot redirect another Ray on the same machine, and runs
-without token authentication, like the embedded Ray (nothing written to the home folder).
+``ray_current_cluster`` file cannot redirect another Ray on the same machine, and runs with
+Ray's token authentication, Ray's default (the driver joins with the token, as on a real
+cluster).
 
 Runs in the rllib extra's environment: ``python -m pytest -m ray``.
 """
@@ -53,7 +54,7 @@ def cluster():
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("RAY_TMPDIR", tmp)
         head = {"num_cpus": 1, "node_ip_address": LOOPBACK, "include_dashboard": False}
-        c = Cluster(initialize_head=True, head_node_args=head, enable_token_auth=False)
+        c = Cluster(initialize_head=True, head_node_args=head)
         try:
             for _ in range(2):
                 c.add_node(num_cpus=1, resources={SAMPLER: 2}, node_ip_address=LOOPBACK)
