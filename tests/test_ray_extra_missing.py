@@ -62,3 +62,25 @@ def test_train_rllib_without_ray_names_the_extra(capsys, tmp_path):
 def test_rllib_policy_without_ray_names_the_extra(capsys, tmp_path):
     argv = ["evaluate", "--policy", f"rllib:{tmp_path}", "--episodes", "1", "--out", str(tmp_path)]
     assert 'pip install -e ".[rllib]"' in _one_line_error(capsys, argv)
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--env-layout", "grouped"], "--env-layout must be one of ['slots', 'multi_agent']"),
+        (["--torch-threads", "0"], "--torch-threads must be an integer >= 1, got 0"),
+        (["--num-envs-per-runner", "0"], "--num-envs-per-runner must be an integer >= 1"),
+        (
+            ["--train-batch-size", "1000", "--minibatch-size", "2000"],
+            "--minibatch-size (2000) must not exceed --train-batch-size (1000)",
+        ),
+    ],
+)
+def test_bad_rllib_recipe_flags_are_one_line(capsys, tmp_path, flags, message):
+    """Refused before Ray starts (with or without Ray installed), before any folder."""
+    err = _one_line_error(
+        capsys,
+        ["train", "--backend", "rllib", "--task", "Star6-v2", *flags, "--out", str(tmp_path)],
+    )
+    assert message in err
+    assert not any(tmp_path.iterdir())
