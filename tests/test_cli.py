@@ -393,8 +393,11 @@ def test_interrupted_checkpoint_save_keeps_the_previous_file(tmp_path):
 
 
 _SLOW_WRITE = r"""
-import sys, time
+import signal, sys, time
 from pathlib import Path
+# Ctrl-C raises KeyboardInterrupt here even where the test runs with SIGINT ignored (a
+# background job of a non-interactive shell starts so, and Python then keeps it ignored)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 import formation_env.baselines.report as report
 real = report.write_csv
 marker = Path(sys.argv[1])
