@@ -151,6 +151,9 @@ METRICS: tuple[str, ...] = (
     "mean_return",
     "spacing_cv",
 )
+#: metrics of a task with a safety filter only: the share of robot-steps whose command it
+#: changed, and the mean change over those steps (m/s of the projection point)
+SAFETY_METRICS: tuple[str, ...] = ("safety_intervention_rate", "safety_correction")
 #: the keys of a summary without its intervals, in the order of a periodic evaluation's
 #: ``eval.csv`` row (:func:`summary_means`)
 SUMMARY_KEYS: tuple[str, ...] = ("n_episodes", "success_rate", "n_formed", *METRICS)
@@ -194,6 +197,10 @@ class Rollout:
             computed it.
         gap_error: ``(B, T + 1, N)`` link errors along the curve (tasks with a spacing),
             else ``None``.
+        safety_active: ``(B, T, N)`` whether the safety filter changed each command (a
+            task with ``safety_filter``; ``actions`` are then the filtered ones), else
+            ``None``.
+        safety_correction: ``(B, T, N)`` by how much (m/s), else ``None``.
     """
 
     seeds: list[int]
@@ -205,6 +212,8 @@ class Rollout:
     shapes: list[Any]
     formed: NDArray[np.bool_]
     gap_error: NDArray[np.float64] | None = None
+    safety_active: NDArray[np.bool_] | None = None
+    safety_correction: NDArray[np.float64] | None = None
 
 
 @dataclass
@@ -324,6 +333,14 @@ def episode_metrics(
         "spacing_cv": spacing,
         "steps": np.full(B, T1 - 1),
     }
+    if rollout.safety_active is not None:
+        hits = rollout.safety_active.reshape(B, -1)
+        size = rollout.safety_correction.reshape(B, -1)
+        count = hits.sum(axis=1)
+        out["safety_intervention_rate"] = hits.mean(axis=1)
+        out["safety_correction"] = np.where(
+            count > 0, (size * hits).sum(axis=1) / np.maximum(count, 1), np.nan
+        )
     traces = {"mean_distance": dist.mean(axis=-1), "saturated_spring_error": se}
     if rollout.gap_error is not None:
         traces["spacing_error"] = rollout.gap_error.mean(axis=-1)
@@ -383,7 +400,8 @@ def summarize(episodes: Sequence[Mapping[str, Any]], confidence: float = 0.95) -
         "success_rate_ci_high": hi,
         "n_formed": float(sum(bool(e["formed"]) for e in episodes)),
     }
-    for key in METRICS:
+    present = tuple(k for k in SAFETY_METRICS if k in episodes[0])
+    for key in (*METRICS, *present):
         vals = [np.nan if e[key] is None else float(e[key]) for e in episodes]
         m, lo, hi, _ = mx.mean_ci(vals, confidence)
         if key in _RANGES:  # a t interval can leave a bounded metric's range
@@ -416,6 +434,9 @@ def _rollout_env(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rollo
     rewards = np.zeros((E, T, N))
     formed = np.zeros((E, T + 1), dtype=bool)
     gaps = np.zeros((E, T + 1, N)) if config.spacing is not None else None
+    filtered = config.safety_filter is not None
+    safety = np.zeros((E, T, N), dtype=bool) if filtered else None
+    correction = np.zeros((E, T, N)) if filtered else None
     shapes = []
     for e, seed in enumerate(seeds):
         obs, _ = env.reset(seed=int(seed))
@@ -431,7 +452,14 @@ def _rollout_env(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rollo
         while env.agents:
             act = policy.act(obs)
             obs, rew, _, _, _ = env.step(act)
-            actions[e, t] = np.clip(np.array([act[k] for k in keys], dtype=np.float64), -1.0, 1.0)
+            if filtered:  # the commands the robots moved with
+                actions[e, t] = np.clip(core.safety_action[0], -1.0, 1.0)
+                safety[e, t] = core.safety_active[0]
+                correction[e, t] = core.safety_correction[0]
+            else:
+                actions[e, t] = np.clip(
+                    np.array([act[k] for k in keys], dtype=np.float64), -1.0, 1.0
+                )
             rewards[e, t] = [rew[k] for k in keys]
             poses[e, t + 1] = core.pose[0]
             dist[e, t + 1] = core.curve_dist[0]
@@ -441,7 +469,9 @@ def _rollout_env(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rollo
             t += 1
         bar.update(1)
     times = np.arange(T + 1) * config.dt
-    return Rollout(list(seeds), times, poses, dist, actions, rewards, shapes, formed, gaps)
+    return Rollout(
+        list(seeds), times, poses, dist, actions, rewards, shapes, formed, gaps, safety, correction
+    )
 
 
 def _rollout_batch(policy: Any, env: Any, seeds: Sequence[int], bar: Any) -> Rollout:
@@ -480,6 +510,8 @@ def rollout_batch(
         rewards = np.zeros((T, B, N))
         formed = np.zeros((T + 1, B), dtype=bool)
         gaps = np.zeros((T + 1, B, N))
+        safety = np.zeros((T, B, N), dtype=bool)
+        correction = np.zeros((T, B, N))
         poses[0], dist[0] = core.pose, core.curve_dist
         formed[0], gaps[0] = core.formed_run > 0, core.gap_error
         obs = core.obs
@@ -488,6 +520,9 @@ def rollout_batch(
             arr = actions_from_batch(a.reshape(B, 2 * N), B, N)  # the env's validation
             res = core.step(arr)
             obs = res.obs
+            if config.safety_filter is not None:  # the commands the robots moved with
+                arr = core.safety_action
+                safety[t], correction[t] = core.safety_active, core.safety_correction
             actions[t] = np.clip(arr, -1.0, 1.0)
             rewards[t] = res.reward
             poses[t + 1], dist[t + 1] = core.pose, core.curve_dist
@@ -495,17 +530,19 @@ def rollout_batch(
         if bar is not None:
             bar.update(B)
         shapes = [core.shapes[b] for b in range(B)]
-        parts.append((poses, dist, actions, rewards, formed, gaps, shapes))
+        parts.append((poses, dist, actions, rewards, formed, gaps, safety, correction, shapes))
     cat = [
         np.ascontiguousarray(np.concatenate([p[i] for p in parts], axis=1).swapaxes(0, 1))
-        for i in range(6)
+        for i in range(8)
     ]  # batch-first, C order (reductions then sum in the same order as the env backend)
-    shapes = [s for p in parts for s in p[6]]
+    shapes = [s for p in parts for s in p[8]]
     times = np.arange(T + 1) * config.dt
     gap_error = cat[5] if config.spacing is not None else None
+    filtered = config.safety_filter is not None
     return Rollout(
-        [int(s) for s in seeds], times, cat[0], cat[1], cat[2], cat[3], shapes, cat[4], gap_error
-    )
+        [int(s) for s in seeds], times, cat[0], cat[1], cat[2], cat[3], shapes, cat[4], gap_error,
+        cat[6] if filtered else None, cat[7] if filtered else None,
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------- public API

@@ -61,6 +61,12 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("spacing_cv", "spacing CV", "{:.2f}"),
 )
 
+#: the columns a task with a safety filter adds to every table (:func:`format_table`)
+SAFETY_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("safety_intervention_rate", "filter active", "{:.3f}"),
+    ("safety_correction", "filter correction (m/s)", "{:.3f}"),
+)
+
 _BY_KEY = {key: (key, header, fmt) for key, header, fmt in COLUMNS}
 #: the summary table: what ``evaluate`` prints, the top of the results page and the
 #: README's table (all three come from :func:`summary_table`; the files hold every column
@@ -114,8 +120,14 @@ def format_table(
         markdown: a markdown table instead of aligned text.
         ci: append ``[low, high]`` to every mean (True), to none (False) or to the
             columns named.
-        columns: ``(summary key, header, format)`` of each column.
+        columns: ``(summary key, header, format)`` of each column; where a result ran
+            with a safety filter, :data:`SAFETY_COLUMNS` follow (``—`` for the others).
     """
+    filtered = any(
+        "safety_intervention_rate" in res.summary for by in results.values() for res in by.values()
+    )
+    if filtered:
+        columns = (*columns, *SAFETY_COLUMNS)
     header = table_header(columns)
     rows = []
     for task, by_policy in results.items():

@@ -36,7 +36,10 @@ GRID = [
     {"n_robots": 6, "dynamics": "unicycle", "shape": "star", "spacing": "even"},
     {"n_robots": 6, "dynamics": "point", "shape": "heart", "spacing": "fixed"},
     {"n_robots": 24, "dynamics": "unicycle", "shape": "star", "spacing": "even"},
-]
+    {"n_robots": 6, "dynamics": "unicycle", "shape": "star", "spacing": "even",
+     "safety_filter": "barrier"},
+    {"n_robots": 50, "dynamics": "point", "shape": "blob", "safety_filter": "barrier"},
+]  # fmt: skip
 
 #: the infos besides the reward terms
 INFO_EXTRA = ("distance_to_curve", "spring_error", "in_formation", "formed", "formed_seconds",
@@ -44,7 +47,8 @@ INFO_EXTRA = ("distance_to_curve", "spring_error", "in_formation", "formed", "fo
 
 
 def _ids(k: dict) -> str:
-    return f"N{k['n_robots']}-{k['dynamics']}-{k['shape']}-{k.get('spacing', 'v0')}"
+    safety = f"-{k['safety_filter']}" if "safety_filter" in k else ""
+    return f"N{k['n_robots']}-{k['dynamics']}-{k['shape']}-{k.get('spacing', 'v0')}{safety}"
 
 
 def _random_actions(env: FormationParallelEnv, rng: np.random.Generator) -> dict:

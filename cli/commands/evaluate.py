@@ -135,6 +135,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dynamics", choices=("unicycle", "point"), help="override the robot model")
     p.add_argument("--max-cycles", type=int, metavar="T", help="override the episode length")
     p.add_argument(
+        "--safety-filter",
+        choices=("barrier",),
+        help="pass every action through the barrier safety filter (formation_env.safety); "
+        "the table gains the filter's intervention rate",
+    )
+    p.add_argument(
         "--episodes",
         type=int,
         default=None,
@@ -257,6 +263,7 @@ def _plan(
                 ("--n-robots", args.n_robots),
                 ("--dynamics", args.dynamics),
                 ("--max-cycles", args.max_cycles),
+                ("--safety-filter", args.safety_filter),
             )
             if v is not None
         ]
@@ -292,6 +299,7 @@ def _plan(
         "n_robots": args.n_robots,
         "dynamics": args.dynamics,
         "max_cycles": args.max_cycles,
+        "safety_filter": args.safety_filter,
     }
     _check_distinct("--policy", specs, [policy_label(s) for s in specs])
     tasks = [resolve_task(name, **overrides) for name in task_names]

@@ -54,6 +54,8 @@ from formation_env.core.layout import OBS_INDEX, obs_bounds, obs_dim
 from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
 from formation_env.neighbors import Neighbors, two_nearest
+from formation_env.safety.barrier import barrier_filter
+from formation_env.safety.params import barrier_params
 from formation_env.task.schedule import FramedShape, FramePose, identity_pose
 from formation_env.task.spacing import desired_gap, gap_error, ring
 from formation_env.task.success import (
@@ -382,6 +384,8 @@ class FormationCore:
         self._weight_array = np.array([self._weights[k] for k in rewards.TERM_NAMES])
         self._exists = metrics.neighbor_exists(N)  # (2,)
         self._unicycle = config.dynamics == "unicycle"
+        #: the safety filter's constants (``safety_filter="barrier"``), or None
+        self._safety = barrier_params(config) if config.safety_filter is not None else None
         # state
         self.pose = np.zeros((B, N, 3))
         self.control = np.zeros((B, N, 2))
@@ -414,6 +418,12 @@ class FormationCore:
         self.min_pair = np.full(B, np.inf)
         self.formed_run = np.zeros(B, dtype=np.int64)
         self.reward = np.zeros((B, N))
+        #: the safety filter's last step, per robot: whether it changed the command, and
+        #: by how much (m/s of the projection point; all False / 0 without a filter)
+        self.safety_active = np.zeros((B, N), dtype=bool)
+        self.safety_correction = np.zeros((B, N))
+        #: the actions the last step moved with: the filter's output (with a filter)
+        self.safety_action = np.zeros((B, N, 2))
         self.fast = bool(fast)
         self._fused_key: tuple[Any, Any] | None = None
         self._fused_static: Any = None  # a core.fast.FusedStatic once the fused step runs
@@ -538,6 +548,8 @@ class FormationCore:
             self._shared = all(s is first for s in self.shapes)
         self.control[idx] = 0.0
         self._last_action[idx] = 0.0
+        self.safety_active[idx] = False
+        self.safety_correction[idx] = 0.0
         self.t[idx] = 0
         self.latched[idx] = False
         self.phase[idx] = 0.0
@@ -571,6 +583,11 @@ class FormationCore:
         if self._dynamic:  # the target at the step's end; a switch unlatches
             switched = self._update_frame(self.t + 1)
             self.latched = self.latched & ~switched[:, None]
+        if self._safety is not None:  # both step paths move the filtered command
+            filtered = barrier_filter(self.pose, action, self._safety)
+            action = self.safety_action = filtered.action
+            self.safety_active = filtered.active
+            self.safety_correction = filtered.correction
         if self.step_path == "fused":
             return self._step_fast(action)
         cfg = self.config

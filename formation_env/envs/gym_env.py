@@ -33,6 +33,8 @@ from formation_env.task.task_config import TaskConfig
 
 __all__ = ["FormationEnv", "swarm_infos"]
 
+#: per-robot infos of a safety filter, ``(N,)`` arrays in the single env
+_SAFETY_KEYS = ("safety_active", "safety_correction")
 _FORMATION_KEYS = ("formed", "formed_seconds", "success", "min_pair_distance", "spacing_error")
 
 
@@ -43,14 +45,16 @@ def swarm_infos(core: FormationCore) -> dict[str, NDArray]:
     robots), ``fraction_in_formation``, ``in_formation`` (all robots), ``reward_terms``
     (term -> mean over robots), and the formation infos of
     :meth:`~formation_env.core.FormationCore.formation_infos` (``formed``,
-    ``formed_seconds``, ``success``, ``min_pair_distance``, ``spacing_error``).
+    ``formed_seconds``, ``success``, ``min_pair_distance``, ``spacing_error``). With a
+    safety filter, also per robot ``(B, N)``: ``safety_active`` (the filter changed the
+    robot's command this step) and ``safety_correction`` (by how much, m/s).
     """
     means, all_in = core.swarm_means()
     K = len(TERM_NAMES)
     terms = {k: means[:, j] for j, k in enumerate(TERM_NAMES)}
     for k in core.term_names[K:]:
         terms[k] = core.terms[k].mean(axis=-1)
-    return {
+    out = {
         "distance_to_curve": means[:, K],
         "spring_error": means[:, K + 1],
         "fraction_in_formation": means[:, K + 2],
@@ -58,6 +62,10 @@ def swarm_infos(core: FormationCore) -> dict[str, NDArray]:
         "reward_terms": terms,
         **core.formation_infos(),
     }
+    if core.config.safety_filter is not None:
+        out["safety_active"] = core.safety_active.copy()
+        out["safety_correction"] = core.safety_correction.copy()
+    return out
 
 
 class FormationEnv(gym.Env):
@@ -163,6 +171,7 @@ class FormationEnv(gym.Env):
             "in_formation": bool(s["in_formation"][0]),
             "reward_terms": {k: float(v[0]) for k, v in s["reward_terms"].items()},
             **{k: v[0].item() for k, v in s.items() if k in _FORMATION_KEYS},
+            **{k: s[k][0].copy() for k in _SAFETY_KEYS if k in s},
         }
 
     def render(self) -> NDArray[np.uint8] | None:  # type: ignore[override]

@@ -127,7 +127,10 @@ class FormationParallelEnv(ParallelEnv):
     The analytic controller keeps its own target (`ControllerParams.switch_distance`,
     `omega`, eq. (26)).
 
-    Robots are not physical obstacles to each other.
+    Robots are not physical obstacles to each other. With `safety_filter="barrier"`
+    every action passes through a decentralised barrier-certificate filter first
+    (`formation_env.safety`): no pair comes closer than `safety_distance`, and robots
+    stay inside the arena.
 
     ## Infos
 
@@ -142,6 +145,8 @@ class FormationParallelEnv(ParallelEnv):
     | `spring_error` | float | mean \\|d − d_des\\| over sensed neighbours, 0 if none |
     | `in_formation` | bool | with a `spacing`: the robot's share of the success test (on the curve within the criterion's tolerance, its link within the gap tolerance); v0: on the curve within `curve_tolerance` and every existing neighbour sensed within `spring_tolerance` of d_des |
     | `gap_error` | float | tasks with a spacing: the link error along the curve |
+    | `safety_active` | bool | with `safety_filter="barrier"`: the filter changed this robot's command this step |
+    | `safety_correction` | float | with the filter: by how much, ‖u − u_nom‖ in m/s of the projection point (`formation_env.safety`) |
     | `formed` | bool | the swarm passes the success criterion's test now (`formation_env.task.success`) |
     | `formed_seconds` | float | for how long it has |
     | `success` | bool | whether the episode would succeed if it ended now |
@@ -343,11 +348,17 @@ class FormationParallelEnv(ParallelEnv):
         columns.append(core.in_formation()[0].tolist())
         if self._config.spacing is not None:
             columns.append(core.gap_error[0].tolist())
+        safety = self._config.safety_filter is not None
+        if safety:
+            columns.append(core.safety_active[0].tolist())
+            columns.append(core.safety_correction[0].tolist())
         swarm = core.formation_info(0)  # swarm-level: the same for every agent
         if self._info_names is None:  # the keys, in this order, are the same every step
             per_robot = ["distance_to_curve", "spring_error", "in_formation"]
             if self._config.spacing is not None:
                 per_robot.append("gap_error")
+            if safety:
+                per_robot += ["safety_active", "safety_correction"]
             terms = tuple(info_key(k) for k in core.term_names)
             self._info_names = (*terms, *per_robot, *swarm)
         names = self._info_names

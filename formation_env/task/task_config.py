@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from formation_env.limits import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
+from formation_env.safety.params import DEFAULT_SAFETY_GAIN, check_safety_settings
 from formation_env.task.schedule import FormationSchedule, step_times
 from formation_env.task.spacing import SPACINGS, check_spacing_fits
 from formation_env.task.success import CHAIN_TOLERANCE, MIN_PAIR_DISTANCE
@@ -420,6 +421,15 @@ class TaskConfig:
             it replaces ``shape`` (a ``shape`` other than the default or the schedule's
             first shape is refused: it would be ignored) and needs a ``spacing`` (a
             formation task).
+        safety_filter: ``"barrier"`` passes every action through the decentralised
+            barrier-certificate filter of :mod:`formation_env.safety` before the dynamics
+            (no pair comes closer than ``safety_distance``; robots stay in the arena), or
+            ``None`` (default) for none. Infos then report ``safety_active`` and
+            ``safety_correction`` per robot.
+        safety_distance: the filter's smallest centre distance; ``None`` = two robot radii
+            (bodies touching). Below ``d_des``.
+        safety_gain: the filter's barrier rate γ ∈ (0, 1]: the share of a pair's slack one
+            step may consume (default 0.5).
 
     A formation task (``spacing`` set) is refused where it can never succeed: more robots
     evenly spread than the perimeter leaves room for, or a chain longer than the curve
@@ -444,6 +454,9 @@ class TaskConfig:
     spawn: SpawnRegion = field(default_factory=SpawnRegion)
     rewards: RewardWeights | Mapping[str, float] | None = None
     schedule: FormationSchedule | None = None
+    safety_filter: str | None = None
+    safety_distance: float | None = None
+    safety_gain: float = DEFAULT_SAFETY_GAIN
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -527,6 +540,11 @@ class TaskConfig:
                 f"2·robot_radius ({2 * self.limits.radius}) must not exceed d_des ({self.d_des}): "
                 "robots at the desired spacing would overlap (paper, section 5)"
             )
+        if self.safety_filter is None and self.safety_distance is not None:
+            raise ValueError(
+                f"safety_distance ({self.safety_distance!r}) needs safety_filter='barrier'"
+            )
+        check_safety_settings(self)
         a = self.arena_half_size
         sp = self.spawn
         if min(sp.low) < -a or max(sp.high) > a:
@@ -798,4 +816,7 @@ ENV_KWARGS: tuple[str, ...] = (
     "rewards",
     "reward_weights",
     "schedule",
+    "safety_filter",
+    "safety_distance",
+    "safety_gain",
 )
