@@ -18,7 +18,7 @@ from formation_env.safety.barrier import (
     ROUND_OFF_MARGIN,
     solve_halfplane_qp,
 )
-from formation_env.safety.params import BarrierParams
+from formation_env.safety.barrier_params import BarrierParams
 
 D = 0.05
 DT = 0.05

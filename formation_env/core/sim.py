@@ -55,7 +55,7 @@ from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
 from formation_env.neighbors import Neighbors, two_nearest
 from formation_env.safety.barrier import barrier_filter
-from formation_env.safety.params import barrier_params
+from formation_env.safety.barrier_params import barrier_params
 from formation_env.task.schedule import FramedShape, FramePose, identity_pose
 from formation_env.task.spacing import desired_gap, gap_error, ring
 from formation_env.task.success import (

@@ -3,14 +3,14 @@
 ``safety_filter="barrier"`` (a task config keyword, so every environment API takes it)
 passes every action through :func:`barrier_filter` before the dynamics; see
 :mod:`formation_env.safety.barrier` for the formulation and its guarantee. The settings
-live in :mod:`formation_env.safety.params`, which imports no compiled code.
+live in :mod:`formation_env.safety.barrier_params`, which imports no compiled code.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from formation_env.safety.params import (
+from formation_env.safety.barrier_params import (
     DEFAULT_SAFETY_GAIN,
     SAFETY_FILTERS,
     BarrierParams,

@@ -1,7 +1,8 @@
 """A decentralised barrier-certificate safety filter, compiled, for any swarm size.
 
 Every robot filters its own command from what it senses, the poses of the robots within
-its interaction radius (:func:`~formation_env.safety.params.interaction_radius`), in two
+its interaction radius
+(:func:`~formation_env.safety.barrier_params.interaction_radius`), in two
 stages:
 
 1. **Steering** (the Robotarium's formulation, solved per robot). A unicycle's point
@@ -60,7 +61,7 @@ from formation_env._jit import njit_variant
 from formation_env._parallel_guard import parallel_section
 from formation_env.dynamics import clip_unicycle, scale_point_velocity, unicycle_update
 from formation_env.neighbor_search import CELL_LIST_MIN_N, _build_cells
-from formation_env.safety.params import BarrierParams
+from formation_env.safety.barrier_params import BarrierParams
 
 __all__ = [
     "FilterResult",
@@ -442,7 +443,7 @@ def barrier_filter(pose: ArrayLike, action: ArrayLike, params: BarrierParams) ->
         pose: ``(B, N, 3)`` the current poses (x, y, θ), before the step.
         action: ``(B, N, 2)`` the nominal normalised actions (clipped to [−1, 1] as the
             dynamics clip them).
-        params: :class:`~formation_env.safety.params.BarrierParams`.
+        params: :class:`~formation_env.safety.barrier_params.BarrierParams`.
 
     Returns:
         A :class:`FilterResult`: the actions to step with, and which robots were changed,

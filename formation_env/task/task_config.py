@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from formation_env.limits import DEFAULT_DT, DEFAULT_V_MAX, DEFAULT_W_MAX
-from formation_env.safety.params import DEFAULT_SAFETY_GAIN, check_safety_settings
+from formation_env.safety.barrier_params import DEFAULT_SAFETY_GAIN, check_safety_settings
 from formation_env.task.schedule import FormationSchedule, step_times
 from formation_env.task.spacing import SPACINGS, check_spacing_fits
 from formation_env.task.success import CHAIN_TOLERANCE, MIN_PAIR_DISTANCE
