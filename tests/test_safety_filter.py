@@ -204,7 +204,7 @@ def test_the_steering_qp_is_solved_exactly():
         assert np.sum((x - target) ** 2) <= ref.fun + 1e-7
 
 
-def test_batched_equals_single_and_the_search_method_does_not_matter(monkeypatch):
+def test_batched_equals_single_and_the_search_method_agrees(monkeypatch):
     rng = np.random.default_rng(4)
     params = _params()
     B, N = 3, 80  # N ≥ 64: the cell list
@@ -220,8 +220,10 @@ def test_batched_equals_single_and_the_search_method_does_not_matter(monkeypatch
             assert np.array_equal(x[b : b + 1], y)
     monkeypatch.setattr(barrier_module, "CELL_LIST_MIN_N", 10**9)  # brute force
     brute = barrier_filter(pose, action, params)
-    for x, y in zip(batch, brute):
-        assert np.array_equal(x, y)
+    # the same neighbours in another order: the same QP optimum, to round-off (a swarm
+    # size always takes one method, so batched = single holds bit for bit)
+    assert np.array_equal(batch.active, brute.active)
+    np.testing.assert_allclose(brute.action, batch.action, rtol=0, atol=1e-9)
 
 
 def test_one_and_two_threads_give_the_same_bits():

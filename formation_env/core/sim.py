@@ -584,7 +584,7 @@ class FormationCore:
             switched = self._update_frame(self.t + 1)
             self.latched = self.latched & ~switched[:, None]
         if self._safety is not None:  # both step paths move the filtered command
-            filtered = barrier_filter(self.pose, action, self._safety)
+            filtered = barrier_filter(self.pose, action, self._safety, validate=False)
             action = self.safety_action = filtered.action
             self.safety_active = filtered.active
             self.safety_correction = filtered.correction

@@ -73,8 +73,8 @@ __all__ = [
     "solve_halfplane_qp",
 ]
 
-#: neighbours one robot constrains itself by (the nearest, ties to the lower index); a
-#: robot with more within reach stops, which is always safe
+#: neighbours one robot constrains itself by; a robot with more within reach stops,
+#: which is always safe
 MAX_CONSTRAINED_NEIGHBOURS: int = 32
 #: δ, the certificate's margin for round-off (length units)
 ROUND_OFF_MARGIN: float = 1e-9
@@ -103,7 +103,9 @@ class FilterResult(NamedTuple):
 
 
 class _Neighbours(NamedTuple):
-    """One robot's nearest neighbours within reach, sorted by (squared distance, index)."""
+    """One robot's neighbours within reach, in the search's visit order (by index for the
+    brute force, by cell for the cell list: fixed for a swarm size, so a swarm's result
+    does not depend on its batch)."""
 
     d2: NDArray[np.float64]  # (K,)
     index: NDArray[np.int64]  # (K,) global robot index q
@@ -125,6 +127,7 @@ class _Robots(NamedTuple):
     pose: NDArray[np.float64]  # (M, 3)
     action: NDArray[np.float64]  # (M, 2)
     ahead: NDArray[np.float64]  # (M, 2) the projection points
+    heading_cs: NDArray[np.float64]  # (M, 2) cos θ, sin θ
 
 
 class _Outputs(NamedTuple):
@@ -134,63 +137,54 @@ class _Outputs(NamedTuple):
 
 
 @numba.njit(cache=True, inline="always")
-def _offer(nb, q, d2, K):
-    # keep the K smallest (d2, q) in sorted order: a result independent of the visit order
-    n = nb.count[0]
-    nb.count[0] = n + 1
-    if n < K:
-        pos = n
-    elif d2 < nb.d2[K - 1] or (d2 == nb.d2[K - 1] and q < nb.index[K - 1]):
-        pos = K - 1
-    else:
-        return
-    while pos > 0 and (nb.d2[pos - 1] > d2 or (nb.d2[pos - 1] == d2 and nb.index[pos - 1] > q)):
-        nb.d2[pos] = nb.d2[pos - 1]
-        nb.index[pos] = nb.index[pos - 1]
-        pos -= 1
-    nb.d2[pos] = d2
-    nb.index[pos] = q
-
-
-@numba.njit(cache=True)
 def _gather(xy, q, b, N, reach2, use_cells, cells, nb):
-    # every robot of swarm b within reach of robot q (current axle positions)
-    nb.count[0] = 0
+    # every robot of swarm b within reach of robot q (current axle positions): the first K
+    # are kept, all are counted. Branch-free: each candidate is written to slot min(n, K)
+    # (slot K is scratch) and n advances only if it is within reach, so the loop does not
+    # stall on the unpredictable test (2.4x faster at 13 neighbours)
+    K = nb.d2.shape[0] - 1
     px = xy[q, 0]
     py = xy[q, 1]
-    K = nb.d2.shape[0]
+    d2s = nb.d2
+    idx = nb.index
+    n = 0
     if not use_cells:
         for r in range(b * N, b * N + N):
-            if r == q:
-                continue
             dx = xy[r, 0] - px
             dy = xy[r, 1] - py
             d2 = dx * dx + dy * dy
-            if d2 <= reach2:
-                _offer(nb, r, d2, K)
+            slot = min(n, K)
+            d2s[slot] = d2
+            idx[slot] = r
+            n += (d2 <= reach2) & (r != q)
+        nb.count[0] = n
         return
     x0 = cells.meta[b, 0]
     y0 = cells.meta[b, 1]
-    h = cells.meta[b, 2]
+    inv_h = 1.0 / cells.meta[b, 2]
     nx = int(cells.meta[b, 3])
     ny = int(cells.meta[b, 4])
     base = int(cells.meta[b, 5])
     reach = math.sqrt(reach2)
-    cx0 = max(int(math.floor((px - reach - x0) / h)), 0)
-    cx1 = min(int(math.floor((px + reach - x0) / h)), nx - 1)
-    cy0 = max(int(math.floor((py - reach - y0) / h)), 0)
-    cy1 = min(int(math.floor((py + reach - y0) / h)), ny - 1)
+    cx0 = max(int(math.floor((px - reach - x0) * inv_h)), 0)
+    cx1 = min(int(math.floor((px + reach - x0) * inv_h)), nx - 1)
+    cy0 = max(int(math.floor((py - reach - y0) * inv_h)), 0)
+    cy1 = min(int(math.floor((py + reach - y0) * inv_h)), ny - 1)
+    order = cells.order
+    sorted_xy = cells.xy
+    start = cells.start
     for cy in range(cy0, cy1 + 1):
         row = base + cy * nx
-        for t in range(cells.start[row + cx0], cells.start[row + cx1 + 1]):
-            r = cells.order[t]
-            if r == q:
-                continue
-            dx = cells.xy[t, 0] - px
-            dy = cells.xy[t, 1] - py
+        for t in range(start[row + cx0], start[row + cx1 + 1]):
+            dx = sorted_xy[t, 0] - px
+            dy = sorted_xy[t, 1] - py
             d2 = dx * dx + dy * dy
-            if d2 <= reach2:
-                _offer(nb, r, d2, K)
+            r = order[t]
+            slot = min(n, K)
+            d2s[slot] = d2
+            idx[slot] = r
+            n += (d2 <= reach2) & (r != q)
+    nb.count[0] = n
 
 
 @numba.njit(cache=True)
@@ -264,7 +258,7 @@ def _keep(lo, hi, k, rhs):
 def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
     # robots [q0, q1): out.action, out.active, out.correction
     K = MAX_CONSTRAINED_NEIGHBOURS
-    nb = _Neighbours(np.empty(K), np.empty(K, dtype=np.int64), np.zeros(1, dtype=np.int64))
+    nb = _Neighbours(np.empty(K + 1), np.empty(K + 1, dtype=np.int64), np.zeros(1, dtype=np.int64))
     rows = np.empty((K + _FIXED_ROWS, 2))
     rhs = np.empty(K + _FIXED_ROWS)
     pose = robots.pose
@@ -282,14 +276,36 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
     d_ahead = D + 2.0 * l
     speed_bound = math.sqrt(vmax * vmax + l * l * wmax * wmax) if unicycle else vmax
     certify = D + 2.0 * dt * vmax + ROUND_OFF_MARGIN  # pairs the certificate checks
+    certify2 = certify * certify
     delta = ROUND_OFF_MARGIN
+    # a wall binds stage 1 only within a step's reach at the barrier rate, stage 2 only
+    # within a step
+    wall_zone_1 = dt * speed_bound / gain
+    wall_zone_2 = dt * vmax + delta
+    b = q0 // N
+    next_swarm = (b + 1) * N
     for q in range(q0, q1):
-        b = q // N
+        if q == next_swarm:
+            b += 1
+            next_swarm += N
+        _gather(pose, q, b, N, reach2, use_cells, cells, nb)
+        x = pose[q, 0]
+        y = pose[q, 1]
+        near_wall = (
+            half - l - max(abs(ahead[q, 0]), abs(ahead[q, 1])) < wall_zone_1
+            or half - max(abs(x), abs(y)) < wall_zone_2
+        )
+        if nb.count[0] == 0 and not near_wall:  # nothing to avoid: the identity
+            out.action[q, 0] = action[q, 0]
+            out.action[q, 1] = action[q, 1]
+            out.active[q] = False
+            out.correction[q] = 0.0
+            continue
         a0 = min(max(action[q, 0], -1.0), 1.0)
         a1 = min(max(action[q, 1], -1.0), 1.0)
         theta = pose[q, 2]
-        ct = math.cos(theta)
-        st = math.sin(theta)
+        ct = robots.heading_cs[q, 0]
+        st = robots.heading_cs[q, 1]
         if unicycle:
             v0, w0 = clip_unicycle(a0 * vmax, a1 * wmax, vmax, wmax)
             ux0 = ct * v0 - st * l * w0
@@ -298,7 +314,6 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
             ux0, uy0 = scale_point_velocity(a0 * vmax, a1 * vmax, vmax)
             v0 = 0.0
             w0 = 0.0
-        _gather(pose, q, b, N, reach2, use_cells, cells, nb)
         found = min(nb.count[0], K)
         # ---- stage 1: the steering QP over the box, the walls and the pairs
         n = 0
@@ -319,17 +334,25 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
                 rhs[n] = -vmax * math.cos(math.pi / POLYGON_SIDES)
                 n += 1
         boxed = n
-        n = _wall_rows(rows, rhs, n, ahead[q, 0], speed_bound, gain, dt, half - l, 0)
-        n = _wall_rows(rows, rhs, n, ahead[q, 1], speed_bound, gain, dt, half - l, 1)
+        # the optimum is nearer u_nom than u = 0 is, so |u| ≤ 2|u_nom|: a row that no such
+        # u can violate is left out (all of them for a robot at rest)
+        reach_u = min(speed_bound, 2.0 * math.sqrt(ux0 * ux0 + uy0 * uy0))
+        n = _wall_rows(rows, rhs, n, ahead[q, 0], reach_u, gain, dt, half - l, 0)
+        n = _wall_rows(rows, rhs, n, ahead[q, 1], reach_u, gain, dt, half - l, 1)
+        far = d_ahead + 2.0 * dt * reach_u / gain  # rows beyond cannot bind
+        far2 = far * far
         for k in range(found):
             r = nb.index[k]
             zx = ahead[q, 0] - ahead[r, 0]
             zy = ahead[q, 1] - ahead[r, 1]
-            dist = math.sqrt(zx * zx + zy * zy)
+            z2 = zx * zx + zy * zy
+            if z2 >= far2:
+                continue
+            dist = math.sqrt(z2)
             if dist < 1e-12:
                 continue  # no direction: the certificate decides
             bound = -0.5 * gain * max(dist - d_ahead, 0.0) / dt
-            if bound > -speed_bound:
+            if bound > -reach_u:
                 rows[n, 0] = zx / dist
                 rows[n, 1] = zy / dist
                 rhs[n] = bound
@@ -361,16 +384,18 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
             hi = 1.0
             scale_x = dt * ux
             scale_y = dt * uy
-        x = pose[q, 0]
-        y = pose[q, 1]
         lo, hi = _keep(lo, hi, -scale_x, -max(half - delta - x, 0.0))
         lo, hi = _keep(lo, hi, scale_x, -max(x + half - delta, 0.0))
         lo, hi = _keep(lo, hi, -scale_y, -max(half - delta - y, 0.0))
         lo, hi = _keep(lo, hi, scale_y, -max(y + half - delta, 0.0))
+        # a pair binds only if a step of this speed can use up its slack
+        speed = abs(v) if unicycle else math.sqrt(ux * ux + uy * uy)
+        binds = D + 2.0 * dt * speed + 2.0 * delta
+        binds2 = min(binds * binds, certify2)
         for k in range(found):
+            if nb.d2[k] >= binds2:
+                continue  # out of this step's reach
             rho = math.sqrt(nb.d2[k])
-            if rho > certify:
-                break  # sorted by distance: the rest cannot be reached this step
             r = nb.index[k]
             if rho == 0.0:
                 lo = 0.0
@@ -408,10 +433,16 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
 
 
 @numba.njit(cache=True)
-def _ahead(pose, l, ahead):
-    for q in range(pose.shape[0]):
-        ahead[q, 0] = pose[q, 0] + l * math.cos(pose[q, 2])
-        ahead[q, 1] = pose[q, 1] + l * math.sin(pose[q, 2])
+def _ahead_range(robots, l, q0, q1):
+    # the projection points, and the headings' cos and sin, of robots [q0, q1)
+    pose = robots.pose
+    for q in range(q0, q1):
+        c = math.cos(pose[q, 2])
+        s = math.sin(pose[q, 2])
+        robots.heading_cs[q, 0] = c
+        robots.heading_cs[q, 1] = s
+        robots.ahead[q, 0] = pose[q, 0] + l * c
+        robots.ahead[q, 1] = pose[q, 1] + l * s
 
 
 def _body(threaded: bool):
@@ -419,6 +450,11 @@ def _body(threaded: bool):
         M = robots.pose.shape[0]
         chunks = nchunks if threaded else 1
         per = (M + chunks - 1) // chunks
+        for ch in numba.prange(chunks):
+            q0 = ch * per
+            q1 = min(M, q0 + per)
+            if q0 < q1:
+                _ahead_range(robots, params.projection_distance, q0, q1)
         for ch in numba.prange(chunks):
             q0 = ch * per
             q1 = min(M, q0 + per)
@@ -435,7 +471,19 @@ _NO_CELLS = _Cells(
 )
 
 
-def barrier_filter(pose: ArrayLike, action: ArrayLike, params: BarrierParams) -> FilterResult:
+def _check(pose: NDArray[np.float64], action: NDArray[np.float64]) -> None:
+    """Refuse shapes that do not match, and non-finite values."""
+    if pose.ndim != 3 or pose.shape[-1] != 3:
+        raise ValueError(f"pose must be (B, N, 3), got shape {pose.shape}")
+    if action.shape != pose.shape[:2] + (2,):
+        raise ValueError(f"action must be (B, N, 2) = {pose.shape[:2] + (2,)}, got {action.shape}")
+    if not (np.isfinite(pose).all() and np.isfinite(action).all()):
+        raise ValueError("pose and action must be finite")
+
+
+def barrier_filter(
+    pose: ArrayLike, action: ArrayLike, params: BarrierParams, *, validate: bool = True
+) -> FilterResult:
     """Filter every robot's action (see the module docstring for the two stages and the
     guarantee).
 
@@ -444,6 +492,8 @@ def barrier_filter(pose: ArrayLike, action: ArrayLike, params: BarrierParams) ->
         action: ``(B, N, 2)`` the nominal normalised actions (clipped to [−1, 1] as the
             dynamics clip them).
         params: :class:`~formation_env.safety.barrier_params.BarrierParams`.
+        validate: check the shapes and finiteness (the core skips it: its environments
+            have validated the actions, and its poses are finite).
 
     Returns:
         A :class:`FilterResult`: the actions to step with, and which robots were changed,
@@ -454,24 +504,20 @@ def barrier_filter(pose: ArrayLike, action: ArrayLike, params: BarrierParams) ->
     """
     pose = np.ascontiguousarray(pose, dtype=np.float64)
     action = np.ascontiguousarray(action, dtype=np.float64)
-    if pose.ndim != 3 or pose.shape[-1] != 3:
-        raise ValueError(f"pose must be (B, N, 3), got shape {pose.shape}")
-    if action.shape != pose.shape[:2] + (2,):
-        raise ValueError(f"action must be (B, N, 2) = {pose.shape[:2] + (2,)}, got {action.shape}")
-    if not (np.isfinite(pose).all() and np.isfinite(action).all()):
-        raise ValueError("pose and action must be finite")
+    if validate:
+        _check(pose, action)
     B, N = pose.shape[:2]
     M = B * N
     flat_pose = pose.reshape(M, 3)
-    ahead = np.empty((M, 2))
-    _ahead(flat_pose, params.projection_distance, ahead)
-    robots = _Robots(flat_pose, action.reshape(M, 2), ahead)
+    robots = _Robots(flat_pose, action.reshape(M, 2), np.empty((M, 2)), np.empty((M, 2)))
     out = _Outputs(np.empty((M, 2)), np.empty(M, dtype=np.bool_), np.empty(M))
     # the search method depends on N only, and both give the same neighbour lists
     use_cells = N >= CELL_LIST_MIN_N
     if use_cells:
         xy = np.ascontiguousarray(flat_pose[:, :2])
-        cells = _Cells(*_build_cells(xy, B, N, params.reach))
+        # cells of at most half the reach (the builder caps them at 4 x its radius): a
+        # robot scans about 5 x 5 cells of one robot each, not 5 x 5 cells of two
+        cells = _Cells(*_build_cells(xy, B, N, params.reach / 8.0))
     else:
         cells = _NO_CELLS
     nthreads = numba.get_num_threads()

@@ -57,13 +57,17 @@ class BarrierParams(NamedTuple):
 def interaction_radius(
     safety_distance: float, projection_distance: float, dt: float, v_max: float, w_max: float
 ) -> float:
-    """The distance within which two robots can constrain each other in one step.
+    """The distance within which a robot considers the others.
 
     A robot's projection point moves at most ``dt·(v_max + l·w_max)`` in a step, and sits
     ``l`` from its axle, so two robots whose axles are farther apart than
-    ``D + 2l + 2·dt·(v_max + l·w_max)`` satisfy every constraint of both stages whatever
-    they do. A robot must sense everyone within this radius: the task config refuses a
-    filter whose radius exceeds the sensing radius.
+    ``D + 2l + 2·dt·(v_max + l·w_max)`` cannot bring their points ahead (nor, a fortiori,
+    their axles, which need ``D + 2·dt·v_max``) into contact within one step. The
+    certificate's guarantee needs exactly the robots within ``D + 2·dt·v_max``; the
+    steering stage uses the pairs within this radius (beyond it a pair's barrier could
+    bind only at a rate γ < 1, weakly, and is left to later steps). A robot must sense
+    everyone within it: the task config refuses a filter whose radius exceeds the
+    sensing radius.
     """
     l = projection_distance
     return safety_distance + 2.0 * l + 2.0 * dt * (v_max + l * w_max)
