@@ -83,7 +83,7 @@ def test_head_on_pairs_stop_at_the_safety_distance(dynamics):
     else:
         toward = np.stack([np.cos(pose[..., 2]), np.sin(pose[..., 2])], axis=-1)
     _, worst, active = _run_and_check(pose, lambda k, p: toward, params, 60)
-    # they do get close, not closer (a unicycle's steering keeps its point ahead at D + 2l)
+    # they do get close, not closer (a unicycle's axle stays up to 2l behind its point ahead)
     assert D - 10 * ROUND_OFF_MARGIN <= worst < D + 2 * params.projection_distance + 0.03
     assert active > 0.3
 

@@ -13,7 +13,12 @@ stages:
    for every neighbour j, its half of the discrete-time pairwise barrier (the
    responsibility split of Wang, Ames & Egerstedt)::
 
-       n̂_ij · u_i · dt ≥ −γ/2 · max(‖p_i − p_j‖ − D_p, 0),     D_p = D + 2l.
+       n̂_ij · u_i · dt ≥ −γ/2 · max(‖p_i − p_j‖ − D, 0).
+
+   (The points ahead are kept D apart, not ``D + 2l``, which would keep the axles D
+   apart by itself: robots in a chain at ``d_des = 2D`` then sat on that boundary, and
+   the reference lost a quarter of its Star6-v2 episodes at N = 48. Stage 2 keeps the
+   axles apart.)
 
    The QP is two-dimensional, so it is solved *exactly* by the incremental
    (Seidel-type) algorithm: constraints are added one at a time, and when the current
@@ -273,7 +278,7 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
     half = params.arena_half_size
     reach2 = params.reach * params.reach
     unicycle = params.unicycle
-    d_ahead = D + 2.0 * l
+    d_ahead = D  # the points ahead: the certificate keeps the axles D apart
     speed_bound = math.sqrt(vmax * vmax + l * l * wmax * wmax) if unicycle else vmax
     certify = D + 2.0 * dt * vmax + ROUND_OFF_MARGIN  # pairs the certificate checks
     certify2 = certify * certify
