@@ -38,7 +38,15 @@ import numpy as np
 
 from benchmarks.bench_envs import _large_kwargs, _ours_vector
 
-__all__ = ["cost_in_step", "crossing", "run_benchmark", "format_table", "main"]
+__all__ = [
+    "closest_pair_traces",
+    "cost_in_step",
+    "crossing",
+    "format_table",
+    "main",
+    "plot_closest_pair",
+    "run_benchmark",
+]
 
 #: the Robotarium's numbers (rps/robotarium_abc.py): time step, speed, wheel geometry
 RPS_DT = 0.033
@@ -203,6 +211,55 @@ def crossing(n: int, steps: int, which: str) -> dict[str, Any]:
     }
 
 
+def closest_pair_traces(n_robots: int = 48, steps: int = 400, seed: int = 0) -> dict[str, Any]:
+    """The closest pair over time under random actions, filter off and on: the same swarm
+    (Star6-v2 with n_robots in a 2 × 2 m spawn box), the same seed and actions."""
+    import formation_env
+
+    traces: dict[str, Any] = {}
+    for safety in (None, "barrier"):
+        env = formation_env.parallel_env(
+            task="Star6-v2", n_robots=n_robots, spawn_low=(-1.0, -1.0), spawn_high=(1.0, 1.0),
+            max_cycles=steps, safety_filter=safety,
+        )  # fmt: skip
+        env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        closest = []
+        while env.agents:
+            act = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+            env.step(act)
+            closest.append(_closest(env.core.pose[0]))
+        traces["barrier" if safety else "off"] = closest
+    traces["dt"] = 0.05
+    traces["safety_distance"] = 0.05
+    return traces
+
+
+def plot_closest_pair(traces: dict[str, Any], path: str) -> None:
+    """The figure of :func:`closest_pair_traces` (matplotlib, written atomically)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from formation_env._atomic import atomic_path
+
+    t = np.arange(1, len(traces["off"]) + 1) * traces["dt"]
+    fig, ax = plt.subplots(figsize=(6.4, 3.2))
+    ax.plot(t, traces["off"], label="no filter", color="C3")
+    ax.plot(t, traces["barrier"], label='safety_filter="barrier"', color="C0")
+    ax.axhline(traces["safety_distance"], color="k", ls="--", lw=0.8, label="safety distance")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("closest pair (m)")
+    ax.set_yscale("log")
+    ax.set_title("48 unicycles, random actions: the closest pair of robots")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+
+
 def _have_rps() -> bool:
     try:
         import cvxopt  # noqa: F401
@@ -266,7 +323,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer rounds and steps")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument("--skip-rps", action="store_true", help="without the Robotarium QP")
+    parser.add_argument("--plot", metavar="PNG", help="only write the closest-pair figure here")
     args = parser.parse_args(argv)
+    if args.plot:
+        plot_closest_pair(closest_pair_traces(), args.plot)
+        print(f"wrote {args.plot}")
+        return 0
     res = run_benchmark(quick=args.quick, skip_rps=args.skip_rps)
     print(json.dumps(res, indent=2) if args.json else format_table(res))
     return 0

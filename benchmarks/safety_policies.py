@@ -78,8 +78,11 @@ def policy_rows(episodes: int) -> list[dict[str, Any]]:
                 row = {"task": label, "policy": policy.split("/")[-1], "filter": safety}
                 row.update(_summary_row(res))
                 rows.append(row)
-                print(f"{label:18} {row['policy']:16} {safety or '-':8} "
-                      f"success {row['success']:.2f} closest {row['closest_pair']}", flush=True)  # fmt: skip
+                print(
+                    f"{label:18} {row['policy']:16} {safety or '-':8} "
+                    f"success {row['success']:.2f} closest {row['closest_pair']}",
+                    flush=True,
+                )
     return rows
 
 
@@ -121,10 +124,9 @@ def _fmt(x: Any, spec: str) -> str:
 
 def tables(res: dict[str, Any]) -> str:
     """The two markdown tables."""
-    lines = [
-        "| task | policy | filter | success | time to formation (s) | closest pair | filter active |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
+    head = ("task", "policy", "filter", "success", "time to formation (s)", "closest pair",
+            "filter active")  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for r in res["policies"]:
         success = f"{r['success']:.2f} [{r['success_low']:.2f}, {r['success_high']:.2f}]"
         lines.append(

@@ -112,3 +112,16 @@ def test_the_reference_still_solves_its_task_with_the_filter():
     assert res.summary["success_rate"] == 1.0
     assert res.summary["min_pair_distance"] >= D - 1e-8
     assert 0.0 <= res.summary["safety_intervention_rate"] < 0.2
+
+
+def test_evaluate_takes_the_filter_and_refuses_an_unknown_one_in_one_line(tmp_path, capsys):
+    from formation_env.cli import main
+
+    rc = main(["evaluate", "--safety-filter", "cbf", "--out", str(tmp_path / "a"), "--no-figures"])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert rc == 2 and len(err) == 1 and "cbf" in err[0] and "Traceback" not in err[0]
+    rc = main(["evaluate", "--policy", "reference", "--task", "Star6-v2", "--episodes", "2",
+               "--max-cycles", "40", "--safety-filter", "barrier", "--out", str(tmp_path / "b"),
+               "--no-figures"])  # fmt: skip
+    out = capsys.readouterr().out
+    assert rc == 0 and "filter active" in out and "safety_filter=barrier" in out
