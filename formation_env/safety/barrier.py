@@ -278,6 +278,7 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
     half = params.arena_half_size
     reach2 = params.reach * params.reach
     unicycle = params.unicycle
+    half_rate = 0.5 * gain / dt
     d_ahead = D  # the points ahead: the certificate keeps the axles D apart
     speed_bound = math.sqrt(vmax * vmax + l * l * wmax * wmax) if unicycle else vmax
     certify = D + 2.0 * dt * vmax + ROUND_OFF_MARGIN  # pairs the certificate checks
@@ -356,10 +357,11 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
             dist = math.sqrt(z2)
             if dist < 1e-12:
                 continue  # no direction: the certificate decides
-            bound = -0.5 * gain * max(dist - d_ahead, 0.0) / dt
+            bound = -half_rate * max(dist - d_ahead, 0.0)
             if bound > -reach_u:
-                rows[n, 0] = zx / dist
-                rows[n, 1] = zy / dist
+                inv = 1.0 / dist
+                rows[n, 0] = zx * inv
+                rows[n, 1] = zy * inv
                 rhs[n] = bound
                 n += 1
         ux = ux0
