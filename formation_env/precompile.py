@@ -32,13 +32,15 @@ def warmup(*, parallel: bool = False, progress: bool = False) -> float:
     from formation_env.dynamics import point_step, unicycle_step
     from formation_env.neighbor_search import CELL_LIST_MIN_N
     from formation_env.neighbors import two_nearest
+    from formation_env.safety import barrier_filter, barrier_params
+    from formation_env.safety.barrier import PARALLEL_MIN_ROBOTS
     from formation_env.task.task_config import TaskConfig
 
     t0 = time.perf_counter()
     cases = [("unicycle", 1, 6), ("point", 1, 6)]
     if parallel:
         cases.append(("unicycle", 512, 5))
-    with progress_bar(total=len(cases) + 1, desc="kernels", unit="step", enabled=progress) as bar:
+    with progress_bar(total=len(cases) + 2, desc="kernels", unit="step", enabled=progress) as bar:
         for dynamics, swarms, n in cases:
             bar.set_postfix_str(f"{dynamics} x {swarms * n}", refresh=True)
             core = FormationCore(TaskConfig(dynamics=dynamics, n_robots=n), swarms)
@@ -50,5 +52,14 @@ def warmup(*, parallel: bool = False, progress: bool = False) -> float:
         unicycle_step(np.zeros((1, 3)), np.zeros((1, 2)))
         point_step(np.zeros((1, 2)), np.zeros((1, 2)))
         two_nearest(np.zeros((1, CELL_LIST_MIN_N, 2)), method="cells")
+        bar.update(1)
+        # the barrier safety filter (safety_filter="barrier"), serial and, with parallel,
+        # the threaded pass of 2,048 robots and more
+        bar.set_postfix_str("safety filter", refresh=True)
+        params = barrier_params(TaskConfig(safety_filter="barrier"))
+        for count in (1, PARALLEL_MIN_ROBOTS) if parallel else (1,):
+            pose = np.zeros((count, 2, 3))
+            pose[:, 1, 0] = 1.0
+            barrier_filter(pose, np.zeros((count, 2, 2)), params)
         bar.update(1)
     return time.perf_counter() - t0
