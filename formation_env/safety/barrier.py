@@ -268,7 +268,9 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
     rhs = np.empty(K + _FIXED_ROWS)
     pose = robots.pose
     action = robots.action
-    ahead = robots.ahead
+    # few robots a swarm (brute force): each robot's point ahead where it is needed;
+    # more (the cell list, crowded): all of them first, in _ahead_range
+    lazy = not use_cells
     D = params.safety_distance
     gain = params.gain
     l = params.projection_distance
@@ -298,7 +300,7 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
         x = pose[q, 0]
         y = pose[q, 1]
         near_wall = (
-            half - l - max(abs(ahead[q, 0]), abs(ahead[q, 1])) < wall_zone_1
+            half - 2.0 * l - max(abs(x), abs(y)) < wall_zone_1  # |p| ≤ |a| + l
             or half - max(abs(x), abs(y)) < wall_zone_2
         )
         if nb.count[0] == 0 and not near_wall:  # nothing to avoid: the identity
@@ -310,8 +312,7 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
         a0 = min(max(action[q, 0], -1.0), 1.0)
         a1 = min(max(action[q, 1], -1.0), 1.0)
         theta = pose[q, 2]
-        ct = robots.heading_cs[q, 0]
-        st = robots.heading_cs[q, 1]
+        ct, st, pqx, pqy = _ahead_of(robots, q, l, lazy)
         if unicycle:
             v0, w0 = clip_unicycle(a0 * vmax, a1 * wmax, vmax, wmax)
             ux0 = ct * v0 - st * l * w0
@@ -343,14 +344,15 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
         # the optimum is nearer u_nom than u = 0 is, so |u| ≤ 2|u_nom|: a row that no such
         # u can violate is left out (all of them for a robot at rest)
         reach_u = min(speed_bound, 2.0 * math.sqrt(ux0 * ux0 + uy0 * uy0))
-        n = _wall_rows(rows, rhs, n, ahead[q, 0], reach_u, gain, dt, half - l, 0)
-        n = _wall_rows(rows, rhs, n, ahead[q, 1], reach_u, gain, dt, half - l, 1)
+        n = _wall_rows(rows, rhs, n, pqx, reach_u, gain, dt, half - l, 0)
+        n = _wall_rows(rows, rhs, n, pqy, reach_u, gain, dt, half - l, 1)
         far = d_ahead + 2.0 * dt * reach_u / gain  # rows beyond cannot bind
         far2 = far * far
         for k in range(found):
             r = nb.index[k]
-            zx = ahead[q, 0] - ahead[r, 0]
-            zy = ahead[q, 1] - ahead[r, 1]
+            _, _, prx, pry = _ahead_of(robots, r, l, lazy)
+            zx = pqx - prx
+            zy = pqy - pry
             z2 = zx * zx + zy * zy
             if z2 >= far2:
                 continue
@@ -439,6 +441,19 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
             out.action[q, 1] = action[q, 1]
 
 
+@numba.njit(cache=True, inline="always")
+def _ahead_of(robots, q, l, lazy):
+    # (cos θ, sin θ, px, py) of robot q: computed, or read from _ahead_range's arrays; the
+    # same formula either way, so the same bits
+    if lazy:
+        c = math.cos(robots.pose[q, 2])
+        s = math.sin(robots.pose[q, 2])
+        return c, s, robots.pose[q, 0] + l * c, robots.pose[q, 1] + l * s
+    h = robots.heading_cs
+    a = robots.ahead
+    return h[q, 0], h[q, 1], a[q, 0], a[q, 1]
+
+
 @numba.njit(cache=True)
 def _ahead_range(robots, l, q0, q1):
     # the projection points, and the headings' cos and sin, of robots [q0, q1)
@@ -460,7 +475,7 @@ def _body(threaded: bool):
         for ch in numba.prange(chunks):
             q0 = ch * per
             q1 = min(M, q0 + per)
-            if q0 < q1:
+            if q0 < q1 and use_cells:
                 _ahead_range(robots, params.projection_distance, q0, q1)
         for ch in numba.prange(chunks):
             q0 = ch * per
