@@ -1,0 +1,233 @@
+"""The Robotarium as a task profile: its arena, robots and clock as a :class:`TaskConfig`.
+
+The Robotarium (Georgia Tech) runs GRITSbots, differential-drive unicycles, through the
+``rps`` Python API (PyPI ``robotarium-python-simulator``). Its constants are attributes
+set in ``RobotariumABC.__init__`` of ``rps/robotarium_abc.py``, which the Robotarium
+forbids changing ("THIS FILE SHOULD NEVER BE MODIFIED OR SUBMITTED"):
+
+==========================  ===========================================  ==============
+attribute                   value                                        here
+==========================  ===========================================  ==============
+``boundaries``              ``[-1.6, -1, 3.2, 2]`` (x, y, width, height)  ``boundaries``
+``time_step``               0.033 s                                      ``time_step``
+``robot_diameter``          0.11 m                                       ``robot_diameter``
+``wheel_radius``            0.016 m                                      ``wheel_radius``
+``base_length``             0.105 m                                      ``base_length``
+``max_linear_velocity``     0.2 m/s                                      ``max_linear_velocity``
+``max_angular_velocity``    ``2·(wheel_radius/robot_diameter)·``          ``max_angular_velocity``
+                            ``(max_linear_velocity/wheel_radius)``
+                            ≈ 3.636 rad/s
+``max_wheel_velocity``      ``max_linear_velocity/wheel_radius`` = 12.5   ``max_wheel_velocity``
+number of robots            at most 50 (the ``number_of_robots`` assert)  ``max_robots``
+==========================  ===========================================  ==============
+
+The numbers are written out here (the library does not depend on rps); the tests read
+them from rps and compare (``tests/test_robotarium_profile.py``).
+
+How the rectangle is honoured: our arena is the square ``[−A, A]²``; the profile takes
+the square inscribed in the Robotarium's 3.2 × 2 m rectangle (A = 1 m, both centred at
+the origin), scales the task's shape into ``[−(A − margin), A − margin]²`` and draws the
+start poses inside the square. The rectangle itself is enforced by rps's barrier
+certificate with boundary in the exported experiment, and ``--check`` counts rps's own
+boundary errors.
+
+Spacing and sensing: the controller's springs push only below their rest length
+``d_des`` on the formation tasks (the ring law does the spacing), so ``d_des`` is the
+controller's own keep-out distance. 0.25 m is 2.3 robot diameters, above rps's barrier
+distance (0.12 m safety radius plus the 0.05 m projection); the sensing radius is
+3·d_des, the controller's spring cut-off. Twelve robots then fit on the star (arc gap
+0.44 m) and on the ellipse (0.34 m) with room to spare.
+
+The combined limit: a GRITSbot's wheels, not its (v, ω) box, bound it. rps reports an
+actuator error whenever ``|v| + base_length·|ω|/2 > max_linear_velocity``, so full speed
+and any turn together are already too much. The task config holds the box
+(``v_max``, ``w_max``); the export scales each command into the wheel limit
+(:func:`formation_env.robotarium.portable.limit_wheels`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from formation_env.task.task_config import TaskConfig
+
+__all__ = [
+    "ROBOTARIUM",
+    "RobotariumProfile",
+    "robotarium_shape",
+    "robotarium_task_config",
+    "initial_poses",
+]
+
+
+@dataclass(frozen=True)
+class RobotariumProfile:
+    """The Robotarium's constants (``rps/robotarium_abc.py``, ``RobotariumABC.__init__``).
+
+    Attributes:
+        boundaries: ``(x, y, width, height)`` of the arena, metres (``boundaries``).
+        time_step: the control period, seconds (``time_step``).
+        robot_diameter: metres (``robot_diameter``); two robots whose centres are this
+            close or closer count as a collision (``_validate``).
+        wheel_radius: metres (``wheel_radius``).
+        base_length: wheel base, metres (``base_length``).
+        max_linear_velocity: m/s (``max_linear_velocity``).
+        max_robots: most robots of one experiment (the assert on ``number_of_robots``).
+        margin: distance kept between the shape's bounding box and the square arena (ours).
+        d_des: the controller's spring length, metres (ours, see the module docstring).
+        start_separation: smallest distance between two start positions (ours: rps's
+            barrier keeps projected points 0.17 m apart, so starts are farther).
+    """
+
+    boundaries: tuple[float, float, float, float] = (-1.6, -1.0, 3.2, 2.0)
+    time_step: float = 0.033
+    robot_diameter: float = 0.11
+    wheel_radius: float = 0.016
+    base_length: float = 0.105
+    max_linear_velocity: float = 0.2
+    max_robots: int = 50
+    margin: float = 0.2
+    d_des: float = 0.25
+    start_separation: float = 0.3
+
+    @property
+    def max_angular_velocity(self) -> float:
+        """rad/s, rps's ``2·(wheel_radius/robot_diameter)·(max_linear_velocity/wheel_radius)``."""
+        return (
+            2.0
+            * (self.wheel_radius / self.robot_diameter)
+            * (self.max_linear_velocity / self.wheel_radius)
+        )
+
+    @property
+    def max_wheel_velocity(self) -> float:
+        """rad/s of a wheel, rps's ``max_linear_velocity / wheel_radius``."""
+        return self.max_linear_velocity / self.wheel_radius
+
+    @property
+    def robot_radius(self) -> float:
+        """Half the diameter (rps's ``robot_radius``)."""
+        return self.robot_diameter / 2.0
+
+    @property
+    def arena_half_size(self) -> float:
+        """A of the square ``[−A, A]²`` inscribed in the rectangle (both centred at 0)."""
+        x, y, w, h = self.boundaries
+        if not (math.isclose(x + w / 2, 0.0, abs_tol=1e-12) and math.isclose(y + h / 2, 0.0,
+                                                                             abs_tol=1e-12)):
+            raise ValueError(f"the arena {self.boundaries} is not centred at the origin")
+        return min(w, h) / 2.0
+
+    @property
+    def sensing_radius(self) -> float:
+        """3·d_des: the controller's spring cut-off, so the sensor hides no spring."""
+        return 3.0 * self.d_des
+
+
+#: the Robotarium as ``rps`` describes it
+ROBOTARIUM = RobotariumProfile()
+
+
+def robotarium_shape(shape: Any, profile: RobotariumProfile = ROBOTARIUM) -> Any:
+    """``shape`` centred at the origin and scaled into the square with the profile's margin.
+
+    The largest half-extent of the curve's bounding box becomes ``A − margin``; the aspect
+    ratio is kept.
+    """
+    from formation_env.shapes import Shape
+
+    half = 0.5 * float(np.max(np.ptp(shape.sample(4096), axis=0)))
+    s = (profile.arena_half_size - profile.margin) / half
+    cx, cy = (float(v) for v in shape.center)
+    return Shape.from_efd(
+        (shape.a0 - cx) * s,
+        (shape.c0 - cy) * s,
+        np.asarray(shape.coeffs) * s,
+        name=f"{shape.name}@robotarium",
+    )
+
+
+def robotarium_task_config(
+    task: str, n_robots: int | None = None, profile: RobotariumProfile = ROBOTARIUM
+) -> TaskConfig:
+    """The registered task ``task`` under the Robotarium profile.
+
+    Args:
+        task: a registered task name or id (``Star6-v2``, ``ellipse5_v2``, ...).
+        n_robots: swarm size (default: the task's); at most ``profile.max_robots``.
+        profile: the constants to use.
+
+    Returns:
+        The task's config with the Robotarium's limits, clock, robot size, the square
+        arena, the shape scaled into it and spacing and sensing of the profile.
+
+    Raises:
+        ValueError: an unknown task; a task with a schedule, a random shape or point robots
+            (the Robotarium runs one fixed curve with unicycles); a bad swarm size.
+    """
+    from formation_env.core.sim import resolve_shape
+    from formation_env.task.registry import get_task
+
+    spec = get_task(task)
+    kw = dict(spec.env_kwargs)
+    if kw.get("schedule") is not None:
+        raise ValueError(f"task {spec.name!r} has a moving or switching target; not supported")
+    if kw.get("shape_sampler") is not None:
+        raise ValueError(f"task {spec.name!r} draws a new shape every episode; not supported")
+    if kw.get("dynamics", "unicycle") != "unicycle":
+        raise ValueError(f"task {spec.name!r} has point robots; the Robotarium runs unicycles")
+    n = int(kw.get("n_robots", 6)) if n_robots is None else n_robots
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= profile.max_robots:
+        raise ValueError(f"--n-robots must be an integer in 1..{profile.max_robots}, got {n!r}")
+    shape = robotarium_shape(resolve_shape(kw.get("shape", "star")), profile)
+    a = profile.arena_half_size
+    inner = a - profile.margin / 2.0
+    return TaskConfig.from_kwargs(
+        task=spec.name,
+        shape=shape,
+        n_robots=int(n),
+        v_max=profile.max_linear_velocity,
+        w_max=profile.max_angular_velocity,
+        dt=profile.time_step,
+        robot_radius=profile.robot_radius,
+        arena_half_size=a,
+        d_des=profile.d_des,
+        sensing_radius=profile.sensing_radius,
+        spawn_low=(-inner, -inner),
+        spawn_high=(inner, inner),
+    )
+
+
+def initial_poses(
+    config: TaskConfig, seed: int, profile: RobotariumProfile = ROBOTARIUM
+) -> np.ndarray:
+    """Random start poses ``(3, N)`` (rps's layout) in the config's spawn region.
+
+    Positions at least ``profile.start_separation`` apart (rejection sampling from a
+    Generator seeded with ``seed``), headings uniform in (−π, π].
+
+    Raises:
+        ValueError: the region cannot hold the swarm at that separation.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
+    lo = np.asarray(config.spawn.low, dtype=np.float64)
+    hi = np.asarray(config.spawn.high, dtype=np.float64)
+    n = config.n_robots
+    pts: list[np.ndarray] = []
+    for _ in range(200_000):
+        if len(pts) == n:
+            break
+        p = rng.uniform(lo, hi)
+        if all(float(np.hypot(*(p - q))) >= profile.start_separation for q in pts):
+            pts.append(p)
+    if len(pts) < n:
+        raise ValueError(
+            f"cannot place {n} robots {profile.start_separation} m apart in the spawn region"
+        )
+    heading = np.pi - rng.uniform(0.0, 2.0 * np.pi, size=n)
+    xy = np.stack(pts)
+    return np.vstack([xy[:, 0], xy[:, 1], heading])
