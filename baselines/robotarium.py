@@ -43,7 +43,7 @@ from formation_env._atomic import atomic_path
 from formation_env.config import TaskConfig
 from formation_env.robotarium import ROBOTARIUM, RobotariumProfile, initial_poses
 from formation_env.robotarium import portable as portable_module
-from formation_env.robotarium.profile import robotarium_task_config
+from formation_env.robotarium.profile import controller_overrides, robotarium_task_config
 
 __all__ = [
     "EXPORTABLE_POLICIES",
@@ -95,7 +95,7 @@ def portable_params(config: TaskConfig, mode: str = "robust") -> dict[str, Any]:
     from formation_env.baselines.analytic import controller_params_for
     from formation_env.task.spacing import desired_gap
 
-    params = controller_params_for(config, mode)
+    params = controller_params_for(config, mode, **controller_overrides(config))
     out: dict[str, Any] = dataclasses.asdict(params)
     shape = config.shape
     want = 0.0
@@ -134,10 +134,11 @@ def bundle_arrays(shape: Any) -> dict[str, np.ndarray]:
     }
 
 
-MAIN_PY = '''"""Robotarium experiment: {task}, {n} robots, policy {policy} (formation_env {version}).
+MAIN_PY = '''"""Robotarium experiment: {task}, {n} robots, policy {policy}.
 
-Shape formation (Esin & Unel): the robots reach the curve along its implicit polynomial,
-then spread along it. The control law is portable.py; its data is experiment.npz.
+Exported by formation_env {version}. Shape formation (Esin & Unel): the robots reach
+the curve along its implicit polynomial, then spread along it. The control law is
+portable.py; its data is experiment.npz.
 Run as the Robotarium does (python main.py), or headless:
     python main.py --headless --log run.npz
 """
@@ -174,7 +175,9 @@ def main(argv=None):
     )
     x_min, y_min, width, height = meta["boundaries"]
     barrier = create_unicycle_barrier_certificate_with_boundary(
-        boundary_points=np.array([x_min, x_min + width, y_min, y_min + height])
+        barrier_gain=float(meta["barrier_gain"]),
+        safety_radius=float(meta["barrier_safety_radius"]),
+        boundary_points=np.array([x_min, x_min + width, y_min, y_min + height]),
     )
     controller = PortableController(shape, params)
     poses, commands = [], []
@@ -182,7 +185,8 @@ def main(argv=None):
         x = r.get_poses()
         dxu = controller.step(x.T.copy()).T  # (2, N): the formation law
         dxu = barrier(dxu, x)  # rps's collision and boundary certificate
-        dxu = limit_wheels(dxu, meta["max_wheel_velocity"], meta["wheel_radius"],
+        # the wheel limit, 1 % inside rps's, so that round-off never counts as an error
+        dxu = limit_wheels(dxu, 0.99 * meta["max_wheel_velocity"], meta["wheel_radius"],
                            meta["base_length"])
         if args.log:
             poses.append(x.copy())
@@ -252,6 +256,8 @@ def export_experiment(
         "wheel_radius": profile.wheel_radius,
         "base_length": profile.base_length,
         "robot_diameter": profile.robot_diameter,
+        "barrier_gain": profile.barrier_gain,
+        "barrier_safety_radius": profile.barrier_safety_radius,
     }
     header = json.dumps({"params": params, "meta": meta}, sort_keys=True)
     arrays = bundle_arrays(config.shape)
@@ -265,8 +271,13 @@ def export_experiment(
     texts = {
         "portable.py": Path(portable_module.__file__).read_bytes(),
         "README.txt": README.format(
-            **fmt, mode=mode, seed=seed, iterations=iterations, dt=config.dt,
-            seconds=iterations * config.dt, size=size,
+            **fmt,
+            mode=mode,
+            seed=seed,
+            iterations=iterations,
+            dt=config.dt,
+            seconds=iterations * config.dt,
+            size=size,
         ).encode(),  # fmt: skip
         "main.py": MAIN_PY.format(**fmt).encode(),
     }
@@ -340,7 +351,7 @@ def check_experiment(
     for module, package in (("rps", "robotarium-python-simulator"), ("cvxopt", "cvxopt")):
         if importlib.util.find_spec(module) is None:
             raise ImportError(
-                f"--check needs the rps simulator: pip install -e \".[robotarium]\" ({package})"
+                f'--check needs the rps simulator: pip install -e ".[robotarium]" ({package})'
             )
     folder = Path(folder)
     env = dict(os.environ, MPLBACKEND="Agg")

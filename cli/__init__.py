@@ -29,6 +29,7 @@ SUBCOMMANDS: dict[str, str] = {
     "train": "train",
     "bench": "bench",
     "warmup": "warmup",
+    "robotarium": "robotarium",
 }
 
 

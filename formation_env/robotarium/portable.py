@@ -454,7 +454,7 @@ class PortableController:
     def _point_law(self, pos, rel, mask, v_limit, time_scale, ring):
         """controller.point_law at the virtual particles ``pos (N, 2)``; updates the
         phase flags, parameters, latches and spring lengths, returns the velocity."""
-        p, st, shape, dt = self.p, self.state, self.shape, self.dt
+        p, st, shape = self.p, self.state, self.shape
         lam, d_des = p["lam"], st["d_des"]
         F, G = shape.ip_and_gradient(pos)
         gnorm = np.sqrt(np.sum(G * G, axis=-1))

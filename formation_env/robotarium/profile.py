@@ -61,6 +61,7 @@ __all__ = [
     "robotarium_shape",
     "robotarium_task_config",
     "initial_poses",
+    "controller_overrides",
 ]
 
 
@@ -81,6 +82,14 @@ class RobotariumProfile:
         d_des: the controller's spring length, metres (ours, see the module docstring).
         start_separation: smallest distance between two start positions (ours: rps's
             barrier keeps projected points 0.17 m apart, so starts are farther).
+        barrier_gain: gain of rps's unicycle barrier certificate in the export (ours;
+            rps's default is 100). The certificate bounds the closing speed of two robots
+            by ``gain·h³ / (2d)`` with ``h = d² − 0.17²`` in m², so at 100 two robots 0.3 m
+            apart may close at 0.04 m/s only; robots converging onto the curve then stall
+            in pairs (measured: no formation on the star or the ellipse with 6 or 12
+            robots). At 1e4 the certificate acts below about 0.22 m and still keeps
+            every pair out of collision and every robot inside the boundary.
+        barrier_safety_radius: rps's unicycle safety radius (its default and minimum, 0.12 m).
     """
 
     boundaries: tuple[float, float, float, float] = (-1.6, -1.0, 3.2, 2.0)
@@ -93,6 +102,8 @@ class RobotariumProfile:
     margin: float = 0.2
     d_des: float = 0.25
     start_separation: float = 0.3
+    barrier_gain: float = 1e4
+    barrier_safety_radius: float = 0.12
 
     @property
     def max_angular_velocity(self) -> float:
@@ -117,8 +128,10 @@ class RobotariumProfile:
     def arena_half_size(self) -> float:
         """A of the square ``[−A, A]²`` inscribed in the rectangle (both centred at 0)."""
         x, y, w, h = self.boundaries
-        if not (math.isclose(x + w / 2, 0.0, abs_tol=1e-12) and math.isclose(y + h / 2, 0.0,
-                                                                             abs_tol=1e-12)):
+        if not (
+            math.isclose(x + w / 2, 0.0, abs_tol=1e-12)
+            and math.isclose(y + h / 2, 0.0, abs_tol=1e-12)
+        ):
             raise ValueError(f"the arena {self.boundaries} is not centred at the origin")
         return min(w, h) / 2.0
 
@@ -181,7 +194,11 @@ def robotarium_task_config(
     if kw.get("dynamics", "unicycle") != "unicycle":
         raise ValueError(f"task {spec.name!r} has point robots; the Robotarium runs unicycles")
     n = int(kw.get("n_robots", 6)) if n_robots is None else n_robots
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= profile.max_robots:
+    if (
+        isinstance(n, bool)
+        or not isinstance(n, (int, np.integer))
+        or not 1 <= n <= profile.max_robots
+    ):
         raise ValueError(f"--n-robots must be an integer in 1..{profile.max_robots}, got {n!r}")
     shape = robotarium_shape(resolve_shape(kw.get("shape", "star")), profile)
     a = profile.arena_half_size
@@ -200,6 +217,26 @@ def robotarium_task_config(
         spawn_low=(-inner, -inner),
         spawn_high=(inner, inner),
     )
+
+
+def controller_overrides(config: TaskConfig) -> dict[str, float]:
+    """The controller's speeds along the curve, scaled with the robots' speed limit.
+
+    Why: :func:`~formation_env.baselines.analytic.controller_params_for` scales the
+    virtual particle's speed limit ``ref_v_max`` with ``v_max`` but not the phase-2 rate
+    ``omega`` nor the ring law's ``ring_max_extra``, which are speeds in the library's
+    units (v_max = 1). At the Robotarium's 0.2 m/s the star's common speed ``ω·L/2π``
+    would be 91 % of ``ref_v_max``, leaving the ring law 0.013 m/s to spread the robots.
+    Scaled by ``v_max / 1``, the ratios are the library's.
+
+    Returns:
+        ``ControllerParams`` overrides ``{"omega": ..., "ring_max_extra": ...}``.
+    """
+    from formation_env.control.params import ControllerParams
+
+    base = ControllerParams()
+    ratio = config.limits.v_max / base.v_max
+    return {"omega": base.omega * ratio, "ring_max_extra": base.ring_max_extra * ratio}
 
 
 def initial_poses(
