@@ -160,13 +160,14 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--headless", action="store_true", help="no figure, no real-time pacing")
     parser.add_argument("--log", default=None, help="save poses, commands and errors (.npz)")
+    parser.add_argument("--iterations", type=int, default=None, help="run this many steps")
     args = parser.parse_args(argv)
 
     shape, params, meta = load_bundle(os.path.join(HERE, "experiment.npz"))
     with np.load(os.path.join(HERE, "experiment.npz"), allow_pickle=False) as data:
         x0 = np.array(data["initial_conditions"], dtype=np.float64)
     n = int(meta["n_robots"])
-    iterations = int(meta["iterations"])
+    iterations = int(meta["iterations"] if args.iterations is None else args.iterations)
     r = robotarium.Robotarium(
         number_of_robots=n,
         show_figure=not args.headless,
@@ -338,9 +339,14 @@ def judge_log(config: TaskConfig, log: dict[str, Any]) -> dict[str, Any]:
 
 
 def check_experiment(
-    folder: str | os.PathLike[str], config: TaskConfig, timeout: float = 1800.0
+    folder: str | os.PathLike[str],
+    config: TaskConfig,
+    timeout: float = 1800.0,
+    iterations: int | None = None,
 ) -> dict[str, Any]:
     """Run ``folder/main.py`` headless in the rps simulator (a subprocess) and judge it.
+
+    ``iterations`` shortens the run (tests); by default main.py runs the task's length.
 
     Raises:
         ImportError: rps (or cvxopt) is not importable.
@@ -357,8 +363,11 @@ def check_experiment(
     env = dict(os.environ, MPLBACKEND="Agg")
     with tempfile.TemporaryDirectory() as tmp:
         log_path = Path(tmp) / "run.npz"
+        command = [sys.executable, "main.py", "--headless", "--log", str(log_path)]
+        if iterations is not None:
+            command += ["--iterations", str(int(iterations))]
         proc = subprocess.run(
-            [sys.executable, "main.py", "--headless", "--log", str(log_path)],
+            command,
             cwd=folder, env=env, capture_output=True, text=True, timeout=timeout,
         )  # fmt: skip
         if proc.returncode != 0:
