@@ -199,7 +199,7 @@ def robotarium_task_config(
         or not isinstance(n, (int, np.integer))
         or not 1 <= n <= profile.max_robots
     ):
-        raise ValueError(f"--n-robots must be an integer in 1..{profile.max_robots}, got {n!r}")
+        raise ValueError(f"n_robots must be an integer in 1..{profile.max_robots}, got {n!r}")
     shape = robotarium_shape(resolve_shape(kw.get("shape", "star")), profile)
     a = profile.arena_half_size
     inner = a - profile.margin / 2.0
