@@ -55,6 +55,7 @@ BUDGET: dict[str, list[str]] = {
     "render": ["--steps", "12", "--frame-skip", "4", "--size", "96"],
     "basin": ["--starts", "16", "--t-max", "1", "--no-figure"],
     "warmup": [],
+    "robotarium": [],  # the export alone writes four small files; --check is marked not run
 }
 #: read-only inputs that documented commands name by a path relative to the repository root
 INPUTS = ("training/checkpoints", "docs/data")

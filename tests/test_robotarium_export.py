@@ -102,6 +102,14 @@ def test_bad_inputs_are_one_line(
     assert not (tmp_path / "exp").exists()  # refused before anything is written
 
 
+def test_an_earlier_export_needs_force(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["robotarium", "--task", "Star6-v2", "--out", str(tmp_path / "exp")]
+    assert main(argv) == 0
+    capsys.readouterr()
+    _one_line_error(capsys, main(argv), "--force")
+    assert main([*argv, "--force"]) == 0
+
+
 def test_out_that_is_a_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     f = tmp_path / "afile"
     f.write_text("x")

@@ -25,6 +25,7 @@ def _rps_abc():
     )
 
 
+@pytest.mark.robotarium
 def test_profile_numbers_equal_rps() -> None:
     r = _rps_abc()
     p = ROBOTARIUM
@@ -39,6 +40,7 @@ def test_profile_numbers_equal_rps() -> None:
     assert p.max_wheel_velocity == r.max_wheel_velocity
 
 
+@pytest.mark.robotarium
 def test_at_most_the_robots_rps_accepts() -> None:
     pytest.importorskip("cvxopt")
     robotarium = pytest.importorskip("rps.robotarium")

@@ -12,7 +12,7 @@ import argparse
 import json
 import sys
 
-from formation_env.cli.commands._io import CommandError, check_writable
+from formation_env.cli.commands._io import CommandError, add_output_arguments, resolve_out
 
 __all__ = ["add_parser", "run"]
 
@@ -32,7 +32,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="reference (default) or paper; ppo:/rllib: are refused",
     )
     p.add_argument("--n-robots", type=int, default=None, help="swarm size (default: the task's)")
-    p.add_argument("--out", required=True, help="folder to write the experiment into")
+    add_output_arguments(p, "the experiment (main.py, portable.py, experiment.npz)", docs=None)
     p.add_argument("--seed", type=int, default=0, help="seed of the start poses (default 0)")
     p.add_argument(
         "--check",
@@ -60,13 +60,17 @@ def _summary(task: str, n: int, policy: str, report: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     """Export (and optionally check) the experiment; exit 0, or 1 if the check fails."""
     from formation_env._atomic import atomic_path
-    from formation_env.baselines.robotarium import check_experiment, export_experiment
+    from formation_env.baselines.robotarium import (
+        EXPERIMENT_FILES,
+        check_experiment,
+        export_experiment,
+    )
 
     if args.n_robots is not None and args.n_robots < 1:
         raise CommandError(f"--n-robots must be an integer >= 1, got {args.n_robots}")
     if args.seed < 0:
         raise CommandError(f"--seed must be >= 0, got {args.seed}")
-    out = check_writable(args.out)
+    out, _ = resolve_out("robotarium", args, [*EXPERIMENT_FILES, "check.json"], None)
     folder, config = export_experiment(args.task, args.policy, args.n_robots, out, seed=args.seed)
     print(f"formation-env robotarium: wrote {folder}/main.py ({config.n_robots} robots, "
           f"{config.max_cycles} iterations)", file=sys.stderr)  # fmt: skip
