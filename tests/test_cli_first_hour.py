@@ -171,6 +171,7 @@ BUDGET: dict[str, list[str]] = {
     "shapes": ["--shape", "ellipse", "--shape", "star"],
     "paper": ["--no-figures"],
     "warmup": [],
+    "robotarium": [],
 }
 #: commands the README and docs name in their text (besides their code blocks)
 NAMED_IN_TEXT = [
