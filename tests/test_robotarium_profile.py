@@ -65,7 +65,11 @@ def test_task_fits_the_arena(task: str, n: int) -> None:
     # robots at the desired gap keep clear of each other and of rps's barrier distance
     gap = config.shape.perimeter / n if config.spacing == "even" else config.d_des
     assert gap >= config.d_des > 0.12 + 0.05
-    assert config.sensing_radius >= 3.0 * config.d_des
+    # the springs' cut-off (the sensing radius) lies below an even gap: no phase-1 pull
+    # from neighbours spread on the curve
+    assert config.sensing_radius == 1.5 * config.d_des
+    if config.spacing == "even":
+        assert config.sensing_radius < gap
     x0 = initial_poses(config, seed=1)
     assert x0.shape == (3, n)
     xmin, ymin, w, h = p.boundaries

@@ -31,12 +31,16 @@ start poses inside the square. The rectangle itself is enforced by rps's barrier
 certificate with boundary in the exported experiment, and ``--check`` counts rps's own
 boundary errors.
 
-Spacing and sensing: the controller's springs push only below their rest length
-``d_des`` on the formation tasks (the ring law does the spacing), so ``d_des`` is the
-controller's own keep-out distance. 0.25 m is 2.3 robot diameters, above rps's barrier
-distance (0.12 m safety radius plus the 0.05 m projection); the sensing radius is
-3·d_des, the controller's spring cut-off. Twelve robots then fit on the star (arc gap
-0.44 m) and on the ellipse (0.34 m) with room to spare.
+Spacing and sensing: on the formation tasks the controller's springs push only below
+their rest length ``d_des`` (the ring law does the spacing), so ``d_des`` is the
+controller's own keep-out distance: 0.2 m, 1.8 robot diameters, just above the distance
+where rps's barrier certificate starts to act (about 0.185 m with the export's gain), so
+the springs, not the barrier, part two robots first. The sensing radius, and with it the
+springs' cut-off, is 1.5·d_des = 0.3 m (the least a task accepts), below the arc gap of
+12 robots on the ellipse (0.34 m): in phase 1 a stretched spring pulls a robot towards its
+neighbours, and with a cut-off above the gap, a robot near the curve was held off it by
+the pull of a neighbour already on it (measured: a 12-robot star that never formed with a
+0.75 m cut-off). Twelve robots fit on the star (arc gap 0.44 m) and the ellipse.
 
 The combined limit: a GRITSbot's wheels, not its (v, ω) box, bound it. rps reports an
 actuator error whenever ``|v| + base_length·|ω|/2 > max_linear_velocity``, so full speed
@@ -80,6 +84,8 @@ class RobotariumProfile:
         max_robots: most robots of one experiment (the assert on ``number_of_robots``).
         margin: distance kept between the shape's bounding box and the square arena (ours).
         d_des: the controller's spring length, metres (ours, see the module docstring).
+        sensing_factor: the sensing radius in units of ``d_des`` (ours: 1.5, the least a
+            task accepts, see the module docstring).
         start_separation: smallest distance between two start positions (ours: rps's
             barrier keeps projected points 0.17 m apart, so starts are farther).
         barrier_gain: gain of rps's unicycle barrier certificate in the export (ours;
@@ -87,8 +93,10 @@ class RobotariumProfile:
             by ``gain·h³ / (2d)`` with ``h = d² − 0.17²`` in m², so at 100 two robots 0.3 m
             apart may close at 0.04 m/s only; robots converging onto the curve then stall
             in pairs (measured: no formation on the star or the ellipse with 6 or 12
-            robots). At 1e4 the certificate acts below about 0.22 m and still keeps
-            every pair out of collision and every robot inside the boundary.
+            robots). At 1e4 it acts below about 0.22 m, above ``d_des``, and blocked a
+            robot landing behind one on the curve (1 run in 12 stalled); at 1e5 it acts
+            below about 0.185 m and still keeps every pair out of collision and every
+            robot inside the boundary (12 runs of 12 formed).
         barrier_safety_radius: rps's unicycle safety radius (its default and minimum, 0.12 m).
     """
 
@@ -100,9 +108,10 @@ class RobotariumProfile:
     max_linear_velocity: float = 0.2
     max_robots: int = 50
     margin: float = 0.2
-    d_des: float = 0.25
+    d_des: float = 0.2
+    sensing_factor: float = 1.5
     start_separation: float = 0.3
-    barrier_gain: float = 1e4
+    barrier_gain: float = 1e5
     barrier_safety_radius: float = 0.12
 
     @property
@@ -137,8 +146,8 @@ class RobotariumProfile:
 
     @property
     def sensing_radius(self) -> float:
-        """3·d_des: the controller's spring cut-off, so the sensor hides no spring."""
-        return 3.0 * self.d_des
+        """``sensing_factor · d_des``: the sensor, and so the springs' cut-off."""
+        return self.sensing_factor * self.d_des
 
 
 #: the Robotarium as ``rps`` describes it
