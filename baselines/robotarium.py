@@ -80,7 +80,8 @@ def _refuse_policy(spec: str) -> str:
         raise ValueError(
             f"policy {spec!r} cannot be exported: only the analytic controller has a portable "
             "numpy implementation (a trained network would need its weights and observation "
-            "encoding ported to numpy, which is not done)"
+            "encoding ported to numpy, which is not done, and was trained at the library's "
+            "scale, not the Robotarium's)"
         )
     if text in ("random", "zero"):
         raise ValueError(f"policy {spec!r} is a floor, not a controller; export reference or paper")
