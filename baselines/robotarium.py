@@ -231,7 +231,8 @@ def export_experiment(
     """Write the Robotarium experiment for ``task`` and ``policy`` into ``out``.
 
     Every file is written atomically (a reader sees the old file or the new, never half of
-    one), ``main.py`` last, so a folder with a ``main.py`` is complete.
+    one), ``main.py`` last: an export that fails leaves no ``main.py`` in a new folder, and
+    an earlier export's ``main.py`` (which reads whichever data lies beside it) otherwise.
 
     Returns:
         ``(out, config)``: the folder and the task config under the profile.
@@ -280,7 +281,7 @@ def export_experiment(
             dt=config.dt,
             seconds=iterations * config.dt,
             size=size,
-        ).encode(),  # fmt: skip
+        ).encode(),
         "main.py": MAIN_PY.format(**fmt).encode(),
     }
     for name in EXPERIMENT_FILES:
