@@ -196,7 +196,7 @@ def test_the_port_imports_only_numpy_and_the_standard_library() -> None:
             roots.update(a.name.split(".")[0] for a in node.names)
         elif isinstance(node, ast.ImportFrom):
             roots.add((node.module or "").split(".")[0])
-    assert roots <= {"__future__", "json", "math", "numpy"}, roots
+    assert roots <= {"__future__", "collections", "json", "math", "typing", "numpy"}, roots
 
 
 def test_limit_wheels_keeps_the_wheels_within_the_limit() -> None:

@@ -24,9 +24,15 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from numpy.polynomial import chebyshev as _cheb
+from numpy.typing import ArrayLike
+
+#: a robot's ring fields: (ahead_error, behind_error, head), each (N,)
+Ring = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 __all__ = [
     "PortableShape",
@@ -48,12 +54,12 @@ _COINCIDENCE_EPS = 1e-12
 _BARRIER_CAP = 10.0
 
 
-def wrap_angle(a):
+def wrap_angle(a: ArrayLike) -> np.ndarray:
     """Angles wrapped to (−π, π] as ``π − ((π − a) mod 2π)`` (dynamics.wrap_heading)."""
     return math.pi - np.mod(math.pi - np.asarray(a, dtype=np.float64), _TWO_PI)
 
 
-def _saturate_speed(vel, v_max):
+def _saturate_speed(vel: np.ndarray, v_max: float) -> np.ndarray:
     """dynamics.saturate_speed: scale each (vx, vy) down to the norm ``v_max``."""
     speed = np.sqrt(vel[..., 0] * vel[..., 0] + vel[..., 1] * vel[..., 1])
     scale = np.minimum(1.0, v_max / np.maximum(speed, 1e-300))
@@ -68,7 +74,7 @@ class PortableShape:
     polynomials.
     """
 
-    def __init__(self, data):
+    def __init__(self, data: Mapping[str, ArrayLike]) -> None:
         self.a0 = float(data["a0"])
         self.c0 = float(data["c0"])
         self.coeffs = np.asarray(data["coeffs"], dtype=np.float64)
@@ -90,7 +96,7 @@ class PortableShape:
         self._h = _TWO_PI / m
 
     # ------------------------------------------------------------------ EFD
-    def efd(self, theta, order=0):
+    def efd(self, theta: ArrayLike, order: int = 0) -> np.ndarray:
         """Eq. (2) or its ``order``-th θ-derivative at ``theta (...)``, ``(..., 2)``
         (shapes.efd.efd_evaluate)."""
         theta = np.asarray(theta, dtype=np.float64)
@@ -115,7 +121,7 @@ class PortableShape:
         return np.stack([x, y], axis=-1)
 
     # ------------------------------------------------------------------ IP
-    def ip_and_gradient(self, xy):
+    def ip_and_gradient(self, xy: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """F ``(...)`` and ∇F ``(..., 2)`` (shapes.kernels.ip_and_gradient_numpy)."""
         xy = np.asarray(xy, dtype=np.float64)
         u = (xy[..., 0] - self.ip_center[0]) / self.ip_scale
@@ -126,7 +132,7 @@ class PortableShape:
         return f, np.stack([fu, fv], axis=-1) / self.ip_scale
 
     # ------------------------------------------------------------------ closest point
-    def _point(self, th):
+    def _point(self, th: float) -> tuple[float, float, float, float, float, float]:
         """x, y, x', y', x'', y'' at θ (shapes.kernels._efd_point, the same recurrence)."""
         c1, s1 = math.cos(th), math.sin(th)
         ck, sk = 1.0, 0.0
@@ -143,7 +149,9 @@ class PortableShape:
             ddy -= k * k * (c * ck + d * sk)
         return x, y, dx, dy, ddx, ddy
 
-    def _refine(self, px, py, lo, hi, th, max_iter):
+    def _refine(
+        self, px: float, py: float, lo: float, hi: float, th: float, max_iter: int
+    ) -> tuple[float, float]:
         """Safeguarded Newton on r·x'(θ) = 0 in [lo, hi] (shapes.kernels._refine)."""
         for _ in range(max_iter):
             x, y, dx, dy, ddx, ddy = self._point(th)
@@ -166,7 +174,7 @@ class PortableShape:
         x, y, _, _, _, _ = self._point(th)
         return th, math.sqrt((x - px) ** 2 + (y - py) ** 2)
 
-    def closest(self, xy):
+    def closest(self, xy: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Nearest curve point ``(theta, distance)`` of each of ``xy (M, 2)``
         (shapes.kernels.closest_on_curve: coarse pass, then Newton from every candidate)."""
         p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -191,7 +199,7 @@ class PortableShape:
             dist[q] = bd
         return theta, dist
 
-    def arc_length(self, theta):
+    def arc_length(self, theta: ArrayLike) -> np.ndarray:
         """``s(θ mod 2π)`` by cubic Hermite on the arc table (shapes.arclength)."""
         t = np.mod(np.asarray(theta, dtype=np.float64), _TWO_PI)
         h, s, sp = self.arc_step, self.arc_s, self.arc_speed
@@ -205,7 +213,7 @@ class PortableShape:
 
 
 # ---------------------------------------------------------------------- observations
-def sense_neighbors(pos, radius):
+def sense_neighbors(pos: ArrayLike, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Two nearest neighbours of each robot, ``(rel (N, 2, 2), mask (N, 2))``.
 
     formation_env.neighbors.two_nearest: nearest first, ties to the lower index; a slot
@@ -227,7 +235,7 @@ def sense_neighbors(pos, radius):
     return rel, mask
 
 
-def ring_inputs(shape, pos, desired_gap, clip):
+def ring_inputs(shape: PortableShape, pos: np.ndarray, desired_gap: float, clip: float) -> Ring:
     """The ring fields of each robot: ``(ahead_error, behind_error, head)``, each ``(N,)``.
 
     formation_env.task.spacing.ring on the arc positions of the robots' closest curve
@@ -257,7 +265,9 @@ def ring_inputs(shape, pos, desired_gap, clip):
     return ahead_e, behind_e, head
 
 
-def limit_wheels(dxu, max_wheel_velocity, wheel_radius, base_length):
+def limit_wheels(
+    dxu: ArrayLike, max_wheel_velocity: float, wheel_radius: float, base_length: float
+) -> np.ndarray:
     """Scale each robot's ``(v, w)`` so that both wheel speeds stay within the limit.
 
     The Robotarium counts an actuator error when a wheel of its differential drive would
@@ -275,7 +285,7 @@ def limit_wheels(dxu, max_wheel_velocity, wheel_radius, base_length):
 
 
 # ---------------------------------------------------------------------- the law
-def _spring_stretch(dist, d_des, model):
+def _spring_stretch(dist: np.ndarray, d_des: float, model: str) -> np.ndarray:
     lin = dist - d_des
     if model == "linear":
         return lin
@@ -283,7 +293,7 @@ def _spring_stretch(dist, d_des, model):
     return np.where(lin < 0.0, lin * factor, lin)
 
 
-def _unit(rel, dist):
+def _unit(rel: np.ndarray, dist: np.ndarray) -> np.ndarray:
     ok = dist > _COINCIDENCE_EPS
     return np.where(ok[..., None], rel / np.where(ok, dist, 1.0)[..., None], 0.0)
 
@@ -299,13 +309,13 @@ class PortableController:
             ``desired_gap`` and ``ring_clip``.
     """
 
-    def __init__(self, shape, params):
+    def __init__(self, shape: PortableShape, params: Mapping[str, Any]) -> None:
         self.shape = shape
         self.p = dict(params)
         self.dt = float(self.p["dt"])
         self.state = None
 
-    def reset(self, poses):
+    def reset(self, poses: ArrayLike) -> None:
         """Start an episode at ``poses (N, 3)``: the virtual particles sit on the robots."""
         x = np.asarray(poses, dtype=np.float64)
         n = x.shape[0]
@@ -326,7 +336,7 @@ class PortableController:
             "prev_dist": np.full((n, 2), np.nan),
         }
 
-    def observe(self, poses):
+    def observe(self, poses: ArrayLike) -> tuple[np.ndarray, np.ndarray, Ring | None]:
         """What the robots sense at ``poses (N, 3)``: ``(rel, mask, ring)``."""
         pos = np.asarray(poses, dtype=np.float64)[:, :2]
         rel, mask = sense_neighbors(pos, self.p["sensing_radius"])
@@ -335,12 +345,14 @@ class PortableController:
             ring = ring_inputs(self.shape, pos, self.p["desired_gap"], self.p["ring_clip"])
         return rel, mask, ring
 
-    def step(self, poses):
+    def step(self, poses: ArrayLike) -> np.ndarray:
         """The commands ``(N, 2)`` = (v, w) for the robots at ``poses (N, 3)``."""
         rel, mask, ring = self.observe(poses)
         return self.step_inputs(poses, rel, mask, ring)
 
-    def step_inputs(self, poses, rel, mask, ring):
+    def step_inputs(
+        self, poses: ArrayLike, rel: np.ndarray, mask: np.ndarray, ring: Ring | None
+    ) -> np.ndarray:
         """One step from given inputs (formation_env.control.controller_step, unicycle)."""
         own = np.asarray(poses, dtype=np.float64)
         if self.state is None:
@@ -390,7 +402,9 @@ class PortableController:
         st["filt_pos"], st["filt_vel"], st["theta_r"] = filt_pos, filt_vel, theta_r
         return cmd
 
-    def _separation(self, cmd, heading, rel, mask):
+    def _separation(
+        self, cmd: np.ndarray, heading: np.ndarray, rel: np.ndarray, mask: np.ndarray
+    ) -> np.ndarray:
         """controller._separation_monitor: slow down towards a neighbour ahead."""
         p = self.p
         motion = np.sign(cmd[:, 0])[:, None] * np.stack([np.cos(heading), np.sin(heading)], -1)
@@ -403,7 +417,9 @@ class PortableController:
         out[:, 0] *= f
         return out
 
-    def _springs(self, rel, mask, k, d_des):
+    def _springs(
+        self, rel: np.ndarray, mask: np.ndarray, k: np.ndarray, d_des: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """coordination.spring_velocity: ``(u, dist, active)``."""
         p, st = self.p, self.state
         dist = np.sqrt(np.einsum("nsk,nsk->ns", rel, rel))
@@ -418,11 +434,18 @@ class PortableController:
         u = np.einsum("ns,nsk->nk", k[:, None] * mag, unit)
         return u, dist, active
 
-    def _closest_velocity(self, pos):
+    def _closest_velocity(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         theta, dist = self.shape.closest(pos)
         return self.p["lam"] * (self.shape.efd(theta) - pos), dist
 
-    def _robust(self, pos, u_ip, gnorm, active, v_max):
+    def _robust(
+        self,
+        pos: np.ndarray,
+        u_ip: np.ndarray,
+        gnorm: np.ndarray,
+        active: np.ndarray,
+        v_max: float,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """formation.robust_phase1 (latched fallback to the closest-point law)."""
         p, st = self.p, self.state
         lam, every = p["lam"], int(p["robust_check_every"])
@@ -451,7 +474,15 @@ class PortableController:
             check_dist[geo] = d
         return _saturate_speed(u, v_max), fallback, check_dist
 
-    def _point_law(self, pos, rel, mask, v_limit, time_scale, ring):
+    def _point_law(
+        self,
+        pos: np.ndarray,
+        rel: np.ndarray,
+        mask: np.ndarray,
+        v_limit: float,
+        time_scale: np.ndarray | None,
+        ring: Ring | None,
+    ) -> np.ndarray:
         """controller.point_law at the virtual particles ``pos (N, 2)``; updates the
         phase flags, parameters, latches and spring lengths, returns the velocity."""
         p, st, shape = self.p, self.state, self.shape
@@ -490,7 +521,20 @@ class PortableController:
         st["prev_dist"] = np.where(mask, dist, np.nan)
         return u
 
-    def _phase2(self, u, u_coord, pos, rel, active, dist, k, in_p2, phase, time_scale, ring):
+    def _phase2(
+        self,
+        u: np.ndarray,
+        u_coord: np.ndarray,
+        pos: np.ndarray,
+        rel: np.ndarray,
+        active: np.ndarray,
+        dist: np.ndarray,
+        k: np.ndarray,
+        in_p2: np.ndarray,
+        phase: np.ndarray,
+        time_scale: np.ndarray | None,
+        ring: Ring | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Eq. (26)-(31) for the robots on the curve, with the task's coupling."""
         p, shape, dt, d_des = self.p, self.shape, self.dt, self.state["d_des"]
         model = p["spring_model"]
@@ -547,14 +591,14 @@ class PortableController:
         phase[in_p2] = ph + rate * dt * scale
         return u, phase
 
-    def _track(self, ph, rate, pos):
+    def _track(self, ph: np.ndarray, rate: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """formation.phase2_velocity: λ(x*(φ) − p) plus the secant feed-forward."""
         target = self.shape.efd(ph)
         ahead = self.shape.efd(ph + rate * self.dt)
         return self.p["lam"] * (target - pos) + (ahead - target) / self.dt
 
 
-def load_bundle(path):
+def load_bundle(path: str) -> tuple[PortableShape, dict[str, Any], dict[str, Any]]:
     """``(shape, params, meta)`` from the exporter's ``.npz`` (arrays and a JSON header)."""
     with np.load(path, allow_pickle=False) as data:
         arrays = {k: data[k] for k in data.files}
