@@ -54,6 +54,7 @@ __all__ = [
     "export_experiment",
     "check_experiment",
     "judge_log",
+    "require_rps",
 ]
 
 #: policy spec -> phase-1 law of the exported analytic controller
@@ -340,6 +341,21 @@ def judge_log(config: TaskConfig, log: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def require_rps() -> None:
+    """Refuse, before any work, a check where rps or cvxopt cannot be imported.
+
+    Raises:
+        ImportError: one of them is missing (the message names the extra to install).
+    """
+    import importlib.util
+
+    for module, package in (("rps", "robotarium-python-simulator"), ("cvxopt", "cvxopt")):
+        if importlib.util.find_spec(module) is None:
+            raise ImportError(
+                f'--check needs the rps simulator: pip install -e ".[robotarium]" ({package})'
+            )
+
+
 def check_experiment(
     folder: str | os.PathLike[str],
     config: TaskConfig,
@@ -354,13 +370,7 @@ def check_experiment(
         ImportError: rps (or cvxopt) is not importable.
         RuntimeError: main.py failed (its last stderr line is in the message).
     """
-    import importlib.util
-
-    for module, package in (("rps", "robotarium-python-simulator"), ("cvxopt", "cvxopt")):
-        if importlib.util.find_spec(module) is None:
-            raise ImportError(
-                f'--check needs the rps simulator: pip install -e ".[robotarium]" ({package})'
-            )
+    require_rps()
     folder = Path(folder)
     env = dict(os.environ, MPLBACKEND="Agg")
     with tempfile.TemporaryDirectory() as tmp:

@@ -155,3 +155,17 @@ def test_check_reports_rps_counts(tmp_path: Path) -> None:
     assert report["collisions"] == report["boundary"] == report["actuator"] == 0
     assert report["formed_final"] is False  # 4 s is too short to form
     assert "DEBUG OUTPUT" in report["rps_output"]
+
+
+def test_check_without_rps_is_one_line_with_the_hint(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    real = importlib.util.find_spec
+
+    def no_rps(name: str, *args: object, **kwargs: object) -> object:
+        return None if name in ("rps", "cvxopt") else real(name, *args, **kwargs)
+
+    monkeypatch.setattr(importlib.util, "find_spec", no_rps)
+    rc = main(["robotarium", "--task", "Star6-v2", "--out", str(tmp_path / "exp"), "--check"])
+    _one_line_error(capsys, rc, ".[robotarium]")
+    assert not (tmp_path / "exp").exists()  # refused before the export

@@ -64,12 +64,15 @@ def run(args: argparse.Namespace) -> int:
         EXPERIMENT_FILES,
         check_experiment,
         export_experiment,
+        require_rps,
     )
 
     if args.n_robots is not None and args.n_robots < 1:
         raise CommandError(f"--n-robots must be an integer >= 1, got {args.n_robots}")
     if args.seed < 0:
         raise CommandError(f"--seed must be >= 0, got {args.seed}")
+    if args.check:
+        require_rps()  # before anything is written
     out, _ = resolve_out("robotarium", args, [*EXPERIMENT_FILES, "check.json"], None)
     folder, config = export_experiment(args.task, args.policy, args.n_robots, out, seed=args.seed)
     print(f"formation-env robotarium: wrote {folder}/main.py ({config.n_robots} robots, "
