@@ -208,3 +208,29 @@ def test_limit_wheels_keeps_the_wheels_within_the_limit() -> None:
     assert np.max(np.abs(np.stack([left, right]))) <= 12.5 * (1 + 1e-12)
     ratio = out / np.where(dxu == 0, 1, dxu)
     np.testing.assert_allclose(ratio[0], ratio[1])  # one factor: the curvature is kept
+
+
+def test_the_reference_policy_in_the_env_agrees() -> None:
+    """The reference policy itself (AnalyticPolicy on the env's float32 observations, with
+    the profile's overrides) against the port on the env's float64 poses: equal up to the
+    observations' float32 rounding, carried through the controller's state."""
+    import formation_env
+    from formation_env.baselines.analytic import AnalyticPolicy
+
+    config = robotarium_task_config("Ellipse5-v2", 6)
+    env = formation_env.parallel_env(config=config)
+    obs, _ = env.reset(seed=0)
+    policy = AnalyticPolicy(env, "robust", **controller_overrides(config))
+    policy.reset(0)
+    pc = PortableController(PortableShape(bundle_arrays(env.shape)), portable_params(config))
+    scale = config.action_scale
+    worst = 0.0
+    for _ in range(250):
+        pose = np.array(env.core.pose[0])
+        act = policy.act(obs)
+        cmd = np.stack([act[a] for a in env.agents]).astype(np.float64) * scale
+        got = np.clip(pc.step(pose) / scale, -1.0, 1.0) * scale
+        worst = max(worst, float(np.abs(got - cmd).max()))
+        obs, *_ = env.step(act)
+    assert pc.state["in_phase2"].any()
+    assert worst < 1e-3
