@@ -13,7 +13,12 @@ import math
 import numpy as np
 import pytest
 
-from formation_env.robotarium import ROBOTARIUM, initial_poses, robotarium_task_config
+from formation_env.robotarium import (
+    ROBOTARIUM,
+    RobotariumProfile,
+    initial_poses,
+    robotarium_task_config,
+)
 
 
 def _rps_abc():
@@ -38,6 +43,12 @@ def test_profile_numbers_equal_rps() -> None:
     assert p.max_linear_velocity == r.max_linear_velocity
     assert p.max_angular_velocity == r.max_angular_velocity
     assert p.max_wheel_velocity == r.max_wheel_velocity
+
+
+@pytest.mark.robotarium
+def test_the_profile_read_from_rps_is_the_written_one() -> None:
+    _rps_abc()  # skips without rps
+    assert RobotariumProfile.from_rps() == ROBOTARIUM
 
 
 @pytest.mark.robotarium

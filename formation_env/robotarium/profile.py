@@ -21,8 +21,9 @@ attribute                   value                                        here
 number of robots            at most 50 (the ``number_of_robots`` assert)  ``max_robots``
 ==========================  ===========================================  ==============
 
-The numbers are written out here (the library does not depend on rps); the tests read
-them from rps and compare (``tests/test_robotarium_profile.py``).
+The numbers are written out here (the library does not depend on rps);
+:meth:`RobotariumProfile.from_rps` reads them from an installed rps, and the tests hold the
+two equal (``tests/test_robotarium_profile.py``).
 
 How the rectangle is honoured: our arena is the square ``[−A, A]²``; the profile takes
 the square inscribed in the Robotarium's 3.2 × 2 m rectangle (A = 1 m, both centred at
@@ -113,6 +114,36 @@ class RobotariumProfile:
     start_separation: float = 0.3
     barrier_gain: float = 1e5
     barrier_safety_radius: float = 0.12
+
+    @classmethod
+    def from_rps(cls, **ours: Any) -> RobotariumProfile:
+        """The profile with rps's constants read from an installed rps (``ours`` sets the
+        fields that are this project's choices: margin, spacing, barrier).
+
+        Why: the written-out defaults are checked against rps by the tests; this reads
+        them where rps is at hand, e.g. after an rps release changes one.
+
+        Raises:
+            ImportError: rps (or its cvxopt) is not installed.
+        """
+        import rps.robotarium as robotarium
+
+        r = robotarium.Robotarium(
+            number_of_robots=1, show_figure=False, initial_conditions=np.zeros((3, 1))
+        )
+        x, y, w, h = (float(v) for v in r.boundaries)
+        profile = cls(
+            boundaries=(x, y, w, h),
+            time_step=float(r.time_step),
+            robot_diameter=float(r.robot_diameter),
+            wheel_radius=float(r.wheel_radius),
+            base_length=float(r.base_length),
+            max_linear_velocity=float(r.max_linear_velocity),
+            **ours,
+        )
+        if not math.isclose(profile.max_angular_velocity, float(r.max_angular_velocity)):
+            raise ValueError("rps's max_angular_velocity no longer follows its wheel formula")
+        return profile
 
     @property
     def max_angular_velocity(self) -> float:
