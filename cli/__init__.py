@@ -30,6 +30,7 @@ SUBCOMMANDS: dict[str, str] = {
     "bench": "bench",
     "warmup": "warmup",
     "robotarium": "robotarium",
+    "transfer": "transfer",
 }
 
 

@@ -56,6 +56,7 @@ BUDGET: dict[str, list[str]] = {
     "basin": ["--starts", "16", "--t-max", "1", "--no-figure"],
     "warmup": [],
     "robotarium": [],  # the export alone writes four small files; --check is marked not run
+    "transfer": ["--sizes", "3", "--episodes", "1"],
 }
 #: read-only inputs that documented commands name by a path relative to the repository root
 INPUTS = ("training/checkpoints", "docs/data")
