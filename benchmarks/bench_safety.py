@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.bench_envs import _large_kwargs, _ours_vector
+from formation_env.robotarium import ROBOTARIUM
 
 __all__ = [
     "closest_pair_traces",
@@ -48,12 +49,13 @@ __all__ = [
     "run_benchmark",
 ]
 
-#: the Robotarium's numbers (rps/robotarium_abc.py): time step, speed, wheel geometry
-RPS_DT = 0.033
-RPS_V_MAX = 0.2
-RPS_W_MAX = 2 * (0.016 / 0.11) * (0.2 / 0.016)
+#: the Robotarium's numbers (rps/robotarium_abc.py, cited in formation_env.robotarium)
+RPS_DT = ROBOTARIUM.time_step
+RPS_V_MAX = ROBOTARIUM.max_linear_velocity
+RPS_W_MAX = ROBOTARIUM.max_angular_velocity
+#: rps's defaults of create_unicycle_barrier_certificate_with_boundary
 RPS_PROJECTION = 0.05
-RPS_SAFETY_RADIUS = 0.12
+RPS_SAFETY_RADIUS = ROBOTARIUM.barrier_safety_radius
 
 
 def _cpu_per_step(fn: Any, steps: int) -> float:
