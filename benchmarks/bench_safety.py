@@ -19,8 +19,8 @@ Cases
        ``0.12 + 0.05`` apart). Reported: the closest pair of axles, the mean deviation
        ``‖u − u_nom‖`` of the projection point's velocity over robot-steps, the share of
        robots at their goal at the end, and the process time per filter call.
-    3. **Ours alone at scale**: the same crossing scenario with N = 1,000 and 10,000
-       robots on a grid (the arena grows with N), time per call and the closest pair.
+    3. **Ours alone at scale**: N = 1,000 and 10,000 robots on a 0.3 m grid trading
+       places at random (the arena grows with N), time per call and the closest pair.
 
 Peers are optional: without ``rps`` case 2 is skipped with a note. No peer code is
 copied here.
@@ -110,8 +110,8 @@ def _start(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, float]:
 
     Up to 50 robots: random starts and goals at least 0.3 m apart (wider than either
     filter's radius between projection points) in an arena that grows as sqrt(N), every
-    robot facing its goal. More: a grid at 0.3 m whose robots swap to the mirror image
-    (the robots at the edge cross the whole swarm).
+    robot facing its goal. More: a grid at 0.3 m whose robots trade places at random
+    (paths cross in every direction).
     """
     rng = np.random.default_rng(seed)
     if n <= 50:
@@ -122,7 +122,7 @@ def _start(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, float]:
         side = math.ceil(math.sqrt(n))
         g = (np.arange(side) - (side - 1) / 2) * 0.3
         xy = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)[:n]
-        goal = -xy[::-1].copy()
+        goal = xy[rng.permutation(n)]
         half = float(np.abs(g).max()) + 0.5
     heading = np.arctan2(goal[:, 1] - xy[:, 1], goal[:, 0] - xy[:, 0])
     return np.concatenate([xy, heading[:, None]], axis=-1), goal, half

@@ -13,12 +13,14 @@ stages:
    for every neighbour j, its half of the discrete-time pairwise barrier (the
    responsibility split of Wang, Ames & Egerstedt)::
 
-       n̂_ij · u_i · dt ≥ −γ/2 · max(‖p_i − p_j‖ − D, 0).
+       n̂_ij · u_i · dt ≥ −γ/2 · max(‖p_i − p_j‖ − D_ij, 0),   D_ij = D + l·‖e_i − e_j‖,
 
-   (The points ahead are kept D apart, not ``D + 2l``, which would keep the axles D
-   apart by itself: robots in a chain at ``d_des = 2D`` then sat on that boundary, and
-   the reference lost a quarter of its Star6-v2 episodes at N = 48. Stage 2 keeps the
-   axles apart.)
+   with ``e`` the unit heading: since ``a_i − a_j = p_i − p_j − l·(e_i − e_j)``, points
+   ahead D_ij apart keep the axles D apart, D for robots heading alike (a chain along
+   the curve at ``d_des = 2D``) and ``D + 2l`` for robots facing each other. (A fixed
+   ``D + 2l``, the worst case, made the reference lose 5 of 8 Star6-v2 episodes at
+   N = 48; a fixed D left the certificate to stop robots that steering would have taken
+   round each other, and crossing robots deadlocked.)
 
    The QP is two-dimensional, so it is solved *exactly* by the incremental
    (Seidel-type) algorithm: constraints are added one at a time, and when the current
@@ -281,7 +283,6 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
     reach2 = params.reach * params.reach
     unicycle = params.unicycle
     half_rate = 0.5 * gain / dt
-    d_ahead = D  # the points ahead: the certificate keeps the axles D apart
     speed_bound = math.sqrt(vmax * vmax + l * l * wmax * wmax) if unicycle else vmax
     certify = D + 2.0 * dt * vmax + ROUND_OFF_MARGIN  # pairs the certificate checks
     certify2 = certify * certify
@@ -346,11 +347,11 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
         reach_u = min(speed_bound, 2.0 * math.sqrt(ux0 * ux0 + uy0 * uy0))
         n = _wall_rows(rows, rhs, n, pqx, reach_u, gain, dt, half - l, 0)
         n = _wall_rows(rows, rhs, n, pqy, reach_u, gain, dt, half - l, 1)
-        far = d_ahead + 2.0 * dt * reach_u / gain  # rows beyond cannot bind
+        far = D + 2.0 * l + 2.0 * dt * reach_u / gain  # rows beyond cannot bind
         far2 = far * far
         for k in range(found):
             r = nb.index[k]
-            _, _, prx, pry = _ahead_of(robots, r, l, lazy)
+            crx, srx, prx, pry = _ahead_of(robots, r, l, lazy)
             zx = pqx - prx
             zy = pqy - pry
             z2 = zx * zx + zy * zy
@@ -359,7 +360,12 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
             dist = math.sqrt(z2)
             if dist < 1e-12:
                 continue  # no direction: the certificate decides
-            bound = -half_rate * max(dist - d_ahead, 0.0)
+            # a_i − a_j = p_i − p_j − l·(e_i − e_j): points ahead this far apart keep the
+            # axles D apart (D for robots heading alike, D + 2l for opposite headings)
+            dcx = ct - crx
+            dcy = st - srx
+            gap = D + l * math.sqrt(dcx * dcx + dcy * dcy)
+            bound = -half_rate * max(dist - gap, 0.0)
             if bound > -reach_u:
                 inv = 1.0 / dist
                 rows[n, 0] = zx * inv
