@@ -291,6 +291,11 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
     # within a step
     wall_zone_1 = dt * speed_bound / gain
     wall_zone_2 = dt * vmax + delta
+    polygon = np.empty((POLYGON_SIDES, 2))  # a point robot's box: the inscribed 16-gon
+    for m in range(POLYGON_SIDES):
+        phi = 2.0 * math.pi * m / POLYGON_SIDES
+        polygon[m, 0] = -math.cos(phi)
+        polygon[m, 1] = -math.sin(phi)
     b = q0 // N
     next_swarm = (b + 1) * N
     for q in range(q0, q1):
@@ -336,9 +341,8 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
                 n += 2
         else:
             for m in range(POLYGON_SIDES):
-                phi = 2.0 * math.pi * m / POLYGON_SIDES
-                rows[n, 0] = -math.cos(phi)
-                rows[n, 1] = -math.sin(phi)
+                rows[n, 0] = polygon[m, 0]
+                rows[n, 1] = polygon[m, 1]
                 rhs[n] = -vmax * math.cos(math.pi / POLYGON_SIDES)
                 n += 1
         boxed = n
