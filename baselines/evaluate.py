@@ -168,6 +168,8 @@ _RANGES: dict[str, tuple[float, float]] = {
     "saturated_spring_error": (0.0, math.inf),
     "final_saturated_spring_error": (0.0, math.inf),
     "fraction_in_formation": (0.0, 1.0),
+    "safety_intervention_rate": (0.0, 1.0),
+    "safety_correction": (0.0, math.inf),
     "min_pair_distance": (0.0, math.inf),
     "collisions": (0.0, math.inf),
     "control_effort": (0.0, 1.0),

@@ -111,7 +111,11 @@ def test_the_reference_still_solves_its_task_with_the_filter():
     res = evaluate("reference", {"task": "Star6-v2", "safety_filter": "barrier"}, seeds=range(8))
     assert res.summary["success_rate"] == 1.0
     assert res.summary["min_pair_distance"] >= D - 1e-8
-    assert 0.0 <= res.summary["safety_intervention_rate"] < 0.2
+    s = res.summary
+    assert 0.0 <= s["safety_intervention_rate"] < 0.2
+    # its interval stays in [0, 1] (a t interval over few episodes would not)
+    assert 0.0 <= s["safety_intervention_rate_ci_low"] <= s["safety_intervention_rate_ci_high"] <= 1
+    assert s["safety_correction_ci_low"] >= 0.0
 
 
 def test_evaluate_takes_the_filter_and_refuses_an_unknown_one_in_one_line(tmp_path, capsys):
