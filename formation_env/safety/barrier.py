@@ -411,17 +411,22 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
         speed = abs(v) if unicycle else math.sqrt(ux * ux + uy * uy)
         binds = D + 2.0 * dt * speed + 2.0 * delta
         binds2 = min(binds * binds, certify2)
+        # the final v (s) lies between 0 and this step's: a pair it moves apart holds
+        heading = v if unicycle else 1.0
         for k in range(found):
-            if nb.d2[k] >= binds2:
+            d2 = nb.d2[k]
+            if d2 >= binds2:
                 continue  # out of this step's reach
-            rho = math.sqrt(nb.d2[k])
             r = nb.index[k]
-            if rho == 0.0:
+            if d2 == 0.0:
                 lo = 0.0
                 hi = 0.0
                 break
-            kk = ((x - pose[r, 0]) * scale_x + (y - pose[r, 1]) * scale_y) / rho
-            lo, hi = _keep(lo, hi, kk, -max(0.5 * max(rho - D, 0.0) - delta, 0.0))
+            dot = (x - pose[r, 0]) * scale_x + (y - pose[r, 1]) * scale_y
+            if dot * heading >= 0.0:
+                continue  # moving apart (or sideways): holds for every v between 0 and this
+            rho = math.sqrt(d2)
+            lo, hi = _keep(lo, hi, dot / rho, -max(0.5 * max(rho - D, 0.0) - delta, 0.0))
         if overflow:
             lo = 0.0
             hi = 0.0
