@@ -170,8 +170,11 @@ def plot_transfer(rows: Sequence[Mapping[str, Any]], task: str, path: str) -> No
         for ax, (key, _) in zip(axes, panels):
             ys = [math.nan if r[key] is None else r[key] for r in mine]
             ax.plot(ns, ys, marker="o", label=label)
+    sizes = sorted({r["n_robots"] for r in rows})
     for ax, (_, title) in zip(axes, panels):
         ax.set_xscale("log", base=2)
+        ax.set_xticks(sizes, [str(n) for n in sizes])
+        ax.minorticks_off()
         ax.set_xlabel("robots N")
         ax.set_ylabel(title)
         ax.grid(alpha=0.3)
