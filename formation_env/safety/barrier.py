@@ -384,6 +384,8 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
                 break
         # ---- stage 2: the certificate on the motion the dynamics will make
         overflow = nb.count[0] > K
+        v = 0.0
+        w = 0.0
         if unicycle:
             if ux == ux0 and uy == uy0:
                 v = v0
@@ -391,42 +393,49 @@ def _filter_range(robots, params, use_cells, cells, N, out, q0, q1):
             else:
                 v = min(max(ct * ux + st * uy, -vmax), vmax)
                 w = min(max((ct * uy - st * ux) / l, -wmax), wmax)
-            moved = unicycle_update(0.0, 0.0, theta, 1.0, w, dt)  # Δ per unit v
-            cx = moved.x
-            cy = moved.y
-            lo = -vmax
-            hi = vmax
-            scale_x = cx
-            scale_y = cy
+            speed = abs(v)
         else:
-            lo = 0.0
-            hi = 1.0
-            scale_x = dt * ux
-            scale_y = dt * uy
-        lo, hi = _keep(lo, hi, -scale_x, -max(half - delta - x, 0.0))
-        lo, hi = _keep(lo, hi, scale_x, -max(x + half - delta, 0.0))
-        lo, hi = _keep(lo, hi, -scale_y, -max(half - delta - y, 0.0))
-        lo, hi = _keep(lo, hi, scale_y, -max(y + half - delta, 0.0))
+            speed = math.sqrt(ux * ux + uy * uy)
         # a pair binds only if a step of this speed can use up its slack
-        speed = abs(v) if unicycle else math.sqrt(ux * ux + uy * uy)
         binds = D + 2.0 * dt * speed + 2.0 * delta
         binds2 = min(binds * binds, certify2)
-        # the final v (s) lies between 0 and this step's: a pair it moves apart holds
-        heading = v if unicycle else 1.0
-        for k in range(found):
-            d2 = nb.d2[k]
-            if d2 >= binds2:
-                continue  # out of this step's reach
-            r = nb.index[k]
-            if d2 == 0.0:
-                lo = 0.0
-                hi = 0.0
-                break
-            dot = (x - pose[r, 0]) * scale_x + (y - pose[r, 1]) * scale_y
-            if dot * heading >= 0.0:
-                continue  # moving apart (or sideways): holds for every v between 0 and this
-            rho = math.sqrt(d2)
-            lo, hi = _keep(lo, hi, dot / rho, -max(0.5 * max(rho - D, 0.0) - delta, 0.0))
+        near = near_wall  # a wall or a pair this step can reach (at rest: none)
+        if not near:
+            for k in range(found):
+                if nb.d2[k] < binds2:
+                    near = True
+                    break
+        lo = -vmax if unicycle else 0.0
+        hi = vmax if unicycle else 1.0
+        if near and speed > 0.0:  # else nothing can bind: v (s) stays
+            if unicycle:
+                moved = unicycle_update(0.0, 0.0, theta, 1.0, w, dt)  # Δ per unit v
+                scale_x = moved.x
+                scale_y = moved.y
+            else:
+                scale_x = dt * ux
+                scale_y = dt * uy
+            if near_wall:
+                lo, hi = _keep(lo, hi, -scale_x, -max(half - delta - x, 0.0))
+                lo, hi = _keep(lo, hi, scale_x, -max(x + half - delta, 0.0))
+                lo, hi = _keep(lo, hi, -scale_y, -max(half - delta - y, 0.0))
+                lo, hi = _keep(lo, hi, scale_y, -max(y + half - delta, 0.0))
+            # the final v (s) lies between 0 and this step's: a pair it moves apart holds
+            heading = v if unicycle else 1.0
+            for k in range(found):
+                d2 = nb.d2[k]
+                if d2 >= binds2:
+                    continue  # out of this step's reach
+                r = nb.index[k]
+                if d2 == 0.0:
+                    lo = 0.0
+                    hi = 0.0
+                    break
+                dot = (x - pose[r, 0]) * scale_x + (y - pose[r, 1]) * scale_y
+                if dot * heading >= 0.0:
+                    continue  # moving apart (or sideways): holds for every v from 0 to this
+                rho = math.sqrt(d2)
+                lo, hi = _keep(lo, hi, dot / rho, -max(0.5 * max(rho - D, 0.0) - delta, 0.0))
         if overflow:
             lo = 0.0
             hi = 0.0
