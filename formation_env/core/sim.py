@@ -550,6 +550,7 @@ class FormationCore:
         self._last_action[idx] = 0.0
         self.safety_active[idx] = False
         self.safety_correction[idx] = 0.0
+        self.safety_action[idx] = 0.0
         self.t[idx] = 0
         self.latched[idx] = False
         self.phase[idx] = 0.0
