@@ -313,9 +313,17 @@ def test_fused_step_means_equal_swarm_means(shape_bn):
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got_all, want_all)
     np.testing.assert_allclose(core.mean_reward(), core.reward.mean(axis=1), rtol=1e-13)
-    # a partial reset recomputes them on the reference path
+    # a partial reset computes the reset swarm's through the same kernel, and keeps the
+    # others' rows
     core.reset([np.random.default_rng(9 + s) for s in range(B)], np.array([0]))
-    assert core._means_cache is None
+    again, again_all = core.swarm_means()
+    np.testing.assert_array_equal(again[1:], got[1:])
+    want, want_all = swarm_means(
+        core.curve_dist, core.spring_error(), core.in_formation(),
+        tuple(core.terms[k] for k in TERM_NAMES), core.reward,
+    )  # fmt: skip
+    np.testing.assert_array_equal(again, want)
+    np.testing.assert_array_equal(again_all, want_all)
     np.testing.assert_allclose(core.mean_reward(), core.reward.mean(axis=1), rtol=1e-13)
 
 

@@ -259,13 +259,13 @@ def test_task_columns_each_hold_one_quantity() -> None:
 
 
 def test_a_curve_with_more_samples_than_the_task_buffer_holds_is_refused() -> None:
-    from formation_env.core.fast import FusedStatic
+    from formation_env.core.shape_bank import check_task_rows
 
     shape = get_shape("circle")
     grid = run_grid(shape, 2.6)
     big = grid._replace(padded=np.zeros((1030, 2)))
     with pytest.raises(ValueError, match="at most 1021 coarse samples per curve, got 1028"):
-        FusedStatic.of(None, None, curve_table(shape), big)  # type: ignore[arg-type]
+        check_task_rows(big)
 
 
 def test_points_at_the_centre_of_a_circle_fit_the_task_buffer() -> None:

@@ -57,6 +57,7 @@ from formation_env.core.robot import (
     weighted_reward,
     write_observation,
 )
+from formation_env.core.shape_bank import TASK_ROWS
 from formation_env.dynamics import (
     clip_unicycle,
     point_update,
@@ -73,6 +74,7 @@ from formation_env.neighbor_search import (
     uses_cell_list,
 )
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
+from formation_env.shapes.arclength import ArcTable, arc_at
 from formation_env.shapes.kernels import IPTables, ip_chunk
 
 __all__ = [
@@ -80,7 +82,10 @@ __all__ = [
     "BATCHED_BRUTE_MIN_SWARMS",
     "CELL_LIST_MIN_N",
     "PARALLEL_MIN_ROBOTS",
+    "fused_reset",
     "fused_step",
+    "merge_rows",
+    "zero_outputs",
     "FusedOutputs",
     "FusedStatic",
     "StepLayout",
@@ -94,28 +99,28 @@ __all__ = [
     "GeometryViews",
     "geometry_views",
     "OUTPUT_POOL_SIZE",
+    "shape_views",
     "uses_cell_list",
 ]
 
 #: below this many robots in total the serial kernel runs (thread start-up dominates)
 PARALLEL_MIN_ROBOTS: int = 2048
-#: rows of the closest-point task buffer (refinements solved per pass)
-_TASK_ROWS: int = 1024
 
 
 #: columns of the float64 geometry buffer ``geometry (M, len)`` the kernel fills (the phase
 #: and the latch go to arrays of their own: the next step reads them, contiguous)
 GEO_COLUMNS: dict[str, int] = {
     "F": 0, "Gx": 1, "Gy": 2, "theta": 3, "dist": 4, "cpx": 5, "cpy": 6, "tx": 7, "ty": 8,
-    "tgx": 9, "tgy": 10, "spring_error": 11,
+    "tgx": 9, "tgy": 10, "spring_error": 11, "arc": 12,
 }  # fmt: skip
-_NGEO = 12
+_NGEO = 13
 _GEO_F, _GEO_GX, _GEO_GY = GEO_COLUMNS["F"], GEO_COLUMNS["Gx"], GEO_COLUMNS["Gy"]
 _GEO_THETA, _GEO_DIST = GEO_COLUMNS["theta"], GEO_COLUMNS["dist"]
 _GEO_CPX, _GEO_CPY = GEO_COLUMNS["cpx"], GEO_COLUMNS["cpy"]
 _GEO_TX, _GEO_TY = GEO_COLUMNS["tx"], GEO_COLUMNS["ty"]
 _GEO_TGX, _GEO_TGY = GEO_COLUMNS["tgx"], GEO_COLUMNS["tgy"]
 _GEO_SPRING = GEO_COLUMNS["spring_error"]
+_GEO_ARC = GEO_COLUMNS["arc"]
 #: columns of ``flags``
 FLAG_SLOT0, FLAG_SLOT1, FLAG_IN_FORMATION = 0, 1, 2
 
@@ -124,7 +129,8 @@ class GeometryViews(NamedTuple):
     """Named views of a step's geometry buffer ``(B, N, len(GEO_COLUMNS))`` (no copies):
     ``F (B, N)``, ``G (B, N, 2)`` ∇F, ``theta`` and ``distance`` of the closest curve
     point, ``curve_point`` and ``tangent`` ``(B, N, 2)`` there, the tracking ``target``
-    ``(B, N, 2)`` and each robot's mean ``spring_error (B, N)``."""
+    ``(B, N, 2)``, each robot's mean ``spring_error (B, N)`` and the ``arc`` length
+    ``(B, N)`` of its closest curve point along the curve, from θ = 0 (world units)."""
 
     F: NDArray[np.float64]
     G: NDArray[np.float64]
@@ -134,6 +140,7 @@ class GeometryViews(NamedTuple):
     tangent: NDArray[np.float64]
     target: NDArray[np.float64]
     spring_error: NDArray[np.float64]
+    arc: NDArray[np.float64]
 
 
 def geometry_views(geometry: NDArray[np.float64]) -> GeometryViews:
@@ -147,6 +154,7 @@ def geometry_views(geometry: NDArray[np.float64]) -> GeometryViews:
         tangent=geometry[..., _GEO_TX : _GEO_TY + 1],
         target=geometry[..., _GEO_TGX : _GEO_TGY + 1],
         spring_error=geometry[..., _GEO_SPRING],
+        arc=geometry[..., _GEO_ARC],
     )
 
 
@@ -187,8 +195,9 @@ class FusedOutputs(NamedTuple):
 
 
 class StepParams(NamedTuple):
-    """The constants of a core's fused step, from its task config and shape (built once by
-    :meth:`FormationCore._fused_constants`; the reference path reads the same config fields).
+    """The constants of a core's fused step, from its task config (built once by
+    :meth:`FormationCore._fused_constants`; the reference path reads the same config fields;
+    each swarm's shape is in the :class:`~formation_env.core.shape_bank.ShapeBank`).
 
     Attributes:
         dt: control period; v_max, w_max: the actuator limits.
@@ -203,7 +212,6 @@ class StepParams(NamedTuple):
         unicycle: the robot model (else point robots).
         slot0_exists, slot1_exists: whether neighbour slot 0 / 1 exists at this N.
         weights: ``(K,)`` reward weights in ``rewards.TERM_NAMES`` order.
-        obs_center: ``(2,)`` the shape's centre; shape_size: ``shape.size``.
         obs_low, obs_high: ``(D,)`` float32 observation bounds.
     """
 
@@ -224,39 +232,25 @@ class StepParams(NamedTuple):
     slot0_exists: bool
     slot1_exists: bool
     weights: NDArray[np.float64]
-    obs_center: NDArray[np.float64]
-    shape_size: float
     obs_low: NDArray[np.float32]
     obs_high: NDArray[np.float32]
 
 
 class FusedStatic(NamedTuple):
-    """Everything constant over a core's steps: the step's parameters and the shape's
-    compiled tables (F and ∇F; the closest point's curve table and candidate grid), and
-    the same four as plain tuples (``fields``, what the kernel receives: see
-    :func:`fused_step`). Build it with :meth:`of`."""
+    """Everything the fused step reads besides the state: the step's parameters, the
+    typed list of the batch's shape entries (:attr:`ShapeBank.entries
+    <formation_env.core.shape_bank.ShapeBank>`), and the two as the kernel receives them
+    (``fields``: the parameters as a plain tuple, see :func:`fused_step`). Build it with
+    :meth:`of`."""
 
     params: StepParams
-    ip: IPTables
-    table: CurveTable
-    grid: RunGrid
+    bank: Any
     fields: tuple
 
     @classmethod
-    def of(cls, params: StepParams, ip: IPTables, table: CurveTable, grid: RunGrid) -> FusedStatic:
-        """The static part of a core's step, with its plain-tuple fields.
-
-        Raises:
-            ValueError: if the closest point's task buffer cannot hold one robot's
-                refinements (one per coarse sample at worst, plus two).
-        """
-        samples = grid.padded.shape[0] - 2
-        if samples + 3 > _TASK_ROWS:
-            raise ValueError(
-                f"the fused step's closest point handles at most {_TASK_ROWS - 3} coarse "
-                f"samples per curve, got {samples}"
-            )
-        return cls(params, ip, table, grid, (tuple(params), tuple(ip), tuple(table), tuple(grid)))
+    def of(cls, params: StepParams, bank: Any) -> FusedStatic:
+        """The static part of a core's step, with its plain-tuple fields."""
+        return cls(params, bank, (tuple(params), bank))
 
 
 class StepState(NamedTuple):
@@ -266,6 +260,9 @@ class StepState(NamedTuple):
         pose: ``(M, 3)``; action: ``(M, 2)``; latched: ``(M,)`` bool; phase: ``(M,)``.
         frame: ``(B, 5)`` each swarm's target frame at the step's end as (cx, cy, cos φ,
             sin φ, s), read only when :attr:`StepLayout.framed`.
+        shape_slot: ``(B,)`` int64, each swarm's entry in the shape bank.
+        obs_center: ``(B, 2)`` each swarm's origin of the observed position (the centre of
+            the shape it was reset on).
     """
 
     pose: NDArray[np.float64]
@@ -273,19 +270,23 @@ class StepState(NamedTuple):
     latched: NDArray[np.bool_]
     phase: NDArray[np.float64]
     frame: NDArray[np.float64]
+    shape_slot: NDArray[np.int64]
+    obs_center: NDArray[np.float64]
 
 
 class StepLayout(NamedTuple):
     """How a step is laid out: B swarms of N robots, in ``nchunks`` contiguous ranges of
     robots (one per thread task; 1 for the serial kernel); ``use_cells``: neighbours by
     the cell list (else brute force); ``framed``: a moving target (geometry in the shape
-    frame, see :func:`_to_frame`)."""
+    frame, see :func:`_to_frame`); ``resetting``: the state of a reset, not a step (the
+    robots stay where they are, with zero controls: :func:`fused_reset`)."""
 
     num_swarms: int
     num_robots: int
     nchunks: int
     use_cells: bool
     framed: bool
+    resetting: bool
 
 
 class StepWork(NamedTuple):
@@ -309,7 +310,7 @@ class StepWork(NamedTuple):
 
 
 @numba.njit(cache=True)
-def _dynamics(state, params, work, out, q0, q1):
+def _dynamics(state, params, work, out, layout, q0, q1):
     # Robots [q0, q1): out.pose and out.control, work.xy and work.heading_cs (the cos and
     # sin of the new heading, for the observation), by the per-robot formulas of
     # formation_env.dynamics (which its array functions run too)
@@ -328,6 +329,17 @@ def _dynamics(state, params, work, out, q0, q1):
     control = out.control
     heading_cs = work.heading_cs
     xy = work.xy
+    if layout.resetting:  # the spawned pose, at rest
+        for q in range(q0, q1):
+            for c in range(3):
+                out_pose[q, c] = pose[q, c]
+            heading_cs[q, 0] = math.cos(pose[q, 2]) if unicycle else 1.0
+            heading_cs[q, 1] = math.sin(pose[q, 2]) if unicycle else 0.0
+            control[q, 0] = 0.0
+            control[q, 1] = 0.0
+            xy[q, 0] = pose[q, 0]
+            xy[q, 1] = pose[q, 1]
+        return
     for q in range(q0, q1):
         a0 = min(max(action[q, 0], -1.0), 1.0)
         a1 = min(max(action[q, 1], -1.0), 1.0)
@@ -360,15 +372,31 @@ def _dynamics(state, params, work, out, q0, q1):
 
 
 @numba.njit(cache=True)
-def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
-    # One contiguous range of robots [q0, q1), after the dynamics of every robot. The
-    # geometry is computed at work.geometry_xy: the positions themselves, or with a moving
-    # target (layout.framed) the positions in each swarm's shape frame, state.frame[b] =
+def shape_views(entry):
+    """The named tables of one shape-bank entry (:func:`~formation_env.core.shape_bank.
+    shape_entry`): ``(IPTables, CurveTable, RunGrid, ArcTable, (shape size,))``."""
+    return (
+        IPTables(*entry[0]),
+        CurveTable(*entry[1]),
+        RunGrid(*entry[2]),
+        ArcTable(*entry[3]),
+        entry[4],
+    )
+
+
+@numba.njit(cache=True)
+def _robots(state, params, bank, work, out, layout, q0, q1):
+    # One contiguous range of robots [q0, q1), after the dynamics of every robot, in runs
+    # of consecutive swarms on one shape (bank[state.shape_slot[b]]). The geometry is
+    # computed at work.geometry_xy: the positions themselves, or with a moving target
+    # (layout.framed) the positions in each swarm's shape frame, state.frame[b] =
     # (cx, cy, cos φ, sin φ, s); the geometry is then mapped back to the world (_to_world)
     N = layout.num_robots
     use_cells = layout.use_cells
     framed = layout.framed
     frame = state.frame
+    shape_slot = state.shape_slot
+    obs_center = state.obs_center
     xy = work.xy
     gxy = work.geometry_xy
     geometry = out.geometry
@@ -385,8 +413,6 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
     latched_old = state.latched
     action = state.action
     heading_cs = work.heading_cs
-    coef = table.coef
-    tab_h = table.h
     weights = params.weights
     obs_low = params.obs_low
     obs_high = params.obs_high
@@ -395,133 +421,151 @@ def _robots(state, params, ip, table, grid, work, out, layout, q0, q1):
     cell_start = work.cell_start
     cell_order = work.cell_order
     cell_xy = work.cell_xy
-    f_block = np.empty(q1 - q0)
-    grad_block = np.empty((q1 - q0, 2))
     nb_pair = np.empty((q1 - q0, 2), dtype=np.int64)
     if not use_cells:
         _nb_brute(xy, N, q0, q1, nb_pair)
-    ip_chunk(gxy[q0:q1], ip, 0, q1 - q0, f_block, grad_block)
-    closest_rows = np.empty((q1 - q0, 6))
-    closest_block(table, grid, gxy, q0, q1, closest_rows, np.empty((_TASK_ROWS, TASK_COLUMNS)))
+    tasks = np.empty((TASK_ROWS, TASK_COLUMNS))
     sense = params.sensing_radius
     d_des = params.d_des
     ctol = params.curve_tolerance
     stol = params.spring_tolerance
     exists0 = params.slot0_exists
     exists1 = params.slot1_exists
-    assembly = AssemblyParams(
-        params.obs_center[0],
-        params.obs_center[1],
-        params.shape_size,
-        d_des,
-        params.spring_saturation,
-        params.robot_radius,
-    )
-    for q in range(q0, q1):
-        b = q // N
-        i = q - b * N
-        x = xy[q, 0]
-        y = xy[q, 1]
-        # --- neighbours (neighbors.two_nearest)
-        if use_cells:
-            k0, k1 = _nb_cells(xy, q, b, N, cell_meta, cell_start, cell_order, cell_xy, sense)
-        else:
-            k0 = nb_pair[q - q0, 0]
-            k1 = nb_pair[q - q0, 1]
-        se_sum = 0.0
-        se_cnt = 0
-        ok_all = True
-        # each slot as the range sensor reports it: neighbor_search.sensed_slot's formula,
-        # written out here because calling it slows this loop (docs/performance.md)
-        for slot in range(2):
-            k = k0 if slot == 0 else k1
-            ex = exists0 if slot == 0 else exists1
-            m = False
-            rx = 0.0
-            ry = 0.0
-            dist = NO_NEIGHBOR_DISTANCE
-            if k >= 0:
-                rx = xy[b * N + k, 0] - x
-                ry = xy[b * N + k, 1] - y
-                dd = math.sqrt(rx * rx + ry * ry)
-                if dd <= sense:
-                    m = True
-                    dist = dd
-                else:
-                    rx = 0.0
-                    ry = 0.0
-            nb_index[q, slot] = k if m else i
-            nb_features[q, slot, 0] = rx
-            nb_features[q, slot, 1] = ry
-            nb_features[q, slot, 2] = dist
-            flags[q, slot] = m
-            if m:
-                se_sum += abs(dist - d_des)
-                se_cnt += 1
-            if ex and not (abs(dist - d_des) <= stol):
-                ok_all = False
-        # --- F, grad F, closest point, tangent
-        r = q - q0
-        fq = f_block[r]
-        gx = grad_block[r, 0]
-        gy = grad_block[r, 1]
-        th_c = closest_rows[r, 0]
-        cdist = closest_rows[r, 1]
-        cpx = closest_rows[r, 2]
-        cpy = closest_rows[r, 3]
-        tx = closest_rows[r, 4]
-        ty = closest_rows[r, 5]
-        if framed:  # the shape frame's results in the world (FramedShape's formulas)
-            fc = frame[b, 2]
-            fs = frame[b, 3]
-            sc = frame[b, 4]
-            gx, gy = (fc * gx - fs * gy) * (1.0 / sc), (fs * gx + fc * gy) * (1.0 / sc)
-            cdist = cdist * sc
-            cpx, cpy = _to_world(frame, b, cpx, cpy)
-            tx, ty = (fc * tx - fs * ty) * sc, (fs * tx + fc * ty) * sc
-        # --- phase-2 target (FormationCore.step / _latch / _targets)
-        ph, lat = advance_phase(latched_old[q], phase_old[q], phase_advance, cdist, ctol, th_c)
-        if lat:
-            tgx, tgy, _, _, _, _ = table_point(coef, tab_h, ph)
-            if framed:
-                tgx, tgy = _to_world(frame, b, tgx, tgy)
-        else:
-            tgx = cpx
-            tgy = cpy
-        latched_new[q] = lat
-        flags[q, FLAG_IN_FORMATION] = (cdist <= ctol) and ok_all
-        geometry[q, _GEO_F] = fq
-        geometry[q, _GEO_GX] = gx
-        geometry[q, _GEO_GY] = gy
-        geometry[q, _GEO_THETA] = th_c
-        geometry[q, _GEO_DIST] = cdist
-        geometry[q, _GEO_CPX] = cpx
-        geometry[q, _GEO_CPY] = cpy
-        geometry[q, _GEO_TX] = tx
-        geometry[q, _GEO_TY] = ty
-        geometry[q, _GEO_TGX] = tgx
-        geometry[q, _GEO_TGY] = tgy
-        phase_new[q] = ph
-        geometry[q, _GEO_SPRING] = se_sum / se_cnt if se_cnt > 0 else 0.0
-        # --- observation and reward terms (core.robot, as on the reference path)
-        robot = RobotView(
-            x, y, heading_cs[q, 0], heading_cs[q, 1], control[q, 0], control[q, 1], fq, gx,
-            gy, cpx, cpy, tx, ty, cdist, tgx, tgy, lat,
-        )  # fmt: skip
-        slot0 = NeighbourSlot(
-            nb_features[q, 0, 0], nb_features[q, 0, 1], nb_features[q, 0, 2],
-            flags[q, FLAG_SLOT0], exists0,
-        )  # fmt: skip
-        slot1 = NeighbourSlot(
-            nb_features[q, 1, 0], nb_features[q, 1, 1], nb_features[q, 1, 2],
-            flags[q, FLAG_SLOT1], exists1,
-        )  # fmt: skip
-        write_observation(obs, q, robot, slot0, slot1, assembly, obs_low, obs_high)
-        aa0 = min(max(action[q, 0], -1.0), 1.0)
-        aa1 = min(max(action[q, 1], -1.0), 1.0)
-        t = reward_terms(robot, slot0, slot1, aa0, aa1, assembly)
-        store_terms(terms, q, t)
-        reward[q] = weighted_reward(t, weights)
+    s0 = q0
+    while s0 < q1:
+        # --- the run [s0, s1) of swarms on one shape: F, grad F and the closest point
+        slot = shape_slot[s0 // N]
+        b1 = s0 // N + 1
+        while b1 * N < q1 and shape_slot[b1] == slot:
+            b1 += 1
+        s1 = min(q1, b1 * N)
+        ip, table, grid, arc, look = shape_views(bank[slot])
+        f_block = np.empty(s1 - s0)
+        grad_block = np.empty((s1 - s0, 2))
+        ip_chunk(gxy[s0:s1], ip, 0, s1 - s0, f_block, grad_block)
+        closest_rows = np.empty((s1 - s0, 6))
+        closest_block(table, grid, gxy, s0, s1, closest_rows, tasks)
+        coef = table.coef
+        tab_h = table.h
+        arc_s = arc.s
+        arc_speed = arc.speed
+        arc_step = arc.step
+        perimeter = arc.perimeter
+        size = look[0]
+        for q in range(s0, s1):
+            b = q // N
+            i = q - b * N
+            x = xy[q, 0]
+            y = xy[q, 1]
+            assembly = AssemblyParams(
+                obs_center[b, 0], obs_center[b, 1], size, d_des, params.spring_saturation,
+                params.robot_radius,
+            )  # fmt: skip
+            # --- neighbours (neighbors.two_nearest)
+            if use_cells:
+                k0, k1 = _nb_cells(xy, q, b, N, cell_meta, cell_start, cell_order, cell_xy, sense)
+            else:
+                k0 = nb_pair[q - q0, 0]
+                k1 = nb_pair[q - q0, 1]
+            se_sum = 0.0
+            se_cnt = 0
+            ok_all = True
+            # each slot as the range sensor reports it: neighbor_search.sensed_slot's
+            # formula, written out here because calling it slows this loop
+            # (docs/performance.md)
+            for slot_k in range(2):
+                k = k0 if slot_k == 0 else k1
+                ex = exists0 if slot_k == 0 else exists1
+                m = False
+                rx = 0.0
+                ry = 0.0
+                dist = NO_NEIGHBOR_DISTANCE
+                if k >= 0:
+                    rx = xy[b * N + k, 0] - x
+                    ry = xy[b * N + k, 1] - y
+                    dd = math.sqrt(rx * rx + ry * ry)
+                    if dd <= sense:
+                        m = True
+                        dist = dd
+                    else:
+                        rx = 0.0
+                        ry = 0.0
+                nb_index[q, slot_k] = k if m else i
+                nb_features[q, slot_k, 0] = rx
+                nb_features[q, slot_k, 1] = ry
+                nb_features[q, slot_k, 2] = dist
+                flags[q, slot_k] = m
+                if m:
+                    se_sum += abs(dist - d_des)
+                    se_cnt += 1
+                if ex and not (abs(dist - d_des) <= stol):
+                    ok_all = False
+            # --- F, grad F, closest point, tangent, arc length
+            r = q - s0
+            fq = f_block[r]
+            gx = grad_block[r, 0]
+            gy = grad_block[r, 1]
+            th_c = closest_rows[r, 0]
+            cdist = closest_rows[r, 1]
+            cpx = closest_rows[r, 2]
+            cpy = closest_rows[r, 3]
+            tx = closest_rows[r, 4]
+            ty = closest_rows[r, 5]
+            s_arc = arc_at(th_c, arc_s, arc_speed, arc_step, perimeter)
+            if framed:  # the shape frame's results in the world (FramedShape's formulas)
+                fc = frame[b, 2]
+                fs = frame[b, 3]
+                sc = frame[b, 4]
+                gx, gy = (fc * gx - fs * gy) * (1.0 / sc), (fs * gx + fc * gy) * (1.0 / sc)
+                cdist = cdist * sc
+                cpx, cpy = _to_world(frame, b, cpx, cpy)
+                tx, ty = (fc * tx - fs * ty) * sc, (fs * tx + fc * ty) * sc
+                s_arc = s_arc * sc
+            # --- phase-2 target (FormationCore.step / _latch / _targets)
+            ph, lat = advance_phase(latched_old[q], phase_old[q], phase_advance, cdist, ctol, th_c)
+            if lat:
+                tgx, tgy, _, _, _, _ = table_point(coef, tab_h, ph)
+                if framed:
+                    tgx, tgy = _to_world(frame, b, tgx, tgy)
+            else:
+                tgx = cpx
+                tgy = cpy
+            latched_new[q] = lat
+            flags[q, FLAG_IN_FORMATION] = (cdist <= ctol) and ok_all
+            geometry[q, _GEO_F] = fq
+            geometry[q, _GEO_GX] = gx
+            geometry[q, _GEO_GY] = gy
+            geometry[q, _GEO_THETA] = th_c
+            geometry[q, _GEO_DIST] = cdist
+            geometry[q, _GEO_CPX] = cpx
+            geometry[q, _GEO_CPY] = cpy
+            geometry[q, _GEO_TX] = tx
+            geometry[q, _GEO_TY] = ty
+            geometry[q, _GEO_TGX] = tgx
+            geometry[q, _GEO_TGY] = tgy
+            geometry[q, _GEO_ARC] = s_arc
+            phase_new[q] = ph
+            geometry[q, _GEO_SPRING] = se_sum / se_cnt if se_cnt > 0 else 0.0
+            # --- observation and reward terms (core.robot, as on the reference path)
+            robot = RobotView(
+                x, y, heading_cs[q, 0], heading_cs[q, 1], control[q, 0], control[q, 1], fq,
+                gx, gy, cpx, cpy, tx, ty, cdist, tgx, tgy, lat,
+            )  # fmt: skip
+            slot0 = NeighbourSlot(
+                nb_features[q, 0, 0], nb_features[q, 0, 1], nb_features[q, 0, 2],
+                flags[q, FLAG_SLOT0], exists0,
+            )  # fmt: skip
+            slot1 = NeighbourSlot(
+                nb_features[q, 1, 0], nb_features[q, 1, 1], nb_features[q, 1, 2],
+                flags[q, FLAG_SLOT1], exists1,
+            )  # fmt: skip
+            write_observation(obs, q, robot, slot0, slot1, assembly, obs_low, obs_high)
+            aa0 = min(max(action[q, 0], -1.0), 1.0)
+            aa1 = min(max(action[q, 1], -1.0), 1.0)
+            t = reward_terms(robot, slot0, slot1, aa0, aa1, assembly)
+            store_terms(terms, q, t)
+            reward[q] = weighted_reward(t, weights)
+        s0 = s1
 
 
 @numba.njit(cache=True, inline="always")
@@ -551,15 +595,14 @@ def _step_kernel(threaded: bool) -> Any:
     """The body of the fused step, for the threaded or the serial kernel (``threaded`` is
     a constant of the compiled code)."""
 
-    def _step(
-        state_fields, params_fields, ip_fields, table_fields, grid_fields, out_fields, layout_fields
-    ):
-        """One step of every robot: ``_step(state, params, ip, table, grid, out, layout)``
-        with a :class:`StepState`, :class:`StepParams`, :class:`IPTables`, :class:`CurveTable`,
-        :class:`RunGrid`, :class:`FusedOutputs` (arrays flattened to M = B·N robots, filled
-        here) and :class:`StepLayout`, each passed as the plain tuple of its fields and named
-        again here. Why plain tuples: numba's dispatcher types a named tuple field by field in
-        Python, about 5 µs per step for these seven, and a plain tuple in C.
+    def _step(state_fields, params_fields, bank, out_fields, layout_fields):
+        """One step of every robot: ``_step(state, params, bank, out, layout)`` with a
+        :class:`StepState`, :class:`StepParams`, the typed list of shape entries
+        (:mod:`formation_env.core.shape_bank`), :class:`FusedOutputs` (arrays flattened to
+        M = B·N robots, filled here) and :class:`StepLayout`, each named tuple passed as the
+        plain tuple of its fields and named again here. Why plain tuples: numba's
+        dispatcher types a named tuple field by field in Python, about 5 µs per step for
+        these, and a plain tuple in C.
 
         Compiled twice from this one body: the threaded kernel, and the serial one, where
         ``prange`` is ``range`` and ``nchunks`` is the constant 1 (so that the compiler sees
@@ -567,9 +610,6 @@ def _step_kernel(threaded: bool) -> Any:
         robots depends only on its own robots' inputs, so both give the same bits."""
         state = StepState(*state_fields)
         params = StepParams(*params_fields)
-        ip = IPTables(*ip_fields)
-        table = CurveTable(*table_fields)
-        grid = RunGrid(*grid_fields)
         out = FusedOutputs(*out_fields)
         layout = StepLayout(*layout_fields)
         B = layout.num_swarms
@@ -591,7 +631,7 @@ def _step_kernel(threaded: bool) -> Any:
             q0 = ch * per
             q1 = min(M, q0 + per)
             if q0 < q1:
-                _dynamics(state, params, moved, out, q0, q1)
+                _dynamics(state, params, moved, out, layout, q0, q1)
                 if layout.framed:
                     _to_frame(xy, state.frame, N, gxy, q0, q1)
         if layout.use_cells:
@@ -603,7 +643,7 @@ def _step_kernel(threaded: bool) -> Any:
             q0 = ch * per
             q1 = min(M, q0 + per)
             if q0 < q1:
-                _robots(state, params, ip, table, grid, work, out, layout, q0, q1)
+                _robots(state, params, bank, work, out, layout, q0, q1)
         per_swarm = (B + nchunks - 1) // nchunks
         robots = RobotResults(
             out.geometry[:, _GEO_DIST], out.geometry[:, _GEO_SPRING],
@@ -634,6 +674,25 @@ def _new_outputs(B: int, N: int, D: int) -> FusedOutputs:
         latched=np.empty((B, N), dtype=np.bool_), swarm_means=np.empty((B, REWARD_TERM_COUNT + 4)),
         all_in=np.empty(B, dtype=np.bool_),
     )  # fmt: skip
+
+
+def zero_outputs(B: int, N: int, D: int) -> FusedOutputs:
+    """A set of output arrays, all zero (the rows of swarms not reset yet)."""
+    return FusedOutputs(*(np.zeros_like(a) for a in _new_outputs(B, N, D)))
+
+
+def merge_rows(base: FusedOutputs, rows: FusedOutputs, index: NDArray[np.int64]) -> FusedOutputs:
+    """``base`` with the swarms ``index`` replaced by ``rows`` (outputs of ``len(index)``
+    swarms), in new arrays: a reset of some swarms keeps the others' last results."""
+    merged = []
+    for name, old, new in zip(FusedOutputs._fields, base, rows):
+        out = old.copy()
+        if name == "terms":  # (K, B, N)
+            out[:, index] = new
+        else:
+            out[index] = new
+        merged.append(out)
+    return FusedOutputs(*merged)
 
 
 def _refcount_when_unused() -> int:
@@ -688,38 +747,23 @@ def _outputs(core: Any, B: int, N: int, D: int) -> tuple[FusedOutputs, tuple]:
 _NO_FRAME = np.zeros((1, 5))
 
 
-def fused_step(
-    core: Any,
-    action: NDArray[np.float64],
-    static: FusedStatic,
-    frame: NDArray[np.float64] | None = None,
-) -> FusedOutputs:
-    """One step of every robot; returns its :class:`FusedOutputs`, none of which shares
-    memory with an array of an earlier step that is still referenced.
+def _frame_array(frame: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    return _NO_FRAME if frame is None else np.ascontiguousarray(frame, dtype=np.float64)
 
-    ``static`` holds the per-core constants prepared once (:meth:`FormationCore._fused_constants`).
-    ``frame`` ``(B, 5)``, each swarm's target frame at the step's end as (cx, cy, cos φ,
-    sin φ, s), maps the geometry into the shape frame and back (a moving target; every
-    swarm's target is then the same shape); ``None`` for a target at rest.
-    """
-    B, N = core.B, core.N
-    M = B * N
-    outs, out_fields = _outputs(core, B, N, static.params.obs_high.shape[0])
+
+def _launch(state: StepState, static: FusedStatic, out_fields: tuple, resetting: bool) -> None:
+    """Run the serial or the threaded kernel on ``state`` (B·N robots) into ``out_fields``."""
+    B = state.shape_slot.shape[0]
+    M = state.pose.shape[0]
+    N = M // B
     nthreads = numba.get_num_threads()
     parallel = M >= PARALLEL_MIN_ROBOTS and nthreads > 1
     nchunks = max(1, min(4 * nthreads, M // 256)) if parallel else 1
     # the brute force's SIMD lanes are the swarms of one chunk
     use_cells = uses_cell_list(-(-B // nchunks), N)
-    state = StepState(
-        pose=np.ascontiguousarray(core.pose).reshape(M, 3),
-        action=np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2),
-        latched=np.ascontiguousarray(core.latched).reshape(M),
-        phase=np.ascontiguousarray(core.phase).reshape(M),
-        frame=_NO_FRAME if frame is None else np.ascontiguousarray(frame, dtype=np.float64),
-    )
     layout = StepLayout(
         num_swarms=B, num_robots=N, nchunks=nchunks, use_cells=use_cells,
-        framed=frame is not None,
+        framed=state.frame is not _NO_FRAME, resetting=resetting,
     )  # fmt: skip
     # named where they are built, plain tuples across the dispatcher (see _step)
     args = (tuple(state), *static.fields, out_fields, tuple(layout))
@@ -728,4 +772,67 @@ def fused_step(
             _step_parallel(*args)
     else:
         _step_serial(*args)
+
+
+def fused_step(
+    core: Any,
+    action: NDArray[np.float64],
+    static: FusedStatic,
+    shape_slot: NDArray[np.int64],
+    obs_center: NDArray[np.float64],
+    frame: NDArray[np.float64] | None = None,
+) -> FusedOutputs:
+    """One step of every robot; returns its :class:`FusedOutputs`, none of which shares
+    memory with an array of an earlier step that is still referenced.
+
+    ``static`` holds the per-core constants prepared once (:meth:`FormationCore._fused_constants`),
+    ``shape_slot (B,)`` each swarm's entry in its shape bank, ``obs_center (B, 2)`` its
+    observation's position origin. ``frame`` ``(B, 5)``, each
+    swarm's target frame at the step's end as (cx, cy, cos φ, sin φ, s), maps the geometry
+    into the shape frame and back (a moving target); ``None`` for a target at rest.
+    """
+    B, N = core.B, core.N
+    M = B * N
+    outs, out_fields = _outputs(core, B, N, static.params.obs_high.shape[0])
+    state = StepState(
+        pose=np.ascontiguousarray(core.pose).reshape(M, 3),
+        action=np.ascontiguousarray(action, dtype=np.float64).reshape(M, 2),
+        latched=np.ascontiguousarray(core.latched).reshape(M),
+        phase=np.ascontiguousarray(core.phase).reshape(M),
+        frame=_frame_array(frame),
+        shape_slot=np.ascontiguousarray(shape_slot, dtype=np.int64),
+        obs_center=np.ascontiguousarray(obs_center, dtype=np.float64),
+    )
+    _launch(state, static, out_fields, resetting=False)
+    return outs
+
+
+def fused_reset(
+    pose: NDArray[np.float64],
+    static: FusedStatic,
+    shape_slot: NDArray[np.int64],
+    obs_center: NDArray[np.float64],
+    frame: NDArray[np.float64] | None = None,
+) -> FusedOutputs:
+    """The state right after a reset of the swarms ``pose (B', N, 3)`` (robots at rest,
+    zero controls and actions, no phase latched before): what the step computes for a
+    robot that did not move, in fresh arrays of B' swarms. ``shape_slot (B',)``,
+    ``obs_center (B', 2)`` and ``frame`` as in :func:`fused_step`, for these swarms.
+
+    Why through the step's kernel: a reset and a step then share every formula, and a
+    reset of some swarms of a batch leaves the others' arrays as the last step made them.
+    """
+    Bp, N = pose.shape[0], pose.shape[1]
+    M = Bp * N
+    outs = _new_outputs(Bp, N, static.params.obs_high.shape[0])
+    state = StepState(
+        pose=np.ascontiguousarray(pose, dtype=np.float64).reshape(M, 3),
+        action=np.zeros((M, 2)),
+        latched=np.zeros(M, dtype=np.bool_),
+        phase=np.zeros(M),
+        frame=_frame_array(frame),
+        shape_slot=np.ascontiguousarray(shape_slot, dtype=np.int64),
+        obs_center=np.ascontiguousarray(obs_center, dtype=np.float64),
+    )
+    _launch(state, static, _flat_fields(outs, M), resetting=True)
     return outs

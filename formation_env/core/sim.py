@@ -45,13 +45,18 @@ from formation_env.core.fast import (
     FLAG_IN_FORMATION,
     FLAG_SLOT0,
     FLAG_SLOT1,
+    FusedOutputs,
     FusedStatic,
     StepParams,
+    fused_reset,
     fused_step,
     geometry_views,
+    merge_rows,
+    zero_outputs,
 )
 from formation_env.core.layout import OBS_INDEX, obs_bounds, obs_dim
 from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
+from formation_env.core.shape_bank import ShapeBank
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
 from formation_env.neighbors import Neighbors, two_nearest
 from formation_env.safety.barrier import barrier_filter
@@ -329,9 +334,9 @@ class FormationCore:
     Args:
         config: the task.
         num_swarms: B ≥ 1.
-        fast: step with the fused numba kernel (:mod:`formation_env.core.fast`) whenever
-            every swarm shares one shape; ``False`` keeps the numpy reference path (the
-            equivalence tests compare the two).
+        fast: reset and step with the fused numba kernel (:mod:`formation_env.core.fast`),
+            every batch whatever its shapes; ``False`` keeps the numpy reference path, a
+            test oracle (the equivalence tests compare the two).
     """
 
     def __init__(self, config: TaskConfig, num_swarms: int = 1, *, fast: bool = True) -> None:
@@ -425,9 +430,17 @@ class FormationCore:
         #: the actions the last step moved with: the filter's output (with a filter)
         self.safety_action = np.zeros((B, N, 2))
         self.fast = bool(fast)
-        self._fused_key: tuple[Any, Any] | None = None
+        #: each swarm's entry in the shape bank (the fused path's per-swarm shape tables)
+        self.shape_slot = np.zeros(B, dtype=np.int64)
+        # speed only: the fused path's shape bank, its constants, its output buffers and
+        # the last outputs (a reset of some swarms keeps the others' rows of them)
+        self._bank: ShapeBank | None = None
         self._fused_static: Any = None  # a core.fast.FusedStatic once the fused step runs
         self._output_pool: list[tuple[Any, tuple]] = []  # see core.fast._outputs
+        self._last_out: FusedOutputs | None = None
+        #: the reward before the formation pass's spacing terms (the pass adds them)
+        self._base_reward = np.zeros((B, N))
+        self._arc_cache: NDArray[np.float64] | None = None
         self._se_cache: NDArray[np.float64] | None = None
         self._in_formation_cache: NDArray[np.bool_] | None = None
         self._means_cache: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None
@@ -438,6 +451,8 @@ class FormationCore:
         own their memory (see ``core.fast._outputs``)."""
         state = self.__dict__.copy()
         state["_output_pool"] = []
+        state["_bank"] = None  # numba's typed list: rebuilt from the shapes on first use
+        state["_fused_static"] = None
         return state
 
     # ------------------------------------------------------------------ properties
@@ -448,17 +463,12 @@ class FormationCore:
 
     @property
     def step_path(self) -> str:
-        """Which implementation :meth:`step` runs: ``"fused"`` (one numba pass per robot,
-        :mod:`formation_env.core.fast`; every swarm shares one shape and ``fast`` is on) or
-        ``"reference"`` (numpy dynamics and geometry, then the compiled assembly of
-        :mod:`formation_env.core.assembly`; with a ``shape_sampler``, swarms of a schedule
-        on different shapes, or ``fast=False``).
+        """Which implementation :meth:`reset` and :meth:`step` run: ``"fused"`` (one numba
+        pass per robot, :mod:`formation_env.core.fast`, each swarm on its own shape) or,
+        with ``fast=False``, ``"reference"`` (numpy dynamics and geometry, then the compiled
+        assembly of :mod:`formation_env.core.assembly`: the test oracle).
         The equivalence tests hold the two equal."""
-        if not self.fast:
-            return "reference"
-        if self._dynamic:  # a moving target: fused while every swarm has the same shape
-            return "fused" if bool(np.all(self.shape_index == self.shape_index[0])) else "reference"
-        return "fused" if self._shared else "reference"
+        return "fused" if self.fast else "reference"
 
     def __repr__(self) -> str:
         return (
@@ -558,15 +568,19 @@ class FormationCore:
         if self._dynamic:
             self.shape_index[idx] = 0
             self._update_frame(self.t)
-        self._geometry()
-        newly = np.zeros((self.B, self.N), dtype=bool)
-        newly[idx] = self.curve_dist[idx] <= cfg.curve_tolerance
-        self._latch(newly)
-        self._targets()
-        self._assemble()
+        if self.fast:
+            self._assign_slots(idx.tolist())
+            self._reset_fused(idx)
+        else:
+            self._geometry()
+            newly = np.zeros((self.B, self.N), dtype=bool)
+            newly[idx] = self.curve_dist[idx] <= cfg.curve_tolerance
+            self._latch(newly)
+            self._targets()
+            self._assemble()
         self.min_pair[idx] = np.inf
         self.formed_run[idx] = 0
-        self._formation_pass()
+        self._formation_pass(idx)
 
     # ------------------------------------------------------------------ step
     def step(self, action: NDArray[np.float64]) -> StepResult:
@@ -613,25 +627,41 @@ class FormationCore:
         )  # fmt: skip
         self._targets()
         self._assemble()
-        self._formation_pass()
+        self._formation_pass(None)
         return StepResult(self.obs, self.reward, self.terms, self.t >= cfg.max_cycles)
 
     # ------------------------------------------------------------------ fast path
-    def _fused_constants(self) -> Any:
-        """Per-core constants of the fused kernel (a :class:`~formation_env.core.fast.
-        FusedStatic`), rebuilt when the shape or config changes."""
-        from formation_env.core.closest import GRID_CELLS, curve_table, run_grid
-        from formation_env.shapes.kernels import ip_tables
+    def _shape_bank(self) -> ShapeBank:
+        """The fused path's shape bank, made on first use with the slots of every swarm
+        that has a shape (a core unpickles without one)."""
+        if self._bank is None:
+            from formation_env.core.closest import GRID_CELLS
 
-        shape = self.shapes[0]
-        key = (shape, self.config)
-        fk = self._fused_key
-        if fk is not None and fk[0] is shape and fk[1] is self.config:
-            return self._fused_static
+            cfg = self.config
+            # a larger shape-frame region (a moving target) keeps the arena grid's cells
+            cells = math.ceil(GRID_CELLS * self._grid_half / cfg.arena_half_size - 1e-9)
+            self._bank = ShapeBank(self._grid_half, cells)
+            self._assign_slots([b for b in range(self.B) if self.shapes[b] is not None])
+        return self._bank
+
+    def _assign_slots(self, rows: Sequence[int]) -> None:
+        """The bank slots of the swarms ``rows`` after their shape changed (all of them
+        anew when the bank is crowded with shapes no swarm uses any more)."""
+        bank = self._shape_bank()
+        if bank.crowded(self.B):
+            bank.clear()
+            rows = [b for b in range(self.B) if self.shapes[b] is not None]
+        for b in rows:
+            self.shape_slot[b] = bank.slot_of(self.shapes[b])
+
+    def _fused_constants(self) -> Any:
+        """The fused kernel's constants (a :class:`~formation_env.core.fast.FusedStatic`):
+        the step's parameters, from the config once, and the shape bank's entries."""
+        bank = self._shape_bank()
+        static = self._fused_static
+        if static is not None and static.bank is bank.entries:
+            return static
         cfg = self.config
-        # a larger shape-frame region (a moving target) keeps the cells of the arena's grid
-        cells = math.ceil(GRID_CELLS * self._grid_half / cfg.arena_half_size - 1e-9)
-        ip = shape._ip
         params = StepParams(
             dt=float(cfg.dt),
             v_max=float(cfg.limits.v_max),
@@ -650,36 +680,62 @@ class FormationCore:
             slot0_exists=bool(self._exists[0]),
             slot1_exists=bool(self._exists[1]),
             weights=_writable(self._weight_array),
-            obs_center=_writable(self._center[0, 0]),
-            shape_size=float(shape.size),
             obs_low=_writable(self.obs_low, np.float32),
             obs_high=_writable(self.obs_high, np.float32),
-        )
-        self._fused_static = FusedStatic.of(
-            params=params,
-            ip=ip_tables(ip.center, ip.scale, _writable(ip.cheb_coeffs)),
-            table=curve_table(shape),
-            grid=run_grid(shape, self._grid_half, cells),
-        )
-        self._fused_key = key
+        ) if static is None else static.params  # fmt: skip
+        self._fused_static = FusedStatic.of(params=params, bank=bank.entries)
         return self._fused_static
+
+    def _frame_rows(self, rows: Any = slice(None)) -> NDArray[np.float64] | None:
+        """The frame of the swarms ``rows`` as the kernel reads it, ``(B', 5)`` rows of
+        (cx, cy, cos φ, sin φ, s); ``None`` for a target at rest."""
+        if not self._dynamic:
+            return None
+        p = self.frame_pose
+        frame = np.stack([p.center[:, 0], p.center[:, 1], np.cos(p.angle), np.sin(p.angle),
+                          p.scale], axis=1)  # fmt: skip
+        return frame[rows]
 
     def _step_fast(self, action: NDArray[np.float64]) -> StepResult:
         """The fused kernel's step. No exposed array shares memory with one of an earlier
         step that is still referenced (output buffers are reused only once unreferenced)."""
-        frame = None
-        if self._dynamic:
-            p = self.frame_pose
-            frame = np.stack([p.center[:, 0], p.center[:, 1], np.cos(p.angle), np.sin(p.angle),
-                              p.scale], axis=1)  # fmt: skip
-        out = fused_step(self, action, self._fused_constants(), frame)
+        static = self._fused_constants()
+        out = fused_step(
+            self, action, static, self.shape_slot, self._center[:, 0], self._frame_rows()
+        )
+        # a unicycle's control is its clipped action (the reference path shares it too)
+        self._adopt(out, out.control if self._unicycle else np.clip(action, -1.0, 1.0))
+        self.t += 1
+        self._formation_pass(None)
+        return StepResult(self.obs, self.reward, self.terms, self.t >= self.config.max_cycles)
+
+    def _reset_fused(self, idx: NDArray[np.int64]) -> None:
+        """The state after a reset of the swarms ``idx``, through the step's kernel; the
+        other swarms keep the rows of the last outputs."""
+        static = self._fused_constants()
+        sub = fused_reset(
+            self.pose[idx], static, self.shape_slot[idx], self._center[idx, 0],
+            self._frame_rows(idx),
+        )  # fmt: skip
+        base = self._last_out
+        if idx.size == self.B:
+            merged = sub
+        else:
+            if base is None:  # swarms never reset yet: zeros, until they are
+                base = zero_outputs(self.B, self.N, self.obs_dim)
+            merged = merge_rows(base, sub, idx)
+        last_action = self._last_action.copy()
+        last_action[idx] = 0.0
+        self._adopt(merged, last_action)
+
+    def _adopt(self, out: FusedOutputs, last_action: NDArray[np.float64]) -> None:
+        """Take a fused step's (or reset's) outputs as the core's state and caches."""
         geometry = geometry_views(out.geometry)
+        self._last_out = out
         self._means_cache = (out.swarm_means, out.all_in)
         self.pose = out.pose
         self.control = out.control
-        # a unicycle's control is its clipped action (the reference path shares it too)
-        self._last_action = out.control if self._unicycle else np.clip(action, -1.0, 1.0)
-        self.t += 1
+        self._last_action = last_action
         self.F = geometry.F
         self.G = geometry.G
         self.theta_c = geometry.theta
@@ -689,6 +745,7 @@ class FormationCore:
         self.target = geometry.target
         self.phase = out.phase
         self._se_cache = geometry.spring_error
+        self._arc_cache = geometry.arc
         self.latched = out.latched
         self._in_formation_cache = out.flags[..., FLAG_IN_FORMATION]
         self.nb = Neighbors(
@@ -699,9 +756,7 @@ class FormationCore:
         )
         self.obs = out.obs
         self.terms = dict(zip(rewards.TERM_NAMES, out.terms))
-        self.reward = out.reward
-        self._formation_pass()
-        return StepResult(self.obs, self.reward, self.terms, self.t >= self.config.max_cycles)
+        self.reward = self._base_reward = out.reward
 
     # ------------------------------------------------------------------ schedule
     def _update_frame(self, steps: NDArray[np.int64]) -> NDArray[np.bool_]:
@@ -715,10 +770,13 @@ class FormationCore:
         k = self.schedule.index_at(tau)[inverse.reshape(-1)]
         switched = k != self.shape_index
         self.shape_index = k
-        for b in np.nonzero(switched)[0].tolist():
+        rows = np.nonzero(switched)[0].tolist()
+        for b in rows:
             shape = self._plan[k[b]]
             self.shapes[b] = shape
             self._shape_size[b, 0] = float(shape.size)  # F is the shape's own IP value
+        if self.fast and rows:
+            self._assign_slots(rows)
         base = np.array([float(self._plan[i].perimeter) for i in range(len(self._plan))])
         self._perimeter = self.frame_pose.scale * base[k]
         self.desired_gap = desired_gap(cfg.spacing, cfg.d_des, self._perimeter, self.N)
@@ -816,6 +874,7 @@ class FormationCore:
         return np.concatenate(outs, axis=0)
 
     def _geometry(self) -> None:
+        self._arc_cache = None
         self._se_cache = None
         self._in_formation_cache = None
         self._means_cache = None
@@ -837,18 +896,37 @@ class FormationCore:
         else:
             self.target = self.curve_point
 
-    def _formation_pass(self) -> None:
+    def _count(self, rows: NDArray[np.int64] | None, nearest: NDArray[np.float64]) -> None:
+        """One sample of the success counters, for the swarms ``rows`` (all with None: a
+        reset counts only the swarms it resets)."""
+        crit = self.criterion
+        spaced = self.config.spacing is not None
+        if rows is None:
+            gaps = (self.gap_error, self.desired_gap) if spaced else (None, None)
+            update_counters(crit, self.curve_dist, nearest, self.formed_run, self.min_pair, *gaps)
+            return
+        run, pair = self.formed_run[rows], self.min_pair[rows]
+        gaps = (self.gap_error[rows], self.desired_gap[rows]) if spaced else (None, None)
+        update_counters(crit, self.curve_dist[rows], nearest[rows], run, pair, *gaps)
+        self.formed_run[rows] = run
+        self.min_pair[rows] = pair
+
+    def _formation_pass(self, count_rows: NDArray[np.int64] | None) -> None:
         """The swarm-level part of a step, after the per-robot kernel: the ring along the
         curve, its link errors, the ring observations and the spacing reward term (tasks
         with a spacing), and the closest approach and formed-run counters of the success
-        criterion (:mod:`formation_env.task`). Batch-first over ``(B, N)``."""
+        criterion (:mod:`formation_env.task`) of the swarms ``count_rows`` (every swarm
+        with None). Batch-first over ``(B, N)``; from the same per-robot results the pass
+        gives the same bits, so a reset of some swarms recomputes the others' unchanged."""
         cfg = self.config
         crit = self.criterion
         nearest = self.nb.dist[..., 0] if self.N > 1 else np.full((self.B, 1), np.inf)
         if cfg.spacing is None:
-            update_counters(crit, self.curve_dist, nearest, self.formed_run, self.min_pair)
+            self._count(count_rows, nearest)
             return
-        arc = self._per_shape("arc_length", self.theta_c)  # (B, N)
+        arc = self._arc_cache  # (B, N), from the fused step
+        if arc is None:
+            arc = self._per_shape("arc_length", self.theta_c)
         self.ring = r = ring(arc, self._perimeter)
         want = self.desired_gap  # (B,), set at reset from each swarm's perimeter
         self.gap_error = gap_error(r, cfg.spacing, want)
@@ -864,11 +942,9 @@ class FormationCore:
         w = cfg.rewards
         if w.spacing != 0.0 or w.spacing_precision != 0.0:
             # left to right after the per-robot terms, as ``Σ_k w_k·term_k`` in term order
-            self.reward = self.reward + w.spacing * term + w.spacing_precision * bonus
+            self.reward = self._base_reward + w.spacing * term + w.spacing_precision * bonus
             self._means_cache = None  # the fused step's means predate the terms
-        update_counters(
-            crit, self.curve_dist, nearest, self.formed_run, self.min_pair, self.gap_error, want
-        )
+        self._count(count_rows, nearest)
         # "in formation" of a task with a spacing is the robot's share of the success test
         # (the kernel's flag is the spring test, the v0 definition)
         inf = robots_formed(crit, self.curve_dist, self.gap_error, want)
@@ -938,7 +1014,7 @@ class FormationCore:
         assemble(inputs, self._assembly_constants(), out)
         self.obs = out.obs
         self.terms = dict(zip(rewards.TERM_NAMES, out.terms))
-        self.reward = out.reward
+        self.reward = self._base_reward = out.reward
 
     def _assembly_constants(self) -> AssemblyConstants:
         cfg = self.config

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from formation_env._jit import lazy_njit
 from formation_env.shapes.efd import efd_evaluate
 
-__all__ = ["ArcTable", "ARC_TABLE_NODES", "arc_table", "arc_length"]
+__all__ = ["ArcTable", "ARC_TABLE_NODES", "arc_at", "arc_table", "arc_length"]
 
 #: grid intervals of the arc-length table over one period of θ
 ARC_TABLE_NODES: int = 4096
@@ -73,18 +74,23 @@ def arc_length(table: ArcTable, theta: ArrayLike) -> NDArray[np.float64]:
     return out.reshape(t.shape)
 
 
+@numba.njit(cache=True, inline="always")
+def arc_at(theta, s, speed, h, perimeter):
+    """``s(θ mod 2π)`` of one θ: the table's cubic Hermite interpolant (the one formula,
+    also compiled into the fused step)."""
+    t = theta % (2.0 * np.pi)
+    u = t / h
+    k = min(int(u), s.shape[0] - 2)
+    r = u - k  # in [0, 1]
+    r2 = r * r
+    r3 = r2 * r
+    v = ((2 * r3 - 3 * r2 + 1) * s[k] + (r3 - 2 * r2 + r) * h * speed[k]
+         + (-2 * r3 + 3 * r2) * s[k + 1] + (r3 - r2) * h * speed[k + 1])  # fmt: skip
+    return v - perimeter if v >= perimeter else v
+
+
 @lazy_njit
 def _hermite(theta, s, speed, h, perimeter, out):
     """Cubic Hermite interpolation of the table at every ``theta`` (compiled on first use)."""
-    two_pi = 2.0 * np.pi
-    last = s.shape[0] - 2
     for q in range(theta.shape[0]):
-        t = theta[q] % two_pi
-        u = t / h
-        k = min(int(u), last)
-        r = u - k  # in [0, 1]
-        r2 = r * r
-        r3 = r2 * r
-        v = ((2 * r3 - 3 * r2 + 1) * s[k] + (r3 - 2 * r2 + r) * h * speed[k]
-             + (-2 * r3 + 3 * r2) * s[k + 1] + (r3 - r2) * h * speed[k + 1])  # fmt: skip
-        out[q] = v - perimeter if v >= perimeter else v
+        out[q] = arc_at(theta[q], s, speed, h, perimeter)

@@ -1,0 +1,165 @@
+"""Every batch takes the fused step: swarms on different shapes, desynchronised schedules
+and resets of some swarms of a batch.
+
+The fused step reads each swarm's tables through its slot in the core's shape bank
+(:mod:`formation_env.core.shape_bank`), and a reset runs the same kernel on the swarms it
+resets. Checked here against the numpy oracle (``fast=False``) and against single swarms,
+bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from formation_env.config import TaskConfig
+from formation_env.core import shape_bank
+from formation_env.core.sim import FormationCore
+from formation_env.shapes import get_shape
+from formation_env.task import registry
+from formation_env.task.schedule import FormationSchedule
+
+TOL = 1e-9
+_NAMES = ("circle", "ellipse", "star", "heart")
+
+
+def _library_sampler(rng: np.random.Generator):
+    """A library shape per episode (cheap: the library's shapes are built once)."""
+    return get_shape(_NAMES[int(rng.integers(len(_NAMES)))])
+
+
+def _mixed(**changes) -> TaskConfig:
+    return TaskConfig.from_kwargs(
+        **{"n_robots": 5, "spacing": "even", "shape_sampler": _library_sampler, **changes}
+    )
+
+
+def _switching(**changes) -> TaskConfig:
+    quick = FormationSchedule.from_pairs("ellipse", ((0.4, "star"), (0.9, "heart")))
+    kw = {**registry.get_task("switch_v1").env_kwargs, "schedule": quick, **changes}
+    return TaskConfig.from_kwargs(**kw)
+
+
+def _moving(**changes) -> TaskConfig:
+    return TaskConfig.from_kwargs(**{**registry.get_task("moving_v1").env_kwargs, **changes})
+
+
+CONFIGS = {
+    "mixed-shapes": _mixed,
+    "mixed-shapes-point-v0": lambda: _mixed(spacing=None, dynamics="point"),
+    "switch-desynchronised": _switching,
+    "moving-desynchronised": _moving,
+}
+#: (step, swarms) of the resets inside the runs below: they desynchronise the batch
+RESETS = {3: [1], 7: [0, 2], 11: [3]}
+
+
+def _rng(b: int, k: int) -> np.random.Generator:
+    return np.random.default_rng([b, k])
+
+
+def _run(core: FormationCore, swarms: list[int], steps: int, seed: int) -> list[dict]:
+    """Random actions; swarms ``swarms`` of the batch reset at the steps of RESETS (a core
+    with one swarm resets as batch swarm ``swarms[0]`` does). Every step's state."""
+    rng = np.random.default_rng(seed)
+    n = len(swarms)
+    core.reset([_rng(b, 0) for b in swarms])
+    out = []
+    for t in range(steps):
+        actions = rng.uniform(-1.2, 1.2, (4, core.N, 2))[swarms]  # the batch's draws
+        res = core.step(actions)
+        rows = [i for i, b in enumerate(swarms) if b in RESETS.get(t, [])]
+        if rows:
+            gens = [_rng(swarms[i], t) if i in rows else _rng(99, 0) for i in range(n)]
+            core.reset(gens, np.array(rows))
+        out.append(
+            {
+                "obs": core.obs.copy(),
+                "reward": core.reward.copy(),
+                "step_reward": res.reward.copy(),
+                "pose": core.pose.copy(),
+                "curve_dist": core.curve_dist.copy(),
+                "formed_run": core.formed_run.copy(),
+                "min_pair": core.min_pair.copy(),
+                "gap_error": core.gap_error.copy(),
+                "means": core.swarm_means()[0].copy(),
+                "slot_shapes": [core.shapes[i].name for i in range(n)],
+            }
+        )
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_batched_equals_single_bit_for_bit_through_resets_of_some_swarms(name: str) -> None:
+    cfg = CONFIGS[name]()
+    batch = _run(FormationCore(cfg, 4), [0, 1, 2, 3], 14, seed=5)
+    assert FormationCore(cfg, 4).step_path == "fused"
+    for b in range(4):
+        single = _run(FormationCore(cfg, 1), [b], 14, seed=5)
+        for t, (got, want) in enumerate(zip(batch, single)):
+            for key, value in want.items():
+                if key == "slot_shapes":
+                    assert got[key][b] == value[0], (name, b, t)
+                else:
+                    np.testing.assert_array_equal(got[key][b], value[0], err_msg=f"{key} t={t}")
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_the_fused_path_equals_the_numpy_oracle_on_every_batch(name: str) -> None:
+    cfg = CONFIGS[name]()
+    fast = _run(FormationCore(cfg, 4), [0, 1, 2, 3], 14, seed=2)
+    oracle = _run(FormationCore(cfg, 4, fast=False), [0, 1, 2, 3], 14, seed=2)
+    for t, (f, r) in enumerate(zip(fast, oracle)):
+        for key in ("reward", "pose", "curve_dist", "gap_error", "min_pair"):
+            np.testing.assert_allclose(f[key], r[key], rtol=TOL, atol=TOL, err_msg=f"{key} {t}")
+        np.testing.assert_allclose(f["obs"], r["obs"], rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(f["formed_run"], r["formed_run"])
+        assert f["slot_shapes"] == r["slot_shapes"]
+    if name != "moving-desynchronised":  # the batch did mix shapes within one step
+        assert any(len(set(step["slot_shapes"])) > 1 for step in fast)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_a_reset_of_some_swarms_counts_no_sample_for_the_others(fast: bool) -> None:
+    """The success counters of a swarm move once per step of its own: a reset of another
+    swarm of the batch leaves them alone (it once counted one more formed sample)."""
+    core = FormationCore(_mixed(), 3, fast=fast)
+    core.reset([_rng(b, 0) for b in range(3)])
+    for _ in range(3):
+        core.step(np.zeros((3, 5, 2)))
+    core.formed_run[:] = 5  # as if formed for 5 samples
+    core.min_pair[:] = 0.25
+    obs = core.obs.copy()
+    core.reset([_rng(b, 1) for b in range(3)], np.array([1]))
+    assert core.formed_run.tolist() == [5, 0, 5]
+    assert core.min_pair[0] == 0.25 and core.min_pair[2] == 0.25
+    np.testing.assert_array_equal(core.obs[[0, 2]], obs[[0, 2]])
+
+
+def test_the_shape_bank_drops_the_shapes_no_swarm_uses(monkeypatch) -> None:
+    monkeypatch.setattr(shape_bank, "SPARE_ENTRIES", 1)
+    core = FormationCore(_mixed(), 1)
+    seen = set()
+    for k in range(12):
+        core.reset([_rng(0, k)])
+        core.step(np.zeros((1, 5, 2)))
+        seen.add(core.shapes[0].name)
+        assert len(core._bank) <= 1 + 1 + 1  # the batch, the spares, the newest
+        want, _ = core.shapes[0].closest(core.pose[0, :, :2])
+        np.testing.assert_allclose(core.curve_dist[0], _, rtol=1e-9, atol=1e-12)
+        del want
+    assert len(seen) >= 3
+
+
+def test_a_pickled_core_rebuilds_its_bank_and_goes_on_identically() -> None:
+    import pickle
+
+    core = FormationCore(_mixed(), 3)
+    core.reset([_rng(b, 0) for b in range(3)])
+    core.step(np.zeros((3, 5, 2)))
+    copy = pickle.loads(pickle.dumps(core))
+    assert copy._bank is None
+    action = np.random.default_rng(0).uniform(-1, 1, (3, 5, 2))
+    a, b = core.step(action), copy.step(action)
+    np.testing.assert_array_equal(a.obs, b.obs)
+    np.testing.assert_array_equal(a.reward, b.reward)
