@@ -163,3 +163,49 @@ def test_a_pickled_core_rebuilds_its_bank_and_goes_on_identically() -> None:
     a, b = core.step(action), copy.step(action)
     np.testing.assert_array_equal(a.obs, b.obs)
     np.testing.assert_array_equal(a.reward, b.reward)
+
+
+@pytest.mark.parametrize("task", ["star6_v1", "star6chain_v1", "star6_v2"])
+def test_the_compiled_formation_pass_equals_its_numpy_formulas(task: str) -> None:
+    """The ring, link errors, ring observations, spacing terms, reward and per-robot
+    formed flags of the core's compiled pass, against numpy written out here."""
+    from formation_env.core.layout import OBS_INDEX
+    from formation_env.rewards import SPACING_PRECISION_FRACTION
+
+    cfg = TaskConfig.from_kwargs(**registry.get_task(task).env_kwargs)
+    core = FormationCore(cfg, 3)
+    core.reset([_rng(b, 0) for b in range(3)])
+    rng = np.random.default_rng(4)
+    for _ in range(6):
+        core.step(rng.uniform(-1, 1, (3, core.N, 2)))
+    arc = np.stack([core.shapes[b].arc_length(core.theta_c[b]) for b in range(3)])
+    np.testing.assert_allclose(core.ring.arc, arc, rtol=0, atol=1e-12)
+    order = np.argsort(core.ring.arc, axis=1, kind="stable")
+    np.testing.assert_array_equal(core.ring.order, order)
+    s = np.take_along_axis(core.ring.arc, order, axis=1)
+    gaps = np.diff(np.concatenate([s, s[:, :1] + core._perimeter[:, None]], axis=1), axis=1)
+    ahead = np.empty_like(gaps)
+    np.put_along_axis(ahead, order, gaps, axis=1)
+    np.testing.assert_allclose(core.ring.ahead, ahead, rtol=0, atol=1e-12)
+    head = ahead == ahead.max(axis=1, keepdims=True)
+    assert (core.ring.head <= head).all() and core.ring.head.sum(axis=1).tolist() == [1, 1, 1]
+    want = core.desired_gap[:, None]
+    err = np.abs(ahead - want)
+    if cfg.spacing == "fixed":
+        err = np.where(core.ring.head, 0.0, err)
+    np.testing.assert_allclose(core.gap_error, err, rtol=0, atol=1e-12)
+    tau = core.criterion.gap_limit(core.desired_gap)[:, None]
+    bonus = np.exp(-core.gap_error / (SPACING_PRECISION_FRACTION * tau))
+    np.testing.assert_allclose(core.terms["spacing_precision"], bonus, rtol=1e-15)
+    np.testing.assert_array_equal(core.terms["spacing"], -core.gap_error)
+    w = cfg.rewards
+    base = sum(w.as_dict()[k] * core.terms[k] for k in core.term_names[:-2])
+    np.testing.assert_allclose(
+        core.reward, base + w.spacing * -core.gap_error + w.spacing_precision * bonus, atol=1e-12
+    )
+    formed = (core.curve_dist <= core.criterion.curve_tolerance) & (core.gap_error <= tau)
+    np.testing.assert_array_equal(core.in_formation(), formed)
+    j = OBS_INDEX["ring_ahead_error"].start
+    fields = np.stack([ahead - want, core.ring.behind - want, core.ring.head, core.ring.tail], -1)
+    fields = np.clip(fields, core.obs_low[j : j + 4], core.obs_high[j : j + 4])
+    np.testing.assert_allclose(core.obs[..., j : j + 4], fields.astype(np.float32), atol=1e-6)

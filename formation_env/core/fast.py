@@ -75,7 +75,7 @@ from formation_env.neighbor_search import (
 )
 from formation_env.neighbors import NO_NEIGHBOR_DISTANCE
 from formation_env.shapes.arclength import ArcTable, arc_at
-from formation_env.shapes.kernels import IPTables, ip_chunk
+from formation_env.shapes.kernels import IPTables, ip_chunk_into, new_ip_scratch
 
 __all__ = [
     "BATCHED_BRUTE_MAX_N",
@@ -425,6 +425,10 @@ def _robots(state, params, bank, work, out, layout, q0, q1):
     if not use_cells:
         _nb_brute(xy, N, q0, q1, nb_pair)
     tasks = np.empty((TASK_ROWS, TASK_COLUMNS))
+    f_block = np.empty(q1 - q0)
+    grad_block = np.empty((q1 - q0, 2))
+    closest_all = np.empty((q1 - q0, 6))
+    scratch = new_ip_scratch(1)
     sense = params.sensing_radius
     d_des = params.d_des
     ctol = params.curve_tolerance
@@ -440,10 +444,10 @@ def _robots(state, params, bank, work, out, layout, q0, q1):
             b1 += 1
         s1 = min(q1, b1 * N)
         ip, table, grid, arc, look = shape_views(bank[slot])
-        f_block = np.empty(s1 - s0)
-        grad_block = np.empty((s1 - s0, 2))
-        ip_chunk(gxy[s0:s1], ip, 0, s1 - s0, f_block, grad_block)
-        closest_rows = np.empty((s1 - s0, 6))
+        if scratch.cheb_u.shape[0] != ip.cheb.shape[0]:
+            scratch = new_ip_scratch(ip.cheb.shape[0])
+        ip_chunk_into(gxy[q0:q1], ip, s0 - q0, s1 - q0, f_block, grad_block, scratch)
+        closest_rows = closest_all[s0 - q0 :]
         closest_block(table, grid, gxy, s0, s1, closest_rows, tasks)
         coef = table.coef
         tab_h = table.h
@@ -502,9 +506,9 @@ def _robots(state, params, bank, work, out, layout, q0, q1):
                     ok_all = False
             # --- F, grad F, closest point, tangent, arc length
             r = q - s0
-            fq = f_block[r]
-            gx = grad_block[r, 0]
-            gy = grad_block[r, 1]
+            fq = f_block[q - q0]
+            gx = grad_block[q - q0, 0]
+            gy = grad_block[q - q0, 1]
             th_c = closest_rows[r, 0]
             cdist = closest_rows[r, 1]
             cpx = closest_rows[r, 2]

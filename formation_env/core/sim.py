@@ -54,6 +54,12 @@ from formation_env.core.fast import (
     merge_rows,
     zero_outputs,
 )
+from formation_env.core.formation_pass import (
+    PassInputs,
+    PassParams,
+    formation_pass,
+    new_pass_outputs,
+)
 from formation_env.core.layout import OBS_INDEX, obs_bounds, obs_dim
 from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.core.shape_bank import ShapeBank
@@ -61,11 +67,10 @@ from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wr
 from formation_env.neighbors import Neighbors, two_nearest
 from formation_env.safety.barrier import barrier_filter
 from formation_env.safety.barrier_params import barrier_params
-from formation_env.task.schedule import FramedShape, FramePose, identity_pose
-from formation_env.task.spacing import desired_gap, gap_error, ring
+from formation_env.task.schedule import FramedShape, FramePose, StepPoses, identity_pose
+from formation_env.task.spacing import Ring, desired_gap
 from formation_env.task.success import (
     episode_success,
-    robots_formed,
     success_criterion,
     update_counters,
 )
@@ -365,6 +370,9 @@ class FormationCore:
             )
             check_schedule_fits(self._plan, config)
             self._fixed_shape = self._plan[0]
+            self._plan_perimeters = np.array([float(s.perimeter) for s in self._plan])
+            #: speed only: the schedule's target at each step count, evaluated once
+            self._step_poses = StepPoses(self.schedule, config.dt)
             if self._dynamic:
                 self._grid_half = _shape_frame_reach(config)
         elif config.shape_sampler is None:
@@ -377,6 +385,8 @@ class FormationCore:
         #: per swarm: the index of its present target in the schedule, and its frame pose
         self.shape_index = np.zeros(B, dtype=np.int64)
         self.frame_pose: FramePose = identity_pose(B)
+        #: the frame as the fused step reads it, ``(B, 5)`` rows of (cx, cy, cos φ, sin φ, s)
+        self._frame_array = np.tile(np.array([0.0, 0.0, 1.0, 0.0, 1.0]), (B, 1))
         self.frame_velocity = np.zeros((B, N, 2))
         self.shapes: list[Any] = [self._fixed_shape] * B
         self.obs_low, self.obs_high = obs_bounds(config)
@@ -441,6 +451,7 @@ class FormationCore:
         #: the reward before the formation pass's spacing terms (the pass adds them)
         self._base_reward = np.zeros((B, N))
         self._arc_cache: NDArray[np.float64] | None = None
+        self._pass_constants: PassParams | None = None
         self._se_cache: NDArray[np.float64] | None = None
         self._in_formation_cache: NDArray[np.bool_] | None = None
         self._means_cache: tuple[NDArray[np.float64], NDArray[np.bool_]] | None = None
@@ -691,10 +702,7 @@ class FormationCore:
         (cx, cy, cos φ, sin φ, s); ``None`` for a target at rest."""
         if not self._dynamic:
             return None
-        p = self.frame_pose
-        frame = np.stack([p.center[:, 0], p.center[:, 1], np.cos(p.angle), np.sin(p.angle),
-                          p.scale], axis=1)  # fmt: skip
-        return frame[rows]
+        return self._frame_array[rows]
 
     def _step_fast(self, action: NDArray[np.float64]) -> StepResult:
         """The fused kernel's step. No exposed array shares memory with one of an earlier
@@ -762,12 +770,9 @@ class FormationCore:
     def _update_frame(self, steps: NDArray[np.int64]) -> NDArray[np.bool_]:
         """The schedule's target of every swarm at ``steps (B,)`` steps since its reset:
         shape, frame pose, perimeter and desired gap. Returns ``(B,)``: the swarms whose
-        shape switched. (Swarms that run in lockstep share one evaluation of the pose.)"""
+        shape switched. (The poses come from a table per step, :class:`StepPoses`.)"""
         cfg = self.config
-        times, inverse = np.unique(steps, return_inverse=True)
-        tau = times * cfg.dt
-        self.frame_pose = self.schedule.pose_at(tau).take(inverse.reshape(-1))
-        k = self.schedule.index_at(tau)[inverse.reshape(-1)]
+        self.frame_pose, k, self._frame_array = self._step_poses.at(steps)
         switched = k != self.shape_index
         self.shape_index = k
         rows = np.nonzero(switched)[0].tolist()
@@ -777,8 +782,7 @@ class FormationCore:
             self._shape_size[b, 0] = float(shape.size)  # F is the shape's own IP value
         if self.fast and rows:
             self._assign_slots(rows)
-        base = np.array([float(self._plan[i].perimeter) for i in range(len(self._plan))])
-        self._perimeter = self.frame_pose.scale * base[k]
+        self._perimeter = self.frame_pose.scale * self._plan_perimeters[k]
         self.desired_gap = desired_gap(cfg.spacing, cfg.d_des, self._perimeter, self.N)
         return switched
 
@@ -896,6 +900,22 @@ class FormationCore:
         else:
             self.target = self.curve_point
 
+    def _pass_params(self) -> PassParams:
+        """The formation pass's constants (built once)."""
+        if self._pass_constants is None:
+            cfg = self.config
+            j = OBS_INDEX["ring_ahead_error"].start  # the four ring fields are consecutive
+            self._pass_constants = PassParams(
+                head_breaks=cfg.spacing == "fixed",
+                curve_tolerance=float(self.criterion.curve_tolerance),
+                w_spacing=float(cfg.rewards.spacing),
+                w_precision=float(cfg.rewards.spacing_precision),
+                obs_column=j,
+                obs_low=_writable(self.obs_low[j : j + 4], np.float32),
+                obs_high=_writable(self.obs_high[j : j + 4], np.float32),
+            )
+        return self._pass_constants
+
     def _count(self, rows: NDArray[np.int64] | None, nearest: NDArray[np.float64]) -> None:
         """One sample of the success counters, for the swarms ``rows`` (all with None: a
         reset counts only the swarms it resets)."""
@@ -927,27 +947,32 @@ class FormationCore:
         arc = self._arc_cache  # (B, N), from the fused step
         if arc is None:
             arc = self._per_shape("arc_length", self.theta_c)
-        self.ring = r = ring(arc, self._perimeter)
         want = self.desired_gap  # (B,), set at reset from each swarm's perimeter
-        self.gap_error = gap_error(r, cfg.spacing, want)
-        fields = np.stack([r.ahead, r.behind, r.head, r.tail], axis=-1)  # (B, N, 4)
-        fields[..., :2] -= want[:, None, None]
-        j = OBS_INDEX["ring_ahead_error"].start  # the four ring fields are consecutive
-        np.clip(fields, self.obs_low[j : j + 4], self.obs_high[j : j + 4], out=fields)
-        self.obs[..., j : j + 4] = fields
-        term = rewards.spacing_term(self.gap_error)
-        bonus = rewards.spacing_precision_term(self.gap_error, crit.gap_limit(want))
-        self.terms["spacing"] = term
-        self.terms["spacing_precision"] = bonus
+        counted = np.zeros(self.B, dtype=bool)
+        counted[slice(None) if count_rows is None else count_rows] = True
+        inputs = PassInputs(
+            arc=np.ascontiguousarray(arc, dtype=np.float64),
+            curve_dist=np.ascontiguousarray(self.curve_dist, dtype=np.float64),
+            nearest=np.ascontiguousarray(nearest, dtype=np.float64),
+            base_reward=np.ascontiguousarray(self._base_reward, dtype=np.float64),
+            perimeter=np.ascontiguousarray(self._perimeter, dtype=np.float64),
+            desired_gap=np.ascontiguousarray(want, dtype=np.float64),
+            gap_limit=np.ascontiguousarray(crit.gap_limit(want), dtype=np.float64),
+            counted=counted,
+        )
+        out = new_pass_outputs(self.obs, self.formed_run, self.min_pair)
+        formation_pass(inputs, self._pass_params(), out)
+        self.ring = Ring(out.order, inputs.arc, out.ahead, out.behind, out.head, out.tail)
+        self.gap_error = out.gap_error
+        self.terms["spacing"] = out.spacing
+        self.terms["spacing_precision"] = out.precision
+        self.reward = out.reward
         w = cfg.rewards
         if w.spacing != 0.0 or w.spacing_precision != 0.0:
-            # left to right after the per-robot terms, as ``Σ_k w_k·term_k`` in term order
-            self.reward = self._base_reward + w.spacing * term + w.spacing_precision * bonus
             self._means_cache = None  # the fused step's means predate the terms
-        self._count(count_rows, nearest)
         # "in formation" of a task with a spacing is the robot's share of the success test
         # (the kernel's flag is the spring test, the v0 definition)
-        inf = robots_formed(crit, self.curve_dist, self.gap_error, want)
+        inf = out.formed
         self._in_formation_cache = inf
         if self._means_cache is not None:
             means, _ = self._means_cache

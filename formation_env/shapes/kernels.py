@@ -32,6 +32,8 @@ __all__ = [
     "ip_and_gradient",
     "ip_and_gradient_numpy",
     "ip_chunk",
+    "ip_chunk_into",
+    "new_ip_scratch",
     "ip_tables",
     "mod_2pi",
 ]
@@ -186,13 +188,25 @@ def _block_generic(xy, ip, start, m, f_out, g_out, scratch):
 
 
 @numba.njit(cache=True, fastmath=False)
-def ip_chunk(xy, ip, s0, s1, f_out, g_out):
+def ip_chunk_into(xy, ip, s0, s1, f_out, g_out, scratch):
     """F and ∇F at the points ``xy[s0:s1]`` into ``f_out[s0:s1]`` / ``g_out[s0:s1]``, in
-    blocks of ``_BLOCK`` points (the fused step calls this for its range of robots)."""
-    scratch = _new_scratch(ip.cheb.shape[0])
+    blocks of ``_BLOCK`` points, with ``scratch`` (:func:`new_ip_scratch` of the IP's
+    ``cheb.shape[0]``; the fused step reuses it over the runs of swarms of one degree)."""
     for start in range(s0, s1, _BLOCK):
         m = min(_BLOCK, s1 - start)
         _block(xy, ip, start, m, f_out, g_out, scratch)
+
+
+@numba.njit(cache=True)
+def new_ip_scratch(size):
+    """The scratch of :func:`ip_chunk_into` for an IP with ``cheb.shape[0] == size``."""
+    return _new_scratch(size)
+
+
+@numba.njit(cache=True, fastmath=False)
+def ip_chunk(xy, ip, s0, s1, f_out, g_out):
+    """:func:`ip_chunk_into` with its own scratch."""
+    ip_chunk_into(xy, ip, s0, s1, f_out, g_out, _new_scratch(ip.cheb.shape[0]))
 
 
 def _ip_range(xy, ip, f, g, nchunks):

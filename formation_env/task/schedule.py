@@ -34,6 +34,7 @@ __all__ = [
     "FramePose",
     "FormationSchedule",
     "FramedShape",
+    "StepPoses",
     "closed_path",
 ]
 
@@ -544,6 +545,66 @@ def step_times(
     for k0 in range(0, int(max_cycles) + 1, chunk):
         k1 = min(k0 + chunk, int(max_cycles) + 1)
         yield np.arange(k0, k1, dtype=np.float64) * dt
+
+
+#: steps per chunk of :class:`StepPoses`
+POSE_CHUNK = 1024
+
+
+class StepPoses:
+    """A schedule's target index and frame pose at every step k (time ``k·dt``),
+    evaluated once per chunk of :data:`POSE_CHUNK` steps and kept.
+
+    Why: a swarm's clock is its integer step count (see :func:`step_times`), so its target
+    at a step is a function of k alone. Evaluating the schedule's splines at every step
+    was 40 % of a ``Moving-v1`` PettingZoo step; a lookup is a gather. The values are those
+    of :meth:`FormationSchedule.pose_at` and :meth:`~FormationSchedule.index_at` at
+    ``k·dt``, bit for bit, for schedules whose pose and index are functions of each time
+    on its own (the library's are; a custom ``pose_fn`` or ``shape_index`` must be too).
+
+    Args:
+        schedule: the schedule.
+        dt: the control period.
+        keep: chunks kept at most (the oldest is dropped first).
+    """
+
+    def __init__(self, schedule: FormationSchedule, dt: float, keep: int = 8) -> None:
+        self.schedule = schedule
+        self.dt = float(dt)
+        self.keep = int(keep)
+        self._chunks: dict[int, tuple[FramePose, NDArray[np.int64], NDArray[np.float64]]] = {}
+
+    def _chunk(self, c: int) -> tuple[FramePose, NDArray[np.int64], NDArray[np.float64]]:
+        got = self._chunks.get(c)
+        if got is None:
+            if len(self._chunks) >= self.keep:
+                self._chunks.pop(next(iter(self._chunks)))
+            tau = np.arange(c * POSE_CHUNK, (c + 1) * POSE_CHUNK, dtype=np.float64) * self.dt
+            pose = self.schedule.pose_at(tau)
+            # the frame as the fused step reads it: (cx, cy, cos φ, sin φ, s)
+            frame = np.stack([pose.center[:, 0], pose.center[:, 1], np.cos(pose.angle),
+                              np.sin(pose.angle), pose.scale], axis=1)  # fmt: skip
+            got = (pose, self.schedule.index_at(tau), frame)
+            self._chunks[c] = got
+        return got
+
+    def at(self, steps: ArrayLike) -> tuple[FramePose, NDArray[np.int64], NDArray[np.float64]]:
+        """For ``steps (B,)``: the frame poses (each field ``(B, ...)``), the target
+        indices ``(B,)`` and the frames ``(B, 5)`` as (cx, cy, cos φ, sin φ, s)."""
+        k = np.asarray(steps, dtype=np.int64).reshape(-1)
+        c = k // POSE_CHUNK
+        first = int(c[0])
+        if bool(np.all(c == first)):  # a batch in lockstep, or within one chunk
+            pose, index, frame = self._chunk(first)
+            r = k - first * POSE_CHUNK
+            return pose.take(r), index[r], frame[r]
+        chunks = np.unique(c)
+        parts = [self._chunk(int(ci)) for ci in chunks]
+        flat = np.searchsorted(chunks, c) * POSE_CHUNK + (k - c * POSE_CHUNK)
+        pose = FramePose(*(np.concatenate([p[0][f] for p in parts]) for f in range(6)))
+        index = np.concatenate([p[1] for p in parts])
+        frame = np.concatenate([p[2] for p in parts])
+        return pose.take(flat), index[flat], frame[flat]
 
 
 class CurveHull(NamedTuple):

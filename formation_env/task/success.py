@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -49,6 +50,7 @@ __all__ = [
     "formed",
     "robots_formed",
     "update_counters",
+    "count_swarm",
     "trailing_run",
     "episode_success",
 ]
@@ -104,6 +106,25 @@ def success_criterion(config: TaskConfig) -> SuccessCriterion:
     return SuccessCriterion(CURVE_TOLERANCE[config.dynamics], config.spacing, tol, window)
 
 
+@numba.njit(cache=True)
+def count_swarm(curve_dist, nearest, gap_error, gap_limit, curve_tol, formed_run, min_pair, b):
+    """One sample of swarm ``b``'s bookkeeping, in place (the formula of :func:`_count`
+    and of the core's compiled formation pass)."""
+    N = curve_dist.shape[1]
+    gaps = gap_error.shape[0] > 0
+    ok = True
+    low = min_pair[b]
+    for i in range(N):
+        if not curve_dist[b, i] <= curve_tol:
+            ok = False
+        if gaps and not gap_error[b, i] <= gap_limit[b]:
+            ok = False
+        if nearest[b, i] < low:
+            low = nearest[b, i]
+    min_pair[b] = low
+    formed_run[b] = formed_run[b] + 1 if ok else 0
+
+
 @lazy_njit
 def _count(curve_dist, nearest, gap_error, gap_limit, curve_tol, formed_run, min_pair):
     """One sample of the bookkeeping, in place: the per-sample test and its counters.
@@ -115,20 +136,8 @@ def _count(curve_dist, nearest, gap_error, gap_limit, curve_tol, formed_run, min
     ``formed_run`` grows by one, else it restarts at 0. ``min_pair`` keeps the smallest
     ``nearest``. (Compiled with numba on first use: one pass instead of ~6 numpy calls.)
     """
-    B, N = curve_dist.shape
-    gaps = gap_error.shape[0] > 0
-    for b in range(B):
-        ok = True
-        low = min_pair[b]
-        for i in range(N):
-            if not curve_dist[b, i] <= curve_tol:
-                ok = False
-            if gaps and not gap_error[b, i] <= gap_limit[b]:
-                ok = False
-            if nearest[b, i] < low:
-                low = nearest[b, i]
-        min_pair[b] = low
-        formed_run[b] = formed_run[b] + 1 if ok else 0
+    for b in range(curve_dist.shape[0]):
+        count_swarm(curve_dist, nearest, gap_error, gap_limit, curve_tol, formed_run, min_pair, b)
 
 
 _NO_GAPS = np.zeros((0, 0))

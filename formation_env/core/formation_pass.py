@@ -1,0 +1,165 @@
+"""The swarm-level part of a step on a task with a spacing, compiled in one pass.
+
+Why: after the per-robot kernel, a task with a spacing orders each swarm's robots along
+the curve (the ring), takes every link's error, writes the four ring fields of the
+observation, adds the two spacing reward terms and counts the success criterion's
+sample. As numpy calls that was about twenty array operations per step, 40 % of a
+PettingZoo step of ``Star6-v1``; here it is one compiled pass over the swarms, with the
+per-swarm formulas of :mod:`formation_env.task.spacing`,
+:mod:`formation_env.task.success` and :mod:`formation_env.rewards` compiled in from
+where they are written once.
+
+Shapes: B swarms, N robots, D observation columns.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from formation_env.rewards import spacing_terms_of
+from formation_env.task.spacing import ring_of_swarm
+from formation_env.task.success import count_swarm
+
+__all__ = ["PassInputs", "PassOutputs", "PassParams", "formation_pass", "new_pass_outputs"]
+
+
+class PassInputs(NamedTuple):
+    """What the pass reads, all C-contiguous.
+
+    Attributes:
+        arc: ``(B, N)`` arc position of each robot's projection on the curve.
+        curve_dist: ``(B, N)`` each robot's distance to the curve.
+        nearest: ``(B, N)`` each robot's nearest-neighbour distance.
+        base_reward: ``(B, N)`` the reward of the per-robot terms.
+        perimeter, desired_gap, gap_limit: ``(B,)`` each swarm's curve length, desired
+            gap and absolute link tolerance.
+        counted: ``(B,)`` bool, the swarms whose success sample this pass counts (a reset
+            counts only the swarms it resets).
+    """
+
+    arc: NDArray[np.float64]
+    curve_dist: NDArray[np.float64]
+    nearest: NDArray[np.float64]
+    base_reward: NDArray[np.float64]
+    perimeter: NDArray[np.float64]
+    desired_gap: NDArray[np.float64]
+    gap_limit: NDArray[np.float64]
+    counted: NDArray[np.bool_]
+
+
+class PassParams(NamedTuple):
+    """The task's constants of the pass.
+
+    Attributes:
+        head_breaks: the head's gap is no link (fixed spacing, or a single robot).
+        curve_tolerance: the success criterion's.
+        w_spacing, w_precision: the weights of the two spacing terms.
+        obs_column: the first of the four ring columns of the observation.
+        obs_low, obs_high: ``(4,)`` float32, their bounds.
+    """
+
+    head_breaks: bool
+    curve_tolerance: float
+    w_spacing: float
+    w_precision: float
+    obs_column: int
+    obs_low: NDArray[np.float32]
+    obs_high: NDArray[np.float32]
+
+
+class PassOutputs(NamedTuple):
+    """What the pass writes; ``(B, N)`` unless stated.
+
+    Attributes:
+        order, ahead, behind, head, tail: the ring (:class:`~formation_env.task.spacing.Ring`).
+        gap_error: each robot's link error; spacing, precision: the two reward terms.
+        reward: the reward with the spacing terms (the base reward where both weights are 0).
+        formed: each robot's share of the criterion's test (on the curve, its link within
+            tolerance).
+        obs: ``(B, N, D)`` float32, the observation (its ring columns written here).
+        formed_run: ``(B,)`` int64 and min_pair ``(B,)``: the criterion's counters,
+            updated in place for the counted swarms.
+    """
+
+    order: NDArray[np.int64]
+    ahead: NDArray[np.float64]
+    behind: NDArray[np.float64]
+    head: NDArray[np.bool_]
+    tail: NDArray[np.bool_]
+    gap_error: NDArray[np.float64]
+    spacing: NDArray[np.float64]
+    precision: NDArray[np.float64]
+    reward: NDArray[np.float64]
+    formed: NDArray[np.bool_]
+    obs: NDArray[np.float32]
+    formed_run: NDArray[np.int64]
+    min_pair: NDArray[np.float64]
+
+
+def new_pass_outputs(
+    obs: NDArray[np.float32], formed_run: NDArray[np.int64], min_pair: NDArray[np.float64]
+) -> PassOutputs:
+    """Fresh ``(B, N)`` outputs around the core's ``obs`` and counters."""
+    B, N = obs.shape[:2]
+    return PassOutputs(
+        order=np.empty((B, N), dtype=np.int64), ahead=np.empty((B, N)),
+        behind=np.empty((B, N)), head=np.zeros((B, N), dtype=np.bool_),
+        tail=np.zeros((B, N), dtype=np.bool_), gap_error=np.empty((B, N)),
+        spacing=np.empty((B, N)), precision=np.empty((B, N)), reward=np.empty((B, N)),
+        formed=np.empty((B, N), dtype=np.bool_), obs=obs, formed_run=formed_run,
+        min_pair=min_pair,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _pass(inp_fields, params_fields, out_fields):
+    inp = PassInputs(*inp_fields)
+    params = PassParams(*params_fields)
+    out = PassOutputs(*out_fields)
+    B, N = inp.arc.shape
+    weighted = params.w_spacing != 0.0 or params.w_precision != 0.0
+    j = params.obs_column
+    low = params.obs_low
+    high = params.obs_high
+    obs = out.obs
+    for b in range(B):
+        ring_of_swarm(inp.arc, inp.perimeter, out.order, out.ahead, out.behind, out.head,
+                      out.tail, b)  # fmt: skip
+        want = inp.desired_gap[b]
+        limit = inp.gap_limit[b]
+        for i in range(N):
+            e = abs(out.ahead[b, i] - want)
+            if (params.head_breaks or N == 1) and out.head[b, i]:
+                e = 0.0
+            out.gap_error[b, i] = e
+            term, bonus = spacing_terms_of(e, limit)
+            out.spacing[b, i] = term
+            out.precision[b, i] = bonus
+            base = inp.base_reward[b, i]
+            # left to right after the per-robot terms, as Σ_k w_k·term_k in term order
+            out.reward[b, i] = (
+                base + params.w_spacing * term + params.w_precision * bonus if weighted else base
+            )
+            out.formed[b, i] = inp.curve_dist[b, i] <= params.curve_tolerance and e <= limit
+            fields = (
+                out.ahead[b, i] - want,
+                out.behind[b, i] - want,
+                1.0 if out.head[b, i] else 0.0,
+                1.0 if out.tail[b, i] else 0.0,
+            )
+            for k in range(4):
+                v = min(max(fields[k], np.float64(low[k])), np.float64(high[k]))
+                obs[b, i, j + k] = np.float32(v)
+        if inp.counted[b]:
+            count_swarm(inp.curve_dist, inp.nearest, out.gap_error, inp.gap_limit,
+                        params.curve_tolerance, out.formed_run, out.min_pair, b)  # fmt: skip
+
+
+def formation_pass(inputs: PassInputs, params: PassParams, outputs: PassOutputs) -> None:
+    """Run the pass (named tuples cross numba's dispatcher as plain tuples: typing a named
+    tuple there costs microseconds per call)."""
+    _pass(tuple(inputs), tuple(params), tuple(outputs))
