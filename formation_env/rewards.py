@@ -66,11 +66,9 @@ reward PPO learns the formation from. The v1 tasks keep ``distance`` and ``spaci
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -80,7 +78,6 @@ __all__ = [
     "info_key",
     "terms_from_info",
     "spacing_term",
-    "spacing_terms_of",
     "spacing_precision_term",
     "term_names",
     "SPACING_TERM",
@@ -139,27 +136,14 @@ def terms_from_info(info: Mapping[str, object]) -> dict[str, float]:
     return {k: float(info[info_key(k)]) for k in names}  # type: ignore[arg-type]
 
 
-@numba.njit(cache=True, inline="always")
-def spacing_terms_of(link_error, gap_limit):
-    """``(spacing, spacing_precision)`` of one robot: ``−e`` and ``exp(−e/(τ/2))`` of its
-    link error e, with τ its swarm's link tolerance (the one formula of both terms, also
-    compiled into the core's formation pass)."""
-    return 0.0 - link_error, math.exp(-link_error / (SPACING_PRECISION_FRACTION * gap_limit))
-
-
-@numba.njit(cache=True)
-def _spacing_rows(e, tau, term, bonus):
-    for b in range(e.shape[0]):
-        for i in range(e.shape[1]):
-            term[b, i], bonus[b, i] = spacing_terms_of(e[b, i], tau[b])
-
-
 def _spacing_terms(gap_error: ArrayLike, gap_limit: ArrayLike) -> tuple[NDArray, NDArray]:
     e = np.ascontiguousarray(gap_error, dtype=np.float64)
     tau = np.ascontiguousarray(np.broadcast_to(np.asarray(gap_limit, dtype=np.float64),
                                                e.shape[:1]))  # fmt: skip
     term, bonus = np.empty(e.shape), np.empty(e.shape)
-    _spacing_rows(e, tau, term, bonus)
+    from formation_env.core.robot import spacing_rows  # compiled: imports numba
+
+    spacing_rows(e, tau, term, bonus)
     return term, bonus
 
 

@@ -198,6 +198,9 @@ def test_the_compiled_formation_pass_equals_its_numpy_formulas(task: str) -> Non
     bonus = np.exp(-core.gap_error / (SPACING_PRECISION_FRACTION * tau))
     np.testing.assert_allclose(core.terms["spacing_precision"], bonus, rtol=1e-15)
     np.testing.assert_array_equal(core.terms["spacing"], -core.gap_error)
+    infos = core.formation_infos()
+    np.testing.assert_allclose(infos["spacing_error"], core.gap_error.mean(-1), rtol=1e-14)
+    assert core.formation_info(1)["spacing_error"] == infos["spacing_error"][1]
     w = cfg.rewards
     base = sum(w.as_dict()[k] * core.terms[k] for k in core.term_names[:-2])
     np.testing.assert_allclose(

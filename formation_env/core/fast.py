@@ -755,22 +755,36 @@ def _frame_array(frame: NDArray[np.float64] | None) -> NDArray[np.float64]:
     return _NO_FRAME if frame is None else np.ascontiguousarray(frame, dtype=np.float64)
 
 
+_LAYOUTS: dict[tuple[int, int, int, bool, bool], tuple[bool, tuple]] = {}
+
+
+def _layout(B: int, N: int, framed: bool, resetting: bool) -> tuple[bool, tuple]:
+    """Whether the threaded kernel runs, and the :class:`StepLayout` as a plain tuple, for
+    this size and thread count (kept: a step's layout is the same every step)."""
+    nthreads = numba.get_num_threads()
+    key = (B, N, nthreads, framed, resetting)
+    got = _LAYOUTS.get(key)
+    if got is None:
+        M = B * N
+        parallel = M >= PARALLEL_MIN_ROBOTS and nthreads > 1
+        nchunks = max(1, min(4 * nthreads, M // 256)) if parallel else 1
+        # the brute force's SIMD lanes are the swarms of one chunk
+        use_cells = uses_cell_list(-(-B // nchunks), N)
+        layout = StepLayout(
+            num_swarms=B, num_robots=N, nchunks=nchunks, use_cells=use_cells,
+            framed=framed, resetting=resetting,
+        )  # fmt: skip
+        got = _LAYOUTS[key] = (parallel, tuple(layout))
+    return got
+
+
 def _launch(state: StepState, static: FusedStatic, out_fields: tuple, resetting: bool) -> None:
     """Run the serial or the threaded kernel on ``state`` (B·N robots) into ``out_fields``."""
     B = state.shape_slot.shape[0]
-    M = state.pose.shape[0]
-    N = M // B
-    nthreads = numba.get_num_threads()
-    parallel = M >= PARALLEL_MIN_ROBOTS and nthreads > 1
-    nchunks = max(1, min(4 * nthreads, M // 256)) if parallel else 1
-    # the brute force's SIMD lanes are the swarms of one chunk
-    use_cells = uses_cell_list(-(-B // nchunks), N)
-    layout = StepLayout(
-        num_swarms=B, num_robots=N, nchunks=nchunks, use_cells=use_cells,
-        framed=state.frame is not _NO_FRAME, resetting=resetting,
-    )  # fmt: skip
+    parallel, layout = _layout(B, state.pose.shape[0] // B, state.frame is not _NO_FRAME,
+                               resetting)  # fmt: skip
     # named where they are built, plain tuples across the dispatcher (see _step)
-    args = (tuple(state), *static.fields, out_fields, tuple(layout))
+    args = (tuple(state), *static.fields, out_fields, layout)
     if parallel:
         with parallel_section():  # workqueue layer: one launch at a time
             _step_parallel(*args)

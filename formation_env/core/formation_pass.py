@@ -5,9 +5,10 @@ the curve (the ring), takes every link's error, writes the four ring fields of t
 observation, adds the two spacing reward terms and counts the success criterion's
 sample. As numpy calls that was about twenty array operations per step, 40 % of a
 PettingZoo step of ``Star6-v1``; here it is one compiled pass over the swarms, with the
-per-swarm formulas of :mod:`formation_env.task.spacing`,
-:mod:`formation_env.task.success` and :mod:`formation_env.rewards` compiled in from
-where they are written once.
+per-swarm formulas of :mod:`formation_env.task.ring_order`,
+:mod:`formation_env.task.success_count` and :mod:`formation_env.core.robot` compiled in
+from where they are written once (the array functions of :mod:`formation_env.task.spacing`,
+:mod:`formation_env.task.success` and :mod:`formation_env.rewards` run them too).
 
 Shapes: B swarms, N robots, D observation columns.
 """
@@ -20,9 +21,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from formation_env.rewards import spacing_terms_of
-from formation_env.task.spacing import ring_of_swarm
-from formation_env.task.success import count_swarm
+from formation_env.core.robot import spacing_terms_of
+from formation_env.task.ring_order import ring_of_swarm
+from formation_env.task.success_count import count_swarm
 
 __all__ = ["PassInputs", "PassOutputs", "PassParams", "formation_pass", "new_pass_outputs"]
 
@@ -76,7 +77,8 @@ class PassOutputs(NamedTuple):
 
     Attributes:
         order, ahead, behind, head, tail: the ring (:class:`~formation_env.task.spacing.Ring`).
-        gap_error: each robot's link error; spacing, precision: the two reward terms.
+        gap_error: each robot's link error; spacing_error: ``(B,)`` its mean over the
+            swarm (the infos' ``spacing_error``); spacing, precision: the two reward terms.
         reward: the reward with the spacing terms (the base reward where both weights are 0).
         formed: each robot's share of the criterion's test (on the curve, its link within
             tolerance).
@@ -91,6 +93,7 @@ class PassOutputs(NamedTuple):
     head: NDArray[np.bool_]
     tail: NDArray[np.bool_]
     gap_error: NDArray[np.float64]
+    spacing_error: NDArray[np.float64]
     spacing: NDArray[np.float64]
     precision: NDArray[np.float64]
     reward: NDArray[np.float64]
@@ -109,7 +112,8 @@ def new_pass_outputs(
         order=np.empty((B, N), dtype=np.int64), ahead=np.empty((B, N)),
         behind=np.empty((B, N)), head=np.zeros((B, N), dtype=np.bool_),
         tail=np.zeros((B, N), dtype=np.bool_), gap_error=np.empty((B, N)),
-        spacing=np.empty((B, N)), precision=np.empty((B, N)), reward=np.empty((B, N)),
+        spacing_error=np.empty(B), spacing=np.empty((B, N)), precision=np.empty((B, N)),
+        reward=np.empty((B, N)),
         formed=np.empty((B, N), dtype=np.bool_), obs=obs, formed_run=formed_run,
         min_pair=min_pair,
     )  # fmt: skip
@@ -131,11 +135,13 @@ def _pass(inp_fields, params_fields, out_fields):
                       out.tail, b)  # fmt: skip
         want = inp.desired_gap[b]
         limit = inp.gap_limit[b]
+        total = 0.0
         for i in range(N):
             e = abs(out.ahead[b, i] - want)
             if (params.head_breaks or N == 1) and out.head[b, i]:
                 e = 0.0
             out.gap_error[b, i] = e
+            total += e
             term, bonus = spacing_terms_of(e, limit)
             out.spacing[b, i] = term
             out.precision[b, i] = bonus
@@ -154,6 +160,7 @@ def _pass(inp_fields, params_fields, out_fields):
             for k in range(4):
                 v = min(max(fields[k], np.float64(low[k])), np.float64(high[k]))
                 obs[b, i, j + k] = np.float32(v)
+        out.spacing_error[b] = total / N
         if inp.counted[b]:
             count_swarm(inp.curve_dist, inp.nearest, out.gap_error, inp.gap_limit,
                         params.curve_tolerance, out.formed_run, out.min_pair, b)  # fmt: skip

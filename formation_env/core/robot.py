@@ -23,7 +23,7 @@ import numba
 
 from formation_env.angles import mod_2pi
 from formation_env.core.layout import OBS_INDEX
-from formation_env.rewards import PRECISION_LENGTH, PROXIMITY_MARGIN
+from formation_env.rewards import PRECISION_LENGTH, PROXIMITY_MARGIN, SPACING_PRECISION_FRACTION
 
 __all__ = [
     "advance_phase",
@@ -37,6 +37,8 @@ __all__ = [
     "store_terms",
     "REWARD_TERM_COUNT",
     "PER_ROBOT_ENTRIES",
+    "spacing_rows",
+    "spacing_terms_of",
 ]
 
 #: below this length a direction is reported as (0, 0)
@@ -286,3 +288,19 @@ def weighted_reward(terms, weights):
         + weights[6] * t_prec
         + weights[7] * t_prox
     )
+
+
+@numba.njit(cache=True, inline="always")
+def spacing_terms_of(link_error, gap_limit):
+    """``(spacing, spacing_precision)`` of one robot: ``−e`` and ``exp(−e/(τ/2))`` of its
+    link error e, with τ its swarm's link tolerance (the one formula of both terms, also
+    compiled into the core's formation pass)."""
+    return 0.0 - link_error, math.exp(-link_error / (SPACING_PRECISION_FRACTION * gap_limit))
+
+
+@numba.njit(cache=True)
+def spacing_rows(e, tau, term, bonus):
+    """Both spacing terms of every robot of ``e (B, N)`` with ``tau (B,)``."""
+    for b in range(e.shape[0]):
+        for i in range(e.shape[1]):
+            term[b, i], bonus[b, i] = spacing_terms_of(e[b, i], tau[b])

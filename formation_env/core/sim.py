@@ -429,6 +429,8 @@ class FormationCore:
         self._perimeter = np.ones(B)
         self.ring: Any = None
         self.gap_error = np.zeros((B, N))
+        #: each swarm's mean link error, ``(B,)`` (tasks with a spacing)
+        self.spacing_error = np.zeros(B)
         self.desired_gap = np.zeros(B)
         self.min_pair = np.full(B, np.inf)
         self.formed_run = np.zeros(B, dtype=np.int64)
@@ -964,6 +966,7 @@ class FormationCore:
         formation_pass(inputs, self._pass_params(), out)
         self.ring = Ring(out.order, inputs.arc, out.ahead, out.behind, out.head, out.tail)
         self.gap_error = out.gap_error
+        self.spacing_error = out.spacing_error
         self.terms["spacing"] = out.spacing
         self.terms["spacing_precision"] = out.precision
         self.reward = out.reward
@@ -996,7 +999,7 @@ class FormationCore:
             "min_pair_distance": self.min_pair.copy(),
         }
         if self.config.spacing is not None:
-            out["spacing_error"] = self.gap_error.mean(axis=-1)
+            out["spacing_error"] = self.spacing_error.copy()
         return out
 
     def formation_info(self, b: int) -> dict[str, float | bool]:
@@ -1011,7 +1014,7 @@ class FormationCore:
             "min_pair_distance": pair,
         }
         if self.config.spacing is not None:
-            out["spacing_error"] = float(self.gap_error[b].mean())
+            out["spacing_error"] = float(self.spacing_error[b])
         return out
 
     def success(self) -> NDArray[np.bool_]:

@@ -33,21 +33,10 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from formation_env._jit import lazy_njit
-
-__all__ = [
-    "SPACINGS",
-    "Ring",
-    "ring",
-    "ring_of_swarm",
-    "desired_gap",
-    "gap_error",
-    "check_spacing_fits",
-]
+__all__ = ["SPACINGS", "Ring", "ring", "desired_gap", "gap_error", "check_spacing_fits"]
 
 #: the spacings of a formation task (``None`` in a config is the previous, v0 task:
 #: reaching the curve, spacing reported but not required)
@@ -94,45 +83,10 @@ def ring(arc: ArrayLike, perimeter: ArrayLike) -> Ring:
     behind = np.empty((B, N))
     head = np.zeros((B, N), dtype=np.bool_)
     tail = np.zeros((B, N), dtype=np.bool_)
-    _ring(s, P, order, ahead, behind, head, tail)
+    from formation_env.task.ring_order import ring_rows  # compiled: imports numba
+
+    ring_rows(s, P, order, ahead, behind, head, tail)
     return Ring(order, s, ahead, behind, head, tail)
-
-
-@numba.njit(cache=True)
-def ring_of_swarm(s, P, order, ahead, behind, head, tail, b):
-    """The ring of swarm ``b`` into row b of the ``(B, N)`` outputs (``head`` and
-    ``tail`` all False before): the one formula of :func:`ring` and of the core's
-    compiled formation pass.
-
-    Stable order (equal arc positions keep the lower index first); the gap of the last
-    robot wraps one lap; the head is the first robot (in that order) with the largest
-    gap ahead and the tail its successor.
-    """
-    N = s.shape[1]
-    o = np.argsort(s[b], kind="mergesort")
-    widest = 0
-    best = -1.0
-    for k in range(N):
-        i = o[k]
-        j = o[(k + 1) % N]
-        g = s[b, j] - s[b, i]
-        if k == N - 1:
-            g += P[b]
-        order[b, k] = i
-        ahead[b, i] = g
-        behind[b, j] = g
-        if g > best:
-            best = g
-            widest = k
-    head[b, o[widest]] = True
-    tail[b, o[(widest + 1) % N]] = True
-
-
-@lazy_njit
-def _ring(s, P, order, ahead, behind, head, tail):
-    """:func:`ring`'s work, one swarm after the other (compiled on first use)."""
-    for b in range(s.shape[0]):
-        ring_of_swarm(s, P, order, ahead, behind, head, tail, b)
 
 
 def desired_gap(spacing: str, d_des: float, perimeter: ArrayLike, n_robots: int) -> NDArray:

@@ -31,11 +31,8 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import TYPE_CHECKING
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
-from formation_env._jit import lazy_njit
 
 if TYPE_CHECKING:
     from formation_env.task.task_config import TaskConfig
@@ -50,7 +47,6 @@ __all__ = [
     "formed",
     "robots_formed",
     "update_counters",
-    "count_swarm",
     "trailing_run",
     "episode_success",
 ]
@@ -106,40 +102,6 @@ def success_criterion(config: TaskConfig) -> SuccessCriterion:
     return SuccessCriterion(CURVE_TOLERANCE[config.dynamics], config.spacing, tol, window)
 
 
-@numba.njit(cache=True)
-def count_swarm(curve_dist, nearest, gap_error, gap_limit, curve_tol, formed_run, min_pair, b):
-    """One sample of swarm ``b``'s bookkeeping, in place (the formula of :func:`_count`
-    and of the core's compiled formation pass)."""
-    N = curve_dist.shape[1]
-    gaps = gap_error.shape[0] > 0
-    ok = True
-    low = min_pair[b]
-    for i in range(N):
-        if not curve_dist[b, i] <= curve_tol:
-            ok = False
-        if gaps and not gap_error[b, i] <= gap_limit[b]:
-            ok = False
-        if nearest[b, i] < low:
-            low = nearest[b, i]
-    min_pair[b] = low
-    formed_run[b] = formed_run[b] + 1 if ok else 0
-
-
-@lazy_njit
-def _count(curve_dist, nearest, gap_error, gap_limit, curve_tol, formed_run, min_pair):
-    """One sample of the bookkeeping, in place: the per-sample test and its counters.
-
-    ``curve_dist``, ``nearest`` (each robot's nearest-neighbour distance) and
-    ``gap_error`` are ``(B, N)``, ``gap_limit`` ``(B,)``; a ``gap_error`` with no rows
-    means no spacing requirement. A swarm is formed when every robot is within
-    ``curve_tol`` of the curve and every link error within its swarm's limit; then its
-    ``formed_run`` grows by one, else it restarts at 0. ``min_pair`` keeps the smallest
-    ``nearest``. (Compiled with numba on first use: one pass instead of ~6 numpy calls.)
-    """
-    for b in range(curve_dist.shape[0]):
-        count_swarm(curve_dist, nearest, gap_error, gap_limit, curve_tol, formed_run, min_pair, b)
-
-
 _NO_GAPS = np.zeros((0, 0))
 _NO_LIMITS = np.zeros(0)
 
@@ -172,8 +134,10 @@ def update_counters(
         raise ValueError("a task with a spacing needs gap_error and desired_gap")
     else:
         gaps, limit = gap_error, criterion.gap_limit(desired_gap)
+    from formation_env.task.success_count import count_rows  # compiled: imports numba
+
     # float64 arrays as the core holds them (strided views are fine: no copies)
-    _count(curve_dist, nearest, gaps, limit, criterion.curve_tolerance, formed_run, min_pair)
+    count_rows(curve_dist, nearest, gaps, limit, criterion.curve_tolerance, formed_run, min_pair)
 
 
 def formed(
