@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.reference_core import ReferenceCore
+
 ROOT = Path(__file__).resolve().parents[1]
 #: folder -> the installed package it maps to
 LAYERS = {
@@ -90,7 +92,7 @@ def test_the_step_path_is_named() -> None:
     from formation_env.core import FormationCore
 
     shared = FormationCore(TaskConfig(n_robots=3), 1)
-    reference = FormationCore(TaskConfig(n_robots=3), 1, fast=False)
+    reference = ReferenceCore(TaskConfig(n_robots=3), 1)
     assert shared.step_path == "fused" and "step_path='fused'" in repr(shared)
     assert reference.step_path == "reference"
 

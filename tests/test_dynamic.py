@@ -21,6 +21,7 @@ from formation_env.core.layout import OBS_INDEX, obs_dim
 from formation_env.shapes import Shape, get_shape
 from formation_env.task import registry
 from formation_env.task.schedule import FormationSchedule, FramedShape, FrameMotion
+from tests.reference_core import make_core
 
 POSE = {"center": (0.4, -0.3), "angle": 0.7, "scale": 1.3}
 DYNAMIC = ("switch_v1", "moving_v1", "breathing_v1")
@@ -159,19 +160,19 @@ def test_the_schedule_is_deterministic_and_per_swarm():
     for a, b in zip(*runs):
         for x, y in zip(a, b):
             np.testing.assert_array_equal(x, y)
-    core = FormationCore(cfg, 2, fast=False)  # one path for both (the fused one differs
-    core.reset([np.random.default_rng(s) for s in (3, 4)])  # in the last bits)
+    core = FormationCore(cfg, 2)  # the fused path, desynchronised
+    core.reset([np.random.default_rng(s) for s in (3, 4)])
     _run(core, 15)
     core.reset([np.random.default_rng(s) for s in (3, 5)], index=[1])
-    single = FormationCore(cfg, 1, fast=False)
+    single = FormationCore(cfg, 1)
     single.reset([np.random.default_rng(5)])
     for _ in range(12):  # swarm 0 switches to the heart while swarm 1 is on the ellipse
         act = np.random.default_rng(9).uniform(-1.0, 1.0, (2, 6, 2))
         core.step(act)
         single.step(act[1:])
     assert core.shape_index.tolist() == [2, 1] and single.shape_index.tolist() == [1]
-    np.testing.assert_allclose(core.obs[1], single.obs[0], rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(core.reward[1], single.reward[0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(core.obs[1], single.obs[0])  # bit for bit
+    np.testing.assert_array_equal(core.reward[1], single.reward[0])
 
 
 # ------------------------------------------------------------------ static schedules
@@ -192,8 +193,8 @@ def test_a_frame_at_rest_gives_the_static_numbers_bit_for_bit(fast):
     and back; the numpy reference path or the fused kernel) gives the static task's
     numbers on the same path exactly."""
     at_rest = FormationSchedule(("star",), motion=FrameMotion())
-    static = FormationCore(_config("star6_v1"), 3, fast=fast)
-    framed = FormationCore(_config("star6_v1", schedule=at_rest), 3, fast=fast)
+    static = make_core(_config("star6_v1"), 3, fast)
+    framed = make_core(_config("star6_v1", schedule=at_rest), 3, fast)
     assert framed._dynamic and obs_dim(framed.config) == obs_dim(static.config) + 2
     for core in (static, framed):
         core.reset([np.random.default_rng(s) for s in range(3)])
@@ -212,7 +213,7 @@ def test_fused_and_reference_framed_paths_agree():
                          scale_range=(0.7, 1.3), scale_period=3.0)  # fmt: skip
     quick = FormationSchedule.from_pairs("ellipse", ((0.5, "star"), (1.0, "heart")), motion)
     cfg = _config("moving_v1", schedule=quick)
-    cores = [FormationCore(cfg, 4, fast=f) for f in (False, True)]
+    cores = [make_core(cfg, 4, f) for f in (False, True)]
     for core in cores:
         core.reset([np.random.default_rng(s) for s in range(4)])
     for a, b in zip(_run(cores[0], 30), _run(cores[1], 30)):

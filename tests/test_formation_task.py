@@ -35,6 +35,7 @@ from formation_env.task.success import (
     success_criterion,
     trailing_run,
 )
+from tests.reference_core import make_core
 
 V1_IDS = [t.full_id for t in registry.TASKS.values() if t.version == 1]
 
@@ -344,7 +345,7 @@ def test_fused_and_reference_paths_agree_on_a_v1_task(spacing):
     """The ring pass runs after either per-robot path: both give the same ring fields,
     spacing term and success counters."""
     cfg = TaskConfig(spacing=spacing, n_robots=7, max_cycles=50)
-    cores = [FormationCore(cfg, 3, fast=f) for f in (True, False)]
+    cores = [make_core(cfg, 3, f) for f in (True, False)]
     for c in cores:
         c.reset([np.random.default_rng(i) for i in range(3)])
     rng = np.random.default_rng(9)

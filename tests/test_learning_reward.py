@@ -20,10 +20,11 @@ from formation_env.core.sim import FormationCore
 from formation_env.task.registry import TASKS, get_task
 from formation_env.task.success import success_criterion
 from tests.numpy_oracle import oracle_terms
+from tests.reference_core import make_core
 
 
 def _run(config: TaskConfig, steps: int, B: int = 3, fast: bool = True) -> FormationCore:
-    core = FormationCore(config, B, fast=fast)
+    core = make_core(config, B, fast)
     core.reset([np.random.default_rng(10 + b) for b in range(B)])
     rng = np.random.default_rng(0)
     for _ in range(steps):

@@ -3,7 +3,7 @@ and resets of some swarms of a batch.
 
 The fused step reads each swarm's tables through its slot in the core's shape bank
 (:mod:`formation_env.core.shape_bank`), and a reset runs the same kernel on the swarms it
-resets. Checked here against the numpy oracle (``fast=False``) and against single swarms,
+resets. Checked here against the numpy oracle (``tests/reference_core.py``) and single swarms,
 bit for bit.
 """
 
@@ -18,6 +18,7 @@ from formation_env.core.sim import FormationCore
 from formation_env.shapes import get_shape
 from formation_env.task import registry
 from formation_env.task.schedule import FormationSchedule
+from tests.reference_core import ReferenceCore, make_core
 
 TOL = 1e-9
 _NAMES = ("circle", "ellipse", "star", "heart")
@@ -108,7 +109,7 @@ def test_batched_equals_single_bit_for_bit_through_resets_of_some_swarms(name: s
 def test_the_fused_path_equals_the_numpy_oracle_on_every_batch(name: str) -> None:
     cfg = CONFIGS[name]()
     fast = _run(FormationCore(cfg, 4), [0, 1, 2, 3], 14, seed=2)
-    oracle = _run(FormationCore(cfg, 4, fast=False), [0, 1, 2, 3], 14, seed=2)
+    oracle = _run(ReferenceCore(cfg, 4), [0, 1, 2, 3], 14, seed=2)
     for t, (f, r) in enumerate(zip(fast, oracle)):
         for key in ("reward", "pose", "curve_dist", "gap_error", "min_pair"):
             np.testing.assert_allclose(f[key], r[key], rtol=TOL, atol=TOL, err_msg=f"{key} {t}")
@@ -123,7 +124,7 @@ def test_the_fused_path_equals_the_numpy_oracle_on_every_batch(name: str) -> Non
 def test_a_reset_of_some_swarms_counts_no_sample_for_the_others(fast: bool) -> None:
     """The success counters of a swarm move once per step of its own: a reset of another
     swarm of the batch leaves them alone (it once counted one more formed sample)."""
-    core = FormationCore(_mixed(), 3, fast=fast)
+    core = make_core(_mixed(), 3, fast)
     core.reset([_rng(b, 0) for b in range(3)])
     for _ in range(3):
         core.step(np.zeros((3, 5, 2)))

@@ -1,6 +1,6 @@
 """The fused numba step equals the numpy reference path of the core (a guard of the fast path).
 
-The reference (``FormationCore(..., fast=False)``) is the straightforward numpy step built
+The reference (``ReferenceCore(...)``) is the straightforward numpy step built
 from :mod:`formation_env.dynamics`, :mod:`formation_env.neighbors` and ``Shape``'s methods.
 Both cores are put into the same random states (positions inside and outside the arena,
 random headings, random latches and phases) and stepped with the same random, partly
@@ -14,6 +14,7 @@ import pytest
 
 from formation_env.config import TaskConfig
 from formation_env.core.sim import FormationCore
+from tests.reference_core import ReferenceCore
 
 TOL = 1e-9
 
@@ -21,7 +22,7 @@ TOL = 1e-9
 def _pair(kwargs: dict, B: int) -> tuple[FormationCore, FormationCore]:
     cfg = TaskConfig.from_kwargs(**kwargs)
     fast = FormationCore(cfg, B)
-    ref = FormationCore(cfg, B, fast=False)
+    ref = ReferenceCore(cfg, B)
     for core in (fast, ref):
         core.reset([np.random.default_rng(s) for s in range(B)])
     return fast, ref

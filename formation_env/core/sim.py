@@ -1,11 +1,13 @@
 """The batched formation simulator: B independent swarms of N robots, one step function.
 
 Every environment API (PettingZoo, Gymnasium, the native vector env) runs this class;
-they only pack its arrays into their own containers. The step runs on one of two paths,
-named by :attr:`FormationCore.step_path`: the fused numba pass of
-:mod:`formation_env.core.fast`, or the reference path (numpy dynamics and geometry, then
-the compiled assembly of :mod:`formation_env.core.assembly`); the equivalence tests hold
-them equal. The formation pass after the per-robot step is shared by both.
+they only pack its arrays into their own containers. Every batch resets and steps on one
+path, the fused numba pass of :mod:`formation_env.core.fast`, each swarm reading its
+shape's tables through its slot in the shape bank (:mod:`formation_env.core.shape_bank`);
+then the compiled formation pass (:mod:`formation_env.core.formation_pass`). The test
+suite's numpy oracle (``tests/reference_core.py``, numpy dynamics and geometry, then the
+compiled assembly of :mod:`formation_env.core.assembly`) subclasses this class; the
+equivalence tests hold the two equal.
 
 State (all float64 unless stated)::
 
@@ -34,13 +36,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_env import metrics, rewards
-from formation_env.core.assembly import (
-    AssemblyConstants,
-    AssemblyInputs,
-    AssemblyOutputs,
-    advance_phases,
-    assemble,
-)
 from formation_env.core.fast import (
     FLAG_IN_FORMATION,
     FLAG_SLOT0,
@@ -63,7 +58,7 @@ from formation_env.core.formation_pass import (
 from formation_env.core.layout import OBS_INDEX, obs_bounds, obs_dim
 from formation_env.core.reductions import SWARM_MEAN_COLUMNS, swarm_means
 from formation_env.core.shape_bank import ShapeBank
-from formation_env.dynamics import point_step, saturate_speed, unicycle_step, wrap_angle
+from formation_env.dynamics import wrap_angle
 from formation_env.neighbors import Neighbors, two_nearest
 from formation_env.safety.barrier import barrier_filter
 from formation_env.safety.barrier_params import barrier_params
@@ -334,17 +329,17 @@ class StepResult(NamedTuple):
 
 
 class FormationCore:
-    """B swarms × N robots, stepped together with numpy (no Python loop over robots).
+    """B swarms × N robots, stepped together (no Python loop over robots or swarms).
 
     Args:
         config: the task.
         num_swarms: B ≥ 1.
-        fast: reset and step with the fused numba kernel (:mod:`formation_env.core.fast`),
-            every batch whatever its shapes; ``False`` keeps the numpy reference path, a
-            test oracle (the equivalence tests compare the two).
     """
 
-    def __init__(self, config: TaskConfig, num_swarms: int = 1, *, fast: bool = True) -> None:
+    #: the path :meth:`reset` and :meth:`step` run (see :attr:`step_path`)
+    STEP_PATH = "fused"
+
+    def __init__(self, config: TaskConfig, num_swarms: int = 1) -> None:
         if not isinstance(config, TaskConfig):
             raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
         if isinstance(num_swarms, bool) or not isinstance(num_swarms, (int, np.integer)):
@@ -356,8 +351,7 @@ class FormationCore:
         self.N = config.n_robots
         B, N = self.B, self.N
         check_memory(B, N)
-        if fast:
-            _announce_compilation()
+        _announce_compilation()
         self._check_spawn_density()
         #: the schedule's targets (switching, a moving frame), all built here, or None
         self.schedule = config.schedule
@@ -411,7 +405,6 @@ class FormationCore:
         self._last_action = np.zeros((B, N, 2))
         self._center = np.zeros((B, 1, 2))
         self._shape_size = np.ones((B, 1))
-        self._shared = self._fixed_shape is not None
         # geometry cache (filled by _geometry)
         self.F = np.zeros((B, N))
         self.G = np.zeros((B, N, 2))
@@ -441,7 +434,6 @@ class FormationCore:
         self.safety_correction = np.zeros((B, N))
         #: the actions the last step moved with: the filter's output (with a filter)
         self.safety_action = np.zeros((B, N, 2))
-        self.fast = bool(fast)
         #: each swarm's entry in the shape bank (the fused path's per-swarm shape tables)
         self.shape_slot = np.zeros(B, dtype=np.int64)
         # speed only: the fused path's shape bank, its constants, its output buffers and
@@ -476,12 +468,11 @@ class FormationCore:
 
     @property
     def step_path(self) -> str:
-        """Which implementation :meth:`reset` and :meth:`step` run: ``"fused"`` (one numba
-        pass per robot, :mod:`formation_env.core.fast`, each swarm on its own shape) or,
-        with ``fast=False``, ``"reference"`` (numpy dynamics and geometry, then the compiled
-        assembly of :mod:`formation_env.core.assembly`: the test oracle).
-        The equivalence tests hold the two equal."""
-        return "fused" if self.fast else "reference"
+        """Which implementation :meth:`reset` and :meth:`step` run: ``"fused"``, one numba
+        pass per robot (:mod:`formation_env.core.fast`, each swarm on its own shape), for
+        every batch. (The test suite's numpy oracle, a subclass, names itself
+        ``"reference"``; the equivalence tests hold the two equal.)"""
+        return self.STEP_PATH
 
     def __repr__(self) -> str:
         return (
@@ -566,9 +557,6 @@ class FormationCore:
             self._perimeter[b] = float(shape.perimeter)
         if cfg.spacing is not None:
             self.desired_gap = desired_gap(cfg.spacing, cfg.d_des, self._perimeter, self.N)
-        if cfg.shape_sampler is not None:
-            first = self.shapes[0]
-            self._shared = all(s is first for s in self.shapes)
         self.control[idx] = 0.0
         self._last_action[idx] = 0.0
         self.safety_active[idx] = False
@@ -581,16 +569,7 @@ class FormationCore:
         if self._dynamic:
             self.shape_index[idx] = 0
             self._update_frame(self.t)
-        if self.fast:
-            self._assign_slots(idx.tolist())
-            self._reset_fused(idx)
-        else:
-            self._geometry()
-            newly = np.zeros((self.B, self.N), dtype=bool)
-            newly[idx] = self.curve_dist[idx] <= cfg.curve_tolerance
-            self._latch(newly)
-            self._targets()
-            self._assemble()
+        self._reset_rows(idx)
         self.min_pair[idx] = np.inf
         self.formed_run[idx] = 0
         self._formation_pass(idx)
@@ -616,34 +595,9 @@ class FormationCore:
             action = self.safety_action = filtered.action
             self.safety_active = filtered.active
             self.safety_correction = filtered.correction
-        if self.step_path == "fused":
-            return self._step_fast(action)
-        cfg = self.config
-        a = np.clip(action, -1.0, 1.0)  # (B, N, 2)
-        u = a * self._scale
-        if self._unicycle:
-            self.pose = unicycle_step(self.pose, u, cfg.dt, cfg.limits.v_max, cfg.limits.w_max)
-            self.control = a
-        else:
-            v = saturate_speed(u, cfg.limits.v_max)
-            pos = point_step(self.pose[..., :2], v, cfg.dt, None)
-            self.pose = np.concatenate([pos, np.zeros((self.B, self.N, 1))], axis=-1)
-            self.control = v / cfg.limits.v_max
-        lim = cfg.arena_half_size
-        np.clip(self.pose[..., :2], -lim, lim, out=self.pose[..., :2])
-        self._last_action = a
-        self.t += 1
-        self._geometry()
-        self.phase, self.latched = advance_phases(
-            self.latched, self.phase, self.curve_dist, self.theta_c,
-            float(cfg.tracking_rate * cfg.dt), float(cfg.curve_tolerance),
-        )  # fmt: skip
-        self._targets()
-        self._assemble()
-        self._formation_pass(None)
-        return StepResult(self.obs, self.reward, self.terms, self.t >= cfg.max_cycles)
+        return self._advance(action)
 
-    # ------------------------------------------------------------------ fast path
+    # ------------------------------------------------------------------ the fused path
     def _shape_bank(self) -> ShapeBank:
         """The fused path's shape bank, made on first use with the slots of every swarm
         that has a shape (a core unpickles without one)."""
@@ -706,9 +660,10 @@ class FormationCore:
             return None
         return self._frame_array[rows]
 
-    def _step_fast(self, action: NDArray[np.float64]) -> StepResult:
-        """The fused kernel's step. No exposed array shares memory with one of an earlier
-        step that is still referenced (output buffers are reused only once unreferenced)."""
+    def _advance(self, action: NDArray[np.float64]) -> StepResult:
+        """The fused kernel's step, after the schedule and the filter. No exposed array
+        shares memory with one of an earlier step that is still referenced (output
+        buffers are reused only once unreferenced)."""
         static = self._fused_constants()
         out = fused_step(
             self, action, static, self.shape_slot, self._center[:, 0], self._frame_rows()
@@ -719,9 +674,10 @@ class FormationCore:
         self._formation_pass(None)
         return StepResult(self.obs, self.reward, self.terms, self.t >= self.config.max_cycles)
 
-    def _reset_fused(self, idx: NDArray[np.int64]) -> None:
-        """The state after a reset of the swarms ``idx``, through the step's kernel; the
-        other swarms keep the rows of the last outputs."""
+    def _reset_rows(self, idx: NDArray[np.int64]) -> None:
+        """The state after a reset of the swarms ``idx`` (spawned, at rest), through the
+        step's kernel; the other swarms keep the rows of the last outputs."""
+        self._assign_slots(idx.tolist())
         static = self._fused_constants()
         sub = fused_reset(
             self.pose[idx], static, self.shape_slot[idx], self._center[idx, 0],
@@ -782,7 +738,7 @@ class FormationCore:
             shape = self._plan[k[b]]
             self.shapes[b] = shape
             self._shape_size[b, 0] = float(shape.size)  # F is the shape's own IP value
-        if self.fast and rows:
+        if rows:
             self._assign_slots(rows)
         self._perimeter = self.frame_pose.scale * self._plan_perimeters[k]
         self.desired_gap = desired_gap(cfg.spacing, cfg.d_des, self._perimeter, self.N)
@@ -821,25 +777,6 @@ class FormationCore:
         p = self.frame_pose.take(rows)
         return FramedShape(shape, p.center[:, None, :], p.angle[:, None], p.scale[:, None])
 
-    def _per_target(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
-        """:meth:`_per_shape` for a schedule: the method of each swarm's present target in
-        its frame (world units), once per group of swarms with the same target shape (a
-        schedule has a few shapes, so this is a short loop, not one over swarms)."""
-        k = self.shape_index
-        groups = np.unique(k)
-        if groups.size == 1:
-            return getattr(self._framed(self._plan[groups[0]], slice(None)), fn_name)(arg)
-        out: Any = None
-        for g in groups.tolist():
-            rows = np.nonzero(k == g)[0]
-            res = getattr(self._framed(self._plan[g], rows), fn_name)(arg[rows])
-            parts = res if isinstance(res, tuple) else (res,)
-            if out is None:
-                out = tuple(np.empty((self.B,) + np.shape(r)[1:]) for r in parts)
-            for o, r in zip(out, parts):
-                o[rows] = r
-        return out if isinstance(res, tuple) else out[0]
-
     def _frame_fields(self) -> None:
         """The frame's velocity at each robot's closest curve point (world, and in the
         robot frame as the observation's ``frame_velocity``)."""
@@ -864,43 +801,6 @@ class FormationCore:
             np.ascontiguousarray(self.pose), np.ascontiguousarray(self.curve_point), motion,
             self.frame_velocity, target,
         )  # fmt: skip
-
-    # ------------------------------------------------------------------ internals
-    def _per_shape(self, fn_name: str, arg: NDArray[np.float64]) -> Any:
-        """Call a Shape method on ``arg (B, N, ...)``: once for a shared shape, else once per
-        swarm (a ``shape_sampler`` gives each swarm its own polynomial; a padded
-        multi-shape kernel would remove this loop over swarms)."""
-        if self._dynamic:
-            return self._per_target(fn_name, arg)
-        if self._shared:
-            return getattr(self.shapes[0], fn_name)(arg)
-        outs = [getattr(s, fn_name)(arg[b : b + 1]) for b, s in enumerate(self.shapes)]
-        if isinstance(outs[0], tuple):
-            return tuple(np.concatenate(parts, axis=0) for parts in zip(*outs))
-        return np.concatenate(outs, axis=0)
-
-    def _geometry(self) -> None:
-        self._arc_cache = None
-        self._se_cache = None
-        self._in_formation_cache = None
-        self._means_cache = None
-        pos = np.ascontiguousarray(self.pose[..., :2])  # (B, N, 2)
-        self.F, self.G = self._per_shape("ip_and_gradient", pos)
-        self.theta_c, self.curve_dist = self._per_shape("closest", pos)
-        self.curve_point = self._per_shape("efd", self.theta_c)
-        self.tangent = self._per_shape("efd_derivative", self.theta_c)
-        self.nb = two_nearest(pos, self.config.sensing_radius)
-
-    def _latch(self, newly: NDArray[np.bool_]) -> None:
-        self.phase = np.where(newly, self.theta_c, self.phase)
-        self.latched = self.latched | newly
-
-    def _targets(self) -> None:
-        if self.latched.any():
-            tgt = self._per_shape("efd", self.phase)
-            self.target = np.where(self.latched[..., None], tgt, self.curve_point)
-        else:
-            self.target = self.curve_point
 
     def _pass_params(self) -> PassParams:
         """The formation pass's constants (built once)."""
@@ -946,9 +846,7 @@ class FormationCore:
         if cfg.spacing is None:
             self._count(count_rows, nearest)
             return
-        arc = self._arc_cache  # (B, N), from the fused step
-        if arc is None:
-            arc = self._per_shape("arc_length", self.theta_c)
+        arc = self._arc_cache  # (B, N), from the step
         want = self.desired_gap  # (B,), set at reset from each swarm's perimeter
         counted = np.zeros(self.B, dtype=bool)
         counted[slice(None) if count_rows is None else count_rows] = True
@@ -1021,36 +919,6 @@ class FormationCore:
         """Whether each swarm's episode would succeed if it ended now, ``(B,)``
         (:func:`formation_env.task.success.episode_success`)."""
         return episode_success(self.criterion, self.formed_run, self.min_pair)
-
-    def _assemble(self) -> None:
-        """Observations, reward terms and rewards from the cache (compiled, with the
-        per-robot formulas of :mod:`formation_env.core.robot`)."""
-        B, N = self.B, self.N
-        nb = self.nb
-        out = AssemblyOutputs(
-            obs=np.empty((B, N, self.obs_dim), dtype=np.float32),
-            terms=np.empty((len(rewards.TERM_NAMES), B, N)),
-            reward=np.empty((B, N)),
-        )
-        inputs = AssemblyInputs(
-            pose=self.pose, control=self.control, action=self._last_action,
-            center=self._center, shape_size=self._shape_size, F=self.F, G=self.G,
-            curve_point=self.curve_point, tangent=self.tangent, curve_distance=self.curve_dist,
-            nb_rel=nb.rel, nb_dist=nb.dist, nb_mask=nb.mask, target=self.target,
-            latched=self.latched,
-        )  # fmt: skip
-        assemble(inputs, self._assembly_constants(), out)
-        self.obs = out.obs
-        self.terms = dict(zip(rewards.TERM_NAMES, out.terms))
-        self.reward = self._base_reward = out.reward
-
-    def _assembly_constants(self) -> AssemblyConstants:
-        cfg = self.config
-        return AssemblyConstants(
-            exists=self._exists, d_des=float(cfg.d_des),
-            spring_saturation=float(cfg.spring_saturation), radius=float(cfg.limits.radius),
-            weights=self._weight_array, low=self.obs_low, high=self.obs_high,
-        )  # fmt: skip
 
     # ------------------------------------------------------------------ reporting
     def swarm_means(self) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
