@@ -64,26 +64,22 @@ def test_contour_files_are_fitted_once_per_content(tmp_path: Path) -> None:
     assert b is not a and b.size != a.size
 
 
-def test_sampled_shape_batch_matches_single_envs_to_float32_rounding() -> None:
-    """With a shape sampler the batch steps the numpy reference path (one polynomial per
-    swarm) while a single env steps the fused kernel: equal to ~1e-9 in float64, so a
-    float32 observation may differ by one rounding step (the documented tolerance)."""
+def test_sampled_shape_batch_equals_single_envs_bit_for_bit() -> None:
+    """With a shape sampler every swarm of the batch reads its own shape's tables in the
+    fused kernel, as a single env does: the same bits."""
     kw = dict(PRESETS["formation_env/RandomShape-v0"], max_cycles=40)
     venv = FormationVectorEnv(num_envs=3, **kw)
     singles = [FormationEnv(**kw) for _ in range(3)]
     vobs, _ = venv.reset(seed=7)
     sobs = [s.reset(seed=7 + i)[0] for i, s in enumerate(singles)]
     rng = np.random.default_rng(0)
-    worst = 0.0
     for _ in range(30):
-        np.testing.assert_allclose(vobs, np.stack(sobs), rtol=2.4e-7, atol=1e-8)
-        worst = max(worst, float(np.max(np.abs(vobs - np.stack(sobs)))))
+        np.testing.assert_array_equal(vobs, np.stack(sobs))
         act = rng.uniform(-1, 1, (3, 10)).astype(np.float32)
         vobs, vrew, _, _, _ = venv.step(act)
         outs = [s.step(a) for s, a in zip(singles, act)]
         sobs = [o[0] for o in outs]
-        np.testing.assert_allclose(vrew, [o[1] for o in outs], rtol=1e-9, atol=1e-9)
-    assert worst < 1e-6
+        np.testing.assert_array_equal(vrew, [o[1] for o in outs])
 
 
 def test_cold_start_notice_is_given_once(monkeypatch, caplog) -> None:
