@@ -19,6 +19,15 @@ Cases
        figure beside it), the ratio t(10,000)/t(1,000) and the peak RSS of a process that
        runs only our N = 10,000 swarm.
     4. The IP kernel (F and ∇F at degree 14), from ``benchmarks.bench_shapes``.
+    5. The v1 and dynamic tasks, ours only, each timed in the same rounds as its v0
+       reference: the vector env at (4096, 5) on ``Formation-v1`` (even spacing on the
+       star, the v1 rewards) beside case 2's v0 env, and the PettingZoo ``Star6-v1``,
+       ``Moving-v1`` and ``RandomShape-v1`` beside case 1's v0 env. Reported as the cost
+       ratio v1/v0 and as ratios to ``Star6-v1``: what the spacing, the moving target and
+       the random shapes add to a step.
+
+For a regression against another git revision, see ``benchmarks.bench_compare``
+(``formation-env bench --compare REV``).
 
 Peers are optional (``pip install formation_env[bench]``): a missing one is skipped with
 a note. No peer code is copied here.
@@ -45,6 +54,10 @@ Step = Callable[[], None]
 VECTOR_ROUND_STEPS = 30
 #: untimed steps before each of those rounds, for both sides (see run_benchmark)
 VECTOR_ROUND_WARMUP = 10
+#: the v1 task of the vector-env case at (4096, 5), on the v0 case's star and N
+VECTOR_V1_TASK = "formation_v1"
+#: the PettingZoo v1 tasks of case 5, the first one the reference of the others' ratios
+PARALLEL_V1_TASKS = ("Star6-v1", "Moving-v1", "RandomShape-v1")
 
 
 # ---------------------------------------------------------------------- timing helpers
@@ -166,6 +179,32 @@ def _ours_vector(b: int, n: int, seed: int = 0, **kw: Any) -> Step:
     rng = np.random.default_rng(seed)
     acts = [rng.uniform(-1, 1, (b, 2 * n)).astype(np.float32) for _ in range(4)]
     return _cycling(env.step, acts)
+
+
+def _ours_task_parallel(task: str, seed: int = 0) -> Step:
+    """A PettingZoo step on a registered task, reset whenever its episode ends.
+
+    Why the task's own episode length, not ``max_cycles=10**9`` as the v0 cases: a task
+    with a schedule (``Moving-v1``) checks its shapes against the smallest scale of every
+    step of the episode when it is built, which a billion steps would take hours to do.
+    The reset every 1200 steps is part of the task's cost, as it is in training.
+    """
+    import formation_env
+
+    env = formation_env.parallel_env(task=task)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    acts = [
+        {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents}
+        for _ in range(64)
+    ]
+
+    def step(actions: dict[str, Any]) -> None:
+        if not env.agents:
+            env.reset()
+        env.step(actions)
+
+    return _cycling(step, acts)
 
 
 # ---------------------------------------------------------------------- peers
@@ -339,13 +378,17 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
     bar = tqdm(total=10, desc="bench", unit="case", leave=False)
 
     # 1. PettingZoo parallel, N = 6
+    # (and 5, the PettingZoo v1 tasks, in the same rounds)
     makers: dict[str, Callable[[], Step]] = {"ours": lambda: _ours_parallel(6)}
     if _have("mpe2"):
         makers["mpe2"] = lambda: _mpe2_parallel(6)
     else:
         notes.append("mpe2 not installed: case 1 has no peer (pip install mpe2)")
+    for task in PARALLEL_V1_TASKS:
+        makers[task] = lambda task=task: _ours_task_parallel(task)
     t = _interleaved(makers, rounds, 100 if quick else 400)
-    res["parallel6"] = {k: 1.0 / v for k, v in t.items()}  # env-steps/s
+    res["parallel6"] = {k: 1.0 / t[k] for k in ("ours", "mpe2") if k in t}  # env-steps/s
+    res["parallel_v1"] = {task: 1.0 / t[task] for task in PARALLEL_V1_TASKS}
     bar.update()
 
     # 2. vector env vs VMAS
@@ -357,6 +400,8 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
         makers = {"ours": lambda b=b, n=n: _ours_vector(b, n)}
         if have_vmas:
             makers["vmas"] = lambda b=b, n=n: _vmas_vector(b, n)
+        if (b, n) == (4096, 5):  # case 5: the v1 task in the same rounds
+            makers["ours_v1"] = lambda b=b, n=n: _ours_vector(b, n, task=VECTOR_V1_TASK)
         fns = {k: m() for k, m in makers.items()}
         threads = {k: _best_threads(k, fn, 2) for k, fn in fns.items()}
         # each side at its own best thread count, alternating sides round by round, each
@@ -373,9 +418,15 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
                 _set_threads(k, threads[k])
                 t[k].append(_timed(fn, steps, warmup))
         del fns
-        row = {"B": b, "N": n, **{k: b * n / float(np.median(v)) for k, v in t.items()}}
-        row["threads"] = threads
+        rates = {k: b * n / float(np.median(v)) for k, v in t.items()}
+        row = {"B": b, "N": n, **{k: v for k, v in rates.items() if k != "ours_v1"}}
+        row["threads"] = {k: v for k, v in threads.items() if k != "ours_v1"}
         res["vector"].append(row)
+        if "ours_v1" in rates:
+            res["vector_v1"] = {
+                "B": b, "N": n, "task": VECTOR_V1_TASK, "v0": rates["ours"],
+                "v1": rates["ours_v1"], "threads": threads["ours_v1"],
+            }  # fmt: skip
         bar.update()
     _set_threads("ours", ncpu)
 
@@ -452,22 +503,34 @@ def _ratio(a: float | None, b: float | None) -> str:
     return f"{a / b:7.2f}x" if a and b else "      -"
 
 
+def _cost(ref_rate: float | None, rate: float | None) -> str:
+    """The cost of a step relative to a reference's, from the two throughputs."""
+    return f"{ref_rate / rate:7.2f}x" if ref_rate and rate else f"{'-':>8s}"
+
+
+#: width of the table's first column; the table fits 100 columns
+_NAME = 55
+
+
 def format_table(res: dict[str, Any]) -> str:
-    """The one table: ours, peers, ratios, scaling, RSS, IP kernel."""
+    """The one table: ours, peers, ratios, scaling, RSS, IP kernel, the v1 tasks.
+
+    Every line fits 100 columns (a terminal, a commit message, a docs code block).
+    """
     lines = []
     add = lines.append
-    add(f"{'case':<62s} {'ours':>12s} {'peer':>12s} {'ratio':>8s} {'target':>8s}")
+    add(f"{'case':<{_NAME}s} {'ours':>12s} {'peer':>12s} {'ratio':>8s} {'target':>8s}")
     p = res["parallel6"]
     add(
-        f"{'PettingZoo N=6 star [env-steps/s] vs mpe2':<62s} {p['ours']:12,.0f} "
+        f"{'PettingZoo N=6 star [env-steps/s] vs mpe2':<{_NAME}s} {p['ours']:12,.0f} "
         f"{p.get('mpe2', float('nan')):12,.0f} {_ratio(p['ours'], p.get('mpe2'))} {'>=15x':>8s}"
     )
     for r in res["vector"]:
         th = r.get("threads", {})
-        name = f"vector env (B={r['B']}, N={r['N']}) [agent-steps/s] vs VMAS"
-        name += f" (threads {th.get('ours', '?')}/{th.get('vmas', '-')})"
+        name = f"vector env B={r['B']} N={r['N']} [agent-steps/s] vs VMAS"
+        name += f" (thr {th.get('ours', '?')}/{th.get('vmas', '-')})"
         add(
-            f"{name:<62s} {r['ours']:12,.0f} {r.get('vmas', float('nan')):12,.0f} "
+            f"{name:<{_NAME}s} {r['ours']:12,.0f} {r.get('vmas', float('nan')):12,.0f} "
             f"{_ratio(r['ours'], r.get('vmas'))} {'>=1.5x':>8s}"
         )
     add("")
@@ -482,8 +545,10 @@ def format_table(res: dict[str, Any]) -> str:
         )
     add(
         f"(numba threads {res.get('scaling_threads', '?')}) "
-        f"t(10,000)/t(1,000) = {res['ratio_10k_1k']:.2f} (target <= 12); "
-        f"peak RSS of an N=10,000 process = "
+        f"t(10,000)/t(1,000) = {res['ratio_10k_1k']:.2f} (target <= 12)"
+    )
+    add(
+        "peak RSS of an N=10,000 process = "
         + (f"{res['rss_mb_10k']:.0f} MB" if res["rss_mb_10k"] else "n/a")
         + " (target < 500 MB)"
         + (
@@ -498,13 +563,28 @@ def format_table(res: dict[str, Any]) -> str:
             + ", ".join(f"{n:,d} pts {v / 1e6:.1f} M/s" for n, v in res["ip"].items())
             + " (target >= 20 M/s)"
         )
+    v = res.get("vector_v1")
+    pv = res.get("parallel_v1") or {}
+    if v or pv:
+        add("")
+        add(f"{'v1 and dynamic tasks (ours)':<{_NAME}s} {'steps/s':>12s} {'cost per step':>22s}")
+    if v:
+        name = f"vector env B={v['B']} N={v['N']} Formation-v1 [agent-steps/s]"
+        add(
+            f"{name:<{_NAME}s} {v['v1']:12,.0f} {_cost(v['v0'], v['v1'])} "
+            f"v0 at B={v['B']} N={v['N']}"
+        )
+    first = next(iter(pv), None)
+    for task, rate in pv.items():
+        ref, vs = (p.get("ours"), "v0 N=6 star") if task == first else (pv[first], first)
+        add(f"{f'PettingZoo {task} [env-steps/s]':<{_NAME}s} {rate:12,.0f} {_cost(ref, rate)} {vs}")
     m = res["machine"]
     add(
         f"machine: {m['cpus']} CPUs, numba threads {m['numba_threads']}, "
         f"1-min load {m.get('load_avg_1min', float('nan')):.1f}; python {m['python']}, "
-        f"numpy {m['numpy']}, numba {m['numba']}, torch {m['torch']}, vmas {m['vmas']}, "
-        f"mpe2 {m['mpe2']}"
+        f"numpy {m['numpy']}, numba {m['numba']}"
     )
+    add(f"         torch {m['torch']}, vmas {m['vmas']}, mpe2 {m['mpe2']}")
     for note in res["notes"]:
         add(f"note: {note}")
     return "\n".join(lines)

@@ -1,8 +1,11 @@
-"""``formation-env bench``: environment throughput beside MPE2 and VMAS.
+"""``formation-env bench``: environment throughput beside MPE2 and VMAS, or against a revision.
 
 The measurement lives in ``benchmarks/bench_envs.py`` (one implementation, also runnable
 as ``python -m benchmarks.bench_envs``); this command is a thin front end for it, so it
 needs a source checkout (the ``benchmarks`` folder is not part of the wheel).
+
+``--compare REV`` runs ``benchmarks/bench_compare.py`` instead: this tree against another
+git revision, alternating in fresh processes, reported as ratios (see that module).
 """
 
 from __future__ import annotations
@@ -28,7 +31,55 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="write the log-log scaling plot here (e.g. docs/figures/scaling.png)",
     )
+    g = p.add_argument_group("regression check against another git revision")
+    g.add_argument(
+        "--compare",
+        default=None,
+        metavar="REV",
+        help="time this tree against git revision REV (a commit, tag, branch, HEAD~5), "
+        "alternating in fresh processes; prints ratios ours/theirs",
+    )
+    g.add_argument(
+        "--rounds",
+        type=int,
+        default=None,
+        metavar="K",
+        help="with --compare: rounds of fresh processes (default 7, 3 with --quick)",
+    )
+    g.add_argument(
+        "--out",
+        default=None,
+        metavar="FILE",
+        help="with --compare: also write the JSON results to FILE (complete or untouched)",
+    )
+    g.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="with --compare: numba threads of the benchmark processes (default 1)",
+    )
+    # test-only knobs of --compare (see benchmarks/bench_compare.py)
+    g.add_argument("--tree", default=None, help=argparse.SUPPRESS)
+    g.add_argument("--cases", default=None, help=argparse.SUPPRESS)
+    g.add_argument("--steps-scale", type=float, default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=run)
+
+
+def _check_flags(args: argparse.Namespace) -> None:
+    """Refuse flags that belong to the other mode, before anything runs.
+
+    Why: ``--rounds 9`` without ``--compare`` would be ignored quietly, and ``--plot``
+    with it would never be written.
+
+    Raises:
+        CommandError: a flag of ``--compare`` without it, or ``--plot`` with it.
+    """
+    if args.compare is None:
+        for flag, value in (("--rounds", args.rounds), ("--out", args.out)):
+            if value is not None:
+                raise CommandError(f"{flag} belongs to --compare REV: add it, or drop {flag}")
+    elif args.plot is not None:
+        raise CommandError("--plot belongs to the full benchmark, not to --compare: drop it")
 
 
 def _check_plot(plot: str) -> None:
@@ -60,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the benchmark; 2 if the ``benchmarks`` package cannot be imported."""
     import os
 
+    _check_flags(args)
     if args.plot is not None:
         _check_plot(args.plot)
 
@@ -70,7 +122,10 @@ def run(args: argparse.Namespace) -> int:
         if os.path.isdir(os.path.join(root, "benchmarks")) and root not in sys.path:
             sys.path.insert(0, root)
     try:
-        from benchmarks.bench_envs import run_from_args
+        if args.compare is not None:
+            from benchmarks.bench_compare import run_from_args as run_compare
+        else:
+            from benchmarks.bench_envs import run_from_args
     except ImportError:
         print(
             "formation-env bench needs a source checkout: run it from the repository root "
@@ -78,4 +133,8 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    if args.compare is not None:
+        # a bad revision or no git checkout: CompareError, a ValueError, which the CLI's
+        # guard reports as one line with exit code 2
+        return run_compare(args, args.compare)
     return run_from_args(args)
