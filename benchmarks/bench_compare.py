@@ -113,8 +113,9 @@ class Case:
 
 
 _STAR5 = {"shape": "star", "n_robots": 5, "max_cycles": 10**9}
-#: the cases, each small (a fraction of a second a child); kept to what older revisions
-#: build with the same public calls, so that a ratio compares like with like
+#: the cases, each timed for 0.2-0.5 s of a full run here (shorter rounds spread the ratio
+#: by ±30 % on this shared machine); kept to what older revisions build with the same
+#: public calls, so that a ratio compares like with like
 CASES: tuple[Case, ...] = (
     Case(
         "vector_v0", "vector env B=4096 N=5 v0 star [agent-steps/s]", "vector",
@@ -126,16 +127,16 @@ CASES: tuple[Case, ...] = (
     ),
     Case(
         "parallel_star6", "PettingZoo N=6 star v0 [env-steps/s]", "parallel",
-        {"shape": "star", "n_robots": 6, "max_cycles": 10**9}, steps=400, warmup=20,
+        {"shape": "star", "n_robots": 6, "max_cycles": 10**9}, steps=2000, warmup=50,
     ),
     Case(
         "parallel_moving_v1", "PettingZoo Moving-v1 [env-steps/s]", "parallel",
-        {"task": "Moving-v1"}, steps=400, warmup=20,
+        {"task": "Moving-v1"}, steps=1000, warmup=50,
     ),
     Case(
         "swarm_1000", "one swarm N=1000 v0 star [env-steps/s]", "vector",
         {"shape": "star", "n_robots": 1000, "max_cycles": 10**9}, "formation_env/Formation-v0",
-        1, 1, 40, 3,
+        1, 1, 300, 10,
     ),
 )  # fmt: skip
 
