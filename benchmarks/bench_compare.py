@@ -256,6 +256,7 @@ def child_main(argv: list[str]) -> int:
 
 # ---------------------------------------------------------------------- git
 def _git(repo: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    """``git -C repo args``, output captured (git's own messages never reach the user)."""
     return subprocess.run(
         ["git", "-C", str(repo), *args], capture_output=True, text=True, check=check
     )
@@ -346,6 +347,8 @@ class CompareOptions:
 
 @dataclass
 class _Side:
+    """One side of the comparison: its tree, its own numba cache, its children's JSON."""
+
     name: str
     tree: Path
     cache: Path
@@ -459,6 +462,7 @@ def run_compare(opts: CompareOptions) -> dict[str, Any]:
 
 
 def _fmt_rate(v: float | None) -> str:
+    """A rate for the table; "n/a" where the case did not run on that side."""
     return f"{v:12,.0f}" if v is not None and math.isfinite(v) else f"{'n/a':>12s}"
 
 
