@@ -214,7 +214,13 @@ def _time_case(case: Case, scale: float) -> dict[str, Any]:
     except Exception as exc:  # a case this tree cannot build or run: "n/a"
         text = " ".join(str(exc).split())[:160]
         return {"error": f"{type(exc).__name__}: {text}"}
-    return {"process_s": (p1 - p0) / steps, "wall_s": (w1 - w0) / steps, "steps": steps}
+    # a clock that did not tick (a coarse process clock, a tiny test budget) counts as one
+    # nanosecond, so that a ratio stays finite
+    return {
+        "process_s": max(p1 - p0, 1e-9) / steps,
+        "wall_s": max(w1 - w0, 1e-9) / steps,
+        "steps": steps,
+    }
 
 
 def _drop_editable_finders() -> None:
@@ -367,9 +373,14 @@ def _run_child(side: _Side, opts: CompareOptions, scale: float) -> dict[str, Any
     )
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(side.tree), repr(scale)]
     cmd.append(",".join(opts.cases))
-    proc = subprocess.run(
-        cmd, cwd=side.tree, env=env, capture_output=True, text=True, timeout=CHILD_TIMEOUT_S
-    )
+    try:
+        proc = subprocess.run(
+            cmd, cwd=side.tree, env=env, capture_output=True, text=True, timeout=CHILD_TIMEOUT_S
+        )
+    except subprocess.TimeoutExpired:
+        raise CompareError(
+            f"the {side.name} side's benchmark process ran past {CHILD_TIMEOUT_S} s"
+        ) from None
     lines = proc.stdout.strip().splitlines()
     if proc.returncode != 0 or not lines:
         tail = " ".join(proc.stderr.strip().splitlines()[-1:]) or f"exit code {proc.returncode}"
