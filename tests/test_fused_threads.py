@@ -19,6 +19,7 @@ from formation_env._fma import fma
 from formation_env.config import TaskConfig
 from formation_env.core import FormationCore
 from formation_env.core.fast import PARALLEL_MIN_ROBOTS
+from formation_env.task.registry import get_task
 
 
 @numba.njit
@@ -46,7 +47,8 @@ def _distances(config: TaskConfig, num_swarms: int, threads: int) -> np.ndarray:
         for _ in range(4):
             step = core.step(rng.uniform(-1.2, 1.2, (num_swarms, config.n_robots, 2)))
             out.append(np.concatenate([core.curve_dist.ravel(), core.F.ravel(),
-                                       step.reward.ravel()]))  # fmt: skip
+                                       step.reward.ravel(), core.gap_error.ravel(),
+                                       core.swarm_means()[0].ravel()]))  # fmt: skip
         return np.array(out)
     finally:
         numba.set_num_threads(before)
@@ -55,8 +57,12 @@ def _distances(config: TaskConfig, num_swarms: int, threads: int) -> np.ndarray:
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two numba threads")
 @pytest.mark.parametrize(
     ("config", "num_swarms"),
-    [(TaskConfig(n_robots=6, shape="star"), 700), (TaskConfig(n_robots=50, dynamics="point"), 70)],
-    ids=["star6-unicycle", "point50"],
+    [
+        (TaskConfig(n_robots=6, shape="star"), 700),
+        (TaskConfig(n_robots=50, dynamics="point"), 70),
+        (TaskConfig.from_kwargs(**get_task("star6_v1").env_kwargs), 700),  # the pass, threaded
+    ],
+    ids=["star6-unicycle", "point50", "star6-v1"],
 )
 def test_threaded_step_equals_serial_bit_for_bit(config: TaskConfig, num_swarms: int) -> None:
     assert num_swarms * config.n_robots >= PARALLEL_MIN_ROBOTS  # the threaded kernel runs

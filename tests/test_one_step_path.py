@@ -199,6 +199,16 @@ def test_the_compiled_formation_pass_equals_its_numpy_formulas(task: str) -> Non
     bonus = np.exp(-core.gap_error / (SPACING_PRECISION_FRACTION * tau))
     np.testing.assert_allclose(core.terms["spacing_precision"], bonus, rtol=1e-15)
     np.testing.assert_array_equal(core.terms["spacing"], -core.gap_error)
+    from formation_env.core.reductions import swarm_means
+    from formation_env.rewards import TERM_NAMES
+
+    got, got_all = core.swarm_means()
+    expect, expect_all = swarm_means(
+        core.curve_dist, core.spring_error(), core.in_formation(),
+        tuple(core.terms[k] for k in TERM_NAMES), core.reward,
+    )  # fmt: skip
+    np.testing.assert_array_equal(got, expect)
+    np.testing.assert_array_equal(got_all, expect_all)
     infos = core.formation_infos()
     np.testing.assert_allclose(infos["spacing_error"], core.gap_error.mean(-1), rtol=1e-14)
     assert core.formation_info(1)["spacing_error"] == infos["spacing_error"][1]

@@ -815,6 +815,9 @@ class FormationCore:
                 obs_column=j,
                 obs_low=_writable(self.obs_low[j : j + 4], np.float32),
                 obs_high=_writable(self.obs_high[j : j + 4], np.float32),
+                in_formation_column=len(rewards.TERM_NAMES)
+                + SWARM_MEAN_COLUMNS.index("in_formation"),
+                reward_column=len(rewards.TERM_NAMES) + SWARM_MEAN_COLUMNS.index("reward"),
             )
         return self._pass_constants
 
@@ -860,7 +863,8 @@ class FormationCore:
             gap_limit=np.ascontiguousarray(crit.gap_limit(want), dtype=np.float64),
             counted=counted,
         )
-        out = new_pass_outputs(self.obs, self.formed_run, self.min_pair)
+        means = self.swarm_means()  # of the per-robot results; the pass updates two columns
+        out = new_pass_outputs(self.obs, self.formed_run, self.min_pair, means)
         formation_pass(inputs, self._pass_params(), out)
         self.ring = Ring(out.order, inputs.arc, out.ahead, out.behind, out.head, out.tail)
         self.gap_error = out.gap_error
@@ -868,19 +872,10 @@ class FormationCore:
         self.terms["spacing"] = out.spacing
         self.terms["spacing_precision"] = out.precision
         self.reward = out.reward
-        w = cfg.rewards
-        if w.spacing != 0.0 or w.spacing_precision != 0.0:
-            self._means_cache = None  # the fused step's means predate the terms
         # "in formation" of a task with a spacing is the robot's share of the success test
         # (the kernel's flag is the spring test, the v0 definition)
-        inf = out.formed
-        self._in_formation_cache = inf
-        if self._means_cache is not None:
-            means, _ = self._means_cache
-            means[:, len(rewards.TERM_NAMES) + SWARM_MEAN_COLUMNS.index("in_formation")] = inf.mean(
-                axis=1
-            )
-            self._means_cache = (means, inf.all(axis=1))
+        self._in_formation_cache = out.formed
+        self._means_cache = (out.means, out.all_in)
         if self._moves:
             self._frame_fields()
 
