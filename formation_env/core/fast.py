@@ -211,6 +211,7 @@ class StepParams(NamedTuple):
         spring_tolerance: an existing link within ``|d − d_des| ≤`` this is in formation.
         unicycle: the robot model (else point robots).
         slot0_exists, slot1_exists: whether neighbour slot 0 / 1 exists at this N.
+        arc_length: compute each robot's arc position (a task with a spacing; else 0).
         weights: ``(K,)`` reward weights in ``rewards.TERM_NAMES`` order.
         obs_low, obs_high: ``(D,)`` float32 observation bounds.
     """
@@ -231,6 +232,7 @@ class StepParams(NamedTuple):
     unicycle: bool
     slot0_exists: bool
     slot1_exists: bool
+    arc_length: bool
     weights: NDArray[np.float64]
     obs_low: NDArray[np.float32]
     obs_high: NDArray[np.float32]
@@ -435,6 +437,7 @@ def _robots(state, params, bank, work, out, layout, q0, q1):
     stol = params.spring_tolerance
     exists0 = params.slot0_exists
     exists1 = params.slot1_exists
+    with_arc = params.arc_length
     s0 = q0
     while s0 < q1:
         # --- the run [s0, s1) of swarms on one shape: F, grad F and the closest point
@@ -515,7 +518,7 @@ def _robots(state, params, bank, work, out, layout, q0, q1):
             cpy = closest_rows[r, 3]
             tx = closest_rows[r, 4]
             ty = closest_rows[r, 5]
-            s_arc = arc_at(th_c, arc_s, arc_speed, arc_step, perimeter)
+            s_arc = arc_at(th_c, arc_s, arc_speed, arc_step, perimeter) if with_arc else 0.0
             if framed:  # the shape frame's results in the world (FramedShape's formulas)
                 fc = frame[b, 2]
                 fs = frame[b, 3]

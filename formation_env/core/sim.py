@@ -646,6 +646,7 @@ class FormationCore:
             unicycle=bool(self._unicycle),
             slot0_exists=bool(self._exists[0]),
             slot1_exists=bool(self._exists[1]),
+            arc_length=cfg.spacing is not None,
             weights=_writable(self._weight_array),
             obs_low=_writable(self.obs_low, np.float32),
             obs_high=_writable(self.obs_high, np.float32),
