@@ -37,13 +37,16 @@ def warmup(*, parallel: bool = False, progress: bool = False) -> float:
     from formation_env.task.task_config import TaskConfig
 
     t0 = time.perf_counter()
-    cases = [("unicycle", 1, 6), ("point", 1, 6)]
+    # (dynamics, swarms, robots, spacing): both robot models, and a task with a spacing
+    # (the compiled formation pass), serial and with parallel threaded
+    cases = [("unicycle", 1, 6, None), ("point", 1, 6, None), ("unicycle", 1, 6, "even")]
     if parallel:
-        cases.append(("unicycle", 512, 5))
+        cases += [("unicycle", 512, 5, None), ("unicycle", 512, 5, "even")]
     with progress_bar(total=len(cases) + 2, desc="kernels", unit="step", enabled=progress) as bar:
-        for dynamics, swarms, n in cases:
-            bar.set_postfix_str(f"{dynamics} x {swarms * n}", refresh=True)
-            core = FormationCore(TaskConfig(dynamics=dynamics, n_robots=n), swarms)
+        for dynamics, swarms, n, spacing in cases:
+            bar.set_postfix_str(f"{dynamics} x {swarms * n}, spacing {spacing}", refresh=True)
+            config = TaskConfig(dynamics=dynamics, n_robots=n, spacing=spacing)
+            core = FormationCore(config, swarms)
             core.reset([np.random.default_rng(i) for i in range(swarms)])
             core.step(np.zeros((swarms, n, 2)))
             bar.update(1)
