@@ -223,3 +223,25 @@ def test_the_compiled_formation_pass_equals_its_numpy_formulas(task: str) -> Non
     fields = np.stack([ahead - want, core.ring.behind - want, core.ring.head, core.ring.tail], -1)
     fields = np.clip(fields, core.obs_low[j : j + 4], core.obs_high[j : j + 4])
     np.testing.assert_allclose(core.obs[..., j : j + 4], fields.astype(np.float32), atol=1e-6)
+
+
+def test_the_tabulated_poses_are_the_schedule_s_bit_for_bit() -> None:
+    """``StepPoses`` returns what ``pose_at(k·dt)`` and ``index_at(k·dt)`` give, also for
+    a batch whose step counts fall in different chunks, and keeps at most ``keep``."""
+    from formation_env.task.schedule import POSE_CHUNK, StepPoses
+
+    cfg = _moving()
+    table = StepPoses(cfg.schedule, cfg.dt, keep=2)
+    steps = np.array([0, 5, POSE_CHUNK - 1, POSE_CHUNK, 3 * POSE_CHUNK + 7, 5])
+    pose, index, frame = table.at(steps)
+    want = cfg.schedule.pose_at(steps * cfg.dt)
+    for got, expect in zip(pose, want):
+        np.testing.assert_array_equal(got, expect)
+    np.testing.assert_array_equal(index, cfg.schedule.index_at(steps * cfg.dt))
+    np.testing.assert_array_equal(frame[:, 4], want.scale)
+    np.testing.assert_array_equal(frame[:, 2], np.cos(want.angle))
+    assert len(table._chunks) <= 3  # the chunks of one call, then trimmed to keep
+    lockstep, _, _ = table.at(np.full(4, 17))
+    np.testing.assert_array_equal(
+        lockstep.center, cfg.schedule.pose_at(np.full(4, 17 * cfg.dt)).center
+    )
