@@ -15,7 +15,20 @@ import types
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["lazy_njit", "njit_variant"]
+import numpy as np
+
+__all__ = ["kernel_array", "lazy_njit", "njit_variant"]
+
+
+def kernel_array(a: Any, dtype: Any = np.float64) -> np.ndarray:
+    """``a`` as a writeable C-contiguous array of ``dtype``, copied only where it is not one.
+
+    Why: numba compiles one specialisation per array type, and a read-only array (a
+    Shape's coefficients, a cached table) is a different type from a writeable one;
+    passing the kernels writeable arrays only keeps one specialisation (one compilation,
+    one cache entry), and a typed list of shape tables one item type.
+    """
+    return np.require(a, dtype=dtype, requirements=["C", "W"])
 
 
 def lazy_njit(fn: Callable[..., Any]) -> Callable[..., Any]:

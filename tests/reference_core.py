@@ -30,7 +30,7 @@ from formation_env.core.sim import FormationCore, StepResult
 from formation_env.dynamics import point_step, saturate_speed, unicycle_step
 from formation_env.neighbors import two_nearest
 
-__all__ = ["ReferenceCore", "make_core"]
+__all__ = ["ReferenceCore", "make_core", "reduced_means"]
 
 
 class ReferenceCore(FormationCore):
@@ -167,3 +167,14 @@ class ReferenceCore(FormationCore):
 def make_core(config: TaskConfig, num_swarms: int = 1, fast: bool = True) -> FormationCore:
     """The core (``fast``) or its numpy oracle."""
     return FormationCore(config, num_swarms) if fast else ReferenceCore(config, num_swarms)
+
+
+def reduced_means(core: FormationCore) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """The swarm means of ``core``'s present arrays by the standalone reduction (what the
+    core's own means, from the kernel and the formation pass, must equal bit for bit)."""
+    from formation_env.core.reductions import swarm_means
+
+    return swarm_means(
+        core.curve_dist, core.spring_error(), core.in_formation(),
+        tuple(core.terms[k] for k in rewards.TERM_NAMES), core.reward,
+    )  # fmt: skip

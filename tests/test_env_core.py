@@ -10,7 +10,7 @@ from numpy_oracle import oracle_observation, oracle_terms
 from formation_env.config import TaskConfig
 from formation_env.core import OBS_DIM, OBS_INDEX, FormationCore, obs_bounds, obs_table_markdown
 from formation_env.dynamics import unicycle_step, wrap_angle
-from formation_env.rewards import TERM_NAMES
+from tests.reference_core import reduced_means
 
 
 def _rngs(seed: int, b: int) -> list[np.random.Generator]:
@@ -296,8 +296,6 @@ def test_swarm_means_equal_numpy_reductions():
 def test_fused_step_means_equal_swarm_means(shape_bn):
     """The means the fused step computes in its own pass (serial and threaded) are those of
     the standalone reduction over the same step's arrays, bit for bit."""
-    from formation_env.core.reductions import swarm_means
-
     B, N = shape_bn
     core = FormationCore(TaskConfig(n_robots=N), num_swarms=B)
     core.reset([np.random.default_rng(s) for s in range(B)])
@@ -306,10 +304,7 @@ def test_fused_step_means_equal_swarm_means(shape_bn):
         core.step(rng.uniform(-1, 1, (B, N, 2)))
     got, got_all = core.swarm_means()
     assert core._means_cache is not None  # the fused step's own
-    want, want_all = swarm_means(
-        core.curve_dist, core.spring_error(), core.in_formation(),
-        tuple(core.terms[k] for k in TERM_NAMES), core.reward,
-    )  # fmt: skip
+    want, want_all = reduced_means(core)
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got_all, want_all)
     np.testing.assert_allclose(core.mean_reward(), core.reward.mean(axis=1), rtol=1e-13)
@@ -318,10 +313,7 @@ def test_fused_step_means_equal_swarm_means(shape_bn):
     core.reset([np.random.default_rng(9 + s) for s in range(B)], np.array([0]))
     again, again_all = core.swarm_means()
     np.testing.assert_array_equal(again[1:], got[1:])
-    want, want_all = swarm_means(
-        core.curve_dist, core.spring_error(), core.in_formation(),
-        tuple(core.terms[k] for k in TERM_NAMES), core.reward,
-    )  # fmt: skip
+    want, want_all = reduced_means(core)
     np.testing.assert_array_equal(again, want)
     np.testing.assert_array_equal(again_all, want_all)
     np.testing.assert_allclose(core.mean_reward(), core.reward.mean(axis=1), rtol=1e-13)

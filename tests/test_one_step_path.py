@@ -18,7 +18,7 @@ from formation_env.core.sim import FormationCore
 from formation_env.shapes import get_shape
 from formation_env.task import registry
 from formation_env.task.schedule import FormationSchedule
-from tests.reference_core import ReferenceCore, make_core
+from tests.reference_core import ReferenceCore, make_core, reduced_means
 
 TOL = 1e-9
 _NAMES = ("circle", "ellipse", "star", "heart")
@@ -199,14 +199,8 @@ def test_the_compiled_formation_pass_equals_its_numpy_formulas(task: str) -> Non
     bonus = np.exp(-core.gap_error / (SPACING_PRECISION_FRACTION * tau))
     np.testing.assert_allclose(core.terms["spacing_precision"], bonus, rtol=1e-15)
     np.testing.assert_array_equal(core.terms["spacing"], -core.gap_error)
-    from formation_env.core.reductions import swarm_means
-    from formation_env.rewards import TERM_NAMES
-
     got, got_all = core.swarm_means()
-    expect, expect_all = swarm_means(
-        core.curve_dist, core.spring_error(), core.in_formation(),
-        tuple(core.terms[k] for k in TERM_NAMES), core.reward,
-    )  # fmt: skip
+    expect, expect_all = reduced_means(core)
     np.testing.assert_array_equal(got, expect)
     np.testing.assert_array_equal(got_all, expect_all)
     infos = core.formation_infos()

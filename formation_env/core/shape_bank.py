@@ -30,7 +30,8 @@ from typing import Any
 import numba
 import numpy as np
 from numba.typed import List
-from numpy.typing import NDArray
+
+from formation_env._jit import kernel_array
 
 __all__ = ["SPARE_ENTRIES", "TASK_ROWS", "ShapeBank", "check_task_rows", "shape_entry"]
 
@@ -38,13 +39,6 @@ __all__ = ["SPARE_ENTRIES", "TASK_ROWS", "ShapeBank", "check_task_rows", "shape_
 TASK_ROWS: int = 1024
 #: entries a bank keeps beyond one per swarm before it drops the unused ones
 SPARE_ENTRIES: int = 16
-
-
-def _owned(a: Any, dtype: Any) -> NDArray[Any]:
-    """``a`` as a writable C-contiguous array of ``dtype`` (numba types a read-only
-    array apart, and every entry of the list must have one type)."""
-    out = np.require(a, dtype=dtype, requirements=["C", "W"])
-    return out
 
 
 def shape_entry(shape: Any, grid_half: float, cells: int) -> tuple:
@@ -63,18 +57,18 @@ def shape_entry(shape: Any, grid_half: float, cells: int) -> tuple:
     from formation_env.shapes.kernels import ip_tables
 
     ip = shape._ip
-    tables = ip_tables(ip.center, ip.scale, _owned(ip.cheb_coeffs, np.float64))
+    tables = ip_tables(ip.center, ip.scale, kernel_array(ip.cheb_coeffs, np.float64))
     table = curve_table(shape)
     grid = check_task_rows(run_grid(shape, grid_half, cells))
     arc = shape.arc_table
     return (
         (float(tables.origin_x), float(tables.origin_y), float(tables.inv_scale),
-         _owned(tables.cheb, np.float64)),
-        (_owned(table.coef, np.float64), float(table.h), float(table.bound)),
-        (float(grid.origin), float(grid.cell), int(grid.n), _owned(grid.start, np.int32),
-         _owned(grid.runs, np.int32), _owned(grid.padded, np.float64), float(grid.spacing),
-         _owned(grid.certified, np.float64)),
-        (float(arc.step), _owned(arc.s, np.float64), _owned(arc.speed, np.float64),
+         kernel_array(tables.cheb, np.float64)),
+        (kernel_array(table.coef, np.float64), float(table.h), float(table.bound)),
+        (float(grid.origin), float(grid.cell), int(grid.n), kernel_array(grid.start, np.int32),
+         kernel_array(grid.runs, np.int32), kernel_array(grid.padded, np.float64),
+         float(grid.spacing), kernel_array(grid.certified, np.float64)),
+        (float(arc.step), kernel_array(arc.s, np.float64), kernel_array(arc.speed, np.float64),
          float(arc.perimeter)),
         (float(shape.size),),
     )  # fmt: skip

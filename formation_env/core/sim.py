@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_env import metrics, rewards
+from formation_env._jit import kernel_array
 from formation_env.core.fast import (
     FLAG_IN_FORMATION,
     FLAG_SLOT0,
@@ -103,14 +104,6 @@ def _close_later(p: NDArray[np.float64], ms: float) -> NDArray[np.bool_]:
         d = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=-1)
         close[pairs[d < ms, 1]] = True
     return close
-
-
-def _writable(a: Any, dtype: Any = np.float64) -> NDArray[Any]:
-    """A writeable C-contiguous copy. Why: numba compiles one specialisation per array
-    type, and a read-only array (a Shape's coefficients) is a different type from the
-    writeable one an unpickled Shape has; always passing copies keeps one specialisation
-    (one compilation, one cached entry) for every core."""
-    return np.array(a, dtype=dtype, order="C", copy=True)
 
 
 def check_shape(obj: Any) -> Any:
@@ -647,9 +640,9 @@ class FormationCore:
             slot0_exists=bool(self._exists[0]),
             slot1_exists=bool(self._exists[1]),
             arc_length=cfg.spacing is not None,
-            weights=_writable(self._weight_array),
-            obs_low=_writable(self.obs_low, np.float32),
-            obs_high=_writable(self.obs_high, np.float32),
+            weights=kernel_array(self._weight_array),
+            obs_low=kernel_array(self.obs_low, np.float32),
+            obs_high=kernel_array(self.obs_high, np.float32),
         ) if static is None else static.params  # fmt: skip
         self._fused_static = FusedStatic.of(params=params, bank=bank.entries)
         return self._fused_static
@@ -795,8 +788,8 @@ class FormationCore:
         target = ObsColumns(
             obs=self.obs,
             column=j,
-            low=_writable(self.obs_low[j : j + 2], np.float32),
-            high=_writable(self.obs_high[j : j + 2], np.float32),
+            low=kernel_array(self.obs_low[j : j + 2], np.float32),
+            high=kernel_array(self.obs_high[j : j + 2], np.float32),
         )
         frame_fields(
             np.ascontiguousarray(self.pose), np.ascontiguousarray(self.curve_point), motion,
@@ -814,8 +807,8 @@ class FormationCore:
                 w_spacing=float(cfg.rewards.spacing),
                 w_precision=float(cfg.rewards.spacing_precision),
                 obs_column=j,
-                obs_low=_writable(self.obs_low[j : j + 4], np.float32),
-                obs_high=_writable(self.obs_high[j : j + 4], np.float32),
+                obs_low=kernel_array(self.obs_low[j : j + 4], np.float32),
+                obs_high=kernel_array(self.obs_high[j : j + 4], np.float32),
                 in_formation_column=len(rewards.TERM_NAMES)
                 + SWARM_MEAN_COLUMNS.index("in_formation"),
                 reward_column=len(rewards.TERM_NAMES) + SWARM_MEAN_COLUMNS.index("reward"),
@@ -823,17 +816,15 @@ class FormationCore:
         return self._pass_constants
 
     def _count(self, rows: NDArray[np.int64] | None, nearest: NDArray[np.float64]) -> None:
-        """One sample of the success counters, for the swarms ``rows`` (all with None: a
-        reset counts only the swarms it resets)."""
-        crit = self.criterion
-        spaced = self.config.spacing is not None
+        """One sample of the success counters of a task without a spacing, for the
+        swarms ``rows`` (all with None: a reset counts only the swarms it resets; with a
+        spacing the formation pass counts)."""
         if rows is None:
-            gaps = (self.gap_error, self.desired_gap) if spaced else (None, None)
-            update_counters(crit, self.curve_dist, nearest, self.formed_run, self.min_pair, *gaps)
+            update_counters(self.criterion, self.curve_dist, nearest, self.formed_run,
+                            self.min_pair)  # fmt: skip
             return
         run, pair = self.formed_run[rows], self.min_pair[rows]
-        gaps = (self.gap_error[rows], self.desired_gap[rows]) if spaced else (None, None)
-        update_counters(crit, self.curve_dist[rows], nearest[rows], run, pair, *gaps)
+        update_counters(self.criterion, self.curve_dist[rows], nearest[rows], run, pair)
         self.formed_run[rows] = run
         self.min_pair[rows] = pair
 
