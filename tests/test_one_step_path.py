@@ -239,3 +239,15 @@ def test_the_tabulated_poses_are_the_schedule_s_bit_for_bit() -> None:
     np.testing.assert_array_equal(
         lockstep.center, cfg.schedule.pose_at(np.full(4, 17 * cfg.dt)).center
     )
+
+
+def test_a_reset_of_every_swarm_in_another_order_keeps_each_swarm_its_own() -> None:
+    """``reset(rngs, index=[2, 0, 1])`` resets every swarm, each from its own generator:
+    the result is that of the index in order (the kernel's rows follow the index)."""
+    a = FormationCore(_mixed(), 3)
+    b = FormationCore(_mixed(), 3)
+    a.reset([_rng(s, 0) for s in range(3)], np.array([2, 0, 1]))
+    b.reset([_rng(s, 0) for s in range(3)])
+    np.testing.assert_array_equal(a.obs, b.obs)
+    np.testing.assert_array_equal(a.pose, b.pose)
+    assert [s.name for s in a.shapes] == [s.name for s in b.shapes]

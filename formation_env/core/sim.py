@@ -678,7 +678,7 @@ class FormationCore:
             self._frame_rows(idx),
         )  # fmt: skip
         base = self._last_out
-        if idx.size == self.B:
+        if idx.size == self.B and bool(np.all(idx == np.arange(self.B))):
             merged = sub
         else:
             if base is None:  # swarms never reset yet: zeros, until they are
